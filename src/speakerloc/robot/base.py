@@ -1,0 +1,128 @@
+"""The one interface every body implements (simulator, iCub over YARP).
+
+What crosses it is small frozen dataclasses of arrays. A policy, the perception and the data
+collector see only :class:`Observation` and the head commands; ground truth (who speaks, where)
+is not part of this interface: the simulator exposes it separately, for evaluation only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from ..config import CameraConfig, HeadConfig
+
+
+@dataclass(frozen=True)
+class HeadPose:
+    """Neck angles (degrees) at time ``t`` (s). +pan (yaw) = left, +tilt (pitch) = up."""
+
+    pan_deg: float
+    tilt_deg: float
+    t: float = 0.0
+
+
+@dataclass(frozen=True)
+class Face:
+    """One face in one camera frame.
+
+    Attributes
+    ----------
+    track_id : int
+        Stable id of the person across frames (the tracker's or the simulator's).
+    box : tuple of float
+        ``(x, y, w, h)`` in pixels, origin top-left of the image.
+    mouth_area : float
+        Inner-lip area normalised by the face scale (dimensionless); NaN when not measurable.
+    landmarks : ndarray, shape (68, 2), optional
+        Pixel coordinates of the 68 landmarks, when the body measured them.
+    """
+
+    track_id: int
+    box: tuple[float, float, float, float]
+    mouth_area: float
+    landmarks: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class CameraFrame:
+    """The faces seen in one image at time ``t`` (s); ``image`` (H, W, 3) uint8 RGB when kept."""
+
+    t: float
+    faces: tuple[Face, ...] = ()
+    image: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class AudioChunk:
+    """Binaural audio ``samples`` (2, n) float in [-1, 1], channel 0 = left, first sample at ``t0`` (s)."""
+
+    samples: np.ndarray
+    sr: int
+    t0: float
+
+    @property
+    def duration(self) -> float:
+        return self.samples.shape[-1] / self.sr
+
+    @property
+    def times(self) -> np.ndarray:
+        """Time (s) of every sample."""
+        return self.t0 + np.arange(self.samples.shape[-1]) / self.sr
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What a body sensed over one ``read(seconds)`` call.
+
+    Attributes
+    ----------
+    audio : AudioChunk
+    frames : tuple of CameraFrame
+        Camera frames in the chunk, in time order (camera rate, e.g. 25 Hz).
+    head : HeadPose
+        Head pose at the end of the chunk.
+    head_track : tuple of HeadPose
+        Head poses sampled during the chunk (at least the start and end), for ego→world mapping.
+    camera : CameraConfig
+        Image size and field of view, so a face box can be placed on the face grid.
+    """
+
+    audio: AudioChunk
+    frames: tuple[CameraFrame, ...]
+    head: HeadPose
+    head_track: tuple[HeadPose, ...] = ()
+    camera: CameraConfig = field(default_factory=CameraConfig)
+
+
+@runtime_checkable
+class Robot(Protocol):
+    """A body: ears, one camera, a pan/tilt head.
+
+    Implementations: :class:`speakerloc.robot.sim.SimRobot`, :class:`speakerloc.robot.yarp.YarpRobot`.
+    """
+
+    camera: CameraConfig
+    limits: HeadConfig
+
+    def read(self, seconds: float) -> Observation:
+        """Sense for ``seconds`` (the head keeps executing its last command meanwhile)."""
+        ...
+
+    def move(self, pan_deg: float, tilt_deg: float) -> None:
+        """Command an absolute head pose (clamped to the limits, with a warning)."""
+        ...
+
+    def step_head(self, d_pan_deg: float, d_tilt_deg: float) -> None:
+        """Command a pose relative to the current one."""
+        ...
+
+    def head(self) -> HeadPose:
+        """The current head pose."""
+        ...
+
+    def close(self) -> None:
+        """Stop the head and release the body's resources."""
+        ...
