@@ -24,7 +24,7 @@ class HeadPose:
     t: float = 0.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Face:
     """One face in one camera frame.
 
@@ -46,7 +46,7 @@ class Face:
     landmarks: np.ndarray | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class CameraFrame:
     """The faces seen in one image at time ``t`` (s); ``image`` (H, W, 3) uint8 RGB when kept."""
 
@@ -55,7 +55,7 @@ class CameraFrame:
     image: np.ndarray | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class AudioChunk:
     """Binaural audio ``samples`` (2, n) float in [-1, 1], channel 0 = left, first sample at ``t0`` (s)."""
 
@@ -73,7 +73,7 @@ class AudioChunk:
         return self.t0 + np.arange(self.samples.shape[-1]) / self.sr
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Observation:
     """What a body sensed over one ``read(seconds)`` call.
 

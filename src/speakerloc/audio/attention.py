@@ -1,0 +1,548 @@
+"""Audio attention: a Bayesian allocentric azimuth map from gammatone ITD beams (the iCub's).
+
+Per frame (85 ms by default) the binaural signal goes through a gammatone filterbank
+(:mod:`.gammatone`) and a bank of delay-and-sum ITD beams per band (:mod:`.beams`). Each band's
+beam power is interpolated across lags (Lanczos, sub-lag) onto a 1° grid of front-hemifield ego
+azimuths through the head model, and turned into a log-likelihood ``sharpness * log(salience)``
+(the lab's "probability proportional to beam RMS", in the log domain so that nothing is ever
+divided by zero). A two-ear head cannot tell front from back, so each front value is mirrored to
+its back image (``180° - θ``). The head pan turns ego angles into world angles
+(``world = ego + pan``, positive left), and each band keeps a sliding window of frames whose
+log-likelihoods are summed (the product of the frames' likelihoods); each band is normalised
+(softmax over 360 bins) and the bands are averaged into ``p(θ)``, the map. When the head turns,
+the true source stays at the same world angle from frame to frame while its mirror image moves
+by twice the turn, so the product over the window suppresses the mirror.
+
+Improvements over the lab's C++: filter state is kept across frames (streaming = batch), the
+beams are computed exactly by FFT cross-correlation with real samples across frame edges, the
+salience is interpolated between lags (integer lags are ~2.4° apart near ±90°), the map is kept
+in the log domain, and a speech-activity / onset signal is produced per frame.
+
+A one-frame, still-head estimate (:func:`estimate_azimuth`) sums the bands' log-likelihoods over
+the whole segment instead of averaging their normalised maps: on real HRIRs this measured more
+accurate (see ``tests/test_attention.py``).
+
+References
+----------
+A. Kothig, M. Ilievski, L. Grasse, F. Rea, M. Tata, "A Bayesian system for noise-robust binaural
+sound localisation for humanoid robots", IEEE ROSE 2019.
+J. Gonzalez-Billandon, L. Grasse, A. Sciutti, M. Tata, F. Rea, "Self-supervised reinforcement
+learning for speaker localisation with the iCub humanoid robot", 2020 (Fig. 1 and Fig. 2).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from ..config import FMAX_HZ, FMIN_HZ, FRAME_MS, N_BANDS, SR
+from ..errors import AudioInputError, InputError
+from .beams import BeamBank
+from .gammatone import GammatoneFilterbank
+from .headmodel import FreeFieldHead, HeadModel, mirror_to_front, wrap_deg
+from .io import validate_audio, validate_sr
+
+#: World azimuths of the map's 360 bins (deg, 1° apart, -180..179).
+MAP_AZIMUTH_DEG = np.arange(-180.0, 180.0)
+#: Default sliding window of the map (frames): about 1 s at 85 ms frames.
+WINDOW_FRAMES = 12
+#: Half-width (deg) of the arc around the map's peak whose probability is the frame's confidence.
+CONFIDENCE_HALF_WIDTH_DEG = 10
+#: Speech activity: frame energy above the running noise floor by this much (dB) ...
+ACTIVITY_THRESHOLD_DB = 6.0
+#: ... where the floor follows the energy down at once and rises at most this much per frame (dB).
+FLOOR_RISE_DB = 0.5
+#: Energy (dB re full scale) below which a frame is never active (digital silence).
+SILENCE_DB = -100.0
+
+
+@dataclass(frozen=True)
+class MapFrame:
+    """One frame of the attention map.
+
+    Attributes
+    ----------
+    t : float
+        Centre time of the frame (s).
+    pan_deg : float
+        Head pan during the frame (deg, positive left).
+    posterior : ndarray, shape (360,)
+        ``p(θ)`` over world azimuths :data:`MAP_AZIMUTH_DEG`; sums to 1.
+    azimuth_world, azimuth_ego : float
+        The map's maximum (deg, sub-bin refined), in the room and relative to the head
+        (``ego = world - pan``, wrapped to (-180, 180]). When the maximum behind the head ties
+        with its front mirror image within 5 % (a still head cannot tell them apart), the front one
+        is given.
+    confidence : float
+        Probability within ±10° of the maximum (uniform map: 21/360 ≈ 0.06).
+    active, onset : bool
+        Speech activity (energy above the running noise floor) and its rising edge.
+    energy_db : float
+        In-band energy of the frame (dB re full scale, both ears).
+    loglik_front : ndarray, shape (G,)
+        This frame's ego, front-hemifield log-likelihood summed over bands (on the beam bank's
+        grid, -90..90°); defined up to a constant.
+    """
+
+    t: float
+    pan_deg: float
+    posterior: np.ndarray
+    azimuth_world: float
+    azimuth_ego: float
+    confidence: float
+    active: bool
+    onset: bool
+    energy_db: float
+    loglik_front: np.ndarray
+
+
+@dataclass(frozen=True)
+class AttentionResult:
+    """The attention map of a whole signal, one row per frame.
+
+    Attributes
+    ----------
+    t : ndarray, shape (frames,)
+        Frame centre times (s).
+    pan_deg : ndarray, shape (frames,)
+    posterior : ndarray, shape (frames, 360)
+        World-frame map over :attr:`azimuth_grid_deg`.
+    azimuth_world, azimuth_ego, confidence, energy_db : ndarray, shape (frames,)
+    active, onset : ndarray of bool, shape (frames,)
+    loglik_front : ndarray, shape (frames, G)
+        Per-frame ego front-hemifield log-likelihood over :attr:`front_grid_deg`.
+    azimuth_grid_deg : ndarray, shape (360,)
+    front_grid_deg : ndarray, shape (G,)
+    sr : int
+    frame_length : int
+        Samples per frame.
+    head_model : str
+        ``repr`` of the head model used.
+    """
+
+    t: np.ndarray
+    pan_deg: np.ndarray
+    posterior: np.ndarray
+    azimuth_world: np.ndarray
+    azimuth_ego: np.ndarray
+    confidence: np.ndarray
+    active: np.ndarray
+    onset: np.ndarray
+    energy_db: np.ndarray
+    loglik_front: np.ndarray
+    azimuth_grid_deg: np.ndarray
+    front_grid_deg: np.ndarray
+    sr: int
+    frame_length: int
+    head_model: str
+
+    def __len__(self) -> int:
+        return int(self.t.size)
+
+    def rows(self) -> list[dict]:
+        """Per-frame scalars as dicts (t, pan_deg, azimuth_world, azimuth_ego, confidence, active, onset)."""
+        return [
+            {
+                "t": float(self.t[i]),
+                "pan_deg": float(self.pan_deg[i]),
+                "azimuth_world": float(self.azimuth_world[i]),
+                "azimuth_ego": float(self.azimuth_ego[i]),
+                "confidence": float(self.confidence[i]),
+                "active": bool(self.active[i]),
+                "onset": bool(self.onset[i]),
+            }
+            for i in range(len(self))
+        ]
+
+
+def _check_pan(pan_deg, name: str = "pan_deg") -> float:
+    try:
+        p = float(pan_deg)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be a number of degrees, got {pan_deg!r}") from exc
+    if not np.isfinite(p):
+        raise InputError(f"{name} must be finite, got {p}")
+    return p
+
+
+def _refine_peak(values: np.ndarray, i: int, *, circular: bool) -> float:
+    """Sub-bin offset (in bins, within ±0.5) of a peak by a parabola through its neighbours."""
+    n = values.size
+    if not circular and (i == 0 or i == n - 1):
+        return 0.0
+    a, b, c = values[(i - 1) % n], values[i], values[(i + 1) % n]
+    den = a - 2.0 * b + c
+    if not np.isfinite(den) or den >= 0:
+        return 0.0
+    return float(np.clip(0.5 * (a - c) / den, -0.5, 0.5))
+
+
+def _front_preferring_argmax(post: np.ndarray, pan: float, *, rel_tol: float = 0.05) -> int:
+    """Argmax of the map; a maximum behind the head that (nearly) ties with its front mirror image
+    (what a still or slowly turning head hears) gives way to the front one, where the camera can
+    check it: the back wins only when it is ``rel_tol`` more probable than its mirror."""
+    i = int(np.argmax(post))
+    ego = float(wrap_deg(MAP_AZIMUTH_DEG[i] - pan))
+    if abs(ego) <= 90.0:
+        return i
+    mirror_world = float(mirror_to_front(ego)) + pan
+    c = int(np.round(wrap_deg(mirror_world))) + 180
+    near = (np.arange(c - 2, c + 3)) % post.size
+    j = int(near[np.argmax(post[near])])
+    return j if post[j] >= post[i] * (1.0 - rel_tol) else i
+
+
+def _band_loglik(power_grid: np.ndarray, sharpness: float) -> np.ndarray:
+    """``sharpness * log(salience)`` per band, with a floor so that silence is flat, not -inf."""
+    floor = 1e-12 * np.max(power_grid, axis=-1, keepdims=True) + 1e-300
+    return 0.5 * sharpness * np.log(power_grid + floor)
+
+
+class BayesianAzimuthMap:
+    """Streaming audio attention: frames in, allocentric azimuth map out.
+
+    Parameters
+    ----------
+    sr : int
+        Sample rate (Hz), > 2 * fmax.
+    head_model : HeadModel, optional
+        Lag-to-azimuth mapping; default the iCub free-field pair.
+    n_bands, fmin, fmax
+        Gammatone filterbank (64 bands, 380-7800 Hz by default).
+    frame_ms : float
+        Frame length (ms); the map is updated once per frame.
+    window_frames : int
+        Frames whose evidence the map multiplies (sliding window).
+    sharpness : float
+        Exponent of the per-frame likelihood ``salience ** sharpness`` (1 = the lab's).
+    activity_threshold_db, floor_rise_db : float
+        Speech activity: energy above a running noise floor by ``activity_threshold_db``; the
+        floor drops with the energy and rises at most ``floor_rise_db`` per frame.
+
+    Examples
+    --------
+    >>> att = BayesianAzimuthMap(48000)
+    >>> for frame, pan in zip(frames, pans):     # frame: (2, att.frame_length)
+    ...     m = att.update(frame, pan)
+    ...     print(m.t, m.azimuth_world, m.confidence)
+    """
+
+    def __init__(
+        self,
+        sr: int = SR,
+        *,
+        head_model: HeadModel | None = None,
+        n_bands: int = N_BANDS,
+        fmin: float = FMIN_HZ,
+        fmax: float = FMAX_HZ,
+        frame_ms: float = FRAME_MS,
+        window_frames: int = WINDOW_FRAMES,
+        sharpness: float = 1.0,
+        activity_threshold_db: float = ACTIVITY_THRESHOLD_DB,
+        floor_rise_db: float = FLOOR_RISE_DB,
+    ):
+        self.sr = validate_sr(sr)
+        self.head_model = FreeFieldHead() if head_model is None else head_model
+        self.filterbank = GammatoneFilterbank(self.sr, n_bands=n_bands, fmin=fmin, fmax=fmax)
+        self.beams = BeamBank(self.sr, head_model=self.head_model)
+        self.frame_length = _frame_length(frame_ms, self.sr, self.beams)
+        self.frame_ms = 1000.0 * self.frame_length / self.sr
+        if isinstance(window_frames, bool) or not isinstance(window_frames, (int, np.integer)) or window_frames < 1:
+            raise InputError(f"window_frames must be a positive integer, got {window_frames!r}")
+        self.window_frames = int(window_frames)
+        if not (np.isfinite(sharpness) and sharpness > 0):
+            raise InputError(f"sharpness must be a positive number, got {sharpness}")
+        self.sharpness = float(sharpness)
+        self.activity_threshold_db = float(activity_threshold_db)
+        self.floor_rise_db = float(floor_rise_db)
+        self.front_grid_deg = self.beams.grid_deg_values
+        grid_step = self.front_grid_deg[1] - self.front_grid_deg[0]
+        self._grid_step = float(grid_step)
+        self.block_frames = 8
+        self.reset()
+
+    def reset(self) -> None:
+        """Start a new stream: filter state, beam history, window and noise floor forgotten."""
+        self._gt_state = None
+        self.beams.reset()
+        self._window: deque[np.ndarray] = deque(maxlen=self.window_frames)
+        self._floor_db: float | None = None
+        self._was_active = False
+        self._n_frames = 0
+
+    @property
+    def n_beams(self) -> int:
+        return self.beams.n_beams
+
+    def update(self, frame, pan_deg: float = 0.0, *, t: float | None = None) -> MapFrame:
+        """Add one frame of binaural audio heard with the head at ``pan_deg``.
+
+        Parameters
+        ----------
+        frame : array_like, shape (2, frame_length)
+            Float audio at ``sr``, channel 0 = left.
+        pan_deg : float
+            Head pan during the frame (deg, positive left).
+        t : float, optional
+            Centre time of the frame (s); default counts frames from 0.
+
+        Returns
+        -------
+        MapFrame
+        """
+        frame = validate_audio(frame, self.sr, channels=2, name="frame")
+        if frame.shape[1] != self.frame_length:
+            raise AudioInputError(
+                f"frame has {frame.shape[1]} samples, expected exactly {self.frame_length} "
+                f"({self.frame_ms:g} ms at {self.sr} Hz)"
+            )
+        pan = _check_pan(pan_deg)
+        bands, self._gt_state = self.filterbank.process(frame, self._gt_state, validate=False)
+        power = self.beams.process(bands, self.frame_length)[0]
+        energy = float(self.beams.last_energy[0])
+        if t is None:
+            t = (self._n_frames + 0.5) * self.frame_length / self.sr
+        return self._step(power, energy, pan, float(t))
+
+    def _step(self, power: np.ndarray, energy: float, pan: float, t: float) -> MapFrame:
+        ll = _band_loglik(self.beams.on_grid(power), self.sharpness)  # (bands, G) ego front
+        self._window.append(self._to_world(ll, pan))
+        acc = np.sum(np.stack(self._window), axis=0)  # product of the window's likelihoods
+        acc -= acc.max(axis=-1, keepdims=True)
+        pb = np.exp(acc)
+        pb /= pb.sum(axis=-1, keepdims=True)
+        post = pb.mean(axis=0)
+        post /= post.sum()
+        i = _front_preferring_argmax(post, pan)
+        world = float(wrap_deg(MAP_AZIMUTH_DEG[i] + _refine_peak(post, i, circular=True)))
+        near = (np.arange(-CONFIDENCE_HALF_WIDTH_DEG, CONFIDENCE_HALF_WIDTH_DEG + 1) + i) % post.size
+        conf = float(post[near].sum())
+        energy_db = float(10.0 * np.log10(energy + 1e-30))
+        if self._floor_db is None:
+            self._floor_db = energy_db
+        self._floor_db = min(energy_db, self._floor_db + self.floor_rise_db)
+        active = bool(energy_db > SILENCE_DB and energy_db > self._floor_db + self.activity_threshold_db)
+        onset = active and not self._was_active
+        self._was_active = active
+        self._n_frames += 1
+        return MapFrame(
+            t=t, pan_deg=pan, posterior=post, azimuth_world=world,
+            azimuth_ego=float(wrap_deg(world - pan)), confidence=conf, active=active, onset=onset,
+            energy_db=energy_db, loglik_front=ll.sum(axis=0),
+        )
+
+    def _to_world(self, ll_front: np.ndarray, pan: float) -> np.ndarray:
+        """Ego front log-likelihood (bands, G) -> world (bands, 360), mirrored to the back."""
+        ego = mirror_to_front(MAP_AZIMUTH_DEG - pan)  # front image of every world bin
+        x = (ego + 90.0) / self._grid_step
+        i0 = np.clip(np.floor(x).astype(int), 0, ll_front.shape[-1] - 2)
+        f = x - i0
+        return ll_front[:, i0] * (1.0 - f) + ll_front[:, i0 + 1] * f
+
+    def run(self, y, pan_deg=0.0, *, callback=None) -> AttentionResult:
+        """Process a whole signal from a fresh stream; same numbers as :meth:`update` frame by frame.
+
+        Parameters
+        ----------
+        y : array_like, shape (2, samples)
+        pan_deg : float or array_like, shape (frames,)
+            Head pan per frame (deg); a trailing partial frame of ``y`` is dropped.
+        callback : callable, optional
+            Called as ``callback(frames_done, frames_total)`` after each block (progress bars).
+        """
+        y = validate_audio(y, self.sr, channels=2, name="audio")
+        n = self.frame_length
+        n_frames = y.shape[1] // n
+        if n_frames < 1:
+            raise AudioInputError(
+                f"audio has {y.shape[1]} samples, shorter than one frame of {n} "
+                f"({self.frame_ms:g} ms at {self.sr} Hz)"
+            )
+        pans = _pan_per_frame(pan_deg, n_frames)
+        self.reset()
+        frames: list[MapFrame] = []
+        # Blocks of frames through the same stateful filterbank and beams as update(): bounded
+        # memory, and the same numbers as frame-by-frame streaming.
+        for j0 in range(0, n_frames, self.block_frames):
+            j1 = min(n_frames, j0 + self.block_frames)
+            block = y[:, j0 * n : j1 * n]
+            bands, self._gt_state = self.filterbank.process(block, self._gt_state, validate=False)
+            power = self.beams.process(bands, n)
+            energy = self.beams.last_energy
+            for j in range(j0, j1):
+                frames.append(
+                    self._step(power[j - j0], float(energy[j - j0]), float(pans[j]), (j + 0.5) * n / self.sr)
+                )
+            if callback is not None:
+                callback(j1, n_frames)
+        return _collect(frames, self)
+
+
+def _frame_length(frame_ms, sr: int, beams: BeamBank) -> int:
+    try:
+        ms = float(frame_ms)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"frame_ms must be a number of milliseconds, got {frame_ms!r}") from exc
+    if not np.isfinite(ms) or ms <= 0:
+        raise InputError(f"frame_ms must be a positive number, got {frame_ms}")
+    n = int(round(ms * sr / 1000.0))
+    min_n = max(2 * beams.history_length, int(np.ceil(0.010 * sr)))
+    if n < min_n:
+        raise InputError(
+            f"frame of {ms:g} ms ({n} samples) is too short: need at least {min_n} samples "
+            f"({1000.0 * min_n / sr:.1f} ms at {sr} Hz: >= 10 ms and >= 4x the largest lag {beams.max_lag})"
+        )
+    return n
+
+
+def _pan_per_frame(pan_deg, n_frames: int) -> np.ndarray:
+    p = np.asarray(pan_deg, dtype=np.float64) if not isinstance(pan_deg, (int, float)) else None
+    if p is None or p.ndim == 0:
+        return np.full(n_frames, _check_pan(pan_deg))
+    if p.ndim != 1 or p.size != n_frames:
+        raise InputError(f"pan_deg must be a number or one value per frame ({n_frames}), got shape {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise InputError("pan_deg contains NaN or inf; expected finite degrees per frame")
+    return p
+
+
+def _collect(frames: list[MapFrame], att: BayesianAzimuthMap) -> AttentionResult:
+    def arr(name, dtype=np.float64):
+        return np.array([getattr(f, name) for f in frames], dtype=dtype)
+
+    return AttentionResult(
+        t=arr("t"), pan_deg=arr("pan_deg"), posterior=np.stack([f.posterior for f in frames]),
+        azimuth_world=arr("azimuth_world"), azimuth_ego=arr("azimuth_ego"),
+        confidence=arr("confidence"), active=arr("active", bool), onset=arr("onset", bool),
+        energy_db=arr("energy_db"), loglik_front=np.stack([f.loglik_front for f in frames]),
+        azimuth_grid_deg=MAP_AZIMUTH_DEG.copy(), front_grid_deg=att.front_grid_deg.copy(),
+        sr=att.sr, frame_length=att.frame_length, head_model=repr(att.head_model),
+    )
+
+
+# Alias under the name the issue uses for the component.
+AudioAttention = BayesianAzimuthMap
+
+
+def attend(
+    y,
+    sr: int,
+    *,
+    pan_deg=0.0,
+    head_model: HeadModel | None = None,
+    n_bands: int = N_BANDS,
+    fmin: float = FMIN_HZ,
+    fmax: float = FMAX_HZ,
+    frame_ms: float = FRAME_MS,
+    window_frames: int = WINDOW_FRAMES,
+    sharpness: float = 1.0,
+) -> AttentionResult:
+    """Audio attention over a whole binaural signal (batch form of :class:`BayesianAzimuthMap`).
+
+    Parameters
+    ----------
+    y : array_like, shape (2, samples)
+        Float audio, channel 0 = left.
+    sr : int
+    pan_deg : float or array_like, shape (frames,)
+        Head pan (deg, positive left): constant, or one value per frame
+        (``frames = samples // frame_length``; a trailing partial frame is dropped).
+    head_model, n_bands, fmin, fmax, frame_ms, window_frames, sharpness
+        See :class:`BayesianAzimuthMap`.
+
+    Returns
+    -------
+    AttentionResult
+    """
+    att = BayesianAzimuthMap(
+        sr, head_model=head_model, n_bands=n_bands, fmin=fmin, fmax=fmax, frame_ms=frame_ms,
+        window_frames=window_frames, sharpness=sharpness,
+    )
+    return att.run(y, pan_deg)
+
+
+@lru_cache(maxsize=8)
+def _cached_filterbank(sr: int, n_bands: int, fmin: float, fmax: float) -> GammatoneFilterbank:
+    return GammatoneFilterbank(sr, n_bands=n_bands, fmin=fmin, fmax=fmax)
+
+
+_BEAM_CACHE: dict = {}
+
+
+def _cached_beams(sr: int, head_model: HeadModel) -> BeamBank:
+    key = (sr, id(head_model))
+    bb = _BEAM_CACHE.get(key)
+    if bb is None or bb.head_model is not head_model:
+        if len(_BEAM_CACHE) > 16:
+            _BEAM_CACHE.clear()
+        bb = _BEAM_CACHE[key] = BeamBank(sr, head_model=head_model)
+    return bb
+
+
+def front_loglik(
+    y,
+    sr: int,
+    *,
+    head_model: HeadModel | None = None,
+    n_bands: int = N_BANDS,
+    fmin: float = FMIN_HZ,
+    fmax: float = FMAX_HZ,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Ego front-hemifield log-likelihood of a still-head segment taken as one frame.
+
+    The whole segment is one beam frame (beams over all its samples); each band's log beam power
+    on the front grid is summed over bands (the product of the bands' likelihoods).
+
+    Parameters
+    ----------
+    y : array_like, shape (2, samples)
+    sr : int
+
+    Returns
+    -------
+    grid_deg : ndarray, shape (G,)
+        Front azimuths -90..90 (deg, positive left).
+    loglik : ndarray, shape (G,)
+        Up to a constant.
+    """
+    sr = validate_sr(sr)
+    head_model = FreeFieldHead() if head_model is None else head_model
+    fb = _cached_filterbank(sr, int(n_bands), float(fmin), float(fmax))
+    bb = _cached_beams(sr, head_model)
+    y = validate_audio(y, sr, channels=2, name="audio", min_samples=2 * bb.history_length)
+    bands, _ = fb.process(y, validate=False)
+    power = bb.batch_power(bands, bands.shape[-1])[0]
+    return bb.grid_deg_values.copy(), _band_loglik(bb.on_grid(power), 1.0).sum(axis=0)
+
+
+def estimate_azimuth(
+    y,
+    sr: int,
+    *,
+    head_model: HeadModel | None = None,
+    n_bands: int = N_BANDS,
+    fmin: float = FMIN_HZ,
+    fmax: float = FMAX_HZ,
+) -> float:
+    """Front-hemifield ego azimuth (deg, positive left, in [-90, 90]) of a source heard by a still head.
+
+    The maximum of :func:`front_loglik`, refined between grid points by a parabola. A still head
+    cannot tell front from back: a source behind comes out at its front mirror image.
+
+    Parameters
+    ----------
+    y : array_like, shape (2, samples)
+        Float audio, channel 0 = left; at least a few ms (0.5 s segments are typical).
+    sr : int
+    head_model : HeadModel, optional
+        Default the iCub free-field pair; pass ``MeasuredHead.from_hrir(...)`` for a measured head.
+    """
+    grid, ll = front_loglik(y, sr, head_model=head_model, n_bands=n_bands, fmin=fmin, fmax=fmax)
+    if not np.all(np.isfinite(ll)):
+        raise AudioInputError("beam powers are not finite; cannot estimate an azimuth")
+    i = int(np.argmax(ll))
+    step = grid[1] - grid[0]
+    return float(np.clip(grid[i] + step * _refine_peak(ll, i, circular=False), -90.0, 90.0))

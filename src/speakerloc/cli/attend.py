@@ -1,0 +1,176 @@
+"""``speakerloc attend``: the audio attention map of a stereo WAV, frame by frame."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import typer
+
+from ._app import app
+
+
+def read_pan_track(path) -> tuple[np.ndarray, np.ndarray]:
+    """Read a pan track CSV with columns ``t`` (s) and ``pan_deg`` (deg, positive left).
+
+    Returns
+    -------
+    t, pan_deg : ndarray, shape (rows,)
+        ``t`` strictly increasing.
+
+    Raises
+    ------
+    InputError
+        Missing file or columns, non-numeric or non-finite values, no rows, ``t`` not increasing.
+    """
+    from ..errors import InputError
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"pan track {path} does not exist; expected a CSV with columns t,pan_deg")
+    with open(path, newline="") as fh:
+        reader = csv.DictReader(fh)
+        cols = [c.strip() for c in (reader.fieldnames or [])]
+        if "t" not in cols or "pan_deg" not in cols:
+            raise InputError(f"pan track {path.name} has columns {cols}; expected a header with t,pan_deg")
+        ts, ps = [], []
+        for line, row in enumerate(reader, start=2):
+            row = {k.strip(): v for k, v in row.items() if k is not None}
+            try:
+                t, p = float(row["t"]), float(row["pan_deg"])
+            except (TypeError, ValueError) as exc:
+                raise InputError(
+                    f"pan track {path.name} line {line}: t={row.get('t')!r}, pan_deg={row.get('pan_deg')!r} "
+                    "are not numbers"
+                ) from exc
+            if not (np.isfinite(t) and np.isfinite(p)):
+                raise InputError(f"pan track {path.name} line {line}: values must be finite, got t={t}, pan_deg={p}")
+            ts.append(t)
+            ps.append(p)
+    if not ts:
+        raise InputError(f"pan track {path.name} has no rows; expected at least one t,pan_deg row")
+    t, p = np.array(ts), np.array(ps)
+    if np.any(np.diff(t) <= 0):
+        raise InputError(f"pan track {path.name}: t must be strictly increasing (s)")
+    return t, p
+
+
+def analyse(
+    file: Path,
+    *,
+    pan: float | None = None,
+    pan_track: Path | None = None,
+    frame_ms: float = 85.0,
+    head_model: str = "free-field",
+    sofa: Path | None = None,
+    bands: int = 64,
+    window_frames: int = 12,
+    progress=None,
+):
+    """Run the attention on a stereo file; returns ``(result, locations, info)``."""
+    from ..audio.attention import BayesianAzimuthMap
+    from ..audio.headmodel import make_head_model
+    from ..audio.io import load_audio, resample
+    from ..config import SR
+    from ..errors import AudioInputError, HeadModelError, InputError
+    from ..fuzzy import location
+
+    if pan is not None and pan_track is not None:
+        raise InputError("give either --pan or --pan-track, not both")
+    if head_model == "measured" and sofa is None:
+        raise HeadModelError("--head-model measured needs --sofa FILE.sofa (the measured HRIR/BRIR set)")
+    if sofa is not None and head_model != "measured":
+        raise HeadModelError(f"--sofa is only used with --head-model measured (got --head-model {head_model})")
+    y, file_sr = load_audio(file, sr=None)
+    if y.shape[0] != 2:
+        raise AudioInputError(
+            f"{Path(file).name} has {y.shape[0]} channel(s); attend needs a stereo WAV "
+            "(channel 0 = left ear, channel 1 = right ear)"
+        )
+    if file_sr != SR:
+        y = resample(y, file_sr, SR)
+    hm = make_head_model(head_model, sofa=sofa)
+    att = BayesianAzimuthMap(SR, head_model=hm, n_bands=bands, frame_ms=frame_ms, window_frames=window_frames)
+    n_frames = y.shape[1] // att.frame_length
+    if n_frames < 1:
+        raise AudioInputError(
+            f"{Path(file).name} lasts {y.shape[1] / SR:.3f} s, shorter than one {att.frame_ms:g} ms frame"
+        )
+    t_frames = (np.arange(n_frames) + 0.5) * att.frame_length / SR
+    if pan_track is not None:
+        tt, pp = read_pan_track(pan_track)
+        pans = np.interp(t_frames, tt, pp)
+    else:
+        pans = np.full(n_frames, 0.0 if pan is None else float(pan))
+    res = att.run(y, pans, callback=progress)
+    locs = [location(a) for a in res.azimuth_ego]
+    info = {
+        "file": str(file), "sr_in": int(file_sr), "sr": SR, "frame_ms": att.frame_ms,
+        "head_model": repr(hm), "bands": int(bands), "beams": att.n_beams, "window_frames": window_frames,
+    }
+    return res, locs, info
+
+
+@app.command("attend")
+def attend_cmd(
+    file: Path = typer.Argument(..., help="Stereo WAV (channel 0 = left ear); resampled to 48 kHz."),
+    pan: float = typer.Option(None, "--pan", help="Constant head pan (deg, positive left)."),
+    pan_track: Path = typer.Option(None, "--pan-track", help="CSV with columns t,pan_deg (interpolated per frame)."),
+    frame_ms: float = typer.Option(85.0, "--frame-ms", help="Frame length (ms)."),
+    json_out: bool = typer.Option(False, "--json", help="Print JSON instead of a table."),
+    plot: Path = typer.Option(None, "--plot", help="Write a Fig-1-style map over time (PNG)."),
+    head_model: str = typer.Option("free-field", "--head-model", help="free-field | spherical | measured"),
+    sofa: Path = typer.Option(None, "--sofa", help="SOFA HRIR/BRIR set for --head-model measured."),
+    bands: int = typer.Option(64, "--bands", help="Number of gammatone bands."),
+    window_frames: int = typer.Option(12, "--window", help="Frames in the map's sliding window."),
+) -> None:
+    """Audio attention: per frame the world and ego azimuth of the map's maximum, its fuzzy location
+    and confidence (Bayesian allocentric map over gammatone ITD beams)."""
+    from rich.console import Console
+    from rich.progress import Progress
+    from rich.table import Table
+
+    err = Console(stderr=True)
+    if json_out or not sys.stderr.isatty():
+        res, locs, info = analyse(
+            file, pan=pan, pan_track=pan_track, frame_ms=frame_ms, head_model=head_model, sofa=sofa,
+            bands=bands, window_frames=window_frames,
+        )
+    else:
+        with Progress(console=err, transient=True) as prog:
+            task = prog.add_task("attending", total=None)
+
+            def cb(done, total):
+                prog.update(task, completed=done, total=total)
+
+            res, locs, info = analyse(
+                file, pan=pan, pan_track=pan_track, frame_ms=frame_ms, head_model=head_model, sofa=sofa,
+                bands=bands, window_frames=window_frames, progress=cb,
+            )
+    if plot is not None:
+        from ..report.attention import plot_map
+
+        plot_map(res, plot, title=Path(file).name)
+    rows = [dict(r, location=loc) for r, loc in zip(res.rows(), locs, strict=True)]
+    if json_out:
+        out = dict(info, frames=rows)
+        if plot is not None:
+            out["plot"] = str(plot)
+        sys.stdout.write(json.dumps(out, indent=1) + os.linesep)
+        return
+    console = Console()
+    table = Table(title=f"{Path(file).name}: {info['head_model']}, {info['bands']} bands, {info['beams']} beams")
+    for col in ("t (s)", "pan", "azimuth_world", "azimuth_ego", "location", "confidence", "active"):
+        table.add_column(col, justify="right")
+    for r in rows:
+        table.add_row(
+            f"{r['t']:.3f}", f"{r['pan_deg']:.1f}", f"{r['azimuth_world']:.1f}", f"{r['azimuth_ego']:.1f}",
+            r["location"], f"{r['confidence']:.3f}", "yes" if r["active"] else "",
+        )
+    console.print(table)
+    if plot is not None:
+        console.print(f"map written to {plot}")
