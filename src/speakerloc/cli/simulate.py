@@ -1,0 +1,204 @@
+"""``speakerloc simulate``: render a scene to files a person can listen to and look at."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import typer
+
+from ..errors import InputError
+from ._app import app
+
+
+def parse_pan_track(text: str | None) -> list[tuple[float, float, float]]:
+    """Parse ``"T:PAN[:TILT],..."`` (s, deg, deg) into sorted head commands.
+
+    Example: ``"0:0,2:30,6:-30:10"`` turns to 30° at 2 s, then to (−30°, 10°) at 6 s.
+    """
+    if not text:
+        return []
+    out = []
+    for item in text.split(","):
+        parts = item.strip().split(":")
+        if len(parts) not in (2, 3):
+            raise InputError(f"--pan-track item {item!r}: expected T:PAN or T:PAN:TILT (seconds:degrees)")
+        try:
+            vals = [float(p) for p in parts]
+        except ValueError as exc:
+            raise InputError(f"--pan-track item {item!r}: expected numbers, e.g. 2.5:30") from exc
+        if not all(np.isfinite(vals)) or vals[0] < 0:
+            raise InputError(f"--pan-track item {item!r}: time must be >= 0 and values finite")
+        out.append((vals[0], vals[1], vals[2] if len(vals) == 3 else 0.0))
+    return sorted(out)
+
+
+def _write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".part")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _csv(rows: list[dict], fields: list[str]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow(r)
+    return buf.getvalue()
+
+
+def plot_scene(path: Path, truth_rows: list[dict], people: list[dict], head_rows: list[dict],
+               turns: list[dict], title: str = "") -> Path:
+    """Figure: each person's world azimuth (thick while speaking) and the head pan, over time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(11.5, 4.5))
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for p in people:
+        c = colours[p["person"] % len(colours)]
+        az = p["azimuth_world"]
+        ax.axhline(az, color=c, lw=0.8, ls=":" if not p["has_face"] else "-", alpha=0.6)
+        for d in turns:
+            if d["person"] == p["person"]:
+                ax.plot([d["start"], d["end"]], [az, az], color=c, lw=6, solid_capstyle="butt")
+        kind = "face" if p["has_face"] else "no face"
+        ax.text(0.0, az + 2, f"{p['name']} ({p['mode']}, {kind})", color=c, fontsize=8)
+    t = [r["t"] for r in head_rows]
+    pan = [r["pan_deg"] for r in head_rows]
+    ax.plot(t, pan, color="k", lw=1.5, label="head pan")
+    ax.fill_between(t, np.array(pan) - 35.5, np.array(pan) + 35.5, color="k", alpha=0.07,
+                    label="camera field of view")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("azimuth in the room (deg, + left)")
+    ax.set_title(title or "talkers' directions and speaking turns")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    tmp = path.with_name(path.stem + ".part.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
+
+
+@app.command("simulate")
+def simulate(
+    out: Path = typer.Option(..., "--out", help="Output folder (created)."),
+    people: int = typer.Option(2, "--people", help="Talkers with a real face and voice."),
+    seconds: float = typer.Option(20.0, "--seconds", help="Scene length (s)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of positions, clips, turns and noise."),
+    rt60: float = typer.Option(0.0, "--rt60", help="Reverberation time (s); 0 = anechoic."),
+    snr: float = typer.Option(20.0, "--snr", help="Talker-to-diffuse-noise ratio (dB)."),
+    no_noise: bool = typer.Option(False, "--no-noise", help="No background noise."),
+    head: str = typer.Option("icub", "--head", help="'icub' (free-field pair 0.145 m) or a SOFA file path."),
+    pan_track: str = typer.Option("", "--pan-track", help="Head commands 'T:PAN[:TILT],...' e.g. '0:0,3:30,8:-30'."),
+    hidden: int = typer.Option(0, "--hidden", help="Extra talkers without a face (real speech files)."),
+    radios: int = typer.Option(0, "--radios", help="Faceless sources that never stop (a radio)."),
+    silent_faces: int = typer.Option(0, "--silent-faces", help="Faces that never speak."),
+    noise_sources: int = typer.Option(0, "--noise-sources", help="Point sources of real noise, never stopping."),
+    room: str = typer.Option("6,5,3", "--room", help="Room size Lx,Ly,Lz (m)."),
+    chunk: float = typer.Option(0.5, "--chunk", help="Read size (s) of the simulated robot."),
+    as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+) -> None:
+    """Render a scene of real voices and faces around a simulated iCub head.
+
+    Writes binaural.wav (48 kHz, channel 0 = left), faces.csv (face boxes and mouth areas per
+    camera frame), head.csv, truth.csv / truth.json (who speaks when, every person's world and
+    ego direction, head pose) and scene.png (directions and speaking turns over time).
+    """
+    from rich.progress import Progress
+
+    from ..audio.io import save_audio
+    from ..robot.sim import SimRobot
+    from ..world.camera import Camera
+    from ..world.scene import make_scene
+
+    try:
+        size = tuple(float(v) for v in room.split(","))
+    except ValueError as exc:
+        raise InputError(f"--room {room!r}: expected three lengths in metres, e.g. 6,5,3") from exc
+    if len(size) != 3:
+        raise InputError(f"--room {room!r}: expected three lengths Lx,Ly,Lz")
+    if not (np.isfinite(seconds) and seconds > 0):
+        raise InputError(f"--seconds must be > 0, got {seconds}")
+    if not (np.isfinite(chunk) and 0.01 <= chunk <= 10):
+        raise InputError(f"--chunk must be in [0.01, 10] s, got {chunk}")
+    commands = parse_pan_track(pan_track)
+    scene = make_scene(people, duration_s=seconds, seed=seed, rt60_s=rt60, room_size_m=size,
+                       n_hidden=hidden, n_radios=radios, n_silent_faces=silent_faces,
+                       n_noise_sources=noise_sources, snr_db=None if no_noise else snr)
+    sim = SimRobot(scene, head=head)
+    out.mkdir(parents=True, exist_ok=True)
+    gt = sim.ground_truth
+    cam = Camera(sim.camera)
+    audio, face_rows, head_rows, truth_rows = [], [], [], []
+    names = [p.name for p in scene.people]
+    t_start = time.perf_counter()
+    with Progress(transient=True) as prog:
+        task = prog.add_task("rendering", total=seconds)
+        k = 0
+        while sim.remaining > 1e-9:
+            while k < len(commands) and commands[k][0] <= sim.t + 1e-9:
+                sim.move(commands[k][1], commands[k][2])
+                k += 1
+            step = min(chunk, sim.remaining)
+            if k < len(commands):
+                step = min(step, max(commands[k][0] - sim.t, 1.0 / scene.sr))
+            obs = sim.read(step)
+            audio.append(obs.audio.samples)
+            for f in obs.frames:
+                pan, tilt = (float(v) for v in gt.head_pose(f.t))
+                m = cam.grid(f)
+                head_rows.append({"t": round(f.t, 4), "pan_deg": round(pan, 3), "tilt_deg": round(tilt, 3),
+                                  "n_faces": len(f.faces), "face_grid": "".join(map(str, m.ravel()))})
+                for face in f.faces:
+                    x, y, w, h = face.box
+                    face_rows.append({"t": round(f.t, 4), "track_id": face.track_id, "name": names[face.track_id],
+                                      "x": round(x, 2), "y": round(y, 2), "w": round(w, 2), "h": round(h, 2),
+                                      "mouth_area": "" if not np.isfinite(face.mouth_area) else round(face.mouth_area, 5)})
+                st = gt.at(f.t)
+                for i, ps in enumerate(st.people):
+                    truth_rows.append({"t": round(f.t, 4), "person": i, "name": ps.name, "speaking": int(ps.speaking),
+                                       "azimuth_world": round(ps.azimuth_world, 3),
+                                       "elevation_world": round(ps.elevation_world, 3),
+                                       "azimuth_ego": round(ps.azimuth_ego, 3), "elevation_ego": round(ps.elevation_ego, 3),
+                                       "distance_m": round(ps.distance_m, 3), "has_face": int(ps.has_face),
+                                       "pan_deg": round(pan, 3), "tilt_deg": round(tilt, 3)})
+            prog.update(task, completed=sim.t)
+    elapsed = time.perf_counter() - t_start
+    y = np.concatenate(audio, axis=1)
+    save_audio(out / "binaural.wav", y, scene.sr)
+    _write_text(out / "faces.csv", _csv(face_rows, ["t", "track_id", "name", "x", "y", "w", "h", "mouth_area"]))
+    _write_text(out / "head.csv", _csv(head_rows, ["t", "pan_deg", "tilt_deg", "n_faces", "face_grid"]))
+    _write_text(out / "truth.csv", _csv(truth_rows, list(truth_rows[0]) if truth_rows else ["t"]))
+    summary = {
+        "scene": {"people": people, "hidden": hidden, "radios": radios, "silent_faces": silent_faces,
+                  "noise_sources": noise_sources,
+                  "seconds": seconds, "seed": seed, "rt60_s": rt60, "snr_db": None if no_noise else snr,
+                  "room_m": list(size), "head": head, "pan_track": commands, "sr": scene.sr,
+                  "head_position_m": list(scene.head_position)},
+        "people": gt.people(),
+        "turns": gt.turns(),
+        "render_seconds": elapsed,
+        "real_time_factor": seconds / elapsed if elapsed > 0 else None,
+        "peak": float(np.max(np.abs(y))),
+        "files": ["binaural.wav", "faces.csv", "head.csv", "truth.csv", "truth.json", "scene.png"],
+    }
+    _write_text(out / "truth.json", json.dumps(summary, indent=2))
+    plot_scene(out / "scene.png", truth_rows, gt.people(), head_rows, gt.turns(),
+               title=f"{people} talkers, RT60 {rt60:g} s, head {Path(head).name}, seed {seed}")
+    sim.close()
+    if as_json:
+        typer.echo(json.dumps(summary, indent=2))
+    else:
+        typer.echo(f"wrote {out}/ ({', '.join(summary['files'])}): {seconds:g} s rendered in "
+                   f"{elapsed:.1f} s ({summary['real_time_factor']:.1f}x real time)")

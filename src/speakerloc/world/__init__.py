@@ -1,0 +1,30 @@
+"""The virtual environment: a room of real voices and real faces around a simulated iCub head.
+
+- :mod:`~speakerloc.world.scene`: room, people, turns (:func:`make_scene`, :class:`Scene`).
+- :mod:`~speakerloc.world.voices`: real talkers (clip audio + measured mouth track), voices, noise.
+- :mod:`~speakerloc.world.acoustics`: binaural rendering for a moving head (:func:`make_renderer`).
+- :mod:`~speakerloc.world.head`: neck limits and speed (:class:`HeadKinematics`).
+- :mod:`~speakerloc.world.camera`: pinhole projection of faces (:class:`Camera`).
+
+The robot body built on it is :class:`speakerloc.robot.sim.SimRobot`.
+"""
+
+from .acoustics import (
+    FreeFieldRoomRenderer,
+    HRIRRenderer,
+    HybridRenderer,
+    Renderer,
+    SceneAudio,
+    make_renderer,
+    renderers,
+)
+from .camera import Camera
+from .head import HeadKinematics, HeadLimitWarning, clamp_pose
+from .scene import Person, Room, Scene, SceneState, Turn, make_scene
+from .voices import Talker, load_noise, load_talker, load_voice
+
+__all__ = [
+    "Camera", "FreeFieldRoomRenderer", "HRIRRenderer", "HeadKinematics", "HeadLimitWarning", "HybridRenderer",
+    "Person", "Renderer", "Room", "Scene", "SceneAudio", "SceneState", "Talker", "Turn", "clamp_pose",
+    "load_noise", "load_talker", "load_voice", "make_renderer", "make_scene", "renderers",
+]

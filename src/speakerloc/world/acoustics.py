@@ -1,0 +1,641 @@
+"""Binaural rendering of a scene for a moving head, chunk by chunk, faster than real time.
+
+Three heads (a registry, :data:`renderers`; pick one with :func:`make_renderer`):
+
+``"icub"``       the iCub's free-field pair: two omni microphones 0.145 m apart on the head's
+                 ear axis, in a pyroomacoustics image-source shoebox room (anechoic when RT60 = 0).
+``"sofa"``       a measured HRIR/BRIR set (SOFA), nearest measured direction, anechoic: the
+                 direct path with 1/r gain and propagation delay.
+``"sofa+room"``  a measured set plus image-source reflections: the direct path and every early
+                 reflection (first :data:`EARLY_MS` ms) through the measured HRIR of its own
+                 arrival direction; the late reflections grouped into 30° azimuth sectors on the
+                 horizontal plane, each sector through one HRIR (a documented approximation of the
+                 diffuse tail: its interaural cues are those of its sector, its spectrum that of
+                 the horizontal plane). Reflections follow the head pose in 5° steps, the
+                 direct path in the measured set's own steps.
+
+The head rotates, so every response depends on the head pose. A renderer maps (source, pose) to a
+*key* (the quantised yaw — 1° by default — or the nearest measured direction) and caches one
+response per key. The mixer (:class:`SceneAudio`) cuts time into hops of :data:`HOP` samples on
+the absolute sample clock, takes the pose at each hop, and where the key changes from one hop to
+the next it crossfades the two responses' outputs over that hop (raised-cosine, the weights sum to
+one): head motion never clicks. Each output range is computed as the *valid* part of an FFT
+convolution of the source's dry signal including the response's length of history, and the dry
+signal is a pure function of the scene; so a chunk's output does not depend on how time was cut
+into chunks, and for a still head chunked output equals one long render.
+
+Diffuse noise: two independent excerpts of one real noise recording, shaped by filters designed
+from the head's own diffuse-field response (:meth:`Renderer.diffuse_spectra`: each ear's power
+and the interaural cross-spectrum of a spherically isotropic field, sinc(kd) coherence for the
+free-field pair, the average over all measured directions for a SOFA set), so the ears receive
+noise with the coherence of a real diffuse field. (A sum of a few point sources, as
+:func:`speakerloc.audio.render.diffuse_noise` builds, is coherent at its few directions' delays:
+GCC-PHAT locks onto them at 20 dB SNR; hence this construction.) The field is scaled once per
+scene so that the talker-to-noise ratio at the ears is the scene's ``snr_db``: SNR = mean over
+talkers of one talker's power at the ears while it speaks (both ears, head at rest) over the
+noise field's power, :func:`speakerloc.audio.render.mix_at_snr`'s definition computed once per
+scene instead of per chunk so that chunks mix with the same gain.
+
+References
+----------
+J. B. Allen, D. A. Berkley, "Image method for efficiently simulating small-room acoustics",
+JASA 65(4), 1979. R. Scheibler et al., "Pyroomacoustics", ICASSP 2018 (image sources, Sabine
+inversion). T. I. Laakso et al., "Splitting the unit delay", IEEE SP Mag. 1996 (windowed-sinc
+fractional delays). E. A. P. Habets, S. Gannot, "Generating sensor signals in isotropic noise
+fields", JASA 122(6), 2007 (coherence-shaped noise).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+from scipy import signal
+from scipy.spatial import cKDTree
+
+from ..audio.headmodel import FreeFieldHead, HeadModel, MeasuredHead
+from ..audio.hrir import HRIRSet, load_sofa
+from ..config import MIC_DISTANCE_M, SPEED_OF_SOUND
+from ..errors import HeadModelError, InputError
+from .scene import Scene, direction_vector, head_rotation, vector_direction
+
+#: Hop (samples) at which the head pose is sampled; responses crossfade over one hop (5 ms at 48 kHz).
+HOP = 240
+#: Early part (ms after the direct path) rendered with exact fractional delays / per-image HRIRs.
+EARLY_MS = 50.0
+#: Half-length of the windowed-sinc fractional-delay filter (taps), as in pyroomacoustics.
+FD_HALF = 40
+#: Highest image-source order accepted (about 290 000 images); beyond it the room is refused.
+MAX_ORDER = 60
+#: Responses kept per renderer (least recently used dropped): 1° of yaw × the neck's range for
+#: a few sources, or a bounded share of the (yaw, pitch) grid of the measured head in a room.
+MAX_CACHED = 512
+#: Length (taps) of the diffuse-noise shaping filters.
+NOISE_TAPS = 512
+
+
+def _fractional_scatter(out: np.ndarray, tau: np.ndarray, amp: np.ndarray) -> None:
+    """Add impulses of amplitude ``amp`` at fractional delays ``tau`` (samples) into ``out`` (n,)."""
+    if tau.size == 0:
+        return
+    k = np.floor(tau).astype(np.int64)
+    frac = tau - k
+    t = np.arange(-FD_HALF, FD_HALF + 1)
+    win = np.hanning(2 * FD_HALF + 3)[1:-1]
+    h = np.sinc(t[None, :] - frac[:, None]) * win[None, :] * amp[:, None]
+    idx = k[:, None] + t[None, :]
+    out += np.bincount(idx.ravel(), weights=h.ravel(), minlength=out.size)[: out.size]
+
+
+class Renderer:
+    """Base class: binaural impulse responses of the scene's sources for any head pose.
+
+    Subclasses implement :meth:`keys`, :meth:`_build`, :meth:`diffuse_spectra` and :meth:`head_model`.
+
+    Parameters
+    ----------
+    scene : Scene
+    yaw_step_deg : float
+        Quantisation of the head pose (deg) for the responses' cache.
+    """
+
+    name = "base"
+
+    def __init__(self, scene: Scene, *, yaw_step_deg: float = 1.0, c: float = SPEED_OF_SOUND):
+        if not isinstance(scene, Scene):
+            raise InputError(f"scene must be a Scene, got {type(scene).__name__}")
+        if not (math.isfinite(yaw_step_deg) and 0.05 <= yaw_step_deg <= 10.0):
+            raise InputError(f"yaw_step_deg must be in [0.05, 10] degrees, got {yaw_step_deg}")
+        self.scene, self.sr, self.c = scene, scene.sr, float(c)
+        self.yaw_step_deg = float(yaw_step_deg)
+        self._cache: OrderedDict = OrderedDict()
+        self._images_cache: dict = {}
+
+    # -- interface -------------------------------------------------------------------------
+    def keys(self, i: int, poses: np.ndarray) -> list:
+        """Cache keys of source ``i`` for head poses ``poses`` (n, 2) = (pan, tilt) in degrees."""
+        raise NotImplementedError
+
+    def _build(self, i: int, key) -> np.ndarray:
+        raise NotImplementedError
+
+    def diffuse_spectra(self, freqs_hz: np.ndarray):
+        """The head's response to a spherically isotropic (diffuse) field at frequencies (Hz).
+
+        Returns
+        -------
+        p_left, p_right : ndarray, shape (bins,)
+            Power at each ear (for unit-power noise from every direction).
+        cross : ndarray, shape (bins,), complex
+            Cross-spectrum E[L R*] between the ears.
+        """
+        raise NotImplementedError
+
+    def head_model(self) -> HeadModel:
+        """The ITD model of this head (what the audio attention should be given)."""
+        raise NotImplementedError
+
+    # -- shared ----------------------------------------------------------------------------
+    def ir(self, i: int, key) -> np.ndarray:
+        """Binaural response (2, taps) of source ``i`` for pose key ``key`` (cached)."""
+        k = (i, key)
+        h = self._cache.get(k)
+        if h is None:
+            h = self._build(i, key)
+            self._store(i, key, h)
+        self._cache.move_to_end(k)
+        return h
+
+    def _store(self, i: int, key, h: np.ndarray) -> None:
+        self._cache[(i, key)] = h
+        if len(self._cache) > MAX_CACHED:  # least recently used goes first
+            self._cache.popitem(last=False)
+
+
+    def ir_at(self, i: int, pan_deg: float = 0.0, tilt_deg: float = 0.0) -> np.ndarray:
+        """Binaural response (2, taps) of source ``i`` for one head pose."""
+        return self.ir(i, self.keys(i, np.array([[pan_deg, tilt_deg]], dtype=np.float64))[0])
+
+    def _images(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Image sources of source ``i`` (3, n) and their wall damping (n,), within the response length."""
+        if i in self._images_cache:
+            return self._images_cache[i]
+        import pyroomacoustics as pra
+
+        room, sc = self.scene.room, self.scene
+        src = sc.position(i)
+        head = np.asarray(sc.head_position)
+        if room.rt60_s <= 0:
+            imgs, damp = src[:, None], np.ones(1)
+        else:
+            try:
+                e_abs, max_order = pra.inverse_sabine(room.rt60_s, list(room.size_m), c=self.c)
+            except ValueError as exc:
+                raise InputError(
+                    f"RT60 {room.rt60_s} s cannot be reached in a {room.size_m} m room "
+                    f"(pyroomacoustics: {exc}); use a smaller RT60 or a larger room"
+                ) from exc
+            # images beyond direct + RT60 are cut anyway: no need for higher orders
+            needed = int(np.ceil(room.rt60_s * self.c / min(room.size_m))) + 1
+            max_order = min(int(max_order), needed)
+            if max_order > MAX_ORDER:
+                raise InputError(
+                    f"RT60 {room.rt60_s} s in a {room.size_m} m room needs image sources of order "
+                    f"{max_order} (> {MAX_ORDER}, about {4 * max_order**3 // 3:,} images); "
+                    "use a shorter RT60 or a larger room"
+                )
+            r = pra.ShoeBox(list(room.size_m), fs=self.sr, materials=pra.Material(e_abs),
+                            max_order=int(max_order), air_absorption=False)
+            r.add_source(src)
+            r.add_microphone(head)
+            r.image_source_model()
+            s = r.sources[0]
+            imgs, damp = np.asarray(s.images, dtype=np.float64), np.asarray(s.damping, dtype=np.float64)[0]
+            dist = np.linalg.norm(imgs - head[:, None], axis=0)
+            # beyond direct + RT60 the tail is 60 dB down: cut it there
+            keep = dist <= dist.min() + room.rt60_s * self.c
+            imgs, damp = imgs[:, keep], damp[keep]
+        self._images_cache[i] = (imgs, damp)
+        return imgs, damp
+
+    def _pan_keys(self, poses: np.ndarray) -> np.ndarray:
+        return np.round(np.asarray(poses, dtype=np.float64)[:, 0] / self.yaw_step_deg).astype(np.int64)
+
+
+class FreeFieldRoomRenderer(Renderer):
+    """The iCub's two omni microphones on the ear axis, in an image-source room.
+
+    The microphones sit at ±``mic_distance_m``/2 on the head's y axis (left = +y, channel 0),
+    which is also the pitch axis: tilt does not move them, pan rotates them about z.
+    """
+
+    name = "icub"
+
+    def __init__(self, scene: Scene, *, mic_distance_m: float = MIC_DISTANCE_M, yaw_step_deg: float = 1.0,
+                 c: float = SPEED_OF_SOUND):
+        super().__init__(scene, yaw_step_deg=yaw_step_deg, c=c)
+        if not (math.isfinite(mic_distance_m) and 0.01 <= mic_distance_m <= 1.0):
+            raise InputError(f"mic_distance_m must be in [0.01, 1] m, got {mic_distance_m}")
+        self.mic_distance_m = float(mic_distance_m)
+
+    def keys(self, i, poses):
+        return self._pan_keys(poses).tolist()
+
+    def mic_positions(self, pan_deg: float) -> np.ndarray:
+        """Room coordinates (2, 3) of the left and right microphones for a head yaw."""
+        rot = head_rotation(pan_deg, 0.0)
+        half = self.mic_distance_m / 2
+        local = np.array([[0.0, half, 0.0], [0.0, -half, 0.0]])
+        return np.asarray(self.scene.head_position) + local @ rot.T
+
+    def _build(self, i, key):
+        return self._build_block(i, [key])[0]
+
+    def _build_block(self, i, keys) -> list[np.ndarray]:
+        """Responses (2, taps) of source ``i`` for several yaw keys, from one set of image sources."""
+        imgs, damp = self._images(i)
+        mics = np.concatenate([self.mic_positions(k * self.yaw_step_deg) for k in keys])  # (2K, 3)
+        # |img - mic|^2 for every (mic, image) pair as one matrix product
+        d2 = (np.sum(imgs**2, axis=0)[None, :] - 2.0 * mics @ imgs + np.sum(mics**2, axis=1)[:, None])
+        dist = np.sqrt(np.maximum(d2, 0.0))  # (2K, n)
+        tau = dist / self.c * self.sr + FD_HALF
+        amp = damp[None, :] / np.maximum(dist, 0.1)
+        early = tau <= tau.min(axis=1, keepdims=True) + EARLY_MS * 1e-3 * self.sr
+        lengths = np.ceil(tau.max(axis=1)).astype(np.int64) + FD_HALF + 2
+        n = int(lengths.max())
+        flat = np.zeros(tau.shape[0] * n)
+        row = np.arange(tau.shape[0])[:, None] * n
+        # late images: linear split between the two nearest samples
+        k = np.floor(tau).astype(np.int64)
+        f = tau - k
+        late = ~early
+        idx = (row + k)[late]
+        flat += np.bincount(idx, weights=(amp * (1 - f))[late], minlength=flat.size)[: flat.size]
+        flat += np.bincount(idx + 1, weights=(amp * f)[late], minlength=flat.size)[: flat.size]
+        # early images: windowed-sinc fractional delays
+        t = np.arange(-FD_HALF, FD_HALF + 1)
+        win = np.hanning(2 * FD_HALF + 3)[1:-1]
+        ke, fe, ae = k[early], f[early], amp[early]
+        re = np.broadcast_to(row, tau.shape)[early]
+        h = np.sinc(t[None, :] - fe[:, None]) * win[None, :] * ae[:, None]
+        pos = ((re + ke)[:, None] + t[None, :]).ravel()
+        flat += np.bincount(pos, weights=h.ravel(), minlength=flat.size)[: flat.size]
+        out = flat.reshape(-1, 2, n)
+        built = [np.ascontiguousarray(out[j, :, : int(lengths[2 * j : 2 * j + 2].max())]) for j in range(len(keys))]
+        return built
+
+    def diffuse_spectra(self, freqs_hz: np.ndarray):
+        # spherically isotropic field on two omni microphones: unit power, coherence sinc(kd)
+        gamma = np.sinc(2.0 * freqs_hz * self.mic_distance_m / self.c)
+        one = np.ones_like(freqs_hz)
+        return one, one, gamma.astype(np.complex128)
+
+    def head_model(self):
+        return FreeFieldHead(self.mic_distance_m, c=self.c)
+
+
+@lru_cache(maxsize=8)
+def _load_sofa_cached(path: str, sr: int) -> HRIRSet:
+    import warnings
+
+    with warnings.catch_warnings():
+        # Surrey's clockwise labels are corrected by load_sofa; the warning is for humans
+        warnings.simplefilter("ignore")
+        return _normalised(load_sofa(path), sr)
+
+
+def _as_hrirs(hrirs, sr: int) -> HRIRSet:
+    if isinstance(hrirs, (str, Path)):
+        return _load_sofa_cached(str(Path(hrirs).resolve()), int(sr))
+    return _normalised(hrirs, sr)
+
+
+def _normalised(hrirs, sr: int) -> HRIRSet:
+    if not isinstance(hrirs, HRIRSet):
+        raise HeadModelError(f"expected a SOFA path or an HRIRSet, got {type(hrirs).__name__}")
+    hr = hrirs.resampled(sr)
+    # level: the frontal direction's response has unit energy per ear (sets are comparable)
+    e = np.mean(np.sum(hr.ir[hr.nearest(0.0, 0.0)] ** 2, axis=-1))
+    if not e > 0:
+        raise HeadModelError(f"{hr.name}: frontal response is silent")
+    return HRIRSet(hr.ir / np.sqrt(e), hr.sr, hr.azimuth_deg, hr.elevation_deg, hr.distance_m,
+                   hr.name, hr.sign_corrected)
+
+
+class HRIRRenderer(Renderer):
+    """A measured HRIR/BRIR set, nearest measured direction, anechoic (direct path only).
+
+    Parameters
+    ----------
+    hrirs : HRIRSet or path of a SOFA file
+        Resampled to the scene's rate; normalised so that the frontal response has unit energy.
+    """
+
+    name = "sofa"
+
+    def __init__(self, scene: Scene, hrirs, *, yaw_step_deg: float = 1.0, c: float = SPEED_OF_SOUND):
+        super().__init__(scene, yaw_step_deg=yaw_step_deg, c=c)
+        self.hrirs = _as_hrirs(hrirs, self.sr)
+        self._tree = cKDTree(direction_vector(self.hrirs.azimuth_deg, self.hrirs.elevation_deg))
+
+    def nearest(self, az_deg, el_deg) -> np.ndarray:
+        """Indices of the measured directions nearest to ego directions (deg)."""
+        return self._tree.query(direction_vector(az_deg, el_deg))[1]
+
+    def _ego(self, points: np.ndarray, poses: np.ndarray):
+        """Ego (azimuth, elevation, distance) of room points (m, shape (n, 3)) for each pose."""
+        head = np.asarray(self.scene.head_position)
+        v = np.asarray(points) - head
+        rots = np.stack([head_rotation(p, q) for p, q in poses])  # (m, 3, 3)
+        ego = np.einsum("mji,nj->mni", rots, v)  # R^T v for each pose
+        return vector_direction(ego)
+
+    def keys(self, i, poses):
+        poses = np.asarray(poses, dtype=np.float64)
+        uniq, inv = np.unique(poses, axis=0, return_inverse=True)
+        az, el, _ = self._ego(self.scene.position(i)[None, :], uniq)
+        return self.nearest(az[:, 0], el[:, 0])[np.ravel(inv)].tolist()
+
+    def _direct(self, idx: int, dist: float) -> np.ndarray:
+        delay = int(round(dist / self.c * self.sr))
+        h = self.hrirs.ir[idx]
+        out = np.zeros((2, delay + h.shape[-1]))
+        out[:, delay:] = h / max(dist, 0.1)
+        return out
+
+    def _build(self, i, key):
+        return self._direct(int(key), float(np.linalg.norm(self.scene.position(i) - np.asarray(self.scene.head_position))))
+
+    def diffuse_spectra(self, freqs_hz: np.ndarray):
+        # average over the measured directions, each weighted by the solid angle it stands for
+        # (1 / the number of measured directions within 15 degrees: sets are denser in places)
+        v = direction_vector(self.hrirs.azimuth_deg, self.hrirs.elevation_deg)
+        near = np.array([len(p) for p in self._tree.query_ball_point(v, 2 * np.sin(np.radians(7.5)))])
+        w = 1.0 / np.maximum(near, 1)
+        nfft = 2 * (len(freqs_hz) - 1)
+        H = np.fft.rfft(self.hrirs.ir, nfft, axis=-1)  # (dirs, 2, bins)
+        pl = np.einsum("d,db->b", w, np.abs(H[:, 0]) ** 2)
+        pr = np.einsum("d,db->b", w, np.abs(H[:, 1]) ** 2)
+        c = np.einsum("d,db->b", w, H[:, 0] * np.conj(H[:, 1]))
+        return pl / w.sum(), pr / w.sum(), c / w.sum()
+
+    def head_model(self):
+        return MeasuredHead.from_hrir(self.hrirs)
+
+
+class HybridRenderer(HRIRRenderer):
+    """A measured HRIR set plus image-source reflections of the room.
+
+    The direct path goes through the measured HRIR nearest to the source's ego direction (the
+    same as :class:`HRIRRenderer`). Every reflection arriving within :data:`EARLY_MS` ms of the
+    direct path is rendered through the measured HRIR nearest to its own arrival direction
+    (integer-sample delay, 1/r gain, wall damping from pyroomacoustics); later reflections are
+    binned into 12 azimuth sectors of 30° on the horizontal plane, and each sector's impulse train
+    goes through the HRIR at its centre. Reflections are computed for the head pose quantised to
+    ``reflection_step_deg`` (5° by default: their directions matter far less than the direct
+    path's), which keeps the number of responses a moving head needs small.
+    """
+
+    name = "sofa+room"
+
+    def __init__(self, scene: Scene, hrirs, *, yaw_step_deg: float = 1.0, reflection_step_deg: float = 5.0,
+                 c: float = SPEED_OF_SOUND):
+        super().__init__(scene, hrirs, yaw_step_deg=yaw_step_deg, c=c)
+        if not (math.isfinite(reflection_step_deg) and 0.05 <= reflection_step_deg <= 30.0):
+            raise InputError(f"reflection_step_deg must be in [0.05, 30] degrees, got {reflection_step_deg}")
+        self.reflection_step_deg = float(reflection_step_deg)
+
+    def keys(self, i, poses):
+        poses = np.asarray(poses, dtype=np.float64)
+        direct = HRIRRenderer.keys(self, i, poses)
+        q = np.round(poses / self.reflection_step_deg).astype(np.int64)
+        return [(int(d), int(a), int(b)) for d, (a, b) in zip(direct, q, strict=True)]
+
+    def _build(self, i, key):
+        d_idx, qp, qt = key
+        pose = np.array([[qp * self.reflection_step_deg, qt * self.reflection_step_deg]])
+        imgs, damp = self._images(i)
+        az, el, dist = (a[0] for a in self._ego(imgs.T, pose))
+        delay = np.round(dist / self.c * self.sr).astype(np.int64)
+        taps = self.hrirs.ir.shape[-1]
+        out = np.zeros((2, int(delay.max()) + taps + 1))
+        amp = damp / np.maximum(dist, 0.1)
+        direct = int(np.argmin(dist))  # the source itself (order 0): its pose-exact HRIR
+        out[:, delay[direct] : delay[direct] + taps] += amp[direct] * self.hrirs.ir[d_idx]
+        refl = np.ones(dist.size, bool)
+        refl[direct] = False
+        early = refl & (delay <= delay[direct] + EARLY_MS * 1e-3 * self.sr)
+        idx = self.nearest(az[early], el[early])
+        k = np.arange(taps)
+        pos = (delay[early][:, None] + k[None, :]).ravel()
+        for ch in range(2):
+            w = (amp[early][:, None] * self.hrirs.ir[idx, ch, :]).ravel()
+            out[ch] += np.bincount(pos, weights=w, minlength=out.shape[1])[: out.shape[1]]
+        late = refl & ~early
+        if late.any():
+            sector = np.floor((az[late] + 180.0) / 30.0).astype(np.int64) % 12
+            centres = -180.0 + 15.0 + 30.0 * np.arange(12)
+            sidx = self.nearest(centres, np.zeros(12))
+            n_tr = int(delay.max()) + 1
+            for s in np.unique(sector):
+                m = sector == s
+                train = np.bincount(delay[late][m], weights=amp[late][m], minlength=n_tr)
+                y = signal.fftconvolve(train[None, :], self.hrirs.ir[sidx[s]], axes=-1)
+                out[:, : y.shape[1]] += y[:, : out.shape[1]]
+        return out
+
+
+#: Registry of heads by name.
+renderers: dict[str, type[Renderer]] = {
+    "icub": FreeFieldRoomRenderer,
+    "sofa": HRIRRenderer,
+    "sofa+room": HybridRenderer,
+}
+
+
+def make_renderer(scene: Scene, head="icub", *, yaw_step_deg: float = 1.0, **kwargs) -> Renderer:
+    """The renderer for a head: ``"icub"`` (free-field pair in the room), or a SOFA path / HRIRSet
+    (``"sofa"`` when the room is anechoic, ``"sofa+room"`` otherwise).
+
+    Raises
+    ------
+    HeadModelError
+        Unknown head name, or a SOFA file that cannot be read.
+    """
+    if isinstance(head, str) and head in renderers and head != "icub":
+        raise HeadModelError(f"head {head!r} needs a SOFA set: pass the SOFA path or an HRIRSet instead")
+    if isinstance(head, str) and head == "icub":
+        return FreeFieldRoomRenderer(scene, yaw_step_deg=yaw_step_deg, **kwargs)
+    if isinstance(head, str) and not Path(head).suffix.lower() == ".sofa":
+        raise HeadModelError(f"unknown head {head!r}: expected 'icub' or the path of a .sofa file")
+    cls = HRIRRenderer if scene.room.rt60_s <= 0 else HybridRenderer
+    return cls(scene, head, yaw_step_deg=yaw_step_deg, **kwargs)
+
+
+def _fade_in(n: int) -> np.ndarray:
+    return 0.5 - 0.5 * np.cos(np.pi * (np.arange(n) + 0.5) / n)
+
+
+class SceneAudio:
+    """The binaural audio of a scene for a head trajectory, rendered on demand by sample range.
+
+    Parameters
+    ----------
+    scene : Scene
+    renderer : Renderer
+    hop : int
+        Pose sampling hop and crossfade length (samples).
+    """
+
+    def __init__(self, scene: Scene, renderer: Renderer, *, hop: int = HOP):
+        if renderer.scene is not scene:
+            raise InputError("the renderer was built for another scene")
+        self.scene, self.renderer, self.hop = scene, renderer, int(hop)
+        self._noise_firs = None
+        self._spec: dict = {}
+        self._noise_gain = None
+
+    # -- noise ------------------------------------------------------------------------------
+    def _diffuse_filters(self) -> np.ndarray:
+        """Three linear-phase FIRs (3, taps): left = f0 * x1, right = f1 * x1 + f2 * x2.
+
+        With independent unit noises x1, x2 this gives each ear the head's diffuse-field power
+        and the pair its diffuse-field cross-spectrum (a Cholesky factor per frequency; Habets &
+        Gannot 2007).
+        """
+        n = 2 * NOISE_TAPS
+        freqs = np.fft.rfftfreq(n, 1.0 / self.scene.sr)
+        pl, pr, c = self.renderer.diffuse_spectra(freqs)
+        pl, pr = np.maximum(pl, 1e-12), np.maximum(pr, 1e-12)
+        a = np.sqrt(pl)
+        b = np.conj(c) / a
+        cc = np.sqrt(np.maximum(pr - np.abs(b) ** 2, 0.0))
+        win = np.hanning(NOISE_TAPS + 1)[:NOISE_TAPS]
+        firs = []
+        for spec in (a, b, cc):
+            h = np.fft.fftshift(np.fft.irfft(spec.astype(np.complex128), n))
+            firs.append(h[n // 2 - NOISE_TAPS // 2 : n // 2 + NOISE_TAPS // 2] * win)
+        return np.array(firs)
+
+    def _noise(self, n0: int, n1: int) -> np.ndarray:
+        """The unit diffuse noise field at the ears over ``[n0, n1)`` (before the SNR gain)."""
+        sc = self.scene
+        if sc.snr_db is None:
+            return np.zeros((2, n1 - n0))
+        if self._noise_firs is None:
+            self._noise_firs = self._diffuse_filters()
+        f = self._noise_firs
+        L = f.shape[-1]
+        x1 = sc.noise_stream(0, n0 - L + 1, n1)
+        x2 = sc.noise_stream(1, n0 - L + 1, n1)
+        y1 = self._valid_conv(x1, f[:2], "noise-1")  # (2, n): left, and x1's part of right
+        y2 = self._valid_conv(x2, f[2:3], "noise-2")[0]
+        return np.stack([y1[0], y1[1] + y2])
+
+    @property
+    def noise_gain(self) -> float:
+        """Gain applied to the unit noise field so that the talker-to-noise ratio is ``snr_db``."""
+        if self._noise_gain is None:
+            self._noise_gain = self._calibrate()
+        return self._noise_gain
+
+    def _calibrate(self) -> float:
+        sc = self.scene
+        if sc.snr_db is None:
+            return 0.0
+        powers = []
+        for i, p in enumerate(sc.people):
+            if not p.speaks:
+                continue
+            # the whole voice loop (up to 15 s): its power, not a lucky excerpt's
+            x = p.talker.audio[: 15 * sc.sr]
+            y = signal.fftconvolve(x[None, :], self.renderer.ir_at(i, 0.0, 0.0), axes=-1)[:, : x.size]
+            powers.append(np.mean(y**2))
+        if not powers:
+            # nobody speaks (silent faces only): relative to a voice at its normal level at 1 m
+            from .voices import LEVEL_RMS
+
+            powers = [LEVEL_RMS**2]
+        pn = float(np.mean(self._noise(0, 5 * sc.sr) ** 2))
+        if not pn > 0:
+            raise InputError("the noise recording is silent; cannot mix it at an SNR")
+        return float(np.sqrt(np.mean(powers) / (pn * 10 ** (sc.snr_db / 10))))
+
+    # -- sources ----------------------------------------------------------------------------
+    def _weights(self, keys: list, j0: int, n0: int, n1: int) -> dict:
+        """Per key, its weight over [n0, n1): 1 in its hops, raised-cosine ramps at changes."""
+        H = self.hop
+        if all(k == keys[0] for k in keys):  # still head (the common case): one response
+            return {keys[0]: np.ones(n1 - n0)}
+        w: dict = {}
+        ramp = _fade_in(H)
+        for jj in range(1, len(keys)):
+            j = j0 + jj - 1
+            a, b = max(j * H, n0), min((j + 1) * H, n1)
+            if b <= a:
+                continue
+            k, kp = keys[jj], keys[jj - 1]
+            if k not in w:
+                w[k] = np.zeros(n1 - n0)
+            if k == kp:
+                w[k][a - n0 : b - n0] += 1.0
+            else:
+                r = ramp[a - j * H : b - j * H]
+                w[k][a - n0 : b - n0] += r
+                if kp not in w:
+                    w[kp] = np.zeros(n1 - n0)
+                w[kp][a - n0 : b - n0] += 1.0 - r
+        return w
+
+    def _valid_conv(self, x: np.ndarray, h: np.ndarray, ckey) -> np.ndarray:
+        """Valid part of ``x (n,) * h (k, L)``: (k, n - L + 1). Response spectra are cached,
+        since a still head convolves every chunk with the same response at the same FFT size."""
+        from scipy import fft as sfft
+
+        L = h.shape[-1]
+        m = x.size - L + 1
+        nfft = sfft.next_fast_len(x.size, real=True)
+        k = (ckey, nfft)
+        H = self._spec.get(k)
+        if H is None:
+            if len(self._spec) >= 32:  # a moving head: keep the cache small
+                self._spec.pop(next(iter(self._spec)))
+            H = self._spec[k] = sfft.rfft(h, nfft, axis=-1)
+        return sfft.irfft(sfft.rfft(x, nfft) * H, nfft, axis=-1)[:, L - 1 : L - 1 + m]
+
+    def render_source(self, i: int, n0: int, n1: int, pose_fn) -> np.ndarray:
+        """Binaural image (2, n1 - n0) of source ``i`` over samples ``[n0, n1)`` (no noise)."""
+        sc, H = self.scene, self.hop
+        out = np.zeros((2, n1 - n0))
+        if not sc.people[i].speaks:
+            return out
+        j0, j1 = n0 // H, -(-n1 // H)
+        times = np.arange(j0 - 1, j1) * H / sc.sr
+        poses = np.asarray(pose_fn(times), dtype=np.float64).reshape(-1, 2)
+        keys = self.renderer.keys(i, poses)
+        for key, w in self._weights(keys, j0, n0, n1).items():
+            nz = np.flatnonzero(w > 0)
+            if nz.size == 0:
+                continue
+            # contiguous stretches of this key (a head coming back to a pose gives several)
+            cuts = np.flatnonzero(np.diff(nz) > 1)
+            starts = np.r_[nz[0], nz[cuts + 1]]
+            ends = np.r_[nz[cuts], nz[-1]] + 1
+            h = None
+            for s, e in zip(starts, ends, strict=True):
+                a, b = n0 + int(s), n0 + int(e)
+                if h is None:
+                    h = self.renderer.ir(i, key)
+                L = h.shape[-1]
+                if sc.is_silent(i, a - L + 1, b):
+                    continue
+                x = sc.dry(i, a - L + 1, b)
+                out[:, s:e] += self._valid_conv(x, h, (i, key)) * w[s:e]
+        return out
+
+    def render(self, n0: int, n1: int, pose_fn, *, noise: bool = True) -> np.ndarray:
+        """The ears' signals (2, n1 - n0) over samples ``[n0, n1)``: every source plus the noise.
+
+        Parameters
+        ----------
+        n0, n1 : int
+            Absolute sample range (sample 0 = scene time 0).
+        pose_fn : callable
+            ``pose_fn(times)`` → (n, 2) head (pan, tilt) in degrees at times (s).
+        noise : bool
+            Add the diffuse noise (when the scene has some).
+        """
+        n0, n1 = int(n0), int(n1)
+        if n1 < n0:
+            raise InputError(f"sample range [{n0}, {n1}) is reversed")
+        out = np.zeros((2, n1 - n0))
+        for i in range(len(self.scene.people)):
+            out += self.render_source(i, n0, n1, pose_fn)
+        if noise and self.scene.snr_db is not None and n1 > n0:
+            g = self.noise_gain
+            if g > 0:
+                out += g * self._noise(n0, n1)
+        return out

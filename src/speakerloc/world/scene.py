@@ -1,0 +1,589 @@
+"""The scene: a room, the robot's head in it, and people who take turns speaking.
+
+Geometry: the room is a shoebox ``[0, Lx] × [0, Ly] × [0, Lz]`` (m). The head's centre sits at
+``head_position``; at rest (pan 0, tilt 0) it looks along +x, +y is its LEFT and +z is up. A
+person's position is given from the head centre: ``azimuth_world`` (deg, + left, in the room's
+frame = ego azimuth at pan 0), ``elevation_world`` (deg, + up) and ``distance_m``.
+
+People are of four kinds (``Person.mode``):
+
+``"turns"``       takes part in the conversation (face and real voice, or a voice without face).
+``"continuous"``  speaks all the time (a radio: concatenated real speech).
+``"silent"``      a face that never speaks (its real closed-mouth frames are shown).
+
+The turn schedule is drawn once from the scene's seed: turns of ``turn_s`` seconds, separated by
+pauses, and with probability ``p_overlap`` the next talker starts before the current one ends.
+Everything here is cheap and audio-free: :meth:`Scene.state` tells who speaks and where every
+person is (world and ego directions) for any time and head pose, which is what a fast RL
+training mode needs. Rendering lives in :mod:`speakerloc.world.acoustics`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..audio.headmodel import wrap_deg
+from ..config import SR
+from ..errors import InputError
+from .voices import Talker
+
+#: Fade (s) at the start and end of every turn, so a voice never starts or stops with a click.
+TURN_FADE_S = 0.01
+
+
+@dataclass(frozen=True)
+class Room:
+    """A shoebox room: ``size_m`` (Lx, Ly, Lz) in metres and reverberation time ``rt60_s`` (0 = anechoic)."""
+
+    size_m: tuple[float, float, float] = (6.0, 5.0, 3.0)
+    rt60_s: float = 0.0
+
+    def __post_init__(self):
+        s = tuple(float(v) for v in self.size_m)
+        if len(s) != 3 or not all(math.isfinite(v) and v > 0.5 for v in s):
+            raise InputError(f"room size must be 3 lengths > 0.5 m, got {self.size_m}")
+        if not (math.isfinite(self.rt60_s) and 0.0 <= self.rt60_s <= 2.0):
+            raise InputError(f"rt60_s must be in [0, 2] s (0 = anechoic), got {self.rt60_s}")
+        object.__setattr__(self, "size_m", s)
+
+
+@dataclass(frozen=True, eq=False)
+class Person:
+    """Someone (or something) in the scene.
+
+    Attributes
+    ----------
+    name : str
+    azimuth_deg, elevation_deg : float
+        Direction from the head centre in the room frame (deg; azimuth + left, elevation + up).
+    distance_m : float
+        Distance from the head centre (m).
+    talker : Talker or None
+        The real voice (and mouth track when it has a face); ``None`` for a silent face.
+    has_face : bool
+        Whether the camera can see a face (a talker without mouth track cannot have one).
+    mode : str
+        ``"turns"``, ``"continuous"`` or ``"silent"``.
+    """
+
+    name: str
+    azimuth_deg: float
+    elevation_deg: float
+    distance_m: float
+    talker: Talker | None = None
+    has_face: bool = True
+    mode: str = "turns"
+
+    def __post_init__(self):
+        for k in ("azimuth_deg", "elevation_deg", "distance_m"):
+            if not math.isfinite(float(getattr(self, k))):
+                raise InputError(f"person {self.name!r}: {k} must be finite, got {getattr(self, k)}")
+        if not self.distance_m > 0.3:
+            raise InputError(f"person {self.name!r}: distance_m must be > 0.3 m, got {self.distance_m}")
+        if not -90.0 <= self.elevation_deg <= 90.0:
+            raise InputError(f"person {self.name!r}: elevation_deg must be in [-90, 90], got {self.elevation_deg}")
+        if self.mode not in ("turns", "continuous", "silent"):
+            raise InputError(f"person {self.name!r}: mode must be 'turns', 'continuous' or 'silent', got {self.mode!r}")
+        if self.mode != "silent" and self.talker is None:
+            raise InputError(f"person {self.name!r} speaks (mode {self.mode!r}) but has no talker (voice)")
+        if self.has_face and self.talker is not None and not self.talker.has_face:
+            raise InputError(
+                f"person {self.name!r} has a face but its voice {self.talker.name!r} has no mouth track; "
+                "use a talking-face clip (load_talker) or has_face=False"
+            )
+        if self.mode == "silent" and self.has_face and self.talker is None:
+            raise InputError(
+                f"silent face {self.name!r} needs a talker (a real clip) for its closed-mouth frames"
+            )
+
+    @property
+    def speaks(self) -> bool:
+        return self.mode != "silent"
+
+
+@dataclass(frozen=True)
+class Turn:
+    """Person ``person`` (index) speaks from ``start`` to ``end`` (s), its loop at ``offset`` (s)."""
+
+    person: int
+    start: float
+    end: float
+    offset: float = 0.0
+
+
+@dataclass(frozen=True)
+class PersonState:
+    """Where one person is and whether they speak, at one instant and head pose."""
+
+    name: str
+    speaking: bool
+    has_face: bool
+    azimuth_world: float
+    elevation_world: float
+    azimuth_ego: float
+    elevation_ego: float
+    distance_m: float
+
+
+@dataclass(frozen=True)
+class SceneState:
+    """The scene at time ``t`` (s) for head pose (pan, tilt) in degrees; no audio involved."""
+
+    t: float
+    pan_deg: float
+    tilt_deg: float
+    people: tuple[PersonState, ...]
+
+    @property
+    def speaking(self) -> tuple[int, ...]:
+        """Indices of the people speaking at ``t``."""
+        return tuple(i for i, p in enumerate(self.people) if p.speaking)
+
+
+def head_rotation(pan_deg, tilt_deg) -> np.ndarray:
+    """Rotation (3, 3) from the head frame to the room frame: yaw ``pan`` about z, then pitch ``tilt``.
+
+    Positive tilt raises the head's forward (+x) axis toward +z; the ears (±y) stay on the pitch axis.
+    """
+    p, q = math.radians(pan_deg), math.radians(tilt_deg)
+    rz = np.array([[math.cos(p), -math.sin(p), 0.0], [math.sin(p), math.cos(p), 0.0], [0.0, 0.0, 1.0]])
+    ry = np.array([[math.cos(q), 0.0, -math.sin(q)], [0.0, 1.0, 0.0], [math.sin(q), 0.0, math.cos(q)]])
+    return rz @ ry
+
+
+def direction_vector(azimuth_deg, elevation_deg) -> np.ndarray:
+    """Unit vector(s) (..., 3) for azimuth (+ left, from +x toward +y) and elevation (+ up)."""
+    az, el = np.deg2rad(azimuth_deg), np.deg2rad(elevation_deg)
+    return np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=-1)
+
+
+def vector_direction(v) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Azimuth (deg, + left), elevation (deg, + up) and length of vector(s) ``v`` (..., 3)."""
+    v = np.asarray(v, dtype=np.float64)
+    r = np.linalg.norm(v, axis=-1)
+    az = np.rad2deg(np.arctan2(v[..., 1], v[..., 0]))
+    el = np.rad2deg(np.arcsin(np.clip(v[..., 2] / np.maximum(r, 1e-12), -1.0, 1.0)))
+    return az, el, r
+
+
+def draw_turns(
+    n_takers: int,
+    duration_s: float,
+    rng: np.random.Generator,
+    *,
+    turn_s: tuple[float, float] = (1.5, 4.0),
+    pause_s: tuple[float, float] = (0.3, 1.2),
+    p_overlap: float = 0.2,
+    overlap_s: tuple[float, float] = (0.2, 0.8),
+    start_s: float = 0.5,
+) -> list[tuple[int, float, float]]:
+    """A conversation: ``(taker, start, end)`` turns covering ``duration_s`` seconds.
+
+    The next talker is drawn among the others (never the one who just spoke, when there are two
+    or more); a pause follows each turn, or, with probability ``p_overlap``, the next turn starts
+    ``overlap_s`` before the current one ends.
+    """
+    if n_takers <= 0:
+        return []
+    turns: list[tuple[int, float, float]] = []
+    t, last = float(start_s), -1
+    last_end = [-np.inf] * n_takers
+    while t < duration_s:
+        choices = [k for k in range(n_takers) if k != last] or [0]
+        who = int(choices[rng.integers(len(choices))])
+        d = float(rng.uniform(*turn_s))
+        t = max(t, last_end[who] + 0.2)  # nobody overlaps their own previous turn
+        if t >= duration_s:
+            break
+        end = min(t + d, duration_s)
+        last_end[who] = end
+        turns.append((who, t, end))
+        last = who
+        if n_takers > 1 and rng.random() < p_overlap:
+            t = end - float(rng.uniform(*overlap_s))
+            t = max(t, turns[-1][1] + 0.3)
+        else:
+            t = end + float(rng.uniform(*pause_s))
+    return turns
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """A room, the head's position, people, their turns, and the background noise.
+
+    Attributes
+    ----------
+    room : Room
+    head_position : tuple of float
+        Head centre (m) in room coordinates.
+    people : tuple of Person
+    turns : tuple of Turn
+        Sorted by start time.
+    duration_s : float
+        Length of the scene (s).
+    seed : int
+    sr : int
+        Rendering rate (Hz).
+    snr_db : float or None
+        Talker-to-diffuse-noise ratio (dB) at the ears; ``None`` for no noise.
+    noise : tuple of ndarray
+        Real noise recordings (mono, RMS 1, at ``sr``) feeding the diffuse field.
+    noise_offsets : tuple of (int, int)
+        (recording index, start sample) of the diffuse noise, drawn from the seed (the first
+        entry is the one the renderer uses; see :meth:`noise_stream`).
+    """
+
+    room: Room
+    head_position: tuple[float, float, float]
+    people: tuple[Person, ...]
+    turns: tuple[Turn, ...]
+    duration_s: float
+    seed: int = 0
+    sr: int = SR
+    snr_db: float | None = None
+    noise: tuple = ()
+    noise_offsets: tuple = ()
+    _by_person: dict = field(default_factory=dict, repr=False)
+    _ego_cache: dict = field(default_factory=dict, repr=False)
+    _turn_arrays: dict = field(default_factory=dict, repr=False)
+
+    def __post_init__(self):
+        h = np.asarray(self.head_position, dtype=np.float64)
+        size = np.asarray(self.room.size_m)
+        if h.shape != (3,) or np.any(h < 0.2) or np.any(h > size - 0.2):
+            raise InputError(
+                f"head position {tuple(h)} must lie inside the room {self.room.size_m} with 0.2 m to spare"
+            )
+        if not self.duration_s > 0:
+            raise InputError(f"scene duration must be > 0 s, got {self.duration_s}")
+        if self.snr_db is not None and not self.noise:
+            raise InputError("snr_db is set but no noise recordings were given")
+        for p in self.people:
+            pos = self.position(p)
+            if np.any(pos < 0.1) or np.any(pos > size - 0.1):
+                raise InputError(
+                    f"person {p.name!r} at azimuth {p.azimuth_deg:.0f}°, elevation {p.elevation_deg:.0f}°, "
+                    f"{p.distance_m:.2f} m from the head falls outside the room {self.room.size_m} "
+                    f"(position {np.round(pos, 2).tolist()} m); move it closer or enlarge the room"
+                )
+        for tr in self.turns:
+            if not 0 <= tr.person < len(self.people):
+                raise InputError(f"turn for person {tr.person} but the scene has {len(self.people)} people")
+        by: dict[int, list[Turn]] = {i: [] for i in range(len(self.people))}
+        for tr in sorted(self.turns, key=lambda x: x.start):
+            by[tr.person].append(tr)
+        for i, trs in by.items():
+            for a, b in zip(trs[:-1], trs[1:], strict=True):
+                if b.start < a.end:
+                    raise InputError(f"person {self.people[i].name!r} has overlapping turns at {b.start:.2f} s")
+        self._by_person.update(by)
+        # sorted start/end/offset arrays per person: turn lookups by binary search
+        self._turn_arrays.update({
+            i: (np.array([t.start for t in trs]), np.array([t.end for t in trs]), np.array([t.offset for t in trs]))
+            for i, trs in by.items()
+        })
+
+    # ---- geometry -------------------------------------------------------------------------
+    def position(self, person) -> np.ndarray:
+        """Room coordinates (m) of a person (index or :class:`Person`)."""
+        p = self.people[person] if isinstance(person, (int, np.integer)) else person
+        return np.asarray(self.head_position) + p.distance_m * direction_vector(p.azimuth_deg, p.elevation_deg)
+
+    def ego_direction(self, person, pan_deg, tilt_deg) -> tuple[float, float, float]:
+        """(azimuth_ego, elevation_ego, distance) of a person for a head pose (deg, deg, m)."""
+        i = person if isinstance(person, (int, np.integer)) else self.people.index(person)
+        key = (int(i), float(pan_deg), float(tilt_deg))
+        hit = self._ego_cache.get(key)
+        if hit is None:
+            v = self.position(i) - np.asarray(self.head_position)
+            az, el, r = vector_direction(head_rotation(pan_deg, tilt_deg).T @ v)
+            if len(self._ego_cache) > 100_000:  # a long moving-head run: start afresh
+                self._ego_cache.clear()
+            hit = self._ego_cache[key] = (float(az), float(el), float(r))
+        return hit
+
+    # ---- who speaks -----------------------------------------------------------------------
+    def person_turns(self, i: int) -> list[Turn]:
+        """Turns of person ``i``, in time order."""
+        return self._by_person.get(i, [])
+
+    def speaking(self, t) -> np.ndarray:
+        """Who speaks at time(s) ``t`` (s): bool array (people,) or (n, people)."""
+        tt = np.asarray(t, dtype=np.float64)
+        out = np.zeros(tt.shape + (len(self.people),), dtype=bool)
+        for i, p in enumerate(self.people):
+            if p.mode == "continuous":
+                out[..., i] = (tt >= 0) & (tt < self.duration_s)
+            else:
+                out[..., i] = self._turn_index(i, tt) >= 0
+        return out
+
+    def _turn_index(self, i: int, tt: np.ndarray) -> np.ndarray:
+        """Index of person ``i``'s turn containing each time (-1 outside every turn)."""
+        starts, ends, _ = self._turn_arrays[i]
+        if starts.size == 0:
+            return np.full(np.shape(tt), -1, dtype=np.int64)
+        k = np.searchsorted(starts, tt, side="right") - 1
+        inside = (k >= 0) & (tt < ends[np.maximum(k, 0)])
+        return np.where(inside, k, -1)
+
+    def state(self, t: float, pan_deg: float = 0.0, tilt_deg: float = 0.0) -> SceneState:
+        """Who speaks and where everyone is at time ``t`` for the given head pose. No audio."""
+        sp = self.speaking(float(t))
+        people = []
+        for i, p in enumerate(self.people):
+            az_e, el_e, r = self.ego_direction(i, pan_deg, tilt_deg)
+            people.append(PersonState(
+                name=p.name, speaking=bool(sp[i]), has_face=p.has_face,
+                azimuth_world=float(wrap_deg(p.azimuth_deg)), elevation_world=float(p.elevation_deg),
+                azimuth_ego=az_e, elevation_ego=el_e, distance_m=r,
+            ))
+        return SceneState(t=float(t), pan_deg=float(pan_deg), tilt_deg=float(tilt_deg), people=tuple(people))
+
+    # ---- signals --------------------------------------------------------------------------
+    def active_span(self, i: int) -> list[tuple[int, int]]:
+        """Sample ranges ``[a, b)`` during which person ``i`` makes sound."""
+        p = self.people[i]
+        n_end = int(round(self.duration_s * self.sr))
+        if p.mode == "continuous":
+            return [(0, n_end)]
+        return [(int(round(tr.start * self.sr)), int(round(tr.end * self.sr))) for tr in self.person_turns(i)]
+
+    def dry(self, i: int, n0: int, n1: int) -> np.ndarray:
+        """The dry (source) signal of person ``i`` over samples ``[n0, n1)``; zeros outside turns.
+
+        A pure function of the scene: any range (negative start included) can be asked for at
+        any time, which is what makes chunked rendering equal to one long render.
+        """
+        out = np.zeros(max(0, n1 - n0))
+        p = self.people[i]
+        if not p.speaks or n1 <= n0:
+            return out
+        tal = p.talker
+        fade = max(1, int(TURN_FADE_S * self.sr))
+        spans = self.active_span(i)
+        offs = [0.0] if p.mode == "continuous" else [tr.offset for tr in self.person_turns(i)]
+        for (a, b), off in zip(spans, offs, strict=True):
+            lo, hi = max(a, n0), min(b, n1)
+            if hi <= lo:
+                continue
+            seg = tal.samples(int(round(off * self.sr)) + (lo - a), hi - lo)
+            k = np.arange(lo, hi)
+            ramp = np.minimum(1.0, np.minimum((k - a + 0.5) / fade, (b - k - 0.5) / fade))
+            out[lo - n0 : hi - n0] += seg * np.clip(ramp, 0.0, 1.0)
+        return out
+
+    def is_silent(self, i: int, n0: int, n1: int) -> bool:
+        """True when person ``i`` makes no sound over ``[n0, n1)``."""
+        if not self.people[i].speaks:
+            return True
+        return all(b <= n0 or a >= n1 for a, b in self.active_span(i))
+
+    def mouth_area(self, i: int, t) -> np.ndarray:
+        """Mouth area of person ``i``'s face at time(s) ``t``: the real track while speaking,
+        the clip's real silent frames otherwise. NaN where the real face was missed."""
+        p = self.people[i]
+        if not p.has_face:
+            raise InputError(f"person {p.name!r} has no face")
+        speaking, idx = self._mouth_frames(i, t)
+        tal = p.talker
+        out = np.where(speaking, tal.mouth_area[np.where(speaking, idx, 0)],
+                       tal.idle_area[np.where(speaking, 0, idx)])
+        return out if np.ndim(t) else out.reshape(())
+
+    def _mouth_frames(self, i: int, t) -> tuple[np.ndarray, np.ndarray]:
+        """For each time: whether the face shows its speaking track, and the frame index
+        (into the talker's speaking frames, or into its silent frames)."""
+        p = self.people[i]
+        if not p.has_face:
+            raise InputError(f"person {p.name!r} has no face")
+        tt = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        tal = p.talker
+        if p.mode == "continuous":
+            return np.ones(tt.shape, bool), tal.mouth_index(tt)
+        idx = tal.idle_index(tt)
+        speaking = np.zeros(tt.shape, bool)
+        if p.mode == "turns":
+            k = self._turn_index(i, tt)
+            speaking = k >= 0
+            if speaking.any():
+                starts, _, offs = self._turn_arrays[i]
+                idx = idx.copy()
+                idx[speaking] = tal.mouth_index(offs[k[speaking]] + tt[speaking] - starts[k[speaking]])
+        return speaking, idx
+
+    def mouth_landmarks(self, i: int, t: float) -> np.ndarray | None:
+        """The real 68 landmarks (68, 2) of person ``i``'s face at time ``t``, in face-box units
+        (centred, divided by the box width); ``None`` when the clip has no landmarks."""
+        tal = self.people[i].talker
+        if tal is None or tal.landmarks is None:
+            return None
+        speaking, idx = self._mouth_frames(i, float(t))
+        return tal.landmarks[idx[0]] if speaking[0] else tal.idle_landmarks[idx[0]]
+
+    def noise_stream(self, k: int, n0: int, n1: int) -> np.ndarray:
+        """Independent noise stream ``k`` (0 or 1) over ``[n0, n1)``: the scene's drawn recording,
+        looped, from its drawn start (stream 0) or half the recording later (stream 1), so both
+        streams share the recording's spectrum and are uncorrelated."""
+        rec, start = self.noise_offsets[0]
+        return self.noise_dry(0, n0, n1, start=start + k * (self.noise[rec].size // 2))
+
+    def noise_dry(self, d: int, n0: int, n1: int, *, start: int | None = None) -> np.ndarray:
+        """Looped real noise recording of drawn excerpt ``d`` over samples ``[n0, n1)``."""
+        rec, start0 = self.noise_offsets[d]
+        start = start0 if start is None else int(start)
+        x = self.noise[rec]
+        a = (start + n0) % x.size
+        n = n1 - n0
+        if a + n <= x.size:
+            return x[a : a + n].copy()
+        parts, need = [x[a:]], n - (x.size - a)
+        while need > 0:
+            parts.append(x[: min(need, x.size)])
+            need -= parts[-1].size
+        return np.concatenate(parts)
+
+
+def _spread_azimuths(n: int, rng: np.random.Generator, *, span: float, min_sep: float) -> list[float]:
+    for _ in range(2000):
+        az = np.sort(rng.uniform(-span, span, size=n))
+        if n < 2 or np.min(np.diff(az)) >= min_sep:
+            return [float(a) for a in az]
+    # evenly spaced when random draws keep colliding (many people in a narrow span)
+    return [float(a) for a in np.linspace(-span, span, n)]
+
+
+def make_scene(
+    n_people: int = 2,
+    *,
+    duration_s: float = 20.0,
+    seed: int = 0,
+    rt60_s: float = 0.0,
+    room_size_m: tuple[float, float, float] = (6.0, 5.0, 3.0),
+    head_position: tuple[float, float, float] | None = None,
+    azimuths_deg=None,
+    elevations_deg=None,
+    distances_m=None,
+    n_hidden: int = 0,
+    n_radios: int = 0,
+    n_silent_faces: int = 0,
+    n_noise_sources: int = 0,
+    snr_db: float | None = 20.0,
+    n_noise_directions: int = 8,
+    clips=None,
+    span_deg: float = 60.0,
+    min_separation_deg: float = 20.0,
+    turn_s: tuple[float, float] = (1.5, 4.0),
+    pause_s: tuple[float, float] = (0.3, 1.2),
+    p_overlap: float = 0.2,
+    sr: int = SR,
+    cache_dir=None,
+) -> Scene:
+    """Draw a scene from a seed: ``n_people`` real talking faces, optional extras, noise.
+
+    Parameters
+    ----------
+    n_people : int
+        Talkers with a face (real clips from ``shared/data/av``, one identity per clip).
+    duration_s : float
+        Scene length (s).
+    seed : int
+        Seeds positions, clip choice, turns and noise excerpts: same seed, same scene.
+    rt60_s : float
+        Reverberation time (s); 0 = anechoic.
+    room_size_m, head_position
+        Room (m) and head centre (default: 40 % along x, centred in y, 1.2 m high).
+    azimuths_deg, elevations_deg, distances_m : sequence of float, optional
+        Talkers' directions (room frame) and distances; drawn when not given (azimuths in
+        ±``span_deg`` at least ``min_separation_deg`` apart, elevation −5…+10°, 1.0–2.0 m).
+    n_hidden : int
+        Extra talkers without a face (real speech files) who take turns, placed behind or beside.
+    n_radios : int
+        Faceless sources that speak all the time (real speech files concatenated).
+    n_silent_faces : int
+        Faces that never speak (real clips' silent frames).
+    n_noise_sources : int
+        Point sources of real noise (dishes, a bike...) that never stop, without a face.
+    snr_db : float or None
+        Talker-to-diffuse-noise ratio (dB); ``None`` for no noise.
+    clips : sequence of path, optional
+        Clips to draw the talkers from (default :func:`voices.available_clips`).
+    """
+    from ..data import noise_files, speech_files
+    from .voices import available_clips, load_noise, load_talker, load_voice
+
+    for name, v in (("n_people", n_people), ("n_hidden", n_hidden), ("n_radios", n_radios),
+                    ("n_silent_faces", n_silent_faces), ("n_noise_sources", n_noise_sources)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+            raise InputError(f"{name} must be a non-negative integer, got {v!r}")
+    if n_people + n_hidden + n_radios + n_silent_faces + n_noise_sources == 0:
+        raise InputError("a scene needs at least one person or source")
+    if not (isinstance(duration_s, (int, float)) and math.isfinite(duration_s) and duration_s > 0):
+        raise InputError(f"duration_s must be > 0 s, got {duration_s!r}")
+    rng = np.random.default_rng(seed)
+    room = Room(tuple(room_size_m), float(rt60_s))
+    if head_position is None:
+        head_position = (0.4 * room.size_m[0], 0.5 * room.size_m[1], min(1.2, 0.5 * room.size_m[2]))
+    pool = list(clips) if clips is not None else available_clips()
+    n_faces = n_people + n_silent_faces
+    if n_faces > len(pool):
+        raise InputError(f"{n_faces} faces asked for but only {len(pool)} real clips are available")
+    chosen = [pool[k] for k in rng.permutation(len(pool))[:n_faces]]
+
+    def given(seq, n, what):
+        if seq is None:
+            return None
+        seq = [float(v) for v in seq]
+        if len(seq) != n:
+            raise InputError(f"{what} has {len(seq)} values for {n} talkers")
+        return seq
+
+    az = given(azimuths_deg, n_faces, "azimuths_deg") or _spread_azimuths(
+        n_faces, rng, span=span_deg, min_sep=min_separation_deg)
+    el = given(elevations_deg, n_faces, "elevations_deg") or [float(v) for v in rng.uniform(-5, 10, n_faces)]
+    dist = given(distances_m, n_faces, "distances_m") or [float(v) for v in rng.uniform(1.0, 2.0, n_faces)]
+    if azimuths_deg is None:
+        order = rng.permutation(n_faces)  # which clip sits where is random too
+        az = [az[k] for k in order]
+
+    people: list[Person] = []
+    for k in range(n_faces):
+        tal = load_talker(chosen[k], sr=sr, cache_dir=cache_dir)
+        mode = "turns" if k < n_people else "silent"
+        people.append(Person(f"{tal.name}", az[k], el[k], dist[k], tal, True, mode))
+    speech = speech_files()
+    if n_hidden + n_radios:
+        picks = rng.permutation(len(speech))
+        for j in range(n_hidden + n_radios):
+            path = speech[picks[j % len(speech)]]
+            v = load_voice(path, sr=sr)
+            a = float(rng.uniform(100.0, 260.0))  # behind or beside: heard, never seen
+            d = float(rng.uniform(1.0, 2.0))
+            mode = "turns" if j < n_hidden else "continuous"
+            people.append(Person(f"{v.name}", float(wrap_deg(a)), 0.0, d, v, False, mode))
+
+    if n_noise_sources:
+        nf = noise_files()
+        for _ in range(n_noise_sources):
+            v = load_voice(nf[int(rng.integers(len(nf)))], sr=sr)
+            a = float(rng.uniform(-180.0, 180.0))
+            d = float(rng.uniform(1.0, 2.0))
+            people.append(Person(f"noise:{v.name}", a, 0.0, d, v, False, "continuous"))
+
+    takers = [i for i, p in enumerate(people) if p.mode == "turns"]
+    raw = draw_turns(len(takers), duration_s, rng, turn_s=turn_s, pause_s=pause_s, p_overlap=p_overlap)
+    turns, offset = [], {i: 0.0 for i in takers}
+    for who, a, b in raw:
+        i = takers[who]
+        turns.append(Turn(i, a, b, offset[i]))
+        offset[i] += b - a
+    noise, offsets = (), ()
+    if snr_db is not None:
+        noise = tuple(load_noise(p, sr=sr) for p in noise_files())
+        r = int(rng.integers(0, len(noise)))  # one recording: two uncorrelated excerpts of it
+        offsets = ((r, int(rng.integers(0, noise[r].size))),)
+    return Scene(room, tuple(float(v) for v in head_position), tuple(people), tuple(turns),
+                 float(duration_s), int(seed), int(sr), snr_db, noise, offsets)
