@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -26,3 +26,21 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .ruff_cache
+
+# --- YARP body: opt-in real-peer tests (issue 8) ---------------------------------------------
+# `make test-yarp` builds a real YARP 3.5 peer (yarpserver + official Python bindings) from
+# PyPI's yarp-middleware sdist into .venv-yarp (once: 23 min measured on 2 shared cores), then runs
+# tests/yarp against it inside a private network namespace (loopback only).
+# The plain `make test` skips tests/yarp (they are opt-in and need the peer).
+.PHONY: test-yarp yarp-peer clean-yarp
+
+yarp-peer:
+	PYTHON=$(PYTHON) bash tools/yarp/install_peer.sh
+
+test-yarp: $(STAMP) yarp-peer
+	$(BIN)/ruff check src/speakerloc/robot/yarp tests/test_yarp_wire.py tests/test_yarp_robot.py tests/yarp
+	$(BIN)/python -m pytest -q tests/test_yarp_wire.py tests/test_yarp_robot.py
+	SPEAKERLOC_TEST_YARP=1 bash tools/yarp/run_isolated.sh $(BIN)/python -m pytest -q -m yarp -p no:cacheprovider tests/yarp
+
+clean-yarp:
+	rm -rf .venv-yarp

@@ -12,6 +12,7 @@ from ._app import app
 from . import attend  # noqa: F401,E402
 from . import correlate  # noqa: F401,E402
 from . import simulate  # noqa: F401,E402
+from . import yarp  # noqa: F401,E402
 
 
 def main(argv: list[str] | None = None) -> int:
