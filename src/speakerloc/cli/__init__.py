@@ -16,26 +16,18 @@ from . import yarp  # noqa: F401,E402
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point: typed errors become one clear line and exit status 2."""
+    """Entry point: typed errors become one clear line and exit status 2.
+
+    Usage errors (unknown command, bad option) are click's own: a usage line and status 2.
+    """
     try:
-        app(args=argv, standalone_mode=False)
+        app(args=argv, prog_name="speakerloc")
     except SpeakerlocError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-    except SystemExit as exc:  # --help and click's usage errors
-        return int(exc.code or 0)
-    except Exception as exc:
-        import click
-
-        if isinstance(exc, click.exceptions.ClickException):
-            exc.show()
-            return exc.exit_code
-        if isinstance(exc, click.exceptions.Abort):
-            return 130
-        raise
+    except SystemExit as exc:  # standalone mode always ends here: --help, usage errors, success
+        code = exc.code
+        return code if isinstance(code, int) else (0 if code is None else 1)
     return 0
 
 
