@@ -11,6 +11,7 @@ from ._app import app
 # command modules: one import line each (keep sorted)
 from . import attend  # noqa: F401,E402
 from . import correlate  # noqa: F401,E402
+from . import evaluate  # noqa: F401,E402
 from . import simulate  # noqa: F401,E402
 from . import yarp  # noqa: F401,E402
 
