@@ -1,0 +1,138 @@
+"""``speakerloc render-dataset``, ``train-localiser`` and ``localise``: the deep localiser's commands."""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+
+import typer
+
+from ..errors import InputError
+from ._app import app
+
+
+@app.command("train-localiser")
+def train_localiser(
+    dataset: Path = typer.Argument(..., help="Dataset folder (speakerloc.selfsup.dataset)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Model file to write (.pt); curve JSON/PNG go beside it."),
+    epochs: int = typer.Option(30, "--epochs", min=1, help="Training epochs."),
+    seed: int = typer.Option(0, "--seed", help="Random seed (numpy, torch, augmentation)."),
+    batch_size: int = typer.Option(128, "--batch-size", min=2),
+    lr: float = typer.Option(2e-3, "--lr", help="Peak learning rate (one-cycle schedule)."),
+    augment_copies: int = typer.Option(2, "--augment-copies", min=0, help="Noisy, re-levelled copies per sample."),
+    val_fraction: float = typer.Option(0.15, "--val-fraction", help="Most recent share of samples kept for validation."),
+    time_limit: float = typer.Option(None, "--time-limit", help="Stop training after this many seconds."),
+    max_samples: int = typer.Option(None, "--max-samples", help="Use only the first N samples."),
+    as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+) -> None:
+    """Train the deep localiser on a dataset's labels (never on its truth group)."""
+    import sys
+
+    from ..localiser.train import TrainConfig, train
+
+    if out.suffix != ".pt":
+        raise InputError(f"--out must end in .pt, got {out}")
+    cfg = TrainConfig(dataset=str(dataset), out=str(out), seed=seed, epochs=epochs, batch_size=batch_size,
+                      lr=lr, augment_copies=augment_copies, val_fraction=val_fraction,
+                      time_limit_s=time_limit, max_samples=max_samples, progress=not (quiet or as_json),
+                      command="speakerloc " + " ".join(sys.argv[1:]))
+    r = train(cfg)
+    res = {"model": str(r.model_path), "curve_json": str(r.curve_json),
+           "curve_png": None if r.curve_png is None else str(r.curve_png), "best_epoch": r.best_epoch,
+           "best_val_mae_deg": round(r.best_val_mae_deg, 3), "epochs_run": len(r.curve),
+           "n_params": r.n_params, "model_bytes": r.model_path.stat().st_size,
+           "train_seconds": round(r.train_seconds, 1)}
+    if as_json:
+        typer.echo(json.dumps(res, indent=2))
+        return
+    from rich.console import Console
+
+    Console().print(
+        f"wrote [bold]{r.model_path}[/] ({res['model_bytes'] / 1e6:.2f} MB, {r.n_params:,} parameters): "
+        f"best epoch {r.best_epoch}, validation MAE {r.best_val_mae_deg:.2f}°, "
+        f"{r.train_seconds:.0f} s of training; curve in {r.curve_png or r.curve_json}"
+    )
+
+
+@app.command("localise")
+def localise(
+    file: Path = typer.Argument(..., help="Binaural recording (2 channels, channel 0 = left ear)."),
+    model: Path = typer.Option(..., "--model", "-m", help="Model file from train-localiser."),
+    hop: float = typer.Option(0.25, "--hop", help="Hop between windows (s)."),
+    window: float = typer.Option(0.5, "--window", help="Window length (s)."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON instead of a table."),
+) -> None:
+    """Azimuth and elevation over time from a binaural recording (any sample rate)."""
+    from ..audio.io import load_audio
+    from ..localiser.infer import Localiser
+
+    loc = Localiser.load(model)
+    y, sr = load_audio(file, sr=None, channels=2)
+    track = loc.localise(y, sr, hop_s=hop, win_s=window)
+    if as_json:
+        typer.echo(json.dumps({"file": str(file), "model": str(model), "sr_model": loc.sr,
+                               "head": loc.head, "window_s": window, "hop_s": hop,
+                               **track.to_dict()}, indent=1))
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title=f"{file.name} · {model.name} ({loc.head}, {loc.sr} Hz)")
+    for col in ("time (s)", "azimuth (°)", "elevation (°)", "confidence", "level (dBFS)"):
+        t.add_column(col, justify="right")
+    for i in range(len(track)):
+        t.add_row(f"{track.times[i]:.2f}", f"{track.azimuth_deg[i]:+.1f}", f"{track.elevation_deg[i]:+.1f}",
+                  f"{track.confidence[i]:.2f}", f"{track.level_db[i]:.1f}")
+    Console().print(t)
+
+
+@app.command("render-dataset")
+def render_dataset_cmd(
+    out: Path = typer.Argument(..., help="Dataset folder to create."),
+    sofa: Path = typer.Option(None, "--sofa", help="SOFA HRIR/BRIR set (default: the Surrey 48 kHz BRIRs)."),
+    exclude: str = typer.Option("", "--exclude", help="Comma list of speech file names to leave out (held-out voices)."),
+    only: str = typer.Option("", "--only", help="Comma list of speech file names to use (default: all)."),
+    snr: float = typer.Option(10.0, "--snr", help="Diffuse-noise SNR per chunk (dB)."),
+    chunk: float = typer.Option(0.5, "--chunk", help="Chunk length (s)."),
+    hop: float = typer.Option(0.5, "--hop", help="Hop between chunks (s)."),
+    seconds: float = typer.Option(None, "--seconds", help="Use only the first N seconds of each voice."),
+    mic_distance: float = typer.Option(0.15, "--mic-distance", help="Ear distance of the head (m), metadata."),
+    seed: int = typer.Option(0, "--seed"),
+    overwrite: bool = typer.Option(False, "--overwrite"),
+) -> None:
+    """A ground-truth dataset: the shared real speech rendered at every measured direction, in noise."""
+    from rich.progress import Progress
+
+    from ..audio.hrir import load_sofa
+    from ..audio.io import load_audio
+    from ..data import data_path, noise_files, speech_files
+    from ..selfsup.dataset import render_dataset
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the Surrey sign correction is expected
+        hr = load_sofa(sofa or data_path("brir", "UniS_Anechoic_BRIR_48k.sofa"))
+    files = speech_files()
+    names = {f.name for f in files}
+    want = {s.strip() for s in only.split(",") if s.strip()}
+    drop = {s.strip() for s in exclude.split(",") if s.strip()}
+    unknown = (want | drop) - names
+    if unknown:
+        raise InputError(f"unknown speech file(s) {sorted(unknown)}; expected names from {sorted(names)}")
+    use = [f for f in files if (not want or f.name in want) and f.name not in drop]
+    if not use:
+        raise InputError("no speech file left after --only/--exclude")
+    if seconds is not None and not seconds > 0:
+        raise InputError(f"--seconds must be > 0, got {seconds}")
+    stop = None if seconds is None else int(seconds * hr.sr)
+    voices = [load_audio(f, sr=hr.sr, channels=1)[0][0][:stop] for f in use]
+    noise = [load_audio(f, sr=hr.sr, channels=1)[0][0] for f in noise_files()]
+    with Progress() as bar:
+        task = bar.add_task("rendering", total=len(use) * len(hr))
+        ds = render_dataset(out, hrirs=hr, speech=voices, noise=noise, mic_distance_m=mic_distance,
+                            snr_db=snr, chunk_s=chunk, hop_s=hop, rng=seed, overwrite=overwrite,
+                            speaker_ids=[files.index(f) for f in use],
+                            progress=lambda n: bar.advance(task, n))
+    typer.echo(f"wrote {out}: {len(ds)} samples of {chunk:g} s at {hr.sr} Hz from {len(use)} voice(s) "
+               f"x {len(hr)} directions ({hr.name})")

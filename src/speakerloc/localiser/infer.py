@@ -1,0 +1,335 @@
+"""Use a trained localiser: load a model file, locate a chunk, localise a recording over time.
+
+Audio at any rate is resampled to the model's rate (:func:`speakerloc.audio.io.resample`). A
+*dataset* of another rate or head than the model's is refused (:class:`ModelMismatchError`): its
+samples were recorded through other ears, and the model's numbers on it would mean nothing.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..audio.headmodel import mirror_to_front, wrap_deg
+from ..audio.io import resample, validate_audio, validate_sr
+from ..errors import AudioInputError, InputError, ModelMismatchError
+from .features import FeatureConfig, FeatureExtractor
+from .model import LocaliserNet, NetConfig, decode_azimuth, decode_elevation
+from .train import MODEL_FORMAT, MODEL_VERSION
+
+torch.set_num_threads(1)
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One direction estimate: azimuth (deg, positive left, (-180, 180]), elevation (deg, up),
+    confidence (posterior mass within 10° of the azimuth, in [0, 1])."""
+
+    azimuth_deg: float
+    elevation_deg: float
+    confidence: float
+
+    def to_dict(self) -> dict:
+        return {"azimuth_deg": self.azimuth_deg, "elevation_deg": self.elevation_deg,
+                "confidence": self.confidence}
+
+
+@dataclass(frozen=True)
+class Track:
+    """Estimates over time, one per window.
+
+    Attributes
+    ----------
+    times : ndarray, shape (windows,)
+        Centre of each window (s from the start of the recording).
+    azimuth_deg, elevation_deg, confidence : ndarray, shape (windows,)
+    level_db : ndarray, shape (windows,)
+        Window level (dB re full scale): low values mark silence, where estimates mean little.
+    """
+
+    times: np.ndarray
+    azimuth_deg: np.ndarray
+    elevation_deg: np.ndarray
+    confidence: np.ndarray
+    level_db: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.times.size)
+
+    def to_dict(self) -> dict:
+        return {k: np.asarray(getattr(self, k)).round(4).tolist()
+                for k in ("times", "azimuth_deg", "elevation_deg", "confidence", "level_db")}
+
+
+class Localiser:
+    """A trained deep localiser (see :mod:`speakerloc.localiser.train`).
+
+    Build with :meth:`load`. Attributes: ``sr`` (Hz), ``head`` (name), ``mic_distance_m``,
+    ``info`` (everything the model file records: training command, dataset hash, hyper-parameters,
+    result), ``n_params``.
+    """
+
+    def __init__(self, net: LocaliserNet, features: FeatureConfig, info: dict, *, path: Path | None = None):
+        self.net = net.eval()
+        self.features = FeatureExtractor(features)
+        self.info = info
+        self.path = path
+        self.sr = int(info["sr"])
+        self.head = str(info["head"])
+        self.mic_distance_m = float(info["mic_distance_m"])
+
+    @property
+    def n_params(self) -> int:
+        return self.net.n_params()
+
+    def __repr__(self) -> str:
+        return (f"Localiser({str(self.path) if self.path else ''!r}, sr={self.sr}, head={self.head!r}, "
+                f"params={self.n_params})")
+
+    @classmethod
+    def load(cls, path) -> Localiser:
+        """Load a model file written by :func:`speakerloc.localiser.train.train`.
+
+        Raises
+        ------
+        InputError
+            The file is missing or not a localiser model.
+        ModelMismatchError
+            The file was written by a newer model format.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise InputError(f"model file {path} does not exist")
+        try:
+            blob = torch.load(path, map_location="cpu", weights_only=True)
+            info = json.loads(blob["info_json"])
+            state = blob["state_dict"]
+        except Exception as exc:  # torch raises many kinds (pickle, zip, key) for a foreign file
+            raise InputError(f"{path} is not a speakerloc localiser model file: {exc}") from exc
+        if info.get("format") != MODEL_FORMAT:
+            raise InputError(f"{path} is not a speakerloc localiser model (format={info.get('format')!r})")
+        if int(info.get("version", -1)) > MODEL_VERSION:
+            raise ModelMismatchError(
+                f"{path} has model version {info['version']}; this speakerloc reads up to {MODEL_VERSION}"
+            )
+        net = LocaliserNet(NetConfig.from_dict(info["net"]))
+        net.load_state_dict(state)
+        return cls(net, FeatureConfig(**info["features"]), info, path=path)
+
+    # ------------------------------------------------------------------------------ checks
+    def check_compatible(self, *, sr: int | None = None, head: str | None = None, what: str = "input") -> None:
+        """Raise ModelMismatchError when ``sr`` or ``head`` differ from the model's."""
+        if sr is not None and int(sr) != self.sr:
+            raise ModelMismatchError(
+                f"{what} is at {sr} Hz but the model was trained at {self.sr} Hz "
+                f"(model {self.path.name if self.path else ''}); use a model trained at {sr} Hz"
+            )
+        if head is not None and head != self.head:
+            raise ModelMismatchError(
+                f"{what} comes from head {head!r} but the model was trained on head {self.head!r}; "
+                "interaural cues differ between heads: train a model on this head's data"
+            )
+
+    # ------------------------------------------------------------------------------ inference
+    def _prepare(self, y, sr) -> np.ndarray:
+        sr = validate_sr(sr)
+        y = validate_audio(y, sr, channels=2, name="binaural audio")
+        if sr != self.sr:
+            y = resample(y, sr, self.sr)
+        return y
+
+    def locate_batch(self, x, sr: int | None = None, *, posterior: bool = False) -> dict:
+        """Estimates for chunks ``(N, 2, n)`` (at ``sr``, default the model's rate).
+
+        Returns
+        -------
+        dict of ndarray (N,)
+            ``azimuth_deg``, ``elevation_deg``, ``confidence``, ``level_db``; with ``posterior``
+            also ``posterior`` (N, n_azimuth) over ``self.net.cfg.azimuth_grid``.
+        """
+        x = np.asarray(x)
+        if x.ndim != 3 or x.shape[1] != 2:
+            raise AudioInputError(f"chunks must have shape (batch, 2, samples), got {x.shape}")
+        sr = self.sr if sr is None else validate_sr(sr)
+        if x.shape[0] == 0:
+            z = np.zeros(0)
+            return {"azimuth_deg": z, "elevation_deg": z, "confidence": z, "level_db": z}
+        if not np.all(np.isfinite(x)):
+            raise AudioInputError(f"chunks contain {int(np.sum(~np.isfinite(x)))} NaN or inf sample(s)")
+        if sr != self.sr:
+            x = resample(x, sr, self.sr)
+        az, el, conf, lev, post = [], [], [], [], []
+        for s in range(0, x.shape[0], 256):
+            f = self.features(x[s : s + 256])
+            with torch.no_grad():
+                o_az, o_el = self.net(torch.from_numpy(f.gcc), torch.from_numpy(f.cues))
+            p = torch.softmax(o_az, 1).numpy()
+            post.append(p)
+            a, c = decode_azimuth(p, self.net.cfg)
+            az.append(a)
+            conf.append(c)
+            el.append(decode_elevation(torch.softmax(o_el, 1).numpy(), self.net.cfg))
+            lev.append(f.level_db)
+        cat = np.concatenate
+        out = {"azimuth_deg": cat(az), "elevation_deg": cat(el), "confidence": cat(conf),
+               "level_db": cat(lev)}
+        if posterior:
+            out["posterior"] = cat(post)
+        return out
+
+    def locate(self, y, sr: int, *, head: str | None = None) -> Estimate:
+        """Direction of the sound in one binaural chunk ``y`` (2, n) at ``sr`` (any rate).
+
+        ``head`` (optional): the head the audio was recorded with; refused when it is not the model's.
+        """
+        self.check_compatible(head=head)
+        y = self._prepare(y, sr)
+        r = self.locate_batch(y[None])
+        return Estimate(float(r["azimuth_deg"][0]), float(r["elevation_deg"][0]), float(r["confidence"][0]))
+
+    def localise(self, y, sr: int, *, hop_s: float = 0.25, win_s: float = 0.5,
+                 head: str | None = None) -> Track:
+        """Estimates over time for a recording ``y`` (2, n) at ``sr``: one per ``win_s`` window
+        every ``hop_s`` seconds (a recording shorter than one window gives one estimate)."""
+        self.check_compatible(head=head)
+        if not (win_s > 0 and hop_s > 0):
+            raise InputError(f"win_s and hop_s must be > 0 s, got {win_s}, {hop_s}")
+        y = self._prepare(y, sr)
+        n = y.shape[1]
+        w = max(1, int(round(win_s * self.sr)))
+        h = max(1, int(round(hop_s * self.sr)))
+        if n <= w:
+            starts = np.array([0])
+            w = n
+        else:
+            starts = np.arange(0, n - w + 1, h)
+        parts = []
+        for b in range(0, starts.size, 256):  # bounded memory for hour-long recordings
+            x = np.stack([y[:, a : a + w] for a in starts[b : b + 256]])
+            parts.append(self.locate_batch(x))
+        r = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+        return Track((starts + w / 2) / self.sr, r["azimuth_deg"], r["elevation_deg"], r["confidence"],
+                     r["level_db"])
+
+    def evaluate(self, dataset, *, use: str = "labels") -> dict:
+        """Errors on a dataset (same rate and head as the model, else ModelMismatchError).
+
+        Parameters
+        ----------
+        dataset : Dataset or path
+        use : {"labels", "truth"}
+            Compare with the dataset's labels or with its simulator truth.
+
+        Returns
+        -------
+        dict
+            ``n``, ``mae_deg`` (full-circle azimuth), ``mae_front_deg`` (both folded onto the front
+            hemifield: ignores front/back confusions), ``median_deg``, ``front_back_share``,
+            ``elevation_mae_deg``, ``within_5deg``.
+        """
+        from ..selfsup.dataset import Dataset
+
+        if use not in ("labels", "truth"):
+            raise InputError(f"use must be 'labels' or 'truth', got {use!r}")
+        ds = dataset if isinstance(dataset, Dataset) else Dataset.open(dataset, "r")
+        self.check_compatible(sr=ds.metadata.sr, head=ds.metadata.head, what=f"dataset {ds.path.name}")
+        az_est, el_est, az_ref, el_ref = [], [], [], []
+        for blk in ds.iter_batches(256):
+            r = self.locate_batch(blk["x"])
+            if use == "truth":
+                ok = blk["truth"]["present"] & np.isfinite(blk["truth"]["azimuth_deg"])
+                ref_az, ref_el = blk["truth"]["azimuth_deg"], blk["truth"]["elevation_deg"]
+            else:
+                ok = np.ones(blk["x"].shape[0], bool)
+                ref_az, ref_el = blk["azimuth_deg"], blk["elevation_deg"]
+            az_est.append(r["azimuth_deg"][ok])
+            el_est.append(r["elevation_deg"][ok])
+            az_ref.append(ref_az[ok])
+            el_ref.append(ref_el[ok])
+        return direction_errors(np.concatenate(az_est), np.concatenate(az_ref),
+                                np.concatenate(el_est), np.concatenate(el_ref))
+
+
+def direction_errors(az_est, az_ref, el_est=None, el_ref=None) -> dict:
+    """Azimuth (and elevation) error summary of estimates against references, in degrees."""
+    az_est, az_ref = np.asarray(az_est, float), np.asarray(az_ref, float)
+    if az_est.size == 0:
+        raise InputError("no samples to evaluate")
+    err = np.abs(wrap_deg(az_est - az_ref))
+    front = np.abs(mirror_to_front(az_est) - mirror_to_front(az_ref))
+    out = {"n": int(err.size), "mae_deg": float(err.mean()), "median_deg": float(np.median(err)),
+           "mae_front_deg": float(front.mean()), "within_5deg": float(np.mean(err <= 5.0)),
+           "front_back_share": float(np.mean((err > 30.0) & (front <= 15.0)))}
+    if el_est is not None and el_ref is not None:
+        e = np.abs(np.asarray(el_est, float) - np.asarray(el_ref, float))
+        e = e[np.isfinite(e)]
+        out["elevation_mae_deg"] = float(e.mean()) if e.size else None
+    return out
+
+
+# --------------------------------------------------------------------------------- doa registry
+def _doa_base():
+    from ..audio import doa
+
+    return doa
+
+
+class ModelMethod(_doa_base().Localiser):
+    """A trained model behind the classic-method interface of :mod:`speakerloc.audio.doa`.
+
+    Built by ``doa.make_localiser("model:PATH", head_model=..., sr=...)`` (registered when
+    :mod:`speakerloc.localiser` is imported). ``head_model`` is not used for the estimate (the
+    network learnt its own head); when it is a measured head from another set than the model's
+    training head, a warning says so (the evaluation then measures generalisation to a new head).
+
+    The estimate is full-circle (``front_only=False``); ``spectrum`` is the azimuth posterior
+    folded onto the front hemifield on ``doa.SPECTRUM_GRID_DEG``.
+    """
+
+    name = "model"
+    front_only = False
+    min_duration_s = 0.02
+
+    def __init__(self, path, *, head_model=None, sr=None, **options):
+        doa = _doa_base()
+        if options:
+            raise InputError(f"model:{path} takes no options, got {sorted(options)}")
+        self.model = Localiser.load(path)
+        super().__init__(head_model=head_model, sr=self.model.sr if sr is None else sr)
+        self.name = f"model:{path}"
+        src = getattr(self.head_model, "source", "")
+        if src and src != self.model.head:
+            import warnings
+
+            warnings.warn(
+                f"model {Path(path).name} was trained on head {self.model.head!r} but is evaluated "
+                f"with {src!r}: the scores measure generalisation to another head", stacklevel=3,
+            )
+        self._grid = doa.SPECTRUM_GRID_DEG
+
+    def _locate(self, y, sr, pan_deg):
+        doa = _doa_base()
+        if sr != self.model.sr:
+            y = resample(y, sr, self.model.sr)
+        r = self.model.locate_batch(y[None], posterior=True)
+        post = r["posterior"][0]
+        grid = self.model.net.cfg.azimuth_grid
+        front = _fold_front(post, grid, self._grid)
+        return doa.Estimate(
+            azimuth_ego_deg=float(r["azimuth_deg"][0]), confidence=float(r["confidence"][0]),
+            elevation_deg=float(r["elevation_deg"][0]), pan_deg=pan_deg, front_only=False,
+            spectrum=front / max(float(front.max()), 1e-12),
+        )
+
+
+def _fold_front(post: np.ndarray, grid: np.ndarray, front_grid: np.ndarray) -> np.ndarray:
+    """Posterior over the circle summed with its front/back mirror, sampled on ``front_grid``."""
+    folded = mirror_to_front(grid)
+    out = np.zeros(front_grid.size)
+    idx = np.clip(np.searchsorted(front_grid, folded), 0, front_grid.size - 1)
+    np.add.at(out, idx, post)
+    return out

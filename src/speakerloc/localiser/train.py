@@ -1,0 +1,347 @@
+"""Train the deep localiser on a dataset's labels (one file, top to bottom, CleanRL style).
+
+Every hyper-parameter is a field of :class:`TrainConfig`. :func:`train` reads the dataset, makes
+features (the chunk itself plus ``augment_copies`` noisy, re-levelled copies of it: augmentation
+is done once, before training, so an epoch costs only the network), splits off the most recent
+``val_fraction`` of samples in collection order for validation (overlapping windows of one
+moment never straddle the split), trains with AdamW and a cosine schedule, keeps the epoch with
+the lowest validation azimuth error and writes
+
+- ``MODEL.pt``          the network, its feature and network configs and the provenance
+                        (training command, dataset path and content hash, every hyper-parameter);
+- ``MODEL.json``        that provenance again, readable (not needed to load the model);
+- ``MODEL.curve.json``  per-epoch train/val loss and val MAE;
+- ``MODEL.curve.png``   the same as a figure.
+
+Only the dataset's labels (``azimuth_deg``, ``elevation_deg``) are used: the ``truth`` group is
+never read here.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..errors import InputError
+from ..selfsup.dataset import Dataset
+from .features import FeatureConfig, FeatureExtractor
+from .model import (
+    LocaliserNet,
+    NetConfig,
+    azimuth_target,
+    decode_azimuth,
+    decode_elevation,
+    elevation_target,
+)
+
+torch.set_num_threads(1)
+
+MODEL_FORMAT = "speakerloc-localiser"
+MODEL_VERSION = 1
+
+
+@dataclass
+class TrainConfig:
+    """Every knob of a training run (saved in the model file)."""
+
+    dataset: str = ""
+    out: str = "localiser.pt"
+    seed: int = 0
+    # optimisation
+    epochs: int = 30
+    batch_size: int = 128
+    lr: float = 2e-3
+    weight_decay: float = 1e-4
+    val_fraction: float = 0.15
+    time_limit_s: float | None = None  # stop after this much training wall time (s)
+    max_samples: int | None = None     # use only the first N samples of the dataset
+    # targets
+    sigma_az_deg: float = 4.0
+    sigma_el_deg: float = 5.0
+    el_weight: float = 0.5
+    # augmentation (noise and level), applied to the raw chunk before the features
+    augment_copies: int = 2
+    aug_snr_db: tuple[float, float] = (0.0, 30.0)
+    aug_gain_db: tuple[float, float] = (-20.0, 6.0)
+    aug_max_correlation: float = 0.8
+    # features
+    frame_s: float = 0.02
+    n_bands: int = 32
+    fmin_hz: float = 150.0
+    fmax_hz: float = 8000.0
+    max_itd_s: float = 1.0e-3
+    n_lags: int = 81
+    # network
+    conv_channels: tuple[int, ...] = (48, 48, 32)
+    cue_hidden: int = 64
+    hidden: int = 128
+    dropout: float = 0.1
+    el_min_deg: float = -90.0
+    el_max_deg: float = 90.0
+    el_step_deg: float = 5.0
+    # bookkeeping
+    progress: bool = True
+    command: str = field(default_factory=lambda: " ".join(sys.argv))
+
+
+@dataclass
+class TrainResult:
+    """What :func:`train` returns: where the files are, the curve, the chosen epoch."""
+
+    model_path: Path
+    curve_json: Path
+    curve_png: Path | None
+    curve: list[dict]
+    best_epoch: int
+    best_val_mae_deg: float
+    n_params: int
+    train_seconds: float
+
+
+def augment(x: np.ndarray, rng: np.random.Generator, cfg: TrainConfig) -> np.ndarray:
+    """Noise and level augmentation of chunks (N, 2, n).
+
+    Each chunk gets a random gain (dB uniform in ``aug_gain_db``) and additive binaural noise at
+    a random SNR (``aug_snr_db``): Gaussian, spectrally tilted by a random power-law slope and
+    correlated between the ears with a random zero-lag coefficient in [0, ``aug_max_correlation``]
+    (uncorrelated sensor noise ... a diffuse field's coherent low end).
+    """
+    n_chunks, _, n = x.shape
+    x = x.astype(np.float64)
+    gain = 10 ** (rng.uniform(*cfg.aug_gain_db, size=(n_chunks, 1, 1)) / 20)
+    white = rng.standard_normal((n_chunks, 2, n))
+    rho = rng.uniform(0, cfg.aug_max_correlation, size=(n_chunks, 1))
+    white[:, 1] = rho * white[:, 0] + np.sqrt(1 - rho**2) * white[:, 1]
+    spec = np.fft.rfft(white, axis=-1)
+    f = np.fft.rfftfreq(n)
+    f[0] = f[1]
+    slope = rng.uniform(-1.5, 0.5, size=(n_chunks, 1, 1))  # 0 = white, -1 = pink, -2 = brown
+    noise = np.fft.irfft(spec * (f[None, None] / f[1]) ** (slope / 2), n=n, axis=-1)
+    ps = np.mean(x**2, axis=(1, 2), keepdims=True)
+    pn = np.mean(noise**2, axis=(1, 2), keepdims=True)
+    snr = rng.uniform(*cfg.aug_snr_db, size=(n_chunks, 1, 1))
+    noise *= np.sqrt(ps / (pn * 10 ** (snr / 10)))
+    return (gain * (x + noise)).astype(np.float32)
+
+
+def _features_of(ds: Dataset, fx: FeatureExtractor, cfg: TrainConfig, rng, n: int, progress):
+    """Features of the first ``n`` samples: the chunk, then ``augment_copies`` augmented copies."""
+    gcc, cues, az, el, idx = [], [], [], [], []
+    for blk in ds.iter_batches(128, fields=("x", "azimuth_deg", "elevation_deg"), stop=n):
+        versions = [blk["x"]] + [augment(blk["x"], rng, cfg) for _ in range(cfg.augment_copies)]
+        for copy, xv in enumerate(versions):
+            f = fx(xv)
+            gcc.append(f.gcc)
+            cues.append(f.cues)
+            az.append(blk["azimuth_deg"])
+            el.append(blk["elevation_deg"])
+            idx.append(np.stack([blk["index"], np.full(len(blk["index"]), copy)], 1))
+        progress(len(blk["index"]))
+    cat = np.concatenate
+    return cat(gcc), cat(cues), cat(az), cat(el), cat(idx)
+
+
+def _progress(enabled: bool, total: int, description: str):
+    """A rich progress bar (or nothing); returns (context manager, advance(n), set_text(s))."""
+    if not enabled:
+        import contextlib
+
+        return contextlib.nullcontext(), (lambda n=1: None), (lambda s: None)
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeRemainingColumn,
+    )
+
+    bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                   TimeRemainingColumn(), TextColumn("{task.fields[info]}"), transient=False)
+    task = bar.add_task(description, total=total, info="")
+    return bar, (lambda n=1: bar.advance(task, n)), (lambda s: bar.update(task, info=s))
+
+
+def train(cfg: TrainConfig) -> TrainResult:
+    """Train a localiser on ``cfg.dataset`` and write ``cfg.out`` (+ curve JSON/PNG beside it)."""
+    # 1. seeds: Python, numpy, torch; one thread (the machine is shared; inference is one core)
+    torch.set_num_threads(1)
+    random.seed(cfg.seed)
+    np.random.seed(cfg.seed)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+
+    # 2. the dataset and its sample rate / head, which the model inherits
+    ds = Dataset.open(cfg.dataset, "r")
+    meta = ds.metadata
+    n = len(ds) if cfg.max_samples is None else min(len(ds), int(cfg.max_samples))
+    if not 0 < cfg.val_fraction < 1:
+        raise InputError(f"val_fraction must be in (0, 1), got {cfg.val_fraction}")
+    n_val = max(1, int(round(n * cfg.val_fraction)))
+    if n - n_val < 8:
+        raise InputError(f"dataset {cfg.dataset} has {n} samples; need at least {8 + n_val} to train and validate")
+    fcfg = FeatureConfig(sr=meta.sr, frame_s=cfg.frame_s, n_bands=cfg.n_bands, fmin_hz=cfg.fmin_hz,
+                         fmax_hz=min(cfg.fmax_hz, 0.45 * meta.sr), max_itd_s=cfg.max_itd_s,
+                         n_lags=cfg.n_lags)
+    ncfg = NetConfig(n_bands=cfg.n_bands, n_lags=cfg.n_lags, conv_channels=tuple(cfg.conv_channels),
+                     cue_hidden=cfg.cue_hidden, hidden=cfg.hidden, dropout=cfg.dropout,
+                     el_min_deg=cfg.el_min_deg, el_max_deg=cfg.el_max_deg, el_step_deg=cfg.el_step_deg)
+    fx = FeatureExtractor(fcfg)
+
+    # 3. features (with augmentation), once; then the split by collection order
+    bar, advance, _ = _progress(cfg.progress, n, "features")
+    with bar:
+        gcc, cues, az, el, idx = _features_of(ds, fx, cfg, rng, n, advance)
+    data_hash = ds.content_hash(stop=n)
+    is_val = idx[:, 0] >= n - n_val
+    is_train = ~is_val
+    is_val &= idx[:, 1] == 0  # validate on the recorded chunks, not on augmented copies
+
+    def tensors(mask):
+        return (torch.from_numpy(gcc[mask]), torch.from_numpy(cues[mask]),
+                torch.from_numpy(azimuth_target(az[mask], ncfg, cfg.sigma_az_deg).astype(np.float32)),
+                torch.from_numpy(elevation_target(el[mask], ncfg, cfg.sigma_el_deg).astype(np.float32)))
+
+    tr, va = tensors(is_train), tensors(is_val)
+    az_val, el_val = az[is_val], el[is_val]
+
+    # 4. network, with the cue standardisation fitted on the training split
+    net = LocaliserNet(ncfg)
+    net.cue_mean.copy_(tr[1].mean(0, keepdim=True))
+    net.cue_std.copy_(tr[1].std(0, keepdim=True).clamp_min(1e-3))
+    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    steps_per_epoch = int(np.ceil(tr[0].shape[0] / cfg.batch_size))
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr, epochs=cfg.epochs,
+                                                steps_per_epoch=steps_per_epoch, pct_start=0.15)
+
+    def loss_fn(out, t_az, t_el):
+        # KL(target || posterior): the soft targets' own entropy is subtracted, so 0 = perfect
+        la = (torch.special.xlogy(t_az, t_az) - t_az * torch.log_softmax(out[0], 1)).sum(1).mean()
+        le = (torch.special.xlogy(t_el, t_el) - t_el * torch.log_softmax(out[1], 1)).sum(1).mean()
+        return la + cfg.el_weight * le
+
+    # 5. the loop: one pass over shuffled training features per epoch, then validation
+    curve, best, best_state = [], (np.inf, -1), None
+    t0 = time.perf_counter()
+    bar, advance, info = _progress(cfg.progress, cfg.epochs, "training")
+    with bar:
+        for epoch in range(1, cfg.epochs + 1):
+            net.train()
+            perm = torch.from_numpy(rng.permutation(tr[0].shape[0]))
+            tot, cnt = 0.0, 0
+            for s in range(0, perm.numel(), cfg.batch_size):
+                b = perm[s : s + cfg.batch_size]
+                if b.numel() < 2:  # BatchNorm needs two samples
+                    continue
+                loss = loss_fn(net(tr[0][b], tr[1][b]), tr[2][b], tr[3][b])
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                if sched.last_epoch + 1 < sched.total_steps:
+                    sched.step()
+                tot += loss.item() * b.numel()
+                cnt += b.numel()
+            net.eval()
+            with torch.no_grad():
+                out = [net(va[0][s : s + 1024], va[1][s : s + 1024])
+                       for s in range(0, va[0].shape[0], 1024)]
+                o_az, o_el = torch.cat([o[0] for o in out]), torch.cat([o[1] for o in out])
+                val_loss = float(loss_fn((o_az, o_el), va[2], va[3]))
+                p_az = torch.softmax(o_az, 1).numpy()
+                p_el = torch.softmax(o_el, 1).numpy()
+            est_az, _ = decode_azimuth(p_az, ncfg)
+            est_el = decode_elevation(p_el, ncfg)
+            mae = float(np.mean(np.abs((est_az - az_val + 180.0) % 360.0 - 180.0)))
+            mae_el = float(np.mean(np.abs(est_el - el_val)))
+            elapsed = time.perf_counter() - t0
+            curve.append({"epoch": epoch, "train_loss": tot / max(cnt, 1), "val_loss": val_loss,
+                          "val_mae_deg": mae, "val_elevation_mae_deg": mae_el,
+                          "lr": float(opt.param_groups[0]["lr"]), "seconds": elapsed})
+            if mae < best[0]:
+                best = (mae, epoch)
+                best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+            advance()
+            info(f"loss {tot / max(cnt, 1):.3f}/{val_loss:.3f}  val MAE {mae:.1f}°")
+            if cfg.time_limit_s is not None and elapsed >= cfg.time_limit_s:
+                break
+    train_seconds = time.perf_counter() - t0
+
+    # 6. write the model (atomically), the curve and its figure
+    out = Path(cfg.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    info_dict = {
+        "format": MODEL_FORMAT, "version": MODEL_VERSION,
+        "sr": meta.sr, "head": meta.head, "mic_distance_m": meta.mic_distance_m,
+        "features": fcfg.to_dict(), "net": ncfg.to_dict(),
+        "train": _jsonable(asdict(cfg)),
+        "dataset": {"path": str(Path(cfg.dataset).resolve()), "hash": data_hash, "n_samples": n,
+                    "n_val": n_val, "label_source": meta.label_source, "chunk_s": meta.chunk_s,
+                    "created": meta.created},
+        "result": {"best_epoch": best[1], "best_val_mae_deg": best[0], "epochs_run": len(curve),
+                   "train_seconds": train_seconds, "n_params": net.n_params()},
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "torch": torch.__version__,
+    }
+    save_model(out, best_state, info_dict)
+    # the same provenance, human-readable (the .pt alone is enough to load the model)
+    _atomic_text(out.with_suffix(".json"), json.dumps(info_dict, indent=2))
+    curve_json = out.with_suffix(".curve.json")
+    _atomic_text(curve_json, json.dumps({"model": out.name, "best_epoch": best[1], "curve": curve}, indent=1))
+    curve_png = _plot_curve(curve, out.with_suffix(".curve.png"), title=f"{out.name} on {Path(cfg.dataset).name}")
+    return TrainResult(out, curve_json, curve_png, curve, best[1], best[0], net.n_params(), train_seconds)
+
+
+def save_model(path: Path, state: dict, info: dict) -> None:
+    """One file: ``{"info_json": str, "state_dict": {...}}`` written as ``.part`` then renamed."""
+    path = Path(path)
+    part = path.with_name(path.name + ".part")
+    torch.save({"info_json": json.dumps(info), "state_dict": state}, part)
+    os.replace(part, path)
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    part = path.with_name(path.name + ".part")
+    part.write_text(text + "\n", encoding="utf-8")
+    os.replace(part, path)
+
+
+def _jsonable(d):
+    if isinstance(d, dict):
+        return {k: _jsonable(v) for k, v in d.items()}
+    if isinstance(d, (tuple, list)):
+        return [_jsonable(v) for v in d]
+    return d
+
+
+def _plot_curve(curve: list[dict], path: Path, *, title: str) -> Path | None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ep = [c["epoch"] for c in curve]
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.4))
+    a1.plot(ep, [c["train_loss"] for c in curve], label="train")
+    a1.plot(ep, [c["val_loss"] for c in curve], label="validation")
+    a1.set_xlabel("epoch")
+    a1.set_ylabel("KL(target ‖ posterior)")
+    a1.set_yscale("log")
+    a1.legend()
+    a2.plot(ep, [c["val_mae_deg"] for c in curve], color="C2")
+    a2.set_xlabel("epoch")
+    a2.set_ylabel("validation azimuth MAE (°)")
+    a2.set_yscale("log")
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    part = path.with_name(path.stem + ".part.png")
+    fig.savefig(part, dpi=110)
+    plt.close(fig)
+    os.replace(part, path)
+    return path
