@@ -52,3 +52,20 @@ def test_diffuse_noise_is_decorrelated_and_snr_is_exact(surrey48, noise48, speec
         mix_at_snr(s, n[:, :10], 10)
     with pytest.raises(AudioInputError, match="no noise recordings"):
         diffuse_noise([], surrey48, 10)
+
+
+def test_diffuse_noise_has_the_heads_diffuse_field_coherence(kemar48, noise48):
+    from scipy import signal as sg
+
+    from speakerloc.audio.render import diffuse_field_spectra
+
+    n = diffuse_noise(noise48, kemar48, 8 * 48_000, rng=3)
+    f, cxy = sg.coherence(n[0], n[1], fs=48_000, nperseg=1024)
+    pl, pr, c = diffuse_field_spectra(kemar48, f)
+    model = np.abs(c) ** 2 / (pl * pr)
+    band = (f > 100) & (f < 6000)
+    # a diffuse field: partly coherent at low frequencies, incoherent above ~1 kHz
+    # (independent noise at the two ears would be near 0 everywhere, a point source near 1)
+    assert np.mean(cxy[(f > 100) & (f < 300)]) > 0.3
+    assert np.mean(cxy[(f > 2000) & (f < 6000)]) < 0.05
+    assert np.mean(np.abs(cxy[band] - model[band])) < 0.1

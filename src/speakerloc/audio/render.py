@@ -45,17 +45,76 @@ def render_direction(
     return y if full else y[:, : x.size]
 
 
-def spread_directions(hrirs: HRIRSet, n: int) -> np.ndarray:
-    """Indices of ``n`` measured directions spread evenly in azimuth over the set's horizontal plane."""
-    el0 = hrirs.elevation_deg[np.argmin(np.abs(hrirs.elevation_deg))]
-    idx = np.flatnonzero(np.abs(hrirs.elevation_deg - el0) < 1e-6)
-    az = hrirs.azimuth_deg[idx]
-    lo, hi = az.min(), az.max()
-    span = hi - lo
-    full_circle = span > 300
-    targets = lo + (np.arange(n) + 0.5) * (360.0 if full_circle else span) / n
-    d = np.abs(((az[None, :] - targets[:, None]) + 180.0) % 360.0 - 180.0)
-    return idx[np.argmin(d, axis=1)]
+#: Length (taps) of the diffuse-noise shaping filters.
+NOISE_TAPS = 512
+
+
+def diffuse_field_spectra(hrirs: HRIRSet, freqs_hz) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A measured head's response to a spherically isotropic (diffuse) field.
+
+    Averages over the set's measured directions, each weighted by the solid angle it stands for
+    (1 / the number of measured directions within 7.5°: sets are denser in places). A set that
+    covers only part of the sphere (the Surrey set: the frontal horizontal half-plane) gives
+    the field of that part.
+
+    Parameters
+    ----------
+    hrirs : HRIRSet
+    freqs_hz : ndarray, shape (bins,)
+        An ``rfftfreq`` grid at ``hrirs.sr``.
+
+    Returns
+    -------
+    p_left, p_right : ndarray, shape (bins,)
+        Power at each ear for unit-power noise from every direction.
+    cross : ndarray, shape (bins,), complex
+        Cross-spectrum E[L R*] between the ears.
+    """
+    from scipy.spatial import cKDTree
+
+    az, el = np.deg2rad(hrirs.azimuth_deg), np.deg2rad(hrirs.elevation_deg)
+    v = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=-1)
+    near = np.array([len(p) for p in cKDTree(v).query_ball_point(v, 2 * np.sin(np.radians(7.5)))])
+    w = 1.0 / np.maximum(near, 1)
+    nfft = 2 * (len(freqs_hz) - 1)
+    H = np.fft.rfft(hrirs.ir, nfft, axis=-1)  # (dirs, 2, bins)
+    pl = np.einsum("d,db->b", w, np.abs(H[:, 0]) ** 2)
+    pr = np.einsum("d,db->b", w, np.abs(H[:, 1]) ** 2)
+    c = np.einsum("d,db->b", w, H[:, 0] * np.conj(H[:, 1]))
+    return pl / w.sum(), pr / w.sum(), c / w.sum()
+
+
+def free_field_spectra(freqs_hz, *, mic_distance_m: float, c: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Diffuse field on two omni microphones ``mic_distance_m`` apart: unit power, coherence sinc(kd)."""
+    freqs_hz = np.asarray(freqs_hz, dtype=np.float64)
+    gamma = np.sinc(2.0 * freqs_hz * mic_distance_m / c)
+    one = np.ones_like(freqs_hz)
+    return one, one, gamma.astype(np.complex128)
+
+
+def diffuse_filters(p_left, p_right, cross, *, taps: int = NOISE_TAPS) -> np.ndarray:
+    """Three linear-phase FIRs (3, taps): left = f0 * x1, right = f1 * x1 + f2 * x2.
+
+    With independent unit noises x1, x2 this gives each ear the field's power and the pair its
+    cross-spectrum (a Cholesky factor per frequency; Habets & Gannot 2007). The spectra are on
+    an ``rfftfreq(2 * taps)`` grid.
+
+    References
+    ----------
+    E. A. P. Habets and S. Gannot, "Generating sensor signals in isotropic noise fields",
+    J. Acoust. Soc. Am. 122(6), 2007.
+    """
+    n = 2 * taps
+    pl, pr = np.maximum(p_left, 1e-12), np.maximum(p_right, 1e-12)
+    a = np.sqrt(pl)
+    b = np.conj(cross) / a
+    cc = np.sqrt(np.maximum(pr - np.abs(b) ** 2, 0.0))
+    win = np.hanning(taps + 1)[:taps]
+    firs = []
+    for spec in (a, b, cc):
+        h = np.fft.fftshift(np.fft.irfft(np.asarray(spec, dtype=np.complex128), n))
+        firs.append(h[n // 2 - taps // 2 : n // 2 + taps // 2] * win)
+    return np.array(firs)
 
 
 def diffuse_noise(
@@ -63,47 +122,52 @@ def diffuse_noise(
     hrirs: HRIRSet,
     n_samples: int,
     *,
-    n_directions: int = 8,
     rng: np.random.Generator | int | None = None,
+    taps: int = NOISE_TAPS,
 ) -> np.ndarray:
-    """A diffuse-like binaural noise field from independent excerpts of real recordings.
+    """A binaural diffuse noise field from real recordings, with the head's diffuse-field coherence.
 
-    Each of ``n_directions`` excerpts (drawn at random from the given mono recordings) is rendered
-    from its own direction, spread over the set's horizontal plane, and the renders are summed:
-    the two ears then receive partly decorrelated noise, as in a real room.
+    Two independent excerpts of the recordings (drawn at random) are shaped by
+    :func:`diffuse_filters` designed from :func:`diffuse_field_spectra`: each ear gets the head's
+    diffuse-field spectrum and the pair its interaural cross-spectrum. (A sum of a few point
+    sources is coherent at those sources' delays, and GCC-PHAT locks onto them.)
 
     Parameters
     ----------
     noise : sequence of ndarray, each shape (samples,)
-        Mono noise recordings at ``hrirs.sr``, each longer than ``n_samples``.
+        Mono noise recordings at ``hrirs.sr``; shorter ones are looped.
     hrirs : HRIRSet
     n_samples : int
-    n_directions : int
     rng : Generator, int or None
+    taps : int
+        Length of the shaping filters.
 
     Returns
     -------
-    ndarray, shape (2, n_samples), RMS 1 per channel on average.
+    ndarray, shape (2, n_samples), RMS 1 over both ears.
     """
     rng = np.random.default_rng(rng)
     recs = [np.asarray(r, dtype=np.float64).ravel() for r in noise]
     if not recs:
         raise AudioInputError("no noise recordings given; expected at least one mono array")
-    taps = hrirs.ir.shape[-1]
-    need = n_samples + taps
+    need = n_samples + taps - 1
     for i, r in enumerate(recs):
+        if r.size == 0:
+            raise AudioInputError(f"noise recording {i} is empty")
         if r.size < need:
-            reps = int(np.ceil(need / max(r.size, 1)))
-            if r.size == 0:
-                raise AudioInputError(f"noise recording {i} is empty")
-            recs[i] = np.tile(r, reps)
-    out = np.zeros((2, n_samples))
-    for d in spread_directions(hrirs, n_directions):
+            recs[i] = np.tile(r, int(np.ceil(need / r.size)))
+    freqs = np.fft.rfftfreq(2 * taps, 1.0 / hrirs.sr)
+    f = diffuse_filters(*diffuse_field_spectra(hrirs, freqs), taps=taps)
+
+    def excerpt() -> np.ndarray:
         r = recs[rng.integers(len(recs))]
         start = rng.integers(0, r.size - need + 1)
-        ex = r[start : start + need]
-        y = signal.fftconvolve(ex[None, :], hrirs.ir[d], axes=-1)[:, taps : taps + n_samples]
-        out += y
+        return r[start : start + need]
+
+    x1, x2 = excerpt(), excerpt()
+    left = signal.fftconvolve(x1, f[0], mode="valid")
+    right = signal.fftconvolve(x1, f[1], mode="valid") + signal.fftconvolve(x2, f[2], mode="valid")
+    out = np.stack([left, right])
     rms = np.sqrt(np.mean(out**2))
     if rms <= 0:
         raise AudioInputError("noise excerpts are silent; cannot build a noise field")

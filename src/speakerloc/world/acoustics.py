@@ -29,8 +29,8 @@ from the head's own diffuse-field response (:meth:`Renderer.diffuse_spectra`: ea
 and the interaural cross-spectrum of a spherically isotropic field, sinc(kd) coherence for the
 free-field pair, the average over all measured directions for a SOFA set), so the ears receive
 noise with the coherence of a real diffuse field. (A sum of a few point sources, as
-:func:`speakerloc.audio.render.diffuse_noise` builds, is coherent at its few directions' delays:
-GCC-PHAT locks onto them at 20 dB SNR; hence this construction.) The field is scaled once per
+:func:`speakerloc.audio.render.diffuse_noise` once built, is coherent at its few directions' delays:
+GCC-PHAT locks onto them at 20 dB SNR; hence this construction, shared with that function.) The field is scaled once per
 scene so that the talker-to-noise ratio at the ears is the scene's ``snr_db``: SNR = mean over
 talkers of one talker's power at the ears while it speaks (both ears, head at rest) over the
 noise field's power, :func:`speakerloc.audio.render.mix_at_snr`'s definition computed once per
@@ -58,6 +58,7 @@ from scipy.spatial import cKDTree
 
 from ..audio.headmodel import FreeFieldHead, HeadModel, MeasuredHead
 from ..audio.hrir import HRIRSet, load_sofa
+from ..audio.render import NOISE_TAPS, diffuse_field_spectra, diffuse_filters, free_field_spectra
 from ..config import MIC_DISTANCE_M, SPEED_OF_SOUND
 from ..errors import HeadModelError, InputError
 from .scene import Scene, direction_vector, head_rotation, vector_direction
@@ -73,8 +74,6 @@ MAX_ORDER = 60
 #: Responses kept per renderer (least recently used dropped): 1° of yaw × the neck's range for
 #: a few sources, or a bounded share of the (yaw, pitch) grid of the measured head in a room.
 MAX_CACHED = 512
-#: Length (taps) of the diffuse-noise shaping filters.
-NOISE_TAPS = 512
 
 
 def _fractional_scatter(out: np.ndarray, tau: np.ndarray, amp: np.ndarray) -> None:
@@ -268,10 +267,7 @@ class FreeFieldRoomRenderer(Renderer):
         return built
 
     def diffuse_spectra(self, freqs_hz: np.ndarray):
-        # spherically isotropic field on two omni microphones: unit power, coherence sinc(kd)
-        gamma = np.sinc(2.0 * freqs_hz * self.mic_distance_m / self.c)
-        one = np.ones_like(freqs_hz)
-        return one, one, gamma.astype(np.complex128)
+        return free_field_spectra(freqs_hz, mic_distance_m=self.mic_distance_m, c=self.c)
 
     def head_model(self):
         return FreeFieldHead(self.mic_distance_m, c=self.c)
@@ -350,17 +346,7 @@ class HRIRRenderer(Renderer):
         return self._direct(int(key), float(np.linalg.norm(self.scene.position(i) - np.asarray(self.scene.head_position))))
 
     def diffuse_spectra(self, freqs_hz: np.ndarray):
-        # average over the measured directions, each weighted by the solid angle it stands for
-        # (1 / the number of measured directions within 15 degrees: sets are denser in places)
-        v = direction_vector(self.hrirs.azimuth_deg, self.hrirs.elevation_deg)
-        near = np.array([len(p) for p in self._tree.query_ball_point(v, 2 * np.sin(np.radians(7.5)))])
-        w = 1.0 / np.maximum(near, 1)
-        nfft = 2 * (len(freqs_hz) - 1)
-        H = np.fft.rfft(self.hrirs.ir, nfft, axis=-1)  # (dirs, 2, bins)
-        pl = np.einsum("d,db->b", w, np.abs(H[:, 0]) ** 2)
-        pr = np.einsum("d,db->b", w, np.abs(H[:, 1]) ** 2)
-        c = np.einsum("d,db->b", w, H[:, 0] * np.conj(H[:, 1]))
-        return pl / w.sum(), pr / w.sum(), c / w.sum()
+        return diffuse_field_spectra(self.hrirs, freqs_hz)
 
     def head_model(self):
         return MeasuredHead.from_hrir(self.hrirs)
@@ -480,25 +466,9 @@ class SceneAudio:
 
     # -- noise ------------------------------------------------------------------------------
     def _diffuse_filters(self) -> np.ndarray:
-        """Three linear-phase FIRs (3, taps): left = f0 * x1, right = f1 * x1 + f2 * x2.
-
-        With independent unit noises x1, x2 this gives each ear the head's diffuse-field power
-        and the pair its diffuse-field cross-spectrum (a Cholesky factor per frequency; Habets &
-        Gannot 2007).
-        """
-        n = 2 * NOISE_TAPS
-        freqs = np.fft.rfftfreq(n, 1.0 / self.scene.sr)
-        pl, pr, c = self.renderer.diffuse_spectra(freqs)
-        pl, pr = np.maximum(pl, 1e-12), np.maximum(pr, 1e-12)
-        a = np.sqrt(pl)
-        b = np.conj(c) / a
-        cc = np.sqrt(np.maximum(pr - np.abs(b) ** 2, 0.0))
-        win = np.hanning(NOISE_TAPS + 1)[:NOISE_TAPS]
-        firs = []
-        for spec in (a, b, cc):
-            h = np.fft.fftshift(np.fft.irfft(spec.astype(np.complex128), n))
-            firs.append(h[n // 2 - NOISE_TAPS // 2 : n // 2 + NOISE_TAPS // 2] * win)
-        return np.array(firs)
+        """The shaping FIRs (3, taps) of :func:`speakerloc.audio.render.diffuse_filters` for this head."""
+        freqs = np.fft.rfftfreq(2 * NOISE_TAPS, 1.0 / self.scene.sr)
+        return diffuse_filters(*self.renderer.diffuse_spectra(freqs), taps=NOISE_TAPS)
 
     def _noise(self, n0: int, n1: int) -> np.ndarray:
         """The unit diffuse noise field at the ears over ``[n0, n1)`` (before the SNR gain)."""
