@@ -1,13 +1,14 @@
-"""Rendering speed of the virtual environment: seconds of scene per second of CPU, one core.
+"""Rendering speed of the virtual environment: seconds of scene per CPU second, one core.
 
 For 1, 2 and 4 talkers (real clips), anechoic and RT60 0.3 s (6 × 5 × 3 m room), 48 kHz
 binaural through the iCub free-field pair, diffuse real noise at 20 dB SNR, 0.5 s reads of
-``SimRobot``; plus a moving-head case (the head sweeping ±30° at 30°/s), where responses are
-built for every 1° of yaw the first time it is reached ("cold": built while rendering) or all
-before rendering ("warm": the cost of a long run, where every pose has been visited).
-Setup (loading clips, image sources, the first responses) is timed apart from rendering.
-Accuracy column: GCC-PHAT azimuth error (deg) on 0.5 s reads where exactly one talker speaks
-(with voice energy, and nobody else during the read or the 0.4 s before it).
+``SimRobot``; each with a still head and with a moving head (sweeping ±30° at 30°/s, the neck's
+pace under the RL policy, a new command every 2 s; responses are built the first time a pose is
+reached, i.e. while rendering). Times are CPU times of this process (``time.process_time``,
+one BLAS/OpenMP thread), since the machine is shared; setup (loading clips, image sources, the
+responses at the initial pose, the noise calibration) is timed apart from rendering.
+Accuracy column (still head only): GCC-PHAT azimuth error (deg) on 0.5 s reads where exactly
+one talker speaks (with voice energy, and nobody else during the read or the 0.4 s before it).
 
 Usage: ``python benchmarks/world.py [--quick]``; writes ``benchmarks/results/world.json``.
 """
@@ -38,19 +39,15 @@ from speakerloc.world.voices import LEVEL_RMS  # noqa: E402
 READ_S = 0.5
 
 
-def run_case(n_talkers: int, rt60: float, seconds: float, *, moving: bool = False, warm: bool = False,
-             seed: int = 1) -> dict:
-    t0 = time.perf_counter()
+def run_case(n_talkers: int, rt60: float, seconds: float, *, moving: bool = False, seed: int = 1) -> dict:
+    t0 = time.process_time()
     scene = make_scene(n_talkers, duration_s=seconds, seed=seed, rt60_s=rt60, snr_db=20.0)
     sim = SimRobot(scene)
     # setup: image sources and the responses at the initial pose, and the noise calibration
     for i in range(len(scene.people)):
         sim.renderer.ir_at(i, 0.0, 0.0)
-        if warm:  # every 1-degree response the sweep will need, built before rendering
-            for pan in np.arange(-30.0, 31.0, 1.0):
-                sim.renderer.ir_at(i, float(pan), 0.0)
     _ = sim._audio.noise_gain
-    setup = time.perf_counter() - t0
+    setup = time.process_time() - t0
     loc = GccPhat(sim.head_model())
     gt = sim.ground_truth
     errors = []
@@ -58,14 +55,13 @@ def run_case(n_talkers: int, rt60: float, seconds: float, *, moving: bool = Fals
     # moving: sweep between +30 and -30 deg (2 s per sweep at 30 deg/s), a new command every 2 s
     plan = [(1.0 + 2.0 * j, 30.0 if j % 2 == 0 else -30.0) for j in range(int(seconds))] if moving else []
     k = 0
-    cpu0 = time.process_time()
     while sim.remaining >= READ_S - 1e-9:
         while k < len(plan) and plan[k][0] <= sim.t + 1e-9:
             sim.move(plan[k][1], 0.0)
             k += 1
-        a = time.perf_counter()
+        a = time.process_time()
         obs = sim.read(READ_S)
-        render += time.perf_counter() - a
+        render += time.process_time() - a
         # accuracy (not timed): one talker speaking with voice energy over the whole read
         spk = gt.speaking(obs.audio.times)
         sp = np.flatnonzero(spk.all(axis=0))
@@ -78,18 +74,16 @@ def run_case(n_talkers: int, rt60: float, seconds: float, *, moving: bool = Fals
                 est = loc.locate(obs.audio.samples, obs.audio.sr)
                 st = gt.at(obs.audio.t0 + READ_S / 2)
                 errors.append(abs(est.azimuth_ego_deg - st.people[sp[0]].azimuth_ego))
-    cpu = time.process_time() - cpu0
     rendered = sim.t
     return {
         "talkers": n_talkers,
         "rt60_s": rt60,
         "moving_head": moving,
-        "responses_prebuilt": warm,
+        "head_speed_deg_s": 30.0 if moving else 0.0,
         "seconds": rendered,
         "setup_s": setup,
         "render_s": render,
         "real_time_factor": rendered / render,
-        "cpu_s_incl_accuracy": cpu,
         "ir_taps": int(sim.renderer.ir_at(0, 0.0, 0.0).shape[-1]),
         "responses_cached": len(sim.renderer._cache),
         "gcc_phat_reads": len(errors),
@@ -105,37 +99,39 @@ def main() -> None:
     seconds = 6.0 if args.quick else 20.0
     console = Console()
     rows = []
-    for rt60 in (0.0, 0.3):
-        for n in (1, 2, 4):
-            rows.append(run_case(n, rt60, seconds))
-            console.print(f"  {n} talker(s), RT60 {rt60} s: {rows[-1]['real_time_factor']:.1f}x real time")
-    for warm in (False, True):
-        rows.append(run_case(2, 0.3, seconds, moving=True, warm=warm))
-        console.print(f"  2 talkers, RT60 0.3 s, moving head ({'warm' if warm else 'cold'} response cache): "
-                      f"{rows[-1]['real_time_factor']:.1f}x real time")
-    table = Table(title=f"world rendering, 48 kHz binaural, one core, {seconds:g} s scenes, {READ_S} s reads")
-    for col in ("talkers", "RT60 (s)", "head", "taps", "setup (s)", "render (s)", "× real time",
+    for moving in (False, True):
+        for rt60 in (0.0, 0.3):
+            for n in (1, 2, 4):
+                rows.append(run_case(n, rt60, seconds, moving=moving))
+                console.print(f"  {n} talker(s), RT60 {rt60} s, {'moving' if moving else 'still'} head: "
+                              f"{rows[-1]['real_time_factor']:.1f}x real time")
+    table = Table(title=f"world rendering, 48 kHz binaural, one core (CPU time), {seconds:g} s scenes, "
+                        f"{READ_S} s reads")
+    for col in ("talkers", "RT60 (s)", "head", "taps", "setup (s)", "render CPU (s)", "× real time",
                 "GCC-PHAT median err (°)", "≤5°"):
         table.add_column(col, justify="right")
     for r in rows:
         table.add_row(
             str(r["talkers"]), f"{r['rt60_s']:g}",
-            ("moving, " + ("warm" if r["responses_prebuilt"] else "cold")) if r["moving_head"] else "still",
+            "moving 30°/s" if r["moving_head"] else "still",
             str(r["ir_taps"]),
             f"{r['setup_s']:.2f}", f"{r['render_s']:.2f}", f"{r['real_time_factor']:.1f}",
             "-" if r["gcc_phat_median_err_deg"] is None else f"{r['gcc_phat_median_err_deg']:.1f}",
             "-" if r["gcc_phat_within_5deg"] is None else f"{100 * r['gcc_phat_within_5deg']:.0f}% of {r['gcc_phat_reads']}",
         )
     console.print(table)
-    target = next(r for r in rows if r["talkers"] == 2 and r["rt60_s"] == 0.3 and not r["moving_head"])
-    ok = target["real_time_factor"] >= 10.0
-    console.print(f"target (2 talkers, RT60 0.3 s, still head) >= 10x real time: "
-                  f"{'met' if ok else 'NOT met'} ({target['real_time_factor']:.1f}x)")
+    ok = True
+    for moving in (False, True):
+        target = next(r for r in rows if r["talkers"] == 2 and r["rt60_s"] == 0.3 and r["moving_head"] == moving)
+        met = target["real_time_factor"] >= 10.0
+        ok &= met
+        console.print(f"target (2 talkers, RT60 0.3 s, {'moving' if moving else 'still'} head) >= 10x real time: "
+                      f"{'met' if met else 'NOT met'} ({target['real_time_factor']:.1f}x)")
     out = Path(__file__).resolve().parent / "results" / "world.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     payload = {
         "benchmark": "world", "quick": args.quick, "read_s": READ_S, "sr": 48_000,
-        "omp_num_threads": os.environ.get("OMP_NUM_THREADS"), "machine": platform.processor() or platform.machine(),
+        "omp_num_threads": os.environ.get("OMP_NUM_THREADS"), "timer": "process_time", "machine": platform.processor() or platform.machine(),
         "rows": rows, "target_10x_met": ok,
     }
     tmp = out.with_name(out.name + ".part")

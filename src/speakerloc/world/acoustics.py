@@ -3,7 +3,9 @@
 Three heads (a registry, :data:`renderers`; pick one with :func:`make_renderer`):
 
 ``"icub"``       the iCub's free-field pair: two omni microphones 0.145 m apart on the head's
-                 ear axis, in a pyroomacoustics image-source shoebox room (anechoic when RT60 = 0).
+                 ear axis, in a pyroomacoustics image-source shoebox room (anechoic when RT60 = 0);
+                 early reflections (first :data:`EARLY_MS` ms) with exact fractional delays at
+                 every 1° of yaw, the late tail at every 5°.
 ``"sofa"``       a measured HRIR/BRIR set (SOFA), nearest measured direction, anechoic: the
                  direct path with 1/r gain and propagation delay.
 ``"sofa+room"``  a measured set plus image-source reflections: the direct path and every early
@@ -19,7 +21,13 @@ The head rotates, so every response depends on the head pose. A renderer maps (s
 response per key. The mixer (:class:`SceneAudio`) cuts time into hops of :data:`HOP` samples on
 the absolute sample clock, takes the pose at each hop, and where the key changes from one hop to
 the next it crossfades the two responses' outputs over that hop (raised-cosine, the weights sum to
-one): head motion never clicks. Each output range is computed as the *valid* part of an FFT
+one): head motion never clicks. A response may come in *parts* keyed at different pose steps
+(:meth:`Renderer.parts`: the free-field pair's early part and late tail, the measured head's direct
+path and reflections); a moving head is mixed part by part, each crossfaded at its own key
+changes, which equals crossfading the whole responses (the weights of a part that does not change
+sum to one) but convolves the long reverberant tail once per stretch of its coarse key instead of
+at every change of the direct path. Image sources depend on the source only (the head turns the
+microphones, not the room), so they are computed once per source. Each output range is computed as the *valid* part of an FFT
 convolution of the source's dry signal including the response's length of history, and the dry
 signal is a pure function of the scene; so a chunk's output does not depend on how time was cut
 into chunks, and for a still head chunked output equals one long render.
@@ -71,28 +79,28 @@ EARLY_MS = 50.0
 FD_HALF = 40
 #: Highest image-source order accepted (about 290 000 images); beyond it the room is refused.
 MAX_ORDER = 60
-#: Responses kept per renderer (least recently used dropped): 1° of yaw × the neck's range for
-#: a few sources, or a bounded share of the (yaw, pitch) grid of the measured head in a room.
-MAX_CACHED = 512
+#: Responses and response parts kept per renderer at most (least recently used dropped; the
+#: memory bound :data:`RESPONSE_BYTES` usually binds first).
+MAX_CACHED = 4096
+#: Memory (bytes) for the cached responses per renderer (least recently used dropped): about 500
+#: whole reverberant responses, or the early parts and late tails of 4 talkers over the neck's range.
+RESPONSE_BYTES = 128 * 2**20
+#: Memory (bytes) for the cached spectra of responses in the mixer (about 100 reverberant
+#: responses at a 0.5 s read's FFT size).
+SPECTRA_BYTES = 64 * 2**20
 
 
-def _fractional_scatter(out: np.ndarray, tau: np.ndarray, amp: np.ndarray) -> None:
-    """Add impulses of amplitude ``amp`` at fractional delays ``tau`` (samples) into ``out`` (n,)."""
-    if tau.size == 0:
-        return
-    k = np.floor(tau).astype(np.int64)
-    frac = tau - k
-    t = np.arange(-FD_HALF, FD_HALF + 1)
-    win = np.hanning(2 * FD_HALF + 3)[1:-1]
-    h = np.sinc(t[None, :] - frac[:, None]) * win[None, :] * amp[:, None]
-    idx = k[:, None] + t[None, :]
-    out += np.bincount(idx.ravel(), weights=h.ravel(), minlength=out.size)[: out.size]
+def _nbytes(entry) -> int:
+    """Memory of a cached response: an array, or a part's (offset, array)."""
+    return entry[1].nbytes if isinstance(entry, tuple) else entry.nbytes
 
 
 class Renderer:
     """Base class: binaural impulse responses of the scene's sources for any head pose.
 
-    Subclasses implement :meth:`keys`, :meth:`_build`, :meth:`diffuse_spectra` and :meth:`head_model`.
+    Subclasses implement :meth:`keys`, :meth:`_build`, :meth:`diffuse_spectra` and :meth:`head_model`;
+    those whose response splits into parts that follow the pose at different steps also
+    implement :meth:`parts` and :meth:`_build_part` (and build the whole as :meth:`_sum_parts`).
 
     Parameters
     ----------
@@ -111,6 +119,7 @@ class Renderer:
         self.scene, self.sr, self.c = scene, scene.sr, float(c)
         self.yaw_step_deg = float(yaw_step_deg)
         self._cache: OrderedDict = OrderedDict()
+        self._cache_bytes = 0
         self._images_cache: dict = {}
 
     # -- interface -------------------------------------------------------------------------
@@ -140,18 +149,61 @@ class Renderer:
     # -- shared ----------------------------------------------------------------------------
     def ir(self, i: int, key) -> np.ndarray:
         """Binaural response (2, taps) of source ``i`` for pose key ``key`` (cached)."""
-        k = (i, key)
+        k = (i, ("full", key))
         h = self._cache.get(k)
         if h is None:
             h = self._build(i, key)
-            self._store(i, key, h)
+            self._store(i, ("full", key), h)
         self._cache.move_to_end(k)
         return h
 
-    def _store(self, i: int, key, h: np.ndarray) -> None:
+    def _store(self, i: int, key, h) -> None:
         self._cache[(i, key)] = h
-        if len(self._cache) > MAX_CACHED:  # least recently used goes first
-            self._cache.popitem(last=False)
+        self._cache_bytes += _nbytes(h)
+        # least recently used goes first
+        while (len(self._cache) > MAX_CACHED or self._cache_bytes > RESPONSE_BYTES) and len(self._cache) > 1:
+            self._cache_bytes -= _nbytes(self._cache.popitem(last=False)[1])
+
+    def parts(self, i: int, keys: list) -> list[tuple[str, list]]:
+        """The response split into parts that change at different pose steps, for a moving head.
+
+        Parameters
+        ----------
+        i : int
+            Source index.
+        keys : list
+            Full-response keys (from :meth:`keys`) at successive hops.
+
+        Returns
+        -------
+        list of (part, part_keys)
+            Each part's own keys at the same hops; the parts' responses
+            (:meth:`part_ir`) sum to :meth:`ir`. The base class has one part, the whole response.
+        """
+        return [("full", list(keys))]
+
+    def part_ir(self, i: int, part: str, key) -> tuple[int, np.ndarray]:
+        """One part of source ``i``'s response: (offset in samples, response (2, taps)), cached."""
+        if part == "full":
+            return 0, self.ir(i, key)
+        k = ("part", part, key)
+        got = self._cache.get((i, k))
+        if got is None:
+            got = self._build_part(i, part, key)
+            self._store(i, k, got)
+        self._cache.move_to_end((i, k))
+        return got
+
+    def _build_part(self, i: int, part: str, key) -> tuple[int, np.ndarray]:
+        raise InputError(f"{self.name} renderer has no response part {part!r}")
+
+    def _sum_parts(self, i: int, key) -> np.ndarray:
+        """The whole response for ``key`` as the sum of its parts (so that both ways agree)."""
+        parts = [self.part_ir(i, p, k) for p, (k,) in self.parts(i, [key])]
+        out = np.zeros((2, max(o + h.shape[-1] for o, h in parts)))
+        for o, h in parts:
+            out[:, o : o + h.shape[-1]] += h
+        return out
 
 
     def ir_at(self, i: int, pan_deg: float = 0.0, tilt_deg: float = 0.0) -> np.ndarray:
@@ -209,19 +261,54 @@ class FreeFieldRoomRenderer(Renderer):
 
     The microphones sit at ±``mic_distance_m``/2 on the head's y axis (left = +y, channel 0),
     which is also the pitch axis: tilt does not move them, pan rotates them about z.
+
+    The image sources of a source do not depend on the head pose (only the microphones turn),
+    so they are computed once per source (pyroomacoustics) and each response is a scatter of
+    delays and gains from them to the turned microphones. The response has two parts: the
+    *early* part (images whose path from the head centre is within :data:`EARLY_MS` ms of the
+    direct path's) with windowed-sinc fractional delays at every ``yaw_step_deg`` of yaw, and
+    the *late* part (the other images, linear-interpolated delays) at every ``late_step_deg``
+    (5° by default: in 5° the microphones move by 6 mm, under one sample at 48 kHz, and the
+    tail's directional detail is diffuse anyway). A moving head therefore rebuilds and
+    re-convolves the long reverberant tail only every few degrees; :meth:`ir` is the sum of the
+    two parts for the late step nearest to the yaw.
+
+    Parameters
+    ----------
+    scene : Scene
+    mic_distance_m : float
+        Distance between the microphones (m).
+    yaw_step_deg : float
+        Yaw quantisation of the direct path and early reflections (deg).
+    late_step_deg : float
+        Yaw quantisation of the late reflections (deg).
     """
 
     name = "icub"
 
     def __init__(self, scene: Scene, *, mic_distance_m: float = MIC_DISTANCE_M, yaw_step_deg: float = 1.0,
-                 c: float = SPEED_OF_SOUND):
+                 late_step_deg: float = 5.0, c: float = SPEED_OF_SOUND):
         super().__init__(scene, yaw_step_deg=yaw_step_deg, c=c)
         if not (math.isfinite(mic_distance_m) and 0.01 <= mic_distance_m <= 1.0):
             raise InputError(f"mic_distance_m must be in [0.01, 1] m, got {mic_distance_m}")
+        if not (math.isfinite(late_step_deg) and 0.05 <= late_step_deg <= 30.0):
+            raise InputError(f"late_step_deg must be in [0.05, 30] degrees, got {late_step_deg}")
         self.mic_distance_m = float(mic_distance_m)
+        self.late_step_deg = float(late_step_deg)
+        self._split_cache: dict = {}
 
     def keys(self, i, poses):
         return self._pan_keys(poses).tolist()
+
+    def late_key(self, key: int) -> int:
+        """The late part's key for a yaw key (a function of the key, so parts and :meth:`ir` agree)."""
+        return int(round(key * self.yaw_step_deg / self.late_step_deg))
+
+    def parts(self, i, keys):
+        keys = list(keys)
+        if self._split(i)[1] is None:  # anechoic: everything is early
+            return [("early", keys)]
+        return [("early", keys), ("late", [self.late_key(k) for k in keys])]
 
     def mic_positions(self, pan_deg: float) -> np.ndarray:
         """Room coordinates (2, 3) of the left and right microphones for a head yaw."""
@@ -230,41 +317,71 @@ class FreeFieldRoomRenderer(Renderer):
         local = np.array([[0.0, half, 0.0], [0.0, -half, 0.0]])
         return np.asarray(self.scene.head_position) + local @ rot.T
 
-    def _build(self, i, key):
-        return self._build_block(i, [key])[0]
-
-    def _build_block(self, i, keys) -> list[np.ndarray]:
-        """Responses (2, taps) of source ``i`` for several yaw keys, from one set of image sources."""
+    def _split(self, i: int):
+        """Source ``i``'s images split once, by path length from the head centre (pose-free):
+        ``(early, late, late_offset)`` with ``early``/``late`` = (image xy from the head centre
+        (2, n), squared distances (n,), wall gains (n,)),
+        ``late`` None when there are no late images, and the late part's first sample."""
+        got = self._split_cache.get(i)
+        if got is not None:
+            return got
         imgs, damp = self._images(i)
-        mics = np.concatenate([self.mic_positions(k * self.yaw_step_deg) for k in keys])  # (2K, 3)
-        # |img - mic|^2 for every (mic, image) pair as one matrix product
-        d2 = (np.sum(imgs**2, axis=0)[None, :] - 2.0 * mics @ imgs + np.sum(mics**2, axis=1)[:, None])
-        dist = np.sqrt(np.maximum(d2, 0.0))  # (2K, n)
-        tau = dist / self.c * self.sr + FD_HALF
-        amp = damp[None, :] / np.maximum(dist, 0.1)
-        early = tau <= tau.min(axis=1, keepdims=True) + EARLY_MS * 1e-3 * self.sr
-        lengths = np.ceil(tau.max(axis=1)).astype(np.int64) + FD_HALF + 2
-        n = int(lengths.max())
-        flat = np.zeros(tau.shape[0] * n)
-        row = np.arange(tau.shape[0])[:, None] * n
-        # late images: linear split between the two nearest samples
-        k = np.floor(tau).astype(np.int64)
-        f = tau - k
-        late = ~early
-        idx = (row + k)[late]
-        flat += np.bincount(idx, weights=(amp * (1 - f))[late], minlength=flat.size)[: flat.size]
-        flat += np.bincount(idx + 1, weights=(amp * f)[late], minlength=flat.size)[: flat.size]
-        # early images: windowed-sinc fractional delays
-        t = np.arange(-FD_HALF, FD_HALF + 1)
-        win = np.hanning(2 * FD_HALF + 3)[1:-1]
-        ke, fe, ae = k[early], f[early], amp[early]
-        re = np.broadcast_to(row, tau.shape)[early]
-        h = np.sinc(t[None, :] - fe[:, None]) * win[None, :] * ae[:, None]
-        pos = ((re + ke)[:, None] + t[None, :]).ravel()
-        flat += np.bincount(pos, weights=h.ravel(), minlength=flat.size)[: flat.size]
-        out = flat.reshape(-1, 2, n)
-        built = [np.ascontiguousarray(out[j, :, : int(lengths[2 * j : 2 * j + 2].max())]) for j in range(len(keys))]
-        return built
+        head = np.asarray(self.scene.head_position)
+        dc = np.linalg.norm(imgs - head[:, None], axis=0)
+        early = dc <= dc.min() + EARLY_MS * 1e-3 * self.c
+        v = imgs - head[:, None]
+        late, off = None, 0
+        if not early.all():
+            late = (v[:2, ~early], dc[~early] ** 2, damp[~early])
+            # every late delay, for any yaw, lies at or after this sample
+            nearest = (dc[~early].min() - self.mic_distance_m / 2) / self.c * self.sr + FD_HALF
+            off = max(0, int(np.floor(nearest)) - 1)
+        got = self._split_cache[i] = ((v[:2, early], dc[early] ** 2, damp[early]), late, off)
+        return got
+
+    def _delays(self, part: tuple, pan_deg: float):
+        """Delays (2, n) in samples (plus :data:`FD_HALF`) and gains (2, n) from a part's images
+        to the mics: |v ∓ (d/2) u|² = |v|² ∓ d (v·u) + d²/4, with v the image seen from the head
+        centre and u the (horizontal) ear axis, so a yaw costs one dot product per image."""
+        v, v2, damp = part
+        yaw = np.deg2rad(pan_deg)
+        half = self.mic_distance_m / 2
+        vu = -math.sin(yaw) * v[0] + math.cos(yaw) * v[1]  # left ear on +u
+        dist = np.sqrt(np.maximum(v2 + half * half + np.stack([-2 * half * vu, 2 * half * vu]), 0.0))
+        return dist * (self.sr / self.c) + FD_HALF, damp / np.maximum(dist, 0.1)
+
+    def _build_part(self, i, part, key):
+        early, late, off = self._split(i)
+        if part == "early":
+            tau, amp = self._delays(early, key * self.yaw_step_deg)
+            n = int(np.ceil(tau.max())) + FD_HALF + 2
+            k = np.floor(tau).astype(np.int64)
+            f = (tau - k)[:, :, None]
+            t = np.arange(-FD_HALF, FD_HALF + 1)
+            win = np.hanning(2 * FD_HALF + 3)[1:-1]
+            # sinc(t - f) = (-1)^(t+1) sin(pi f) / (pi (t - f)) at integer t: one sine per image
+            den = np.pi * (t - f)
+            exact = den == 0.0
+            den[exact] = 1.0
+            sinc = np.where(exact, 1.0, (np.where(t % 2 == 0, -1.0, 1.0) * np.sin(np.pi * f)) / den)
+            h = sinc * (win * amp[:, :, None])  # (2, n, taps)
+            pos = (np.arange(2)[:, None, None] * n + k[:, :, None] + t).ravel()
+            return 0, np.bincount(pos, weights=h.ravel(), minlength=2 * n).reshape(2, n)
+        if part == "late" and late is not None:
+            tau, amp = self._delays(late, key * self.late_step_deg)
+            tau = tau - off
+            n = int(np.ceil(tau.max())) + 2
+            k = np.floor(tau).astype(np.int64)
+            f = tau - k
+            idx = (np.arange(2)[:, None] * n + k).ravel()
+            # linear split between the two nearest samples (a diffuse tail needs no more)
+            flat = np.bincount(idx, weights=(amp * (1 - f)).ravel(), minlength=2 * n + 1)
+            flat[1:] += np.bincount(idx, weights=(amp * f).ravel(), minlength=2 * n + 1)[:-1]
+            return off, flat[: 2 * n].reshape(2, n)
+        return super()._build_part(i, part, key)
+
+    def _build(self, i, key):
+        return self._sum_parts(i, key)
 
     def diffuse_spectra(self, freqs_hz: np.ndarray):
         return free_field_spectra(freqs_hz, mic_distance_m=self.mic_distance_m, c=self.c)
@@ -362,7 +479,9 @@ class HybridRenderer(HRIRRenderer):
     binned into 12 azimuth sectors of 30° on the horizontal plane, and each sector's impulse train
     goes through the HRIR at its centre. Reflections are computed for the head pose quantised to
     ``reflection_step_deg`` (5° by default: their directions matter far less than the direct
-    path's), which keeps the number of responses a moving head needs small.
+    path's), which keeps the number of responses a moving head needs small. The direct path and
+    the reflections are two parts (:meth:`parts`), cached and crossfaded apart, so a change of
+    the direct path's measured direction does not rebuild or re-convolve the reflections.
     """
 
     name = "sofa+room"
@@ -380,23 +499,39 @@ class HybridRenderer(HRIRRenderer):
         q = np.round(poses / self.reflection_step_deg).astype(np.int64)
         return [(int(d), int(a), int(b)) for d, (a, b) in zip(direct, q, strict=True)]
 
+    def parts(self, i, keys):
+        # the direct path follows the measured directions, the reflections the 5 deg steps
+        return [("direct", [k[0] for k in keys]), ("reflections", [(k[1], k[2]) for k in keys])]
+
     def _build(self, i, key):
-        d_idx, qp, qt = key
-        pose = np.array([[qp * self.reflection_step_deg, qt * self.reflection_step_deg]])
+        return self._sum_parts(i, key)
+
+    def _build_part(self, i, part, key):
         imgs, damp = self._images(i)
+        head = np.asarray(self.scene.head_position)
+        dc = np.linalg.norm(imgs - head[:, None], axis=0)
+        direct = int(np.argmin(dc))  # the source itself (order 0)
+        if part == "direct":  # its pose-exact HRIR
+            delay = int(np.round(dc[direct] / self.c * self.sr))
+            return delay, damp[direct] / max(dc[direct], 0.1) * self.hrirs.ir[int(key)]
+        if part != "reflections":
+            return super()._build_part(i, part, key)
+        qp, qt = key
+        pose = np.array([[qp * self.reflection_step_deg, qt * self.reflection_step_deg]])
         az, el, dist = (a[0] for a in self._ego(imgs.T, pose))
         delay = np.round(dist / self.c * self.sr).astype(np.int64)
         taps = self.hrirs.ir.shape[-1]
-        out = np.zeros((2, int(delay.max()) + taps + 1))
         amp = damp / np.maximum(dist, 0.1)
-        direct = int(np.argmin(dist))  # the source itself (order 0): its pose-exact HRIR
-        out[:, delay[direct] : delay[direct] + taps] += amp[direct] * self.hrirs.ir[d_idx]
         refl = np.ones(dist.size, bool)
         refl[direct] = False
+        if not refl.any():  # anechoic
+            return 0, np.zeros((2, 1))
+        off = int(delay[refl].min())
+        out = np.zeros((2, int(delay.max()) - off + taps + 1))
         early = refl & (delay <= delay[direct] + EARLY_MS * 1e-3 * self.sr)
         idx = self.nearest(az[early], el[early])
         k = np.arange(taps)
-        pos = (delay[early][:, None] + k[None, :]).ravel()
+        pos = (delay[early][:, None] - off + k[None, :]).ravel()
         for ch in range(2):
             w = (amp[early][:, None] * self.hrirs.ir[idx, ch, :]).ravel()
             out[ch] += np.bincount(pos, weights=w, minlength=out.shape[1])[: out.shape[1]]
@@ -405,13 +540,13 @@ class HybridRenderer(HRIRRenderer):
             sector = np.floor((az[late] + 180.0) / 30.0).astype(np.int64) % 12
             centres = -180.0 + 15.0 + 30.0 * np.arange(12)
             sidx = self.nearest(centres, np.zeros(12))
-            n_tr = int(delay.max()) + 1
+            n_tr = int(delay.max()) - off + 1
             for s in np.unique(sector):
                 m = sector == s
-                train = np.bincount(delay[late][m], weights=amp[late][m], minlength=n_tr)
+                train = np.bincount(delay[late][m] - off, weights=amp[late][m], minlength=n_tr)
                 y = signal.fftconvolve(train[None, :], self.hrirs.ir[sidx[s]], axes=-1)
                 out[:, : y.shape[1]] += y[:, : out.shape[1]]
-        return out
+        return off, out
 
 
 #: Registry of heads by name.
@@ -461,7 +596,8 @@ class SceneAudio:
             raise InputError("the renderer was built for another scene")
         self.scene, self.renderer, self.hop = scene, renderer, int(hop)
         self._noise_firs = None
-        self._spec: dict = {}
+        self._spec: OrderedDict = OrderedDict()
+        self._spec_bytes = 0
         self._noise_gain = None
 
     # -- noise ------------------------------------------------------------------------------
@@ -515,75 +651,112 @@ class SceneAudio:
         return float(np.sqrt(np.mean(powers) / (pn * 10 ** (sc.snr_db / 10))))
 
     # -- sources ----------------------------------------------------------------------------
-    def _weights(self, keys: list, j0: int, n0: int, n1: int) -> dict:
-        """Per key, its weight over [n0, n1): 1 in its hops, raised-cosine ramps at changes."""
+    def _stretches(self, keys: list, j0: int, n0: int, n1: int) -> list:
+        """Where each key sounds over [n0, n1), hop by hop: ``(key, s, e, w)`` with ``[s, e)``
+        relative to ``n0`` and ``w`` its weights there (1 in its hops, raised-cosine ramps at
+        changes; ``None`` when all ones). ``keys[0]`` is the key of the hop before ``n0``'s."""
         H = self.hop
         if all(k == keys[0] for k in keys):  # still head (the common case): one response
-            return {keys[0]: np.ones(n1 - n0)}
-        w: dict = {}
+            return [(keys[0], 0, n1 - n0, None)]
         ramp = _fade_in(H)
+        done, live = [], {}  # live: key -> [start, length, ramps as (position, weights)]
+
+        def close(key):
+            s0, n, ramps = live.pop(key)
+            w = None
+            if ramps:
+                w = np.ones(n)
+                for pos, r in ramps:
+                    w[pos : pos + r.size] = r
+            done.append((key, s0, s0 + n, w))
+
         for jj in range(1, len(keys)):
             j = j0 + jj - 1
             a, b = max(j * H, n0), min((j + 1) * H, n1)
             if b <= a:
                 continue
             k, kp = keys[jj], keys[jj - 1]
-            if k not in w:
-                w[k] = np.zeros(n1 - n0)
             if k == kp:
-                w[k][a - n0 : b - n0] += 1.0
+                active = {k: None}
             else:
                 r = ramp[a - j * H : b - j * H]
-                w[k][a - n0 : b - n0] += r
-                if kp not in w:
-                    w[kp] = np.zeros(n1 - n0)
-                w[kp][a - n0 : b - n0] += 1.0 - r
-        return w
+                active = {k: r, kp: 1.0 - r}
+            for key in [q for q in live if q not in active]:
+                close(key)
+            for key, r in active.items():
+                st = live.get(key)
+                if st is None:
+                    st = live[key] = [a - n0, 0, []]
+                if r is not None:
+                    st[2].append((st[1], r))
+                st[1] += b - a
+        for key in list(live):
+            close(key)
+        return done
 
     def _valid_conv(self, x: np.ndarray, h: np.ndarray, ckey) -> np.ndarray:
-        """Valid part of ``x (n,) * h (k, L)``: (k, n - L + 1). Response spectra are cached,
-        since a still head convolves every chunk with the same response at the same FFT size."""
+        """Valid part of ``x (n,) * h (k, L)``: (k, n - L + 1). Response spectra are cached
+        (least recently used dropped beyond :data:`SPECTRA_BYTES`): a still head convolves every
+        chunk with the same response at the same FFT size, and a head sweeping back and forth
+        meets the same poses again. FFT sizes are rounded up to a multiple of 1024 so that
+        stretches of slightly different lengths share them."""
         from scipy import fft as sfft
 
         L = h.shape[-1]
         m = x.size - L + 1
-        nfft = sfft.next_fast_len(x.size, real=True)
+        nfft = sfft.next_fast_len(-(-x.size // 1024) * 1024, real=True)
         k = (ckey, nfft)
         H = self._spec.get(k)
         if H is None:
-            if len(self._spec) >= 32:  # a moving head: keep the cache small
-                self._spec.pop(next(iter(self._spec)))
             H = self._spec[k] = sfft.rfft(h, nfft, axis=-1)
+            self._spec_bytes += H.nbytes
+            while self._spec_bytes > SPECTRA_BYTES and len(self._spec) > 1:
+                self._spec_bytes -= self._spec.pop(next(iter(self._spec))).nbytes
+        else:
+            self._spec.move_to_end(k)
         return sfft.irfft(sfft.rfft(x, nfft) * H, nfft, axis=-1)[:, L - 1 : L - 1 + m]
 
     def render_source(self, i: int, n0: int, n1: int, pose_fn) -> np.ndarray:
-        """Binaural image (2, n1 - n0) of source ``i`` over samples ``[n0, n1)`` (no noise)."""
+        """Binaural image (2, n1 - n0) of source ``i`` over samples ``[n0, n1)`` (no noise).
+
+        A head that keeps one pose key over the range (and the hop before it) is rendered with
+        the whole response in one convolution. A moving head is rendered part by part
+        (:meth:`Renderer.parts`), each part crossfaded at its own key changes, so a part that
+        changes rarely (the long late tail) is convolved once per stretch of its key instead of
+        once per change of the direct path. The parts sum to the whole response, so the two
+        ways agree to rounding and a head that stops or starts does not click.
+        """
         sc, H = self.scene, self.hop
         out = np.zeros((2, n1 - n0))
-        if not sc.people[i].speaks:
+        if not sc.people[i].speaks or n1 <= n0:
             return out
         j0, j1 = n0 // H, -(-n1 // H)
         times = np.arange(j0 - 1, j1) * H / sc.sr
         poses = np.asarray(pose_fn(times), dtype=np.float64).reshape(-1, 2)
         keys = self.renderer.keys(i, poses)
-        for key, w in self._weights(keys, j0, n0, n1).items():
-            nz = np.flatnonzero(w > 0)
-            if nz.size == 0:
-                continue
-            # contiguous stretches of this key (a head coming back to a pose gives several)
-            cuts = np.flatnonzero(np.diff(nz) > 1)
-            starts = np.r_[nz[0], nz[cuts + 1]]
-            ends = np.r_[nz[cuts], nz[-1]] + 1
-            h = None
-            for s, e in zip(starts, ends, strict=True):
-                a, b = n0 + int(s), n0 + int(e)
-                if h is None:
-                    h = self.renderer.ir(i, key)
-                L = h.shape[-1]
-                if sc.is_silent(i, a - L + 1, b):
+        if all(k == keys[0] for k in keys):
+            parts = [("full", keys)]
+        else:
+            parts = self.renderer.parts(i, keys)
+        jobs = []  # (out slice start, end, part, key, dry start, response, weights)
+        for part, pkeys in parts:
+            for key, s, e, w in self._stretches(pkeys, j0, n0, n1):
+                off, h = self.renderer.part_ir(i, part, key)
+                a = n0 + s - off  # the dry sample the part's first tap hears at the stretch start
+                if sc.is_silent(i, a - h.shape[-1] + 1, a + (e - s)):
                     continue
-                x = sc.dry(i, a - L + 1, b)
-                out[:, s:e] += self._valid_conv(x, h, (i, key)) * w[s:e]
+                jobs.append((s, e, part, key, a, h, w))
+        if not jobs:
+            return out
+        # one read of the dry signal for all stretches (a pure function of the scene: slices of
+        # it equal separate reads)
+        lo = min(a - h.shape[-1] + 1 for _, _, _, _, a, h, _ in jobs)
+        hi = max(a + (e - s) for s, e, _, _, a, _, _ in jobs)
+        dry = sc.dry(i, lo, hi)
+        for s, e, part, key, a, h, w in jobs:
+            x = dry[a - h.shape[-1] + 1 - lo : a + (e - s) - lo]
+            y = self._valid_conv(x, h, (i, part, key))
+            out[:, s:e] += y if w is None else y * w
         return out
 
     def render(self, n0: int, n1: int, pose_fn, *, noise: bool = True) -> np.ndarray:
