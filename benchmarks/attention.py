@@ -4,8 +4,11 @@ Real speech rendered with the Surrey anechoic BRIRs (48 kHz) plus real diffuse n
 Speed: seconds of 48 kHz stereo audio processed per second of wall time (real-time factor) for
 the batch map (``attend``) and the frame-by-frame stream (``BayesianAzimuthMap.update``) with 64
 and 128 bands, and for SRP-PHAT (``pyroomacoustics.doa.algorithms['SRP']``, 2 mics 0.145 m apart
-on the y axis, left at +y, nfft 512) over the same 85 ms frames. A stage breakdown (gammatone,
-beams, map) says what limits the speed. Accuracy: front-hemifield MAE on 0.5 s segments.
+on the y axis, left at +y, nfft 512) over the same 85 ms frames. Both CPU (process) time and
+wall-clock time are reported, one thread (the machine is shared, so wall time is noisy). A stage
+breakdown in CPU seconds (gammatone, beams and, inside the beams, the FFTs alone; map) says what
+limits the speed; the ``limits`` lines of the JSON spell it out. Accuracy: front-hemifield MAE on
+0.5 s segments.
 
 Usage: ``python benchmarks/attention.py [--quick]``; writes ``benchmarks/results/attention.json``.
 """
@@ -56,6 +59,47 @@ def best_time(fn, repeats: int) -> tuple[float, float]:
     return wall, cpu
 
 
+def stage_times(att, y) -> dict:
+    """CPU seconds per stage over the frames of ``y``, through the same per-frame path as ``run``:
+    gammatone (``fft`` = the FFTs alone inside the beams, timed again on the same buffers)."""
+    from speakerloc.audio import beams as bm
+    from speakerloc.audio.attention import BAND_GROUP
+
+    att.reset()
+    n, nb = att.frame_length, att.filterbank.n_bands
+    y = np.ascontiguousarray(y)
+    t = {"gammatone": 0.0, "beams": 0.0, "map": 0.0}
+    clock = time.process_time
+    for j in range(y.shape[1] // n):
+        frame = y[:, j * n : (j + 1) * n]
+        power, energy = np.empty((nb, att.beams.history_length + 1)), 0.0
+        for lo in range(0, nb, BAND_GROUP):
+            hi = min(nb, lo + BAND_GROUP)
+            ext = att.beams._group_buffer(lo, hi, nb, n)
+            c0 = clock()
+            att.filterbank._filter(frame, att._gt_state, lo, hi, out=ext[:, :, att.beams.history_length :])
+            c1 = clock()
+            power[lo:hi], e = att.beams._frame_rows_ext(ext, lo, hi)
+            t["gammatone"] += c1 - c0
+            t["beams"] += clock() - c1
+            energy += e
+        c0 = clock()
+        att._step(power, energy, 0.0, (j + 0.5) * n / att.sr)
+        t["map"] += clock() - c0
+    # The FFTs alone (2 per sub-block, 1 inverse per band and frame), on the beams' own buffers.
+    s_len, n_sub, nfft = bm._sub_blocks(n, 2 * att.beams._L)
+    w = bm._workspace(min(BAND_GROUP, nb), n_sub, nfft)
+    reps = (y.shape[1] // n) * (-(-nb // BAND_GROUP))
+    c0 = clock()
+    for _ in range(reps):
+        np.fft.rfft(w["lb"], axis=-1, out=w["lf"])
+        np.fft.rfft(w["rb"], axis=-1, out=w["rf"])
+        np.fft.irfft(w["cross"], nfft, axis=-1, out=w["xc"])
+    t["fft"] = clock() - c0
+    t["fft_len"] = nfft
+    return t
+
+
 def srp_setup():
     import pyroomacoustics as pra
 
@@ -98,6 +142,7 @@ def main() -> None:
     head = MeasuredHead.from_hrir(hr)
     rows = []
 
+    attend(y[:, :SR], SR)  # load the compiled kernels (numba cache) before timing
     for n_bands in (64, 128):
         att = BayesianAzimuthMap(SR, n_bands=n_bands)
         n = att.frame_length
@@ -109,22 +154,11 @@ def main() -> None:
                 att.update(y[:, j * n : (j + 1) * n], 0.0)
 
         t_stream = best_time(stream, repeats)
-        # Stage breakdown (CPU s), in the same 8-frame blocks as attend().
-        t_gt = t_bm = 0.0
-        state, blk = None, 8 * n
-        att.beams.reset()
-        end = (y.shape[1] // n) * n
-        for i in range(0, end, blk):
-            c0 = time.process_time()
-            bands, state = att.filterbank.process(y[:, i : min(i + blk, end)], state)
-            c1 = time.process_time()
-            att.beams.process(bands, n)
-            t_gt += c1 - c0
-            t_bm += time.process_time() - c1
+        st = min((stage_times(att, y) for _ in range(repeats)), key=lambda d: sum(d.values()))
         rows.append({
             "method": f"attention {n_bands} bands (batch)", "bands": n_bands, "seconds": t_batch[0],
             "cpu_s": t_batch[1], "rtf": seconds / t_batch[0], "rtf_cpu": seconds / t_batch[1],
-            "gammatone_s": t_gt, "beams_s": t_bm, "map_s": max(t_batch[1] - t_gt - t_bm, 0.0),
+            **{f"{k}_s": v for k, v in st.items() if k != "fft_len"}, "fft_len": st["fft_len"],
         })
         rows.append({"method": f"attention {n_bands} bands (stream)", "bands": n_bands, "seconds": t_stream[0],
                      "cpu_s": t_stream[1], "rtf": seconds / t_stream[0], "rtf_cpu": seconds / t_stream[1]})
@@ -157,14 +191,28 @@ def main() -> None:
 
     table = Table(title=f"audio attention, {seconds:g} s of 48 kHz stereo, one core")
     for c in ("method", "wall (s)", "x real time", "CPU (s)", "x real time (CPU)",
-              "gammatone CPU (s)", "beams CPU (s)", "map CPU (s)"):
+              "gammatone CPU (s)", "beams CPU (s)", "of which FFTs", "map CPU (s)"):
         table.add_column(c, justify="right")
     for r in rows:
         table.add_row(
             r["method"], f"{r['seconds']:.3f}", f"{r['rtf']:.1f}", f"{r['cpu_s']:.3f}", f"{r['rtf_cpu']:.1f}",
-            *(f"{r[k]:.3f}" if k in r else "" for k in ("gammatone_s", "beams_s", "map_s")),
+            *(f"{r[k]:.3f}" if k in r else "" for k in ("gammatone_s", "beams_s", "fft_s", "map_s")),
         )
     console.print(table)
+    limits = []
+    for r in rows:
+        if "beams_s" in r:
+            stages = {k: r[f"{k}_s"] for k in ("gammatone", "beams", "map")}
+            top = max(stages, key=stages.get)
+            total = sum(stages.values())
+            limits.append(
+                f"{r['bands']} bands: {top} {100 * stages[top] / total:.0f}% of the CPU time "
+                f"(gammatone {100 * stages['gammatone'] / total:.0f}%, beams {100 * stages['beams'] / total:.0f}% "
+                f"of which FFTs {100 * r['fft_s'] / total:.0f}% [{int(r['fft_len'])}-point, 2 per sub-block + 1 per band and frame], "
+                f"map {100 * stages['map'] / total:.0f}%)"
+            )
+    for line in limits:
+        console.print("limit: " + line)
     acc = Table(title=f"front-hemifield MAE, Surrey BRIR, 0.5 s, 10 dB diffuse noise, {n_trials} trials")
     acc.add_column("method")
     acc.add_column("MAE (deg)", justify="right")
@@ -174,7 +222,7 @@ def main() -> None:
 
     out = {
         "audio_seconds": seconds, "sr": SR, "threads": 1, "quick": args.quick, "speed": rows,
-        "mae_deg": mae, "trials": n_trials,
+        "mae_deg": mae, "trials": n_trials, "limits": limits,
         "note": "best of repeats; wall clock and CPU (process) time; the machine is shared, so wall numbers are noisy",
     }
     res_dir = Path(__file__).resolve().parent / "results"

@@ -18,6 +18,11 @@ beams are computed exactly by FFT cross-correlation with real samples across fra
 salience is interpolated between lags (integer lags are ~2.4° apart near ±90°), the map is kept
 in the log domain, and a speech-activity / onset signal is produced per frame.
 
+Speed: each frame runs gammatone and beams band group by group (:data:`BAND_GROUP` bands), so
+that a group's band signals are still in cache when the beams read them; the recursion and the
+small loops are compiled (numba), the FFTs are numpy's. On one core this runs ~23x real time at
+64 bands, 48 kHz (``benchmarks/attention.py``), limited by the beams' FFTs.
+
 A one-frame, still-head estimate (:func:`estimate_azimuth`) sums the bands' log-likelihoods over
 the whole segment instead of averaging their normalised maps: on real HRIRs this measured more
 accurate (see ``tests/test_attention.py``).
@@ -32,10 +37,10 @@ learning for speaker localisation with the iCub humanoid robot", 2020 (Fig. 1 an
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
 from functools import lru_cache
 
+import numba
 import numpy as np
 
 from ..config import FMAX_HZ, FMIN_HZ, FRAME_MS, N_BANDS, SR
@@ -57,6 +62,8 @@ ACTIVITY_THRESHOLD_DB = 6.0
 FLOOR_RISE_DB = 0.5
 #: Energy (dB re full scale) below which a frame is never active (digital silence).
 SILENCE_DB = -100.0
+#: Bands filtered and beamed together per frame (small enough for their signals to stay in cache).
+BAND_GROUP = 32
 
 
 @dataclass(frozen=True)
@@ -195,6 +202,55 @@ def _front_preferring_argmax(post: np.ndarray, pan: float, *, rel_tol: float = 0
     return j if post[j] >= post[i] * (1.0 - rel_tol) else i
 
 
+@numba.njit(cache=True, boundscheck=False, nogil=True)
+def _window_sum(ring, first, count, acc):  # pragma: no cover - compiled
+    """Per band, the sum of the window's log-likelihoods (oldest first: the product of the
+    frames' likelihoods) minus its maximum. ``ring`` (W, bands, 360) holds ``count`` frames
+    from index ``first``; ``acc`` (bands, 360) is written."""
+    w_len, n_bands, k_len = ring.shape
+    for b in range(n_bands):
+        for k in range(k_len):
+            acc[b, k] = ring[first, b, k]
+        for i in range(1, count):
+            w = (first + i) % w_len
+            for k in range(k_len):
+                acc[b, k] += ring[w, b, k]
+        mx = acc[b, 0]
+        for k in range(1, k_len):
+            mx = max(mx, acc[b, k])
+        for k in range(k_len):
+            acc[b, k] -= mx
+
+
+@numba.njit(cache=True, boundscheck=False, nogil=True)
+def _mean_of_normalised(pb, post):  # pragma: no cover - compiled
+    """``post = mean over bands of pb[b] / sum(pb[b])``, then normalised to sum 1."""
+    n_bands, k_len = pb.shape
+    for k in range(k_len):
+        post[k] = 0.0
+    for b in range(n_bands):
+        tot = 0.0
+        for k in range(k_len):
+            tot += pb[b, k]
+        for k in range(k_len):
+            post[k] += pb[b, k] / tot
+    tot = 0.0
+    for k in range(k_len):
+        post[k] /= n_bands
+        tot += post[k]
+    for k in range(k_len):
+        post[k] /= tot
+
+
+@numba.njit(cache=True, boundscheck=False, nogil=True)
+def _front_to_world(ll, i0, f, out):  # pragma: no cover - compiled
+    """``out[b, k] = ll[b, i0[k]] (1 - f[k]) + ll[b, i0[k] + 1] f[k]`` (linear interpolation)."""
+    n_bands = ll.shape[0]
+    for b in range(n_bands):
+        for k in range(i0.size):
+            out[b, k] = ll[b, i0[k]] * (1.0 - f[k]) + ll[b, i0[k] + 1] * f[k]
+
+
 def _band_loglik(power_grid: np.ndarray, sharpness: float) -> np.ndarray:
     """``sharpness * log(salience)`` per band, with a floor so that silence is flat, not -inf."""
     floor = 1e-12 * np.max(power_grid, axis=-1, keepdims=True) + 1e-300
@@ -261,14 +317,16 @@ class BayesianAzimuthMap:
         self.front_grid_deg = self.beams.grid_deg_values
         grid_step = self.front_grid_deg[1] - self.front_grid_deg[0]
         self._grid_step = float(grid_step)
-        self.block_frames = 8
         self.reset()
 
     def reset(self) -> None:
         """Start a new stream: filter state, beam history, window and noise floor forgotten."""
-        self._gt_state = None
+        self._gt_state = self.filterbank.initial_state(2)
         self.beams.reset()
-        self._window: deque[np.ndarray] = deque(maxlen=self.window_frames)
+        # The window's per-band world log-likelihoods, a ring of (window_frames, bands, 360).
+        self._ring: np.ndarray | None = None
+        self._ring_first = self._ring_count = 0
+        self._world_pan: float | None = None
         self._floor_db: float | None = None
         self._was_active = False
         self._n_frames = 0
@@ -300,22 +358,45 @@ class BayesianAzimuthMap:
                 f"({self.frame_ms:g} ms at {self.sr} Hz)"
             )
         pan = _check_pan(pan_deg)
-        bands, self._gt_state = self.filterbank.process(frame, self._gt_state, validate=False)
-        power = self.beams.process(bands, self.frame_length)[0]
-        energy = float(self.beams.last_energy[0])
+        power, energy = self._frame_power(frame)
         if t is None:
             t = (self._n_frames + 0.5) * self.frame_length / self.sr
         return self._step(power, energy, pan, float(t))
 
+    def _frame_power(self, frame: np.ndarray) -> tuple[np.ndarray, float]:
+        """Beam power (bands, 2L+1) and in-band energy of the next checked frame (2, N).
+
+        Gammatone and beams run band group by band group, so that each group's band signals are
+        still in cache when the beams read them (memory traffic, not arithmetic, limited the
+        whole-bank version). :meth:`update` and :meth:`run` both come through here.
+        """
+        nb = self.filterbank.n_bands
+        power = np.empty((nb, self.beams.history_length + 1))  # lags -L..L
+        energy = 0.0
+        for lo in range(0, nb, BAND_GROUP):
+            hi = min(nb, lo + BAND_GROUP)
+            ext = self.beams._group_buffer(lo, hi, nb, frame.shape[1])
+            self.filterbank._filter(frame, self._gt_state, lo, hi, out=ext[:, :, self.beams.history_length :])
+            power[lo:hi], e = self.beams._frame_rows_ext(ext, lo, hi)
+            energy += e
+        return power, energy
+
     def _step(self, power: np.ndarray, energy: float, pan: float, t: float) -> MapFrame:
         ll = _band_loglik(self.beams.on_grid(power), self.sharpness)  # (bands, G) ego front
-        self._window.append(self._to_world(ll, pan))
-        acc = np.sum(np.stack(self._window), axis=0)  # product of the window's likelihoods
-        acc -= acc.max(axis=-1, keepdims=True)
-        pb = np.exp(acc)
-        pb /= pb.sum(axis=-1, keepdims=True)
-        post = pb.mean(axis=0)
-        post /= post.sum()
+        if self._ring is None or self._ring.shape[1] != ll.shape[0]:
+            self._ring = np.empty((self.window_frames, ll.shape[0], MAP_AZIMUTH_DEG.size))
+            self._acc = np.empty((ll.shape[0], MAP_AZIMUTH_DEG.size))
+        slot = (self._ring_first + self._ring_count) % self.window_frames
+        _front_to_world(ll, *self._world_index(pan), self._ring[slot])
+        if self._ring_count < self.window_frames:
+            self._ring_count += 1
+        else:
+            self._ring_first = (self._ring_first + 1) % self.window_frames
+        # Softmax per band over the 360 bins, then the mean over bands (numpy's exp is SIMD).
+        _window_sum(self._ring, self._ring_first, self._ring_count, self._acc)
+        np.exp(self._acc, out=self._acc)
+        post = np.empty(MAP_AZIMUTH_DEG.size)
+        _mean_of_normalised(self._acc, post)
         i = _front_preferring_argmax(post, pan)
         world = float(wrap_deg(MAP_AZIMUTH_DEG[i] + _refine_peak(post, i, circular=True)))
         near = (np.arange(-CONFIDENCE_HALF_WIDTH_DEG, CONFIDENCE_HALF_WIDTH_DEG + 1) + i) % post.size
@@ -334,13 +415,21 @@ class BayesianAzimuthMap:
             energy_db=energy_db, loglik_front=ll.sum(axis=0),
         )
 
+    def _world_index(self, pan: float) -> tuple[np.ndarray, np.ndarray]:
+        """For each world bin, the front-grid index below its front image and the fraction
+        above it (linear interpolation), at head pan ``pan``; the last pan's are kept."""
+        if self._world_pan != pan:
+            ego = mirror_to_front(MAP_AZIMUTH_DEG - pan)  # front image of every world bin
+            x = (ego + 90.0) / self._grid_step
+            i0 = np.clip(np.floor(x).astype(np.int64), 0, self.front_grid_deg.size - 2)
+            self._world_pan, self._world_i0f = pan, (i0, x - i0)
+        return self._world_i0f
+
     def _to_world(self, ll_front: np.ndarray, pan: float) -> np.ndarray:
         """Ego front log-likelihood (bands, G) -> world (bands, 360), mirrored to the back."""
-        ego = mirror_to_front(MAP_AZIMUTH_DEG - pan)  # front image of every world bin
-        x = (ego + 90.0) / self._grid_step
-        i0 = np.clip(np.floor(x).astype(int), 0, ll_front.shape[-1] - 2)
-        f = x - i0
-        return ll_front[:, i0] * (1.0 - f) + ll_front[:, i0 + 1] * f
+        out = np.empty((ll_front.shape[0], MAP_AZIMUTH_DEG.size))
+        _front_to_world(np.ascontiguousarray(ll_front, dtype=np.float64), *self._world_index(pan), out)
+        return out
 
     def run(self, y, pan_deg=0.0, *, callback=None) -> AttentionResult:
         """Process a whole signal from a fresh stream; same numbers as :meth:`update` frame by frame.
@@ -351,7 +440,8 @@ class BayesianAzimuthMap:
         pan_deg : float or array_like, shape (frames,)
             Head pan per frame (deg); a trailing partial frame of ``y`` is dropped.
         callback : callable, optional
-            Called as ``callback(frames_done, frames_total)`` after each block (progress bars).
+            Called as ``callback(frames_done, frames_total)`` every 8 frames and at the end
+            (progress bars).
         """
         y = validate_audio(y, self.sr, channels=2, name="audio")
         n = self.frame_length
@@ -364,20 +454,12 @@ class BayesianAzimuthMap:
         pans = _pan_per_frame(pan_deg, n_frames)
         self.reset()
         frames: list[MapFrame] = []
-        # Blocks of frames through the same stateful filterbank and beams as update(): bounded
-        # memory, and the same numbers as frame-by-frame streaming.
-        for j0 in range(0, n_frames, self.block_frames):
-            j1 = min(n_frames, j0 + self.block_frames)
-            block = y[:, j0 * n : j1 * n]
-            bands, self._gt_state = self.filterbank.process(block, self._gt_state, validate=False)
-            power = self.beams.process(bands, n)
-            energy = self.beams.last_energy
-            for j in range(j0, j1):
-                frames.append(
-                    self._step(power[j - j0], float(energy[j - j0]), float(pans[j]), (j + 0.5) * n / self.sr)
-                )
-            if callback is not None:
-                callback(j1, n_frames)
+        y = np.ascontiguousarray(y[:, : n_frames * n])
+        for j in range(n_frames):
+            power, energy = self._frame_power(y[:, j * n : (j + 1) * n])
+            frames.append(self._step(power, energy, float(pans[j]), (j + 0.5) * n / self.sr))
+            if callback is not None and ((j + 1) % 8 == 0 or j + 1 == n_frames):
+                callback(j + 1, n_frames)
         return _collect(frames, self)
 
 

@@ -5,9 +5,14 @@ salience is the beam's RMS over a frame of ``N`` samples. Its square is, exactly
 
     mean(l^2) + mean(r_k^2) + 2 xcorr(k) / N,      xcorr(k) = sum_t l(t) r(t + k),
 
-where ``r_k`` is the right band signal shifted by ``k``. All lags come out of one FFT
-cross-correlation per band and frame (no loop over lags); the shifted energies come from a
-cumulative sum. The beams use real samples on both sides of the frame edges: the frame analysed
+where ``r_k`` is the right band signal shifted by ``k``. All lags come out of an exact FFT
+cross-correlation per band and frame (no loop over lags): the frame is cut into sub-blocks of
+about 1000 samples, each zero-padded sub-block is correlated with the ``S + 2L`` right-ear samples
+it reaches (FFT size ``next_fast_len(S + 2L)``, no wrap-around), and the sub-blocks'
+cross-spectra are summed before a single inverse FFT; ~1000-point FFTs cost less per sample than
+one frame-long FFT and stay in cache. The shifted energies come from the shared middle of the
+frame plus short edge sums. The compiled helpers (numba) only copy, sum and multiply; the FFTs
+are :func:`numpy.fft.rfft` into reused buffers. The beams use real samples on both sides of the frame edges: the frame analysed
 is delayed by ``L`` samples (``L`` = the largest lag, under a millisecond), so that ``r(t + k)``
 for every lag is already in the past; the last ``2L`` band samples are kept as history between
 frames. Streaming frames and batch processing therefore give the same numbers.
@@ -28,6 +33,10 @@ sound localisation for humanoid robots", IEEE ROSE 2019 (the iCub audio attentio
 
 from __future__ import annotations
 
+import threading
+from functools import lru_cache
+
+import numba
 import numpy as np
 import scipy.fft as sfft
 
@@ -39,6 +48,136 @@ from .io import validate_sr
 INTERP_MARGIN = 4
 #: Lanczos kernel half-width (taps each side) for sub-lag interpolation.
 LANCZOS_A = 3
+
+
+#: Target length (samples) of the sub-blocks a frame is cut into for the FFT cross-correlation.
+SUB_BLOCK = 1024
+
+
+@lru_cache(maxsize=64)
+def _sub_blocks(n: int, m: int) -> tuple[int, int, int]:
+    """``(S, blocks, nfft)``: a frame of ``n`` samples as ``blocks`` sub-blocks of ``S`` samples.
+
+    ``S`` divides ``n`` exactly (so no padding and no copy is needed) and is the divisor closest
+    to :data:`SUB_BLOCK`; ``nfft >= S + m`` so that the circular correlation of a zero-padded
+    sub-block with its ``S + m`` right-ear samples does not wrap for lags ``0..m``.
+    """
+    best = 1
+    for k in range(1, max(1, n // 64) + 1):
+        if n % k == 0 and abs(n / k - SUB_BLOCK) < abs(n / best - SUB_BLOCK):
+            best = k
+    s = n // best
+    return s, best, sfft.next_fast_len(s + m, real=True)
+
+
+@numba.njit(cache=True, fastmath={"contract", "reassoc"}, boundscheck=False, nogil=True)
+def _fill_blocks(lsrc, loff, rsrc, roff, n, s, m, lb, rb, e_r):  # pragma: no cover - compiled
+    """Zero-padded sub-blocks and the energies, in one pass over the band signals.
+
+    ``left = lsrc[:, loff:loff + n]``, ``right_ext = rsrc[:, roff:roff + n + m]`` (C-contiguous
+    sources, so that the loops vectorise). Writes ``lb[r, j] = left[r, js:(j+1)s]`` and
+    ``rb[r, j] = right_ext[r, js:(j+1)s + m]`` zero-padded, and
+    ``e_r[r, k] = mean(l^2) + mean(right_ext[r, k:k + n]^2)`` for ``k = 0..m``: the shared
+    middle plus short edge sums (no long cumulative sum, whose differences would lose
+    precision on a quiet frame after a loud one).
+    """
+    rows, nb, nfft = lb.shape
+    for r in range(rows):
+        el = 0.0
+        for j in range(nb):
+            o = j * s
+            for i in range(s):
+                v = lsrc[r, loff + o + i]
+                lb[r, j, i] = v
+                el += v * v
+            for i in range(s, nfft):
+                lb[r, j, i] = 0.0
+            for i in range(s + m):
+                rb[r, j, i] = rsrc[r, roff + o + i]
+            for i in range(s + m, nfft):
+                rb[r, j, i] = 0.0
+        mid = 0.0
+        for i in range(roff + m, roff + n):
+            mid += rsrc[r, i] * rsrc[r, i]
+        head = 0.0
+        for k in range(m, -1, -1):  # e_r[k] holds sum right_ext[k:m]^2 for now
+            e_r[r, k] = head
+            if k > 0:
+                head += rsrc[r, roff + k - 1] * rsrc[r, roff + k - 1]
+        tail = 0.0
+        for k in range(m + 1):
+            if k > 0:
+                tail += rsrc[r, roff + n + k - 1] * rsrc[r, roff + n + k - 1]
+            e_r[r, k] = (el + mid + e_r[r, k] + tail) / n
+
+
+@numba.njit(cache=True, fastmath={"contract", "reassoc"}, boundscheck=False, nogil=True)
+def _cross_spectrum(lf, rf, out):  # pragma: no cover - compiled
+    """``out[r, f] = sum_j conj(lf[r, j, f]) rf[r, j, f]`` (the frame's cross-spectrum)."""
+    rows, nb, nf = lf.shape
+    for r in range(rows):
+        for f in range(nf):
+            out[r, f] = 0.0
+        for j in range(nb):
+            for f in range(nf):
+                a, b = lf[r, j, f], rf[r, j, f]
+                out[r, f] += complex(
+                    a.real * b.real + a.imag * b.imag, a.real * b.imag - a.imag * b.real
+                )
+
+
+_WORK = threading.local()
+#: Largest FFT workspace (bytes) kept between calls; larger ones (long one-frame segments) are
+#: allocated per call rather than held.
+_WORK_KEEP_BYTES = 16 << 20
+
+
+def _workspace(rows: int, nb: int, nfft: int) -> dict:
+    """FFT buffers, reused between calls of the same shape (per thread): fresh large arrays cost
+    page faults on every frame, as much as the FFTs themselves."""
+    key = (rows, nb, nfft)
+    cache = getattr(_WORK, "cache", None)
+    if cache is None:
+        cache = _WORK.cache = {}
+    w = cache.get(key)
+    if w is None:
+        nf = nfft // 2 + 1
+        w = {
+            "lb": np.empty((rows, nb, nfft)), "rb": np.empty((rows, nb, nfft)),
+            "lf": np.empty((rows, nb, nf), complex), "rf": np.empty((rows, nb, nf), complex),
+            "cross": np.empty((rows, nf), complex), "xc": np.empty((rows, nfft)),
+        }
+        if 64 * rows * nb * nfft <= _WORK_KEEP_BYTES:
+            if len(cache) >= 8:
+                cache.clear()
+            cache[key] = w
+    return w
+
+
+def _beam_power(lsrc, loff: int, rsrc, roff: int, n: int, max_lag: int):
+    """Core of :func:`beam_power`: ``left = lsrc[:, loff:loff + n]``,
+    ``right_ext = rsrc[:, roff:roff + n + 2K]``.
+
+    ``lsrc``, ``rsrc``: C-contiguous float64 (rows, ...). Returns ``(power, energy)``, shapes
+    (rows, 2K+1) and (rows,). The cross-correlation of the frame is the sum of the
+    cross-correlations of its sub-blocks (each against the right-ear samples it can reach), and
+    that sum is taken on the cross-spectra: one small inverse FFT per band and frame. Sub-block
+    FFTs of about 1000 points cost less per sample than one FFT of the whole frame (and stay in
+    cache), and every lag is still exact (zero-padded, no wrap-around).
+    """
+    m = 2 * int(max_lag)
+    rows = lsrc.shape[0]
+    s, nb, nfft = _sub_blocks(n, m)
+    w = _workspace(rows, nb, nfft)
+    e_r = np.empty((rows, m + 1))
+    _fill_blocks(lsrc, loff, rsrc, roff, n, s, m, w["lb"], w["rb"], e_r)
+    np.fft.rfft(w["lb"], axis=-1, out=w["lf"])
+    np.fft.rfft(w["rb"], axis=-1, out=w["rf"])
+    _cross_spectrum(w["lf"], w["rf"], w["cross"])
+    xc = np.fft.irfft(w["cross"], nfft, axis=-1, out=w["xc"])
+    power = xc[:, : m + 1] * (2.0 / n)
+    power += e_r
+    return power, e_r[:, m // 2].copy()
 
 
 def beam_power(left, right_ext, max_lag: int, *, return_energy: bool = False):
@@ -70,22 +209,15 @@ def beam_power(left, right_ext, max_lag: int, *, return_energy: bool = False):
             f"right_ext must have shape {left.shape[:-1] + (n + m,)} for left {left.shape} and "
             f"max_lag={max_lag}, got {right_ext.shape}"
         )
-    nfft = sfft.next_fast_len(n + m, real=True)
-    lf = sfft.rfft(left, nfft, axis=-1)
-    rf = sfft.rfft(right_ext, nfft, axis=-1)
-    # Circular correlation of zero-padded arrays: no wrap-around for lags 0..m because nfft >= n + m.
-    xc = sfft.irfft(np.conj(lf) * rf, nfft, axis=-1)[..., : m + 1]
-    e_l = np.einsum("...i,...i->...", left, left) / n
-    # Shifted right-ear energies: a shared middle part plus the two edges (cumulative sums of 2L).
-    r2 = right_ext * right_ext
-    mid = r2[..., m:n].sum(axis=-1, keepdims=True)
-    zero = np.zeros(r2.shape[:-1] + (1,))
-    head = np.cumsum(r2[..., m - 1 :: -1] if m else zero, axis=-1)[..., ::-1]  # sum r2[j:m]
-    tail = np.cumsum(r2[..., n : n + m], axis=-1)  # sum r2[n:n+j]
-    e_r = (mid + np.concatenate([head, zero], axis=-1) + np.concatenate([zero, tail], axis=-1)) / n
-    power = e_l[..., None] + e_r + 2.0 * xc / n
+    lead = left.shape[:-1]
+    rows = int(np.prod(lead, dtype=np.int64))
+    power, energy = _beam_power(
+        np.ascontiguousarray(left.reshape(rows, n)), 0,
+        np.ascontiguousarray(right_ext.reshape(rows, n + m)), 0, n, max_lag,
+    )
+    power, energy = power.reshape(lead + (m + 1,)), energy.reshape(lead)
     if return_energy:
-        return power, e_l + e_r[..., m // 2]
+        return power, energy
     return power
 
 
@@ -150,6 +282,7 @@ class BeamBank:
         tau = np.asarray(self.head_model.itd(self.grid_deg_values)) * self.sr  # fractional lags
         self._interp = lanczos_matrix(tau + self._L, 2 * self._L + 1)
         self._history: np.ndarray | None = None
+        self._buffers: dict = {}
         #: Per-frame in-band energy of the last :meth:`process` call: mean square per ear, summed
         #: over bands, shape (frames,).
         self.last_energy = np.zeros(0)
@@ -214,19 +347,61 @@ class BeamBank:
         L, h = self._L, self.history_length
         if self._history is None or self._history.shape[1] != bands.shape[1]:
             self._history = np.zeros((2, bands.shape[1], h))
-        out = np.empty((n_frames, bands.shape[1], 2 * L + 1))
+        nb = bands.shape[1]
+        out = np.empty((n_frames, nb, 2 * L + 1))
         energy = np.empty(n_frames)
-        for j in range(n_frames):
-            # Only the first frame needs the stored history; later ones read their past in place.
-            if j == 0:
-                ext = np.concatenate([self._history, bands[:, :, :n]], axis=-1)
-            else:
-                ext = bands[:, :, j * n - h : (j + 1) * n]
-            out[j], e = beam_power(ext[0, :, L : L + n], ext[1], L, return_energy=True)
-            energy[j] = 0.5 * float(e.sum())
+        if n_frames == 0:
+            self.last_energy = energy
+            return out
+        # One frame at a time keeps the FFT buffers in cache (measured faster than all frames in
+        # one call). Only the first frame needs the stored history; later ones read their past in
+        # place.
+        ext = np.concatenate([self._history, bands[:, :, :n]], axis=-1)
+        out[0], e = _beam_power(ext[0], L, ext[1], 0, n, L)
+        energy[0] = 0.5 * float(e.sum())
+        if n_frames > 1:
+            bl, br = np.ascontiguousarray(bands[0]), np.ascontiguousarray(bands[1])
+            for j in range(1, n_frames):
+                out[j], e = _beam_power(bl, j * n - L, br, j * n - h, n, L)
+                energy[j] = 0.5 * float(e.sum())
         self._history = bands[:, :, -h:].copy() if n_frames * n >= h else ext[:, :, -h:].copy()
         self.last_energy = energy
         return out
+
+    def _group_buffer(self, lo: int, hi: int, n_bands: int, n: int) -> np.ndarray:
+        """Buffer (2, hi - lo, 2L + n) for one frame of bands ``lo:hi`` (of ``n_bands``).
+
+        Its first ``2L`` samples hold these bands' history; the caller writes the frame's band
+        signals into ``[..., 2L:]`` (the gammatone writes there directly, no concatenation) and
+        then calls :meth:`_frame_rows_ext`. Per band the numbers are those of :meth:`process`
+        (bands are independent), so filtering and beams can run band group by band group and
+        keep the band signals in cache.
+        """
+        h = self.history_length
+        if self._history is None or self._history.shape[1] != n_bands:
+            self._history = np.zeros((2, n_bands, h))
+        key = (lo, hi, n)
+        ext = self._buffers.get(key)
+        if ext is None:
+            if len(self._buffers) > 64:
+                self._buffers.clear()
+            ext = self._buffers[key] = np.empty((2, hi - lo, h + n))
+        ext[:, :, :h] = self._history[:, lo:hi]
+        return ext
+
+    def _frame_rows_ext(self, ext: np.ndarray, lo: int, hi: int) -> tuple[np.ndarray, float]:
+        """Beam power (hi - lo, 2L+1) and in-band energy of the frame in ``ext`` (see
+        :meth:`_group_buffer`); advances the history of bands ``lo:hi``."""
+        L, h = self._L, self.history_length
+        p, e = _beam_power(ext[0], L, ext[1], 0, ext.shape[-1] - h, L)
+        self._history[:, lo:hi] = ext[:, :, -h:]
+        return p, 0.5 * float(e.sum())
+
+    def _frame_rows(self, bands: np.ndarray, lo: int, hi: int, n_bands: int) -> tuple[np.ndarray, float]:
+        """One frame (2, hi - lo, N) of bands ``lo:hi``: :meth:`_group_buffer` + :meth:`_frame_rows_ext`."""
+        ext = self._group_buffer(lo, hi, n_bands, bands.shape[-1])
+        ext[:, :, self.history_length :] = bands
+        return self._frame_rows_ext(ext, lo, hi)
 
     def batch_power(self, bands, frame_length: int) -> np.ndarray:
         """Beam power of the frames of a whole signal, from a fresh stream (starts from silence).

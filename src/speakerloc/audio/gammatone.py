@@ -2,10 +2,13 @@
 
 Each band is a 4th-order gammatone filter ``g(t) = t^3 exp(-2 pi b t) cos(2 pi fc t)`` with
 ``b = 1.019 ERB(fc)`` and ``ERB(f) = 24.7 (4.37e-3 f + 1)`` (Glasberg & Moore), realised as four
-cascaded biquads (Slaney's impulse-invariant design) and run with :func:`scipy.signal.sosfilt`
-with initial conditions, so that a signal cut into frames of any length and processed frame by
-frame gives the same output as the whole signal processed at once (the Tata lab's C++ restarted
-the filters at every frame). Each band is normalised to unit gain at its centre frequency.
+cascaded biquads (Slaney's impulse-invariant design) with their state carried between calls, so
+that a signal cut into frames of any length and processed frame by frame gives the same output
+as the whole signal processed at once (the Tata lab's C++ restarted the filters at every frame).
+Each band is normalised to unit gain at its centre frequency. The recursion is the direct form II
+transposed of :func:`scipy.signal.sosfilt` (same state convention), compiled with numba with the
+bands in the inner loop so that independent filters share SIMD lanes: about 4x faster than one
+``sosfilt`` call per band, which runs one latency-bound filter at a time.
 
 References
 ----------
@@ -17,8 +20,8 @@ Apple Computer Technical Report 35, 1993 (the 4-biquad gammatone).
 
 from __future__ import annotations
 
+import numba
 import numpy as np
-from scipy import signal
 
 from ..config import FMAX_HZ, FMIN_HZ, N_BANDS
 from ..errors import AudioInputError, InputError
@@ -26,6 +29,68 @@ from .io import validate_audio, validate_sr
 
 #: Bandwidth factor of the 4th-order gammatone (its ERB then equals the auditory ERB).
 BANDWIDTH_FACTOR = 1.019
+#: Samples per chunk of the compiled recursion (its output is transposed chunk by chunk).
+_CHUNK = 64
+
+
+@numba.njit(cache=True, fastmath={"contract"}, boundscheck=False, nogil=True)
+def _gammatone_cascade(x, t, g0, b1, a1, a2, state, lo, out):  # pragma: no cover - compiled
+    """Run the 4-biquad gammatone cascades of bands ``lo .. lo + out.shape[1]`` over ``x``.
+
+    The direct-form-II-transposed recursion of :func:`scipy.signal.sosfilt`, specialised to
+    Slaney's sections (numerators ``[t, b1_s, 0]``, the same denominator ``[1, a1, a2]`` in all
+    four, the centre-frequency gain on section 0) and with the bands in the inner loop, so that
+    the compiler runs many independent filters in SIMD lanes (``sosfilt`` runs one filter at a
+    time, latency-bound).
+
+    x : (channels, n); t : sample period; g0 : (bands,) gain; b1 : (4, bands); a1, a2 :
+    (bands,); state : (bands, 4, channels, 2), advanced in place; out : (channels, nb, n).
+    """
+    c_n, n = x.shape
+    nb = out.shape[1]
+    c0 = g0[lo : lo + nb] * t
+    b10 = b1[0, lo : lo + nb].copy()
+    b11 = b1[1, lo : lo + nb].copy()
+    b12 = b1[2, lo : lo + nb].copy()
+    b13 = b1[3, lo : lo + nb].copy()
+    p1, p2 = a1[lo : lo + nb].copy(), a2[lo : lo + nb].copy()
+    buf = np.empty((_CHUNK, nb))
+    z1 = np.empty((4, nb))
+    z2 = np.empty((4, nb))
+    for c in range(c_n):
+        for s in range(4):
+            for b in range(nb):
+                z1[s, b] = state[lo + b, s, c, 0]
+                z2[s, b] = state[lo + b, s, c, 1]
+        for n0 in range(0, n, _CHUNK):
+            m = min(_CHUNK, n - n0)
+            for i in range(m):
+                xv = x[c, n0 + i]
+                v = buf[i]
+                for b in range(nb):
+                    y = c0[b] * xv + z1[0, b]
+                    z1[0, b] = b10[b] * xv - p1[b] * y + z2[0, b]
+                    z2[0, b] = -p2[b] * y
+                    u = y
+                    y = t * u + z1[1, b]
+                    z1[1, b] = b11[b] * u - p1[b] * y + z2[1, b]
+                    z2[1, b] = -p2[b] * y
+                    u = y
+                    y = t * u + z1[2, b]
+                    z1[2, b] = b12[b] * u - p1[b] * y + z2[2, b]
+                    z2[2, b] = -p2[b] * y
+                    u = y
+                    y = t * u + z1[3, b]
+                    z1[3, b] = b13[b] * u - p1[b] * y + z2[3, b]
+                    z2[3, b] = -p2[b] * y
+                    v[b] = y
+            for b in range(nb):
+                for i in range(m):
+                    out[c, b, n0 + i] = buf[i, b]
+        for s in range(4):
+            for b in range(nb):
+                state[lo + b, s, c, 0] = z1[s, b]
+                state[lo + b, s, c, 1] = z2[s, b]
 
 
 def erb(f_hz):
@@ -100,10 +165,12 @@ def gammatone_sos(centre_hz, sr: int) -> np.ndarray:
         sos[:, s, 3] = 1.0
         sos[:, s, 4] = b1
         sos[:, s, 5] = b2
-    # Unit gain at the centre frequency, measured on the cascade itself (exact, no closed form).
-    for b in range(cf.size):
-        _, h = signal.sosfreqz(sos[b], worN=[cf[b]], fs=sr)
-        sos[b, 0, :3] /= np.abs(h[0])
+    # Unit gain at the centre frequency, measured on the cascade itself (exact, no closed form):
+    # the product of the sections' responses at z = exp(i 2 pi fc / sr), all bands at once.
+    zi = np.exp(-1j * arg)[:, None]  # z^-1, one per band
+    num = sos[:, :, 0] + sos[:, :, 1] * zi + sos[:, :, 2] * zi**2
+    den = sos[:, :, 3] + sos[:, :, 4] * zi + sos[:, :, 5] * zi**2
+    sos[:, 0, :3] /= np.abs(np.prod(num / den, axis=1))[:, None]
     return sos
 
 
@@ -145,6 +212,15 @@ class GammatoneFilterbank:
         self.bandwidth_hz = BANDWIDTH_FACTOR * erb(self.centre_hz)
         self.n_bands, self.fmin, self.fmax = n_bands, float(fmin), float(fmax)
         self.sos = gammatone_sos(self.centre_hz, self.sr)
+        # The compiled recursion relies on the structure of Slaney's sections (checked here).
+        t = 1.0 / self.sr
+        sos = self.sos
+        if not (np.all(sos[:, :, 2] == 0) and np.all(sos[:, 1:, 0] == t)
+                and np.all(sos[:, :, 4] == sos[:, :1, 4]) and np.all(sos[:, :, 5] == sos[:, :1, 5])):
+            raise RuntimeError("gammatone sections lost the structure the compiled recursion assumes")
+        self._kernel_args = (
+            t, sos[:, 0, 0] / t, np.ascontiguousarray(sos[:, :, 1].T), sos[:, 0, 4].copy(), sos[:, 0, 5].copy()
+        )
         self._state: np.ndarray | None = None
 
     def __repr__(self) -> str:
@@ -191,12 +267,19 @@ class GammatoneFilterbank:
                     f"filter state has shape {state.shape}, expected {(self.n_bands, 4, c, 2)} "
                     "(bands, sections, channels, 2) for this bank and audio"
                 )
-        out = np.empty((c, self.n_bands, n))
-        new_state = np.empty_like(state)
-        # One sosfilt call per band (both ears at once): the recursion itself runs in C.
-        for b in range(self.n_bands):
-            out[:, b, :], new_state[b] = signal.sosfilt(self.sos[b], y, axis=-1, zi=state[b])
-        return out, new_state
+        new_state = np.array(state, dtype=np.float64, order="C")
+        return self._filter(y, new_state, 0, self.n_bands), new_state
+
+    def _filter(self, y: np.ndarray, state: np.ndarray, lo: int, hi: int, out=None) -> np.ndarray:
+        """Bands ``lo:hi`` of checked audio ``y`` (channels, n), advancing ``state`` in place.
+
+        Returns ``out`` (channels, hi - lo, n), allocated if not given. Each band's numbers do
+        not depend on which other bands are filtered in the same call (independent filters).
+        """
+        if out is None:
+            out = np.empty((y.shape[0], hi - lo, y.shape[1]))
+        _gammatone_cascade(np.ascontiguousarray(y, dtype=np.float64), *self._kernel_args, state, lo, out)
+        return out
 
     def stream(self, frame) -> np.ndarray:
         """Filter the next frame of a stream, keeping the state inside the object.
