@@ -1,0 +1,165 @@
+"""``speakerloc train-policy``, ``evaluate-policy`` and ``measure-error-model``: the head policy."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import typer
+
+from ..errors import InputError
+from ._app import app
+
+
+def _progress(total: int, what: str):
+    """A rich progress bar on stderr and its update callback ``cb(done, total)``."""
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    prog = Progress(TextColumn(what), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                    TimeRemainingColumn(), console=Console(stderr=True), transient=True)
+    task = prog.add_task(what, total=total)
+    return prog, (lambda done, n: prog.update(task, completed=done, total=n))
+
+
+@app.command("train-policy")
+def train_policy_cmd(
+    steps: int = typer.Option(300_000, "--steps", help="Environment steps (fast world)."),
+    out: Path = typer.Option(Path("runs/policy"), "--out", help="Run folder (config, checkpoints, model, curve)."),
+    algo: str = typer.Option("ppo", "--algo", help="ppo | dqn."),
+    seed: int = typer.Option(0, "--seed", help="Training seed."),
+    n_envs: int = typer.Option(8, "--n-envs", help="Parallel fast environments."),
+    bc_steps: int = typer.Option(60_000, "--bc-steps", help="Scripted-rule steps cloned before RL (0 = none)."),
+    error_model: Path | None = typer.Option(
+        None, "--error-model", help="Attention error model JSON (default: the shipped measured one)."),
+    fresh: bool = typer.Option(False, "--fresh", help="Ignore checkpoints in --out and start over."),
+    as_json: bool = typer.Option(False, "--json", help="Print the run summary as JSON."),
+) -> None:
+    """Train the head policy (PPO) in the fast world, whose attention follows the measured error
+    model. Resumes from the latest checkpoint in --out. The default policy shipped with the
+    package was made with ``speakerloc train-policy --out runs/policy`` (the defaults)."""
+    from ..rl.errormodel import ErrorModel
+    from ..rl.train import TrainConfig, train
+
+    if steps < 1:
+        raise InputError(f"--steps must be >= 1, got {steps}")
+    if bc_steps < 0:
+        raise InputError(f"--bc-steps must be >= 0, got {bc_steps}")
+    cfg = TrainConfig(algo=algo, total_steps=steps, seed=seed, n_envs=n_envs, bc_steps=bc_steps)
+    em = ErrorModel.load(error_model) if error_model is not None else None
+    info = train(out, cfg, error_model=em, resume=not fresh, progress=not as_json and sys.stderr.isatty())
+    if as_json:
+        print(json.dumps(info, indent=1))
+    else:
+        from rich.console import Console
+
+        c = Console()
+        c.print(f"trained {info['steps']} steps in {info['wall_s']} s ({info['steps_per_s']} steps/s)")
+        c.print(f"last 200 training episodes: mean return {info['final_mean_return']:.2f}, "
+                f"perceived success {info['final_success']:.2f}")
+        c.print(f"model: {info['model']}  curve: {Path(out) / 'learning_curve.png'}")
+
+
+@app.command("evaluate-policy")
+def evaluate_policy_cmd(
+    model: Path | None = typer.Argument(None, help="Run folder or model.zip (default: the shipped policy)."),
+    episodes: int = typer.Option(20, "--episodes", help="Evaluation episodes (the same for every controller)."),
+    seed: int = typer.Option(10_000, "--seed", help="Seed of the first episode."),
+    fidelity: str = typer.Option("full", "--fidelity", help="full (binaural rendering + real perception) | fast."),
+    scenario: str = typer.Option("eval", "--scenario", help="eval (2-3 people taking turns) | train | hard."),
+    controllers: str = typer.Option("policy,scripted,random", "--controllers", help="Comma list."),
+    details: Path | None = typer.Option(None, "--details", help="Also write per-episode records (JSON)."),
+    plot: Path | None = typer.Option(
+        None, "--plot", help="Folder for the first episode's head trajectory, one PNG per controller."),
+    as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON."),
+) -> None:
+    """Evaluate the policy and the scripted and random baselines on the same episodes; metrics
+    from the simulator's ground truth (success within 10 s, time to fixation, speaker in view,
+    re-fixation after a speaker change)."""
+    from ..rl.baselines import RandomController, ScriptedController
+    from ..rl.evaluate import check_episodes_drawable, evaluate
+    from ..rl.policy import PolicyController
+
+    if episodes < 1:
+        raise InputError(f"--episodes must be >= 1, got {episodes}")
+    if fidelity not in ("full", "fast"):
+        raise InputError(f"--fidelity must be 'full' or 'fast', got {fidelity!r}")
+    names = [c.strip() for c in controllers.split(",") if c.strip()]
+    unknown = set(names) - {"policy", "scripted", "random"}
+    if not names or unknown:
+        raise InputError(f"--controllers {controllers!r}: expected a comma list of policy, scripted, random")
+    if details is not None and not details.parent.exists():
+        raise InputError(f"--details {details}: folder {details.parent} does not exist")
+    if plot is not None and plot.exists() and not plot.is_dir():
+        raise InputError(f"--plot {plot} exists and is not a folder")
+    check_episodes_drawable(seed, episodes, scenario)
+    pc = PolicyController(model)
+    ctl = {"policy": pc, "scripted": ScriptedController(), "random": RandomController(seed)}
+    chosen = {n: ctl[n] for n in names}
+    prog, cb = _progress(episodes * len(chosen), f"evaluate ({fidelity})")
+    with prog:
+        res = evaluate(chosen, episodes=episodes, seed=seed, fidelity=fidelity, scenario=scenario,
+                       env_config=pc.env_config, progress=cb, keep_records=details is not None,
+                       trace_first=plot is not None)
+    if plot is not None:
+        from ..report.policy import plot_trajectory
+
+        for n, v in res.items():
+            plot_trajectory(v.pop("trace"), plot / f"trajectory_{n}_ep{seed}.png",
+                            title=f"{n}, episode {seed} ({fidelity} fidelity)")
+    if details is not None:
+        import os
+
+        tmp = details.with_name(details.name + ".part")
+        tmp.write_text(json.dumps(res, indent=1, default=float))
+        os.replace(tmp, details)
+        for v in res.values():
+            v.pop("records", None)
+    if as_json:
+        print(json.dumps(res, indent=1))
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    tab = Table(title=f"{episodes} episodes, {fidelity} fidelity, scenario {scenario}, seeds {seed}..{seed + episodes - 1}")
+    for col in ("controller", "success", "median TTF (s)", "speaker in view", "median refix (s)", "refix rate"):
+        tab.add_column(col)
+    for n, v in res.items():
+        tab.add_row(n, f"{v['success_rate']:.2f}", str(v["median_time_to_fixation_s"]),
+                    f"{v['frac_time_speaker_in_view']:.2f}", str(v["median_refixation_s"]), str(v["refixation_rate"]))
+    Console().print(tab)
+
+
+@app.command("measure-error-model")
+def measure_error_model_cmd(
+    scenes: int = typer.Option(30, "--scenes", help="Full-fidelity scenes to run."),
+    seed: int = typer.Option(1000, "--seed", help="Seed of the first scene."),
+    out: Path = typer.Option(Path("runs/errormodel.json"), "--out", help="Where to write the JSON."),
+    epsilon: float = typer.Option(0.3, "--epsilon", help="Probability of a random head action."),
+) -> None:
+    """Measure the fast mode's attention error model on full-fidelity scenes (the fuzzy-L
+    confusion given the true talker's ego direction; R_corr of talking and silent faces)."""
+    import time
+
+    from ..rl.errormodel import measure
+
+    if scenes < 1:
+        raise InputError(f"--scenes must be >= 1, got {scenes}")
+    if not 0.0 <= epsilon <= 1.0:
+        raise InputError(f"--epsilon must be in [0, 1], got {epsilon}")
+    t0 = time.time()
+    prog, cb = _progress(scenes, "measure")
+    with prog:
+        em = measure(scenes, seed=seed, epsilon=epsilon, progress=cb)
+    em.meta["wall_s"] = round(time.time() - t0, 1)
+    em.meta["command"] = f"speakerloc measure-error-model --scenes {scenes} --seed {seed} --epsilon {epsilon}"
+    em.save(out)
+    print(f"wrote {out} ({em.meta['steps']} steps, {em.meta['wall_s']} s)")

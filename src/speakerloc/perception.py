@@ -1,0 +1,461 @@
+"""Perception: one robot :class:`~speakerloc.robot.base.Observation` in, the paper's state and signals out.
+
+This is the one place the senses are fused. A :class:`Perception` is fed one Observation per
+step and keeps, between steps,
+
+- the streaming audio attention (gammatone -> ITD beams -> Bayesian azimuth map in the world
+  frame, updated with the head pan; :mod:`speakerloc.audio.attention`), whose map peak gives
+  the loudest source's azimuth and its fuzzy location L (:mod:`speakerloc.fuzzy`);
+- a ring buffer of the last ``window_s`` seconds of binaural audio, from which the speech
+  envelope is taken once per step (:func:`speakerloc.audio.envelope.hilbert_envelope`);
+- a ring buffer of each face track's mouth-area samples with their timestamps, correlated with
+  that envelope over the same window (:func:`speakerloc.sync.r_corr_env`): the per-face R_corr.
+
+It returns a frozen :class:`Percept`: the map, the loudest source's world and ego azimuth, the
+location one-hot, the face grid M of the last camera frame (:func:`speakerloc.vision.grid.face_grid`),
+the head pose, the per-face R_corr, the face nearest the image centre and whether it is centred
+(its box centre in the grid's centre cells, :func:`speakerloc.vision.grid.centre_cells`), and
+the speech activity / onset flags.
+
+Perception reads only the Observation: never a simulator's ground truth.
+
+References
+----------
+Gonzalez-Billandon et al. (2020), Sec. III (state S = (V, M, Θ), R_corr = Pearson r of mouth
+area and speech envelope, min-p channel).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .audio.envelope import CUTOFF_HZ, ENV_RATE, hilbert_envelope
+from .config import CameraConfig
+from .errors import InputError
+from .robot.base import Observation
+from .vision.grid import GRID, centre_cells, face_grid
+
+#: Rate (Hz) and gammatone bands of the attention inside the RL loop. The full iCub setting
+#: (48 kHz, 64 bands) runs at about real time on one core; decimated to 16 kHz with 32 bands
+#: (still 380-7800 Hz, 15 ITD beams with sub-lag interpolation) it runs about 6x faster, which
+#: is what makes hundreds of full-fidelity evaluation episodes affordable. The five fuzzy
+#: labels are 30° wide, far coarser than either setting's resolution.
+ATTENTION_SR = 16_000
+ATTENTION_BANDS = 32
+#: Speech counts as active for this long (s) after the attention's last active frame.
+ACTIVITY_HOLD_S = 0.5
+#: A back-hemifield map peak is replaced by its front mirror when the map's value there is at
+#: least this fraction of the peak's (front and back not yet told apart by a head turn).
+MIRROR_RATIO = 0.5
+#: Default R_corr window (s): long enough for ~40 mouth samples at 25 frames/s, short enough
+#: to follow turn-taking.
+CORR_WINDOW_S = 1.6
+
+
+@dataclass(frozen=True)
+class Percept:
+    """What the robot perceived at the end of one step.
+
+    Attributes
+    ----------
+    t : float
+        Time (s) of the end of the step.
+    map : ndarray, shape (360,) or None
+        World-frame azimuth posterior (1° bins, see :mod:`speakerloc.audio.attention`); ``None``
+        in the fast RL mode, whose attention is an error model.
+    azimuth_world, azimuth_ego : float or None
+        Azimuth (deg, + left) of the map peak in the room and head frames; None before any speech.
+    location : ndarray, shape (5,)
+        One-hot of the fuzzy location of ``azimuth_ego`` (far_left, left, center, right,
+        far_right); zeros before any speech.
+    face_grid : ndarray, shape (rows, cols), uint8
+        The face grid M of the last camera frame.
+    head : (float, float)
+        Pan and tilt (deg) at the end of the step.
+    r_corr : dict
+        ``track_id -> (r, defined)``: R_corr of each face seen in the last frame, over the last
+        ``window_s`` seconds (``(0.0, False)`` when undefined: still mouth, silent audio, too
+        few samples).
+    centre_face : int or None
+        Track id of the face nearest the image centre in the last frame.
+    centred : bool
+        Whether that face's box centre lies in the grid's centre cells.
+    speech_active : bool
+        Speech was detected during the step.
+    speech_onset : bool
+        Speech started during the step (none in the previous step).
+    faces : tuple
+        ``(track_id, (x, y, w, h))`` of the faces in the last frame.
+    """
+
+    t: float
+    map: np.ndarray | None
+    azimuth_world: float | None
+    azimuth_ego: float | None
+    location: np.ndarray
+    face_grid: np.ndarray
+    head: tuple[float, float]
+    r_corr: dict = field(default_factory=dict)
+    centre_face: int | None = None
+    centred: bool = False
+    speech_active: bool = False
+    speech_onset: bool = False
+    faces: tuple = ()
+
+    @property
+    def label(self) -> str | None:
+        """The fuzzy location's name, or None when ``location`` is all zeros."""
+        from .fuzzy import LOCATIONS
+
+        k = np.flatnonzero(self.location)
+        return LOCATIONS[int(k[0])] if k.size else None
+
+
+def nearest_centre_face(faces, camera: CameraConfig, grid: tuple[int, int] = GRID):
+    """The face nearest the image centre and whether its box centre is in the centre cells.
+
+    Parameters
+    ----------
+    faces : sequence of (track_id, (x, y, w, h))
+    camera : CameraConfig
+    grid : (columns, rows)
+
+    Returns
+    -------
+    (track_id or None, centred : bool)
+    """
+    if not faces:
+        return None, False
+    W, H = camera.width, camera.height
+    best, best_d, best_c = None, math.inf, (0.0, 0.0)
+    for tid, (x, y, w, h) in faces:
+        cx, cy = x + w / 2, y + h / 2
+        d = (cx - W / 2) ** 2 + (cy - H / 2) ** 2
+        if d < best_d:
+            best, best_d, best_c = int(tid), d, (cx, cy)
+    cols, rows = grid
+    rs, cs = centre_cells(grid)
+    cw, ch = W / cols, H / rows
+    cx, cy = best_c
+    centred = cs.start * cw <= cx < cs.stop * cw and rs.start * ch <= cy < rs.stop * ch
+    return best, bool(centred)
+
+
+def front_if_ambiguous(post: np.ndarray, azimuth_world: float, azimuth_ego: float, pan_deg: float,
+                       *, ratio: float = MIRROR_RATIO) -> tuple[float, float]:
+    """Front mirror of a back-hemifield peak when the map has not told front from back.
+
+    A two-ear head hears a source and its mirror image across the ear axis alike until the head
+    turns; the map's maximum may then fall on the back image by chance. The camera can only
+    ever see the front, so the front image is kept unless the map clearly prefers the back.
+
+    Parameters
+    ----------
+    post : ndarray, shape (360,)
+        World map over 1° bins from -180°.
+    azimuth_world, azimuth_ego : float
+        The peak (deg); ``|azimuth_ego| > 90``.
+    pan_deg : float
+
+    Returns
+    -------
+    (azimuth_world, azimuth_ego) : the peak or its front mirror.
+    """
+    e_front = (180.0 - azimuth_ego) if azimuth_ego > 0 else (-180.0 - azimuth_ego)
+    w_front = (e_front + pan_deg + 180.0) % 360.0 - 180.0
+    i_peak = int(round(azimuth_world + 180.0)) % post.size
+    i_front = int(round(w_front + 180.0)) % post.size
+    lo, hi = max(0, i_front - 3), min(post.size, i_front + 4)  # the mirror's own peak, ±3°
+    if float(np.max(post[lo:hi])) >= ratio * float(post[i_peak]):
+        return float(w_front), float(e_front)
+    return float(azimuth_world), float(azimuth_ego)
+
+
+class _MouthBuffer:
+    """Timestamps and mouth areas of one face track over the last seconds."""
+
+    __slots__ = ("t", "a", "last_seen")
+
+    def __init__(self):
+        self.t: deque = deque()
+        self.a: deque = deque()
+        self.last_seen = -math.inf
+
+    def add(self, t: float, area: float):
+        if self.t and t <= self.t[-1]:
+            return
+        self.t.append(t)
+        self.a.append(area)
+        self.last_seen = t
+
+    def trim(self, t_min: float):
+        while self.t and self.t[0] < t_min:
+            self.t.popleft()
+            self.a.popleft()
+
+
+class Perception:
+    """Streaming fusion of audio, faces and head pose into :class:`Percept` objects.
+
+    Parameters
+    ----------
+    sr : int
+        Audio sample rate (Hz) of the body.
+    head_model : HeadModel, optional
+        ITD model of the ears (default: the iCub free-field pair).
+    camera : CameraConfig, optional
+        Used when an Observation does not carry one.
+    grid : (int, int)
+        Face grid (columns, rows).
+    window_s : float
+        R_corr window (s).
+    lag_s : float
+        Audio-video lag (s) applied in R_corr (positive = audio late).
+    attention_sr : int
+        Rate (Hz) the audio is decimated to for the attention and the envelope; must divide ``sr``.
+    n_bands : int
+        Gammatone bands of the attention.
+    attention : object, optional
+        A ready streaming attention (see :mod:`speakerloc.audio.attention`); built from ``sr``
+        and ``head_model`` when omitted.
+
+    Examples
+    --------
+    >>> perc = Perception(robot.sr)                              # doctest: +SKIP
+    >>> p = perc.update(robot.read(0.2)); p.label, p.centred    # doctest: +SKIP
+    """
+
+    def __init__(self, sr: int, *, head_model=None, camera: CameraConfig | None = None,
+                 grid: tuple[int, int] = GRID, window_s: float = CORR_WINDOW_S, lag_s: float = 0.0,
+                 attention_sr: int = ATTENTION_SR, n_bands: int = ATTENTION_BANDS, attention=None):
+        if not (isinstance(sr, (int, np.integer)) and sr > 0):
+            raise InputError(f"sr must be a positive integer (Hz), got {sr!r}")
+        if not (math.isfinite(window_s) and 0.4 <= window_s <= 20.0):
+            raise InputError(f"window_s must be in [0.4, 20] s, got {window_s!r}")
+        self.sr = int(sr)
+        self.camera = camera if camera is not None else CameraConfig()
+        self.grid = tuple(grid)
+        self.window_s = float(window_s)
+        self.lag_s = float(lag_s)
+        self._head_model = head_model
+        if self.sr % int(attention_sr):
+            raise InputError(f"attention_sr {attention_sr} Hz must divide the audio rate {self.sr} Hz")
+        self._env_sr = int(attention_sr)
+        self._env_dec = _Decimator(self.sr // self._env_sr)
+        self._attention = (attention if attention is not None
+                           else _make_attention(self.sr, head_model, attention_sr, n_bands))
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything (a new episode)."""
+        if hasattr(self._attention, "reset"):
+            self._attention.reset()
+        self._env_dec.reset()
+        self._audio: deque = deque()
+        self._audio_n = 0
+        self._audio_t_end = None
+        self._mouths: dict[int, _MouthBuffer] = {}
+        self._was_active = False
+        self._last = None
+
+    # ---- audio -------------------------------------------------------------------------------
+    def _push_audio(self, samples: np.ndarray, t0: float):
+        """Keep the last ``window_s`` (+ margin) of audio, decimated to the envelope rate."""
+        y = self._env_dec(samples)
+        sr = self._env_sr
+        if self._audio_t_end is not None and abs(t0 - self._audio_t_end) > 1.5 / self.sr:
+            # a gap or overlap in the stream: the old samples are no longer contiguous
+            self._audio.clear()
+            self._audio_n = 0
+            self._env_dec.reset()
+        self._audio.append(y)
+        self._audio_n += y.shape[1]
+        self._audio_t_end = t0 + samples.shape[1] / self.sr
+        keep = int(math.ceil((self.window_s + 0.3 + abs(self.lag_s)) * sr))
+        while self._audio and self._audio_n - self._audio[0].shape[1] >= keep:
+            self._audio_n -= self._audio.popleft().shape[1]
+
+    def _envelope(self):
+        """Envelope (channels, m), its rate and the time of its first value; None if too short."""
+        if not self._audio:
+            return None
+        y = np.concatenate(list(self._audio), axis=1)
+        t0 = self._audio_t_end - y.shape[1] / self._env_sr
+        if y.shape[1] < int(0.25 * self._env_sr) or not np.any(y):
+            return None
+        env, rate, off = hilbert_envelope(y, self._env_sr, cutoff_hz=CUTOFF_HZ, rate=ENV_RATE)
+        return env, rate, t0 + off
+
+    # ---- main --------------------------------------------------------------------------------
+    def update(self, obs: Observation) -> Percept:
+        """Take one Observation (the step's audio, frames and head track); return the Percept.
+
+        Raises
+        ------
+        InputError
+            Not an Observation, or audio at another sample rate than ``sr``.
+        """
+        from .sync import r_corr_env
+
+        if not isinstance(obs, Observation):
+            raise InputError(f"expected a speakerloc.robot.Observation, got {type(obs).__name__}")
+        chunk = obs.audio
+        if int(chunk.sr) != self.sr:
+            raise InputError(f"audio at {chunk.sr} Hz but this Perception runs at {self.sr} Hz")
+        samples = np.asarray(chunk.samples, dtype=np.float64)
+        camera = obs.camera if obs.camera is not None else self.camera
+        t_end = float(chunk.t0 + samples.shape[-1] / self.sr)
+
+        # audio attention (world-frame map, fuzzy location of its peak, speech activity)
+        att = self._attention.update(samples, chunk.t0, obs.head_track or (obs.head,))
+        active = bool(att["active"])
+        onset = active and not self._was_active
+        self._was_active = active
+        pan, tilt = float(obs.head.pan_deg), float(obs.head.tilt_deg)
+        az_w = att["azimuth_world"]
+        az_e = None if az_w is None else float((az_w - pan + 180.0) % 360.0 - 180.0)
+        if az_e is not None and abs(az_e) > 90.0 and att["map"] is not None:
+            az_w, az_e = front_if_ambiguous(att["map"], az_w, az_e, pan)
+        loc = np.zeros(5, dtype=np.float32)
+        if az_e is not None:
+            loc[:] = _one_hot(az_e)
+
+        # faces: mouth buffers, last frame's grid
+        self._push_audio(samples, float(chunk.t0))
+        for fr in obs.frames:
+            for f in fr.faces:
+                self._mouths.setdefault(int(f.track_id), _MouthBuffer()).add(float(fr.t), float(f.mouth_area))
+        t_min = t_end - self.window_s
+        for tid in list(self._mouths):
+            buf = self._mouths[tid]
+            buf.trim(t_min)
+            if not buf.t:
+                del self._mouths[tid]
+        last = obs.frames[-1] if obs.frames else None
+        faces = tuple((int(f.track_id), tuple(float(v) for v in f.box)) for f in last.faces) if last else ()
+        m = face_grid([b for _, b in faces], image_size=(camera.width, camera.height), grid=self.grid)
+        centre, centred = nearest_centre_face(faces, camera, self.grid)
+
+        # R_corr of every face in the last frame, one envelope for all
+        rc: dict[int, tuple[float, bool]] = {}
+        env = self._envelope() if faces else None
+        for tid, _ in faces:
+            buf = self._mouths.get(tid)
+            if env is None or buf is None or len(buf.t) < 10:
+                rc[tid] = (0.0, False)
+                continue
+            res = r_corr_env(np.fromiter(buf.t, float), np.fromiter(buf.a, float), env[0], env[1], env[2],
+                             lag_s=self.lag_s)
+            rc[tid] = (float(res.r), bool(res.defined))
+
+        p = Percept(
+            t=t_end, map=att["map"], azimuth_world=az_w, azimuth_ego=az_e, location=loc,
+            face_grid=m, head=(pan, tilt), r_corr=rc, centre_face=centre, centred=centred,
+            speech_active=active, speech_onset=onset, faces=faces,
+        )
+        self._last = p
+        return p
+
+    @property
+    def last(self) -> Percept | None:
+        """The last Percept returned (None after reset)."""
+        return self._last
+
+
+def _one_hot(azimuth_ego: float) -> np.ndarray:
+    from . import fuzzy
+
+    return np.asarray(fuzzy.one_hot(azimuth_ego), dtype=np.float32).reshape(5)
+
+
+class _Decimator:
+    """Streaming integer-factor decimation (windowed-sinc anti-alias FIR, filter state kept).
+
+    Chunks of any length in, the same samples out as decimating the whole stream at once.
+    """
+
+    def __init__(self, factor: int, *, taps_per_phase: int = 16):
+        from scipy import signal
+
+        self.factor = int(factor)
+        n = taps_per_phase * self.factor + 1
+        self.h = signal.firwin(n, 0.9 / self.factor) if self.factor > 1 else np.ones(1)
+        self.reset()
+
+    def reset(self):
+        self._zi = None
+        self._phase = 0
+
+    def __call__(self, y: np.ndarray) -> np.ndarray:
+        from scipy import signal
+
+        if self.factor == 1:
+            return y
+        if self._zi is None:
+            self._zi = np.zeros((y.shape[0], self.h.size - 1))
+        f, self._zi = signal.lfilter(self.h, 1.0, y, axis=-1, zi=self._zi)
+        out = f[:, self._phase :: self.factor]
+        self._phase = (self._phase - y.shape[1]) % self.factor
+        return out
+
+
+def _make_attention(sr: int, head_model, attention_sr: int, n_bands: int):
+    return _AttentionAdapter(sr, head_model, attention_sr=attention_sr, n_bands=n_bands)
+
+
+class _AttentionAdapter:
+    """The streaming :class:`~speakerloc.audio.attention.BayesianAzimuthMap` fed with chunks of any
+    length: audio is decimated to ``attention_sr``, cut into the map's frames (the remainder waits
+    for the next chunk), and each frame gets the head pan at its centre time from the chunk's
+    head track. ``update(samples, t0, head_track) -> {"map", "azimuth_world", "active", "onset"}``.
+    """
+
+    def __init__(self, sr: int, head_model, *, attention_sr: int, n_bands: int):
+        from .audio.attention import BayesianAzimuthMap
+
+        if sr % attention_sr:
+            raise InputError(f"attention_sr {attention_sr} Hz must divide the audio rate {sr} Hz")
+        self.sr, self.attention_sr = int(sr), int(attention_sr)
+        self.dec = _Decimator(sr // attention_sr)
+        self.map = BayesianAzimuthMap(attention_sr, head_model=head_model, n_bands=n_bands)
+        self.hold_s = ACTIVITY_HOLD_S
+        self.reset()
+
+    def reset(self):
+        self.map.reset()
+        self.dec.reset()
+        self._buf = np.zeros((2, 0))
+        self._buf_t0 = None  # time (s) of the first buffered (decimated) sample
+        self._last = None
+        self._heard = False
+        self._last_active_t = -math.inf
+
+    def update(self, samples: np.ndarray, t0: float, head_track) -> dict:
+        y = self.dec(samples)
+        if self._buf_t0 is None:
+            self._buf_t0 = float(t0)
+        self._buf = np.concatenate([self._buf, y], axis=1) if self._buf.size else y
+        n = self.map.frame_length
+        tt = np.array([h.t for h in head_track], dtype=np.float64)
+        pp = np.array([h.pan_deg for h in head_track], dtype=np.float64)
+        while self._buf.shape[1] >= n:
+            frame, self._buf = self._buf[:, :n], self._buf[:, n:]
+            tc = self._buf_t0 + 0.5 * n / self.attention_sr
+            self._buf_t0 += n / self.attention_sr
+            pan = float(np.interp(tc, tt, pp)) if tt.size else 0.0
+            mf = self.map.update(frame, pan, t=tc)
+            if mf.active:
+                self._last_active_t = tc
+            self._heard |= mf.active
+            self._last = mf
+        if self._last is None:
+            return {"map": None, "azimuth_world": None, "active": False}
+        # the frame-level activity flickers inside words: hold it for a while
+        t_end = float(t0) + samples.shape[1] / self.sr
+        active = bool(t_end - self._last_active_t <= self.hold_s)
+        return {"map": self._last.posterior, "azimuth_world": self._last.azimuth_world if self._heard else None,
+                "active": active}

@@ -1,0 +1,312 @@
+"""Training the head policy with Stable-Baselines3 (PPO by default, DQN optional) in the fast world.
+
+Everything that shapes a run is in one :class:`TrainConfig` (algorithm hyper-parameters, the
+environment's :class:`~speakerloc.rl.env.EnvConfig`, the episodes' scenario, seeds), written to
+``<out>/config.json``. A run folder holds
+
+``config.json``          the full configuration (reproduces the run)
+``monitor.csv``          one line per training episode (return, length, perceived success)
+``checkpoints/``         ``model_<steps>_steps.zip`` every ``checkpoint_every`` steps
+``model.zip``            the final model (written atomically)
+``errormodel.json``      the attention error model the fast world used
+``learning_curve.png``   return and perceived success against steps
+``train.json``           wall-clock time, steps/s, final numbers
+
+A run is resumable: calling :func:`train` again on the same folder continues from the latest
+checkpoint up to ``total_steps``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import re
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError, ModelMismatchError
+from .env import EnvConfig, SpeakerEnv
+from .errormodel import ErrorModel, load_default
+from .fast import FastWorld
+from .scenario import ScenarioConfig, preset
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Hyper-parameters of a training run (all of them).
+
+    Attributes
+    ----------
+    algo : str
+        ``"ppo"`` or ``"dqn"``.
+    total_steps : int
+        Environment steps (summed over the parallel environments).
+    n_envs : int
+        Parallel fast environments (one process; they share the policy's forward pass).
+    seed : int
+    learning_rate, gamma, gae_lambda, ent_coef, clip_range : float
+    n_steps, batch_size, n_epochs : int
+        PPO rollout length per environment, minibatch size, epochs per update.
+    net_arch : tuple of int
+        Hidden layers of the policy and value networks.
+    buffer_size, learning_starts, exploration_fraction : int, int, float
+        DQN only.
+    checkpoint_every : int
+        Steps between checkpoints.
+    bc_steps, bc_epochs : int
+        Warm start (PPO only): before reinforcement learning, clone the scripted controller's
+        actions on ``bc_steps`` fast-world steps for ``bc_epochs`` epochs (cross-entropy on the
+        policy's action distribution). 0 = start from scratch. The fuzzy location measured on
+        the real attention is noisy enough (right in ~28% of talking steps) that PPO alone was
+        slow to learn to follow it; cloning the rule "turn toward L" first, then improving on it
+        by RL, reached the rule's success rate with a shorter time to fixation.
+    env : EnvConfig
+    scenario : ScenarioConfig
+    """
+
+    algo: str = "ppo"
+    total_steps: int = 300_000
+    n_envs: int = 8
+    seed: int = 0
+    learning_rate: float = 3e-4
+    gamma: float = 0.97
+    gae_lambda: float = 0.95
+    ent_coef: float = 0.01
+    clip_range: float = 0.2
+    n_steps: int = 256
+    batch_size: int = 256
+    n_epochs: int = 5
+    net_arch: tuple[int, ...] = (128, 128)
+    buffer_size: int = 100_000
+    learning_starts: int = 5_000
+    exploration_fraction: float = 0.2
+    checkpoint_every: int = 50_000
+    bc_steps: int = 60_000
+    bc_epochs: int = 5
+    env: EnvConfig = field(default_factory=EnvConfig)
+    scenario: ScenarioConfig = field(default_factory=lambda: preset("train"))
+
+    def __post_init__(self):
+        if self.algo not in ("ppo", "dqn"):
+            raise InputError(f"algo must be 'ppo' or 'dqn', got {self.algo!r}")
+        for k in ("total_steps", "n_envs", "n_steps", "batch_size", "n_epochs", "checkpoint_every"):
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise InputError(f"{k} must be a positive integer, got {v!r}")
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["net_arch"] = list(self.net_arch)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TrainConfig:
+        d = dict(d)
+        d["env"] = EnvConfig.from_dict(d.get("env", {}))
+        d["scenario"] = ScenarioConfig.from_dict(d.get("scenario", {}))
+        if "net_arch" in d:
+            d["net_arch"] = tuple(d["net_arch"])
+        known = set(cls.__dataclass_fields__)
+        extra = set(d) - known
+        if extra:
+            raise ModelMismatchError(f"unknown training options {sorted(extra)}")
+        return cls(**d)
+
+
+def make_fast_env(config: TrainConfig | None = None, *, error_model: ErrorModel | None = None,
+                  monitor: str | None = None, rank: int = 0):
+    """One fast training environment (wrapped in SB3's Monitor when ``monitor`` is a file)."""
+    cfg = config if config is not None else TrainConfig()
+    env = SpeakerEnv(FastWorld(error_model, config=cfg.env), scenario=cfg.scenario, config=cfg.env)
+    env.reset(seed=cfg.seed * 1000 + rank)
+    if monitor is not None:
+        from stable_baselines3.common.monitor import Monitor
+
+        env = Monitor(env, monitor, info_keywords=("is_success",))
+    return env
+
+
+def _latest_checkpoint(ckpt_dir: Path) -> tuple[Path | None, int]:
+    best, best_n = None, -1
+    for p in ckpt_dir.glob("model_*_steps.zip"):
+        m = re.match(r"model_(\d+)_steps\.zip$", p.name)
+        if m and int(m.group(1)) > best_n:
+            best, best_n = p, int(m.group(1))
+    return best, max(best_n, 0)
+
+
+def _save_atomic(model, path: Path) -> None:
+    tmp = path.with_name(path.stem + ".part.zip")
+    model.save(str(tmp))
+    os.replace(tmp, path)
+
+
+def train(
+    out_dir,
+    config: TrainConfig | None = None,
+    *,
+    error_model: ErrorModel | None = None,
+    resume: bool = True,
+    progress: bool = False,
+    verbose: int = 0,
+) -> dict:
+    """Train a policy in the fast world; write the run folder (see the module docstring).
+
+    Parameters
+    ----------
+    out_dir : str or Path
+    config : TrainConfig, optional
+        Default hyper-parameters when omitted. When resuming, must equal the saved one.
+    error_model : ErrorModel, optional
+        Default: the shipped measured model.
+    resume : bool
+        Continue from the latest checkpoint in ``out_dir/checkpoints`` when there is one.
+    progress : bool
+        Show SB3's rich progress bar.
+
+    Returns
+    -------
+    dict
+        ``{"steps", "wall_s", "steps_per_s", "model", "final_mean_return", "final_success"}``.
+    """
+    import torch
+    from stable_baselines3 import DQN, PPO
+    from stable_baselines3.common.callbacks import CheckpointCallback
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    torch.set_num_threads(1)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = config if config is not None else TrainConfig()
+    cfg_path = out / "config.json"
+    ckpt_dir = out / "checkpoints"
+    ckpt, done_steps = _latest_checkpoint(ckpt_dir) if resume else (None, 0)
+    if ckpt is not None and cfg_path.exists():
+        saved = TrainConfig.from_dict(json.loads(cfg_path.read_text())["train"])
+        if saved != cfg:
+            raise ModelMismatchError(
+                f"{out} holds a run with another configuration; use another --out or resume with "
+                f"the same settings (saved: {saved.to_dict()})")
+    em = error_model if error_model is not None else load_default()
+    em.save(out / "errormodel.json")
+    tmp = cfg_path.with_name("config.json.part")
+    tmp.write_text(json.dumps({"train": cfg.to_dict(), "error_model_meta": em.meta}, indent=1))
+    os.replace(tmp, cfg_path)
+
+    mon_dir = out / "monitor"
+    mon_dir.mkdir(exist_ok=True)
+    part = len(list(mon_dir.glob("*.monitor.csv"))) // max(cfg.n_envs, 1)
+    fns = [
+        (lambda r=r: make_fast_env(cfg, error_model=em, monitor=str(mon_dir / f"p{part}_e{r}"), rank=r + 100 * part))
+        for r in range(cfg.n_envs)
+    ]
+    venv = DummyVecEnv(fns)
+    venv.seed(cfg.seed + 7919 * part)
+    policy_kwargs = {"net_arch": list(cfg.net_arch)}
+    algo = PPO if cfg.algo == "ppo" else DQN
+    if ckpt is not None:
+        model = algo.load(str(ckpt), env=venv, device="cpu")
+    elif cfg.algo == "ppo":
+        model = PPO("MlpPolicy", venv, learning_rate=cfg.learning_rate, n_steps=cfg.n_steps,
+                    batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, gamma=cfg.gamma,
+                    gae_lambda=cfg.gae_lambda, ent_coef=cfg.ent_coef, clip_range=cfg.clip_range,
+                    policy_kwargs=policy_kwargs, seed=cfg.seed, device="cpu", verbose=verbose)
+    else:
+        model = DQN("MlpPolicy", venv, learning_rate=cfg.learning_rate, gamma=cfg.gamma,
+                    buffer_size=cfg.buffer_size, learning_starts=cfg.learning_starts,
+                    exploration_fraction=cfg.exploration_fraction, batch_size=cfg.batch_size,
+                    policy_kwargs=policy_kwargs, seed=cfg.seed, device="cpu", verbose=verbose)
+    remaining = cfg.total_steps - int(model.num_timesteps)
+    t0, c0 = time.time(), time.process_time()
+    if ckpt is None and cfg.bc_steps > 0 and cfg.algo == "ppo":
+        behaviour_clone(model, cfg, em)
+    if remaining > 0:
+        cb = CheckpointCallback(save_freq=max(1, cfg.checkpoint_every // cfg.n_envs), save_path=str(ckpt_dir),
+                                name_prefix="model")
+        model.learn(total_timesteps=remaining, callback=cb, reset_num_timesteps=ckpt is None,
+                    progress_bar=progress)
+    wall, cpu = time.time() - t0, time.process_time() - c0
+    _save_atomic(model, out / "model.zip")
+    venv.close()
+    curve = learning_curve(out)
+    from ..report.policy import plot_learning_curve
+
+    plot_learning_curve(curve, out / "learning_curve.png")
+    tail = curve["return"][-200:] if curve["return"].size else np.zeros(1)
+    succ = curve["success"][-200:] if curve["success"].size else np.zeros(1)
+    info = {"steps": int(model.num_timesteps), "wall_s": round(wall, 1), "cpu_s": round(cpu, 1),
+            "steps_per_s": round(max(remaining, 0) / max(wall, 1e-9), 1),
+            "model": str(out / "model.zip"), "final_mean_return": float(np.mean(tail)),
+            "final_success": float(np.mean(succ)), "resumed_from": done_steps}
+    prev = {}
+    if (out / "train.json").exists():
+        prev = json.loads((out / "train.json").read_text())
+    info["total_wall_s"] = round(prev.get("total_wall_s", 0.0) * (ckpt is not None) + wall, 1)
+    tmp = out / "train.json.part"
+    tmp.write_text(json.dumps(info, indent=1))
+    os.replace(tmp, out / "train.json")
+    return info
+
+
+def behaviour_clone(model, cfg: TrainConfig, error_model: ErrorModel) -> float:
+    """Fit ``model``'s policy to the scripted controller's actions in the fast world.
+
+    Returns the final mean cross-entropy (nats).
+    """
+    import torch
+
+    from .baselines import ScriptedController
+
+    env = make_fast_env(cfg, error_model=error_model, rank=10_000)
+    ctl = ScriptedController()
+    obs_l, act_l = [], []
+    obs, _ = env.reset(seed=cfg.seed + 10_000)
+    for k in range(cfg.bc_steps):
+        a = ctl.act(obs, env.percept)
+        obs_l.append(obs)
+        act_l.append(a)
+        obs, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            obs, _ = env.reset(seed=cfg.seed + 10_000 + k + 1)
+    x = torch.as_tensor(np.asarray(obs_l, dtype=np.float32))
+    y = torch.as_tensor(np.asarray(act_l, dtype=np.int64))
+    pol = model.policy
+    opt = torch.optim.Adam(pol.parameters(), lr=1e-3)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    loss_v = float("nan")
+    for _ in range(cfg.bc_epochs):
+        perm = torch.randperm(len(y), generator=gen)
+        tot, n = 0.0, 0
+        for i in range(0, len(y), 256):
+            idx = perm[i : i + 256]
+            dist = pol.get_distribution(x[idx])
+            loss = -dist.log_prob(y[idx]).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            tot += float(loss.detach()) * len(idx)
+            n += len(idx)
+        loss_v = tot / n
+    return loss_v
+
+
+def learning_curve(run_dir) -> dict:
+    """Training episodes of a run in time order: steps, return, perceived success (arrays)."""
+    rows = []
+    for p in sorted(Path(run_dir, "monitor").glob("*.monitor.csv")):
+        m = re.match(r"p(\d+)_e", p.name)
+        part = int(m.group(1)) if m else 0  # one part per (re)start; "t" restarts with each
+        with open(p) as f:
+            next(f, None)  # the JSON header line
+            for row in csv.DictReader(f):
+                rows.append((part, float(row["t"]), float(row["r"]), int(row["l"]),
+                             row.get("is_success", "False") == "True"))
+    rows.sort()
+    if not rows:
+        return {"steps": np.zeros(0), "return": np.zeros(0), "success": np.zeros(0)}
+    _, t, r, length, s = (np.array(v) for v in zip(*rows, strict=True))
+    return {"steps": np.cumsum(length), "return": r, "success": s.astype(float)}
