@@ -14,6 +14,7 @@ from . import correlate  # noqa: F401,E402
 from . import evaluate  # noqa: F401,E402
 from . import localiser  # noqa: F401,E402
 from . import policy  # noqa: F401,E402
+from . import run  # noqa: F401,E402
 from . import simulate  # noqa: F401,E402
 from . import yarp  # noqa: F401,E402
 

@@ -458,8 +458,12 @@ class YarpRobot:
                 self.camera = dataclasses.replace(self.camera, width=w, height=h)
             pending.append(CameraFrame(t=self._time_of(item, "image"), faces=(), image=img))
         pending.sort(key=lambda f: f.t)
-        inside = [f for f in pending if t0 <= f.t <= t_end]
-        self._frames_left = [f for f in pending if f.t > t_end][-64:]
+        # half-open [t0, t_end) like SimRobot, with a tolerance: t0 and t_end come from
+        # "stamp - n/sr" and may be an ulp off the frame clock (a frame stamped exactly at a
+        # chunk start was dropped in about 1 step in 5 at 0.2 s / 25 fps)
+        tol = 1e-6
+        inside = [f for f in pending if t0 - tol <= f.t < t_end - tol]
+        self._frames_left = [f for f in pending if f.t >= t_end - tol][-64:]
         out = []
         for f in inside:
             faces: tuple[Face, ...] = ()
@@ -473,8 +477,9 @@ class YarpRobot:
     def _collect_track(self, t0: float, t_end: float) -> tuple[HeadPose, ...]:
         self._pull_poses()
         poses = sorted(self._poses, key=lambda p: p.t)
-        inside = [p for p in poses if t0 <= p.t <= t_end]
-        before = [p for p in poses if p.t < t0]
+        tol = 1e-6  # t0 and t_end may be an ulp off the encoders' stamps (see _collect_frames)
+        inside = [p for p in poses if t0 - tol <= p.t <= t_end + tol]
+        before = [p for p in poses if p.t < t0 - tol]
         if before:
             inside.insert(0, before[-1])
         return tuple(inside)
