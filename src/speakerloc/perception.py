@@ -54,6 +54,14 @@ MIRROR_RATIO = 0.5
 #: Default R_corr window (s): long enough for ~40 mouth samples at 25 frames/s, short enough
 #: to follow turn-taking.
 CORR_WINDOW_S = 1.6
+#: Tolerance (s) of the R_corr window's edges. The window is half-open, ``[t_end - window_s,
+#: t_end)``, and at 25 frames/s with 0.2 s steps a frame falls exactly on its start in every
+#: step; ``t_end`` comes from ``t0 + n / sr`` (or from a text envelope with 15 significant
+#: digits, as YARP sends it) and is an ulp or two either side of the frame clock. Compared
+#: exactly, that frame was kept or dropped by rounding (39 or 40 samples), and the detrended r
+#: of a 1.6 s window moved by up to 0.19 for it. Real frame stamps are never within 1 µs of an
+#: edge by chance.
+EDGE_TOL_S = 1e-6
 
 
 @dataclass(frozen=True)
@@ -193,6 +201,8 @@ class _MouthBuffer:
         self.last_seen = t
 
     def trim(self, t_min: float):
+        """Drop samples before ``t_min`` (s), keeping those within :data:`EDGE_TOL_S` of it."""
+        t_min = t_min - EDGE_TOL_S
         while self.t and self.t[0] < t_min:
             self.t.popleft()
             self.a.popleft()

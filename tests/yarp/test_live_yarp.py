@@ -12,6 +12,9 @@ private network namespace of tools/yarp/run_isolated.sh).
    late: a talker on the left) and a real talking-face frame, and moves its joints under the
    control-board commands; ``speakerloc.live`` with the dlib streaming tracker sees the face in
    every step and the scripted rule turns the head to the left.
+3. Domain adaptation: ``speakerloc train-policy --resume default --robot yarp`` continues PPO
+   from the shipped policy on the peer (its first decision the saved policy's own), writes its
+   checkpoints and stops the neck at the end.
 """
 
 from __future__ import annotations
@@ -267,15 +270,6 @@ def _write_replay(path, observations):
 
 
 @BOUNDARY
-@pytest.mark.xfail(
-    strict=True,
-    reason="even with the alignment fix, the replay diverges at step 11 of 25: centred R_corr "
-           "0.235 in the simulator, 0.045 through YARP, and the policy turns where the simulated "
-           "run held. Audio, frame times and encoders arrive bit-identical; only the chunk start "
-           "differs by one ulp (2.1999999999999997 vs 2.2), because YARP sends the envelope as "
-           "text with 15 significant digits. Reproduced in-process by round-tripping the stamps "
-           "through format_envelope/parse_envelope. The perception's R_corr is that sensitive to "
-           "where its envelope starts (see the helper-I report); remove this mark when it passes")
 def test_real_peer_replaying_the_simulator_gives_the_same_actions_and_percepts(yarp_env, sim_run, tmp_path):
     host, port, env, conf = yarp_env
     sim, sim_res, ctl, cfg = sim_run
@@ -351,3 +345,55 @@ def test_live_loop_closed_on_a_real_peer_with_dlib_faces(yarp_env, peer_starter,
     assert cmds[-1] == "[set] [stog] 3 (0 1 2)"    # closed: the neck stopped
     assert (tmp_path / "run" / "trajectory.png").exists() and (tmp_path / "run" / "map.png").exists()
 
+
+
+def test_train_policy_resume_on_a_real_peer_continues_the_saved_policy(yarp_env, peer_starter, tmp_path,
+                                                                        monkeypatch):
+    """``speakerloc train-policy --resume default --robot yarp``: PPO continued on the body, the
+    first decision the saved policy's own, checkpoints written, the head stopped at the end."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from typer.testing import CliRunner
+
+    import speakerloc.rl.train as T
+    from speakerloc.cli import app
+    from speakerloc.rl.policy import default_model_dir
+
+    host, port, _, _ = yarp_env
+    proc, logfile = peer_starter(prefix="/icubAdapt")
+    src = PPO.load(str(default_model_dir() / "model.zip"), device="cpu")
+
+    def probs(policy, obs):
+        with torch.no_grad():
+            return policy.get_distribution(torch.as_tensor(obs, dtype=torch.float32)).distribution.probs.numpy()
+
+    class First(BaseCallback):
+        def _on_training_start(self):
+            self.obs = np.array(self.model._last_obs, copy=True)
+            self.probs = probs(self.model.policy, self.obs)
+
+        def _on_step(self):
+            return True
+
+    seen = First()
+    real = T.adapt
+    monkeypatch.setattr(T, "adapt", lambda *a, **kw: real(*a, **{**kw, "callback": seen}))
+    out = tmp_path / "adapted"
+    r = CliRunner().invoke(app, ["train-policy", "--resume", "default", "--robot", "yarp", "--prefix", "/icubAdapt",
+                                 "--server", f"{host}:{port}", "--transport", "pure", "--timeout", "3",
+                                 "--steps", "24", "--n-steps", "12", "--out", str(out), "--json"])
+    assert r.exit_code == 0, (r.output, r.exception)
+    info = json.loads(r.stdout)
+    assert info["adapted_steps"] == 24 and info["steps"] == src.num_timesteps + 24
+    np.testing.assert_allclose(seen.probs, probs(src.policy, seen.obs), atol=1e-6)
+    assert np.any(seen.obs != 0)  # the state came from the peer's senses (head pose at least)
+    got = PPO.load(str(out / "model.zip"), device="cpu")
+    assert got.num_timesteps == src.num_timesteps + 24
+    assert sorted(p.name for p in (out / "checkpoints").glob("*.zip")) == [
+        f"model_{src.num_timesteps + 12}_steps.zip", f"model_{src.num_timesteps + 24}_steps.zip"]
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["adapt"]["robot"] == "yarp" and cfg["adapt"]["prefix"] == "/icubAdapt"
+    cmds = [json.loads(x)["cmd"] for x in logfile.read_text().splitlines() if x]
+    assert any("posg" in c for c in cmds)          # the home move at least reached the neck
+    assert cmds[-1] == "[set] [stog] 3 (0 1 2)"    # closed: the neck stopped

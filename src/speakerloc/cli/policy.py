@@ -41,31 +41,116 @@ def train_policy_cmd(
     error_model: Path | None = typer.Option(
         None, "--error-model", help="Attention error model JSON (default: the shipped measured one)."),
     fresh: bool = typer.Option(False, "--fresh", help="Ignore checkpoints in --out and start over."),
+    resume_from: Path | None = typer.Option(
+        None, "--resume", help="Continue training this saved policy (a policy folder or its model.zip, "
+                               "'default' = the shipped one) on --robot: domain adaptation."),
+    robot: str = typer.Option(None, "--robot", help="With --resume: the body to train on, sim | yarp "
+                                                   "(default sim)."),
+    prefix: str = typer.Option("/icub", "--prefix", help="YARP robot port prefix: /icub or /icubSim."),
+    server: str = typer.Option(None, "--server", help="YARP name server host:port (default: YARP config, "
+                                                      "$SPEAKERLOC_YARP_SERVER, 127.0.0.1:10000)."),
+    transport: str = typer.Option("auto", "--transport", help="YARP client: auto | bindings | pure."),
+    faces: str = typer.Option("dlib", "--faces", help="YARP: face detector on the camera images: dlib | none."),
+    timeout: float = typer.Option(2.0, "--timeout", min=0.1, help="YARP: seconds for each network operation."),
+    n_steps: int | None = typer.Option(
+        None, "--n-steps", help="With --resume: PPO rollout length (default: the model's own)."),
     as_json: bool = typer.Option(False, "--json", help="Print the run summary as JSON."),
 ) -> None:
     """Train the head policy (PPO) in the fast world, whose attention follows the measured error
     model. Resumes from the latest checkpoint in --out. The default policy shipped with the
-    package was made with ``speakerloc train-policy --out runs/policy`` (the defaults)."""
+    package was made with ``speakerloc train-policy --out runs/policy`` (the defaults).
+
+    With ``--resume PATH --robot yarp`` it continues training a saved policy on the iCub
+    (the paper's domain adaptation on the real body): perception from the robot's own senses,
+    the reward from the percept (R_face + R_corr), PPO updates with the model's rollout length,
+    atomic checkpoints in --out (rerun the same command to continue). ``--robot sim`` does the
+    same on a simulated scene through the same code path."""
     from ..rl.errormodel import ErrorModel
     from ..rl.train import TrainConfig, train
 
     if steps < 1:
         raise InputError(f"--steps must be >= 1, got {steps}")
+    if resume_from is None and (robot is not None or n_steps is not None):
+        raise InputError("--robot and --n-steps go with --resume PATH (training a saved policy on a body); "
+                         "without --resume, train-policy trains in the fast world")
+    if resume_from is not None:
+        info = _adapt(out, resume_from, robot=robot or "sim", steps=steps, seed=seed, fresh=fresh,
+                      prefix=prefix, server=server, transport=transport, faces=faces, timeout=timeout,
+                      n_steps=n_steps, progress=not as_json and sys.stderr.isatty())
+        _print_info(info, out, as_json)
+        return
     if bc_steps < 0:
         raise InputError(f"--bc-steps must be >= 0, got {bc_steps}")
     cfg = TrainConfig(algo=algo, total_steps=steps, seed=seed, n_envs=n_envs, bc_steps=bc_steps)
     em = ErrorModel.load(error_model) if error_model is not None else None
     info = train(out, cfg, error_model=em, resume=not fresh, progress=not as_json and sys.stderr.isatty())
+    _print_info(info, out, as_json)
+
+
+def _print_info(info: dict, out: Path, as_json: bool) -> None:
     if as_json:
         print(json.dumps(info, indent=1))
-    else:
-        from rich.console import Console
+        return
+    from rich.console import Console
 
-        c = Console()
-        c.print(f"trained {info['steps']} steps in {info['wall_s']} s ({info['steps_per_s']} steps/s)")
-        c.print(f"last 200 training episodes: mean return {info['final_mean_return']:.2f}, "
-                f"perceived success {info['final_success']:.2f}")
-        c.print(f"model: {info['model']}  curve: {Path(out) / 'learning_curve.png'}")
+    c = Console()
+    c.print(f"trained {info['steps']} steps in {info['wall_s']} s ({info['steps_per_s']} steps/s)"
+            + (f", {info['adapted_steps']} of them on the body" if "adapted_steps" in info else ""))
+    c.print(f"last 200 training episodes: mean return {info['final_mean_return']:.2f}, "
+            f"perceived success {info['final_success']:.2f}")
+    c.print(f"model: {info['model']}  curve: {Path(out) / 'learning_curve.png'}")
+
+
+def _adapt(out: Path, source: Path, *, robot: str, steps: int, seed: int, fresh: bool, prefix: str,
+           server: str | None, transport: str, faces: str, timeout: float, n_steps: int | None,
+           progress: bool) -> dict:
+    """``train-policy --resume PATH --robot sim|yarp``: the saved policy continued on a body."""
+    import math
+    import warnings
+
+    from ..live import ROBOTS, RobotWorld, make_robot
+    from ..rl.env import SpeakerEnv
+    from ..rl.policy import default_model_dir, load_config
+    from ..rl.scenario import preset
+    from ..rl.train import adapt
+    from .run import parse_server
+
+    if robot not in ROBOTS:
+        raise InputError(f"--robot {robot!r}: expected one of {', '.join(ROBOTS)}")
+    if str(source) == "default":
+        source = default_model_dir()
+    if Path(out).resolve() == Path(source).resolve():
+        raise InputError(f"--out {out} is the --resume folder: write the adapted policy elsewhere")
+    cfg = load_config(source)
+    env_cfg = cfg.env
+    host, port = parse_server(server)
+    settle_s = 1.0
+    if robot == "sim":
+        # the simulated scene must hold every episode's sensing: each one is the scenario's
+        # length plus the home move's settling, and PPO rounds the run up to whole rollouts
+        sc = preset(cfg.scenario)
+        per_ep = sc.duration_s + settle_s + env_cfg.step_s
+        max_steps = max(1, int(math.floor(sc.duration_s / env_cfg.step_s + 1e-6)) - 1)
+        total = steps + (n_steps or cfg.n_steps)
+        duration = (total // max_steps + 2) * per_ep + 2.0
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            body = make_robot("sim", seed=seed, duration_s=duration)
+        meta = {"robot": "sim", "seed": seed, "duration_s": duration}
+    else:
+        body = make_robot("yarp", prefix=prefix, transport=transport, host=host, port=port,
+                          timeout=timeout, face_detector=faces)
+        meta = {"robot": "yarp", "prefix": prefix, "server": server, "transport": body.transport.describe(),
+                "faces": faces}
+    try:
+        env = SpeakerEnv(RobotWorld(body, config=env_cfg, settle_s=settle_s), scenario=cfg.scenario,
+                         config=env_cfg)
+    except BaseException:
+        body.close()
+        raise
+    meta["command"] = "speakerloc " + " ".join(sys.argv[1:]) if sys.argv[1:] else "speakerloc train-policy"
+    return adapt(out, source, env, steps=steps, n_steps=n_steps, resume=not fresh, progress=progress,
+                 meta=meta)
 
 
 @app.command("evaluate-policy")

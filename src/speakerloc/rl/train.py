@@ -310,3 +310,209 @@ def learning_curve(run_dir) -> dict:
         return {"steps": np.zeros(0), "return": np.zeros(0), "success": np.zeros(0)}
     _, t, r, length, s = (np.array(v) for v in zip(*rows, strict=True))
     return {"steps": np.cumsum(length), "return": r, "success": s.astype(float)}
+
+
+# ---------------------------------------------------------------------------------------------
+# domain adaptation: continuing a trained policy on a body
+def _adapt_checkpoint_callback(out: Path, every: int, base):
+    """An SB3 callback that writes ``checkpoints/model_<steps>_steps.zip`` atomically.
+
+    It saves at the start of a rollout, i.e. right after the previous update (a checkpoint
+    taken at a rollout's end would hold the weights from before that rollout's update), once
+    at least ``every`` steps have passed since the last one.
+    """
+    class _Ckpt(base):
+        def __init__(self):
+            super().__init__()
+            self.last = None
+            self.updated_at = None  # steps at the last update (the weights' own count)
+
+        def _on_training_start(self) -> None:
+            self.last = self.updated_at = int(self.model.num_timesteps)
+
+        def _on_rollout_start(self) -> None:
+            n = self.updated_at = int(self.model.num_timesteps)
+            if n - self.last >= every:
+                save_checkpoint(self.model, out, n)
+                self.last = n
+
+        def _on_step(self) -> bool:
+            return True
+
+    return _Ckpt()
+
+
+def save_checkpoint(model, out_dir, steps: int) -> Path:
+    """Write ``<out_dir>/checkpoints/model_<steps>_steps.zip`` atomically; returns its path."""
+    d = Path(out_dir) / "checkpoints"
+    d.mkdir(parents=True, exist_ok=True)
+    p = d / f"model_{int(steps)}_steps.zip"
+    _save_atomic(model, p)
+    return p
+
+
+def adapt(
+    out_dir,
+    source,
+    env,
+    *,
+    steps: int,
+    n_steps: int | None = None,
+    checkpoint_every: int | None = None,
+    resume: bool = True,
+    progress: bool = False,
+    callback=None,
+    meta: dict | None = None,
+) -> dict:
+    """Continue training a saved PPO policy on another world (the paper's domain adaptation).
+
+    The model is loaded from ``source`` with its weights, optimiser-independent hyper-parameters
+    and step count (``PPO.load``), attached to ``env`` (typically
+    ``SpeakerEnv(RobotWorld(make_robot("yarp"), config=cfg), config=cfg)`` with ``cfg`` the
+    source's :class:`~speakerloc.rl.env.EnvConfig`), and trained for ``steps`` more
+    environment steps with ``reset_num_timesteps=False``. ``out_dir`` gets the files
+    :func:`train` writes (``config.json`` with the source's TrainConfig plus an ``"adapt"``
+    section, ``errormodel.json`` when the source has one, ``monitor/``, ``checkpoints/``,
+    ``model.zip``, ``learning_curve.png`` of the adaptation episodes, ``train.json``); it is a
+    policy folder (:class:`~speakerloc.rl.policy.PolicyController`, ``--policy``). Calling
+    again on the same folder with the same arguments continues from its latest checkpoint.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+    source : str or Path
+        A policy folder (``model.zip`` + ``config.json``) or its ``model.zip``.
+    env : SpeakerEnv
+        Built with the source's EnvConfig (checked). Closed at the end (the head is stopped).
+    steps : int
+        Environment steps to add. PPO collects whole rollouts of ``n_steps``, so the run ends
+        at the first rollout boundary at or past ``steps``.
+    n_steps : int, optional
+        Rollout length; default the model's own (256 for the shipped policy, ~51 s of robot
+        time at 0.2 s per step). A shorter one (>= 2) gives more frequent updates on a slow body;
+        the minibatch is capped to it.
+    checkpoint_every : int, optional
+        Steps between checkpoints (default: every rollout).
+    resume : bool
+        Continue from ``out_dir/checkpoints`` when a run with the same source, steps and
+        rollout length is there.
+    progress : bool
+        SB3's rich progress bar.
+    callback : BaseCallback, optional
+        Extra SB3 callback (e.g. to record what the policy does).
+    meta : dict, optional
+        Stored in ``config.json["adapt"]`` (e.g. the robot and its options).
+
+    Returns
+    -------
+    dict
+        As :func:`train`, plus ``"source_steps"`` (steps of the source model) and
+        ``"adapted_steps"`` (steps done on ``env`` so far, this folder's runs together).
+
+    Raises
+    ------
+    ModelMismatchError
+        The source is not a PPO policy, ``env`` was built with another EnvConfig, or
+        ``out_dir`` holds an adaptation run with other settings.
+    InputError
+        Bad ``steps``, ``n_steps`` or ``checkpoint_every``.
+    """
+    import shutil
+
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+    from stable_baselines3.common.monitor import Monitor
+
+    from .policy import _resolve, load_config
+
+    torch.set_num_threads(1)
+    for name, v, lo in (("steps", steps, 1), ("n_steps", n_steps, 2), ("checkpoint_every", checkpoint_every, 1)):
+        if v is None and name != "steps":
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+            raise InputError(f"{name} must be an integer >= {lo}, got {v!r}")
+    src_zip, src_cfg = _resolve(source)
+    cfg = load_config(source)
+    if cfg.algo != "ppo":
+        raise ModelMismatchError(f"{src_zip} is a {cfg.algo} policy; adaptation continues PPO only")
+    env_cfg = getattr(env, "config", None)
+    if env_cfg != cfg.env:
+        raise ModelMismatchError(
+            f"the environment uses {env_cfg}, the policy {src_zip} was trained with {cfg.env}: "
+            "build it with the policy's EnvConfig (speakerloc.rl.policy.load_config(path).env)")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ckpt_dir = out / "checkpoints"
+    cfg_path = out / "config.json"
+    src_steps = int(PPO.load(str(src_zip), device="cpu").num_timesteps)
+    want = {"source": str(src_zip.resolve()), "source_steps": src_steps, "steps": int(steps),
+            "n_steps": None if n_steps is None else int(n_steps)}
+    ckpt, _ = _latest_checkpoint(ckpt_dir) if resume else (None, 0)
+    if ckpt is not None and cfg_path.exists():
+        saved = json.loads(cfg_path.read_text()).get("adapt", {})
+        if {k: saved.get(k) for k in want} != want:
+            raise ModelMismatchError(
+                f"{out} holds an adaptation run with other settings ({ {k: saved.get(k) for k in want} }); "
+                f"use another --out, --fresh, or the same arguments ({want})")
+    if not resume:  # start over: this folder's earlier adaptation must not be resumed or plotted
+        for p in [*ckpt_dir.glob("model_*_steps.zip"), *(out / "monitor").glob("*.monitor.csv")]:
+            p.unlink()
+    adapt_meta = {**want, **(meta or {})}
+    tmp = cfg_path.with_name("config.json.part")
+    tmp.write_text(json.dumps({"train": cfg.to_dict(), "adapt": adapt_meta}, indent=1, default=str))
+    os.replace(tmp, cfg_path)
+    if (src_cfg.parent / "errormodel.json").exists() and src_cfg.parent.resolve() != out.resolve():
+        shutil.copyfile(src_cfg.parent / "errormodel.json", out / "errormodel.json.part")
+        os.replace(out / "errormodel.json.part", out / "errormodel.json")
+
+    mon_dir = out / "monitor"
+    mon_dir.mkdir(exist_ok=True)
+    part = len(list(mon_dir.glob("*.monitor.csv")))
+    menv = Monitor(env, str(mon_dir / f"p{part}_e0"), info_keywords=("is_success",))
+    custom = None
+    if n_steps is not None:
+        custom = {"n_steps": int(n_steps), "batch_size": min(int(cfg.batch_size), int(n_steps))}
+    model = PPO.load(str(ckpt if ckpt is not None else src_zip), env=menv, device="cpu",
+                     custom_objects=custom)
+    model.set_random_seed(cfg.seed + 7919 * (part + 1))
+    target = src_steps + int(steps)
+    remaining = target - int(model.num_timesteps)
+    every = int(checkpoint_every) if checkpoint_every is not None else int(model.n_steps)
+    ckpt_cb = _adapt_checkpoint_callback(out, every, BaseCallback)
+    cbs = [ckpt_cb]
+    if callback is not None:
+        cbs.append(callback)
+    t0, c0 = time.time(), time.process_time()
+    try:
+        if remaining > 0:
+            model.learn(total_timesteps=remaining, callback=CallbackList(cbs),
+                        reset_num_timesteps=False, progress_bar=progress)
+    finally:
+        # the latest weights survive a Ctrl-C or a lost robot; the head is stopped either way.
+        # Stopped inside a rollout, the weights are those of the last update: count the steps
+        # up to it only, so that a resumed run collects the unfinished rollout again.
+        if int(model.num_timesteps) < target and ckpt_cb.updated_at is not None:
+            model.num_timesteps = ckpt_cb.updated_at
+        save_checkpoint(model, out, int(model.num_timesteps))
+        _save_atomic(model, out / "model.zip")
+        menv.close()
+    wall, cpu = time.time() - t0, time.process_time() - c0
+    curve = learning_curve(out)
+    from ..report.policy import plot_learning_curve
+
+    plot_learning_curve(curve, out / "learning_curve.png")
+    tail = curve["return"][-200:] if curve["return"].size else np.zeros(1)
+    succ = curve["success"][-200:] if curve["success"].size else np.zeros(1)
+    info = {"steps": int(model.num_timesteps), "wall_s": round(wall, 1), "cpu_s": round(cpu, 1),
+            "steps_per_s": round(max(remaining, 0) / max(wall, 1e-9), 1),
+            "model": str(out / "model.zip"), "final_mean_return": float(np.mean(tail)),
+            "final_success": float(np.mean(succ)), "resumed_from": int(target - remaining),
+            "source_steps": src_steps, "adapted_steps": int(model.num_timesteps) - src_steps,
+            "n_steps": int(model.n_steps)}
+    prev = json.loads((out / "train.json").read_text()) if (out / "train.json").exists() else {}
+    info["total_wall_s"] = round(prev.get("total_wall_s", 0.0) * (ckpt is not None) + wall, 1)
+    tmp = out / "train.json.part"
+    tmp.write_text(json.dumps(info, indent=1))
+    os.replace(tmp, out / "train.json")
+    return info

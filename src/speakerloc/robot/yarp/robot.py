@@ -203,6 +203,8 @@ class YarpRobot:
         self._poses: collections.deque[HeadPose] = collections.deque(maxlen=4096)
         self._audio_left: tuple[np.ndarray, int, float] | None = None
         self._frames_left: list[CameraFrame] = []
+        self._prev_t0: float | None = None  # start (s) of the last chunk read
+        self._last_frame_t = -math.inf      # stamp (s) of the last frame delivered
         self._warned_no_stamp: set[str] = set()
         self._own_transport = not isinstance(transport, Transport)
         self.transport = (make_transport(transport, host=host, port=port, timeout=timeout,
@@ -248,6 +250,10 @@ class YarpRobot:
     # -- Robot protocol -------------------------------------------------------------------
     def read(self, seconds: float) -> Observation:
         """Sense for ``seconds``: binaural audio, the camera frames and head poses of that span.
+
+        The frames are those stamped in ``[t0, t_end)``, plus any frame of the previous chunk's
+        span that arrived after that chunk was read (camera and audio travel on separate
+        connections); frames are never delivered twice, and stay in time order.
 
         Raises
         ------
@@ -462,8 +468,16 @@ class YarpRobot:
         # "stamp - n/sr" and may be an ulp off the frame clock (a frame stamped exactly at a
         # chunk start was dropped in about 1 step in 5 at 0.2 s / 25 fps)
         tol = 1e-6
-        inside = [f for f in pending if t0 - tol <= f.t < t_end - tol]
+        # A frame travels on its own connection and may land after the audio block that closes
+        # its chunk: it then comes with the next read (stamped with its own time, before that
+        # chunk's t0) instead of being lost. Only frames of the previous chunk's span qualify,
+        # and never one already delivered.
+        lo = (t0 if self._prev_t0 is None else min(self._prev_t0, t0)) - tol
+        inside = [f for f in pending if lo <= f.t < t_end - tol and f.t > self._last_frame_t]
         self._frames_left = [f for f in pending if f.t >= t_end - tol][-64:]
+        self._prev_t0 = t0
+        if inside:
+            self._last_frame_t = inside[-1].t
         out = []
         for f in inside:
             faces: tuple[Face, ...] = ()
