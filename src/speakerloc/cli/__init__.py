@@ -10,6 +10,7 @@ from ._app import app
 # Importing a module registers its commands on ``app``.
 # command modules: one import line each (keep sorted)
 from . import attend  # noqa: F401,E402
+from . import collect  # noqa: F401,E402
 from . import correlate  # noqa: F401,E402
 from . import evaluate  # noqa: F401,E402
 from . import localiser  # noqa: F401,E402

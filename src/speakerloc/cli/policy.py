@@ -164,6 +164,9 @@ def evaluate_policy_cmd(
     details: Path | None = typer.Option(None, "--details", help="Also write per-episode records (JSON)."),
     plot: Path | None = typer.Option(
         None, "--plot", help="Folder for the first episode's head trajectory, one PNG per controller."),
+    bypass: str | None = typer.Option(
+        None, "--bypass", help="Also evaluate the localiser bypass (head turns straight to this deep "
+        "localiser's estimate): model:icub, model:cortex or a model file."),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON."),
 ) -> None:
     """Evaluate the policy and the scripted and random baselines on the same episodes; metrics
@@ -189,6 +192,12 @@ def evaluate_policy_cmd(
     pc = PolicyController(model)
     ctl = {"policy": pc, "scripted": ScriptedController(), "random": RandomController(seed)}
     chosen = {n: ctl[n] for n in names}
+    if bypass is not None:
+        if fidelity != "full":
+            raise InputError("--bypass needs --fidelity full (the localiser listens to rendered audio)")
+        from ..rl.bypass import BypassController
+
+        chosen["bypass"] = BypassController(bypass, pan_step_deg=pc.env_config.pan_step_deg)
     prog, cb = _progress(episodes * len(chosen), f"evaluate ({fidelity})")
     with prog:
         res = evaluate(chosen, episodes=episodes, seed=seed, fidelity=fidelity, scenario=scenario,

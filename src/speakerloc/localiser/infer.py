@@ -92,7 +92,8 @@ class Localiser:
 
     @classmethod
     def load(cls, path) -> Localiser:
-        """Load a model file written by :func:`speakerloc.localiser.train.train`.
+        """Load a model file written by :func:`speakerloc.localiser.train.train`, or a shipped
+        model by name (``"cortex"``, ``"model:icub"``).
 
         Raises
         ------
@@ -101,7 +102,10 @@ class Localiser:
         ModelMismatchError
             The file was written by a newer model format.
         """
-        path = Path(path)
+        from .shipped import MODEL_NAMES, default_model_path
+
+        name = str(path)[len("model:"):] if str(path).startswith("model:") else str(path)
+        path = default_model_path(name) if name in MODEL_NAMES else Path(name)
         if not path.is_file():
             raise InputError(f"model file {path} does not exist")
         try:

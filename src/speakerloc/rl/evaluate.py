@@ -204,7 +204,15 @@ def evaluate(
     if fidelity == "full":
         from .full import FullWorld
 
-        world = FullWorld(config=cfg)
+        # a controller that listens to the raw audio (the localiser bypass) is fed every
+        # Observation by a tap on the episode's robot
+        listeners = [c for c in controllers.values() if hasattr(c, "observe")]
+        if listeners:
+            from .bypass import tap_factory
+
+            world = FullWorld(config=cfg, robot_factory=tap_factory(listeners))
+        else:
+            world = FullWorld(config=cfg)
     elif fidelity == "fast":
         from .fast import FastWorld
 

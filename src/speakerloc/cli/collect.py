@@ -1,0 +1,120 @@
+"""``speakerloc collect``: the robot labels its own audio (self-supervised dataset)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import typer
+
+from ..errors import InputError
+from ._app import app
+
+
+def _resolve_head(head: str) -> str:
+    """``icub``, ``cortex`` (the measured Surrey set in the shared data) or a SOFA path."""
+    if head == "icub":
+        return "icub"
+    if head in ("cortex", "surrey"):
+        from ..data import data_path
+
+        return str(data_path("brir", "UniS_Anechoic_BRIR_48k.sofa"))
+    p = Path(head)
+    if p.suffix.lower() != ".sofa":
+        raise InputError(f"--head {head!r}: expected 'icub', 'cortex' or the path of a .sofa file")
+    if not p.is_file():
+        raise InputError(f"--head {head}: the SOFA file does not exist")
+    return str(p)
+
+
+@app.command("collect")
+def collect_cmd(
+    out: Path = typer.Option(..., "--out", "-o", help="Dataset folder to write (or to continue with --resume)."),
+    robot: str = typer.Option("sim", "--robot", help="Body: 'sim' (the simulator)."),
+    head: str = typer.Option("icub", "--head", help="Simulated ears: icub (free-field pair in the room), "
+                             "cortex (measured Surrey set + simulated reflections) or a SOFA path."),
+    samples: int = typer.Option(2000, "--samples", "-n", help="Stop once the dataset holds this many labels."),
+    policy: str = typer.Option("scripted", "--policy", help="scripted | random | default | PATH of a trained policy."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the scenes and the exploration."),
+    resume: bool = typer.Option(False, "--resume", help="Continue an interrupted dataset (same config)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing dataset at --out."),
+    rt60: float = typer.Option(0.3, "--rt60", help="Room reverberation time (s)."),
+    snr: float = typer.Option(10.0, "--snr", help="Diffuse-noise SNR (dB)."),
+    talkers: str = typer.Option("2,3", "--talkers", help="Range of talking faces per scene, LO,HI."),
+    scene_s: float = typer.Option(40.0, "--scene-seconds", help="Length of one simulated scene (s)."),
+    max_label_azimuth: float = typer.Option(
+        None, "--max-label-azimuth",
+        help="Drop labels beyond ±this azimuth (deg) [default: 90 for a measured set covering only -90..90, "
+             "none for icub]."),
+    sr: int = typer.Option(16000, "--sr", help="Rate (Hz) of the stored evidence and of the rendering."),
+    explore: str = typer.Option("away", "--explore", help="Glances after a label: away (from the confirmed "
+                                "face) | random (anywhere in the neck's range)."),
+    gate: str = typer.Option("itd", "--gate", help="Consistency gate with the chunk's GCC-PHAT: itd (sines) | "
+                             "azimuth (angles) | off."),
+    max_scenes: int = typer.Option(None, "--max-scenes", help="Stop after this many scenes in this session."),
+    as_json: bool = typer.Option(False, "--json", help="Print the counts and the label quality as JSON."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+) -> None:
+    """Run a policy on the robot; label the binaural evidence of each speech onset with the
+    direction of the face it then fixates; write the dataset (append-safe, resumable)."""
+    from ..selfsup.collect import CollectConfig, collect
+
+    if robot != "sim":
+        raise InputError(f"--robot {robot!r}: only 'sim' can be collected from here "
+                         "(a real body needs ground truth-free quality, see speakerloc.selfsup.collect)")
+    try:
+        lo, hi = (int(v) for v in talkers.split(","))
+    except ValueError:
+        raise InputError(f"--talkers {talkers!r}: expected LO,HI like 2,3") from None
+    h = _resolve_head(head)
+    if max_label_azimuth is None and h != "icub":
+        max_label_azimuth = 90.0
+    if gate not in ("itd", "azimuth", "off"):
+        raise InputError(f"--gate {gate!r}: expected itd, azimuth or off")
+    cfg = CollectConfig(sr=sr, rt60_s=rt60, snr_db=snr, n_talkers=(lo, hi), scene_s=scene_s,
+                        max_label_azimuth_deg=max_label_azimuth, explore_mode=explore,
+                        consistency_mode="itd" if gate == "off" else gate,
+                        consistency_deg=None if gate == "off" else 25.0)
+    if resume and overwrite:
+        raise InputError("--resume and --overwrite exclude each other")
+    bar = None
+    if not (quiet or as_json):
+        from rich.console import Console
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+        )
+
+        bar = Progress(TextColumn("[bold]collecting[/bold]"), BarColumn(), MofNCompleteColumn(),
+                       TextColumn("labels · scene {task.fields[scene]}"), TimeElapsedColumn(),
+                       console=Console(stderr=True))
+        task = bar.add_task("labels", total=samples, scene=0)
+
+    def progress(ev: dict) -> None:
+        if bar is not None and "n" in ev:
+            bar.update(task, completed=min(ev["n"], samples), scene=ev["scene"])
+
+    if bar is not None:
+        bar.start()
+    try:
+        res = collect(out, samples=samples, head=h, config=cfg, policy=policy, seed=seed, resume=resume,
+                      overwrite=overwrite, max_scenes=max_scenes, progress=progress)
+    finally:
+        if bar is not None:
+            bar.stop()
+    if as_json:
+        sys.stdout.write(json.dumps(res, indent=1) + "\n")
+        return
+    q = res["quality"]
+    typer.echo(
+        f"{res['dataset']}: {res['samples']} labelled samples ({res['head']}, {res['sr']} Hz) from "
+        f"{res['scenes']} scenes / {res['simulated_seconds']:.0f} s; in all: onsets {res['onsets']}, "
+        f"kept {res['kept']}, labelled {res['labelled']}, dropped {res['dropped']} {res['dropped_by_reason']}"
+    )
+    if q.get("label_mae_deg") is not None:
+        typer.echo(f"label quality (simulator truth, metadata only): MAE {q['label_mae_deg']:.2f}°, "
+                   f"wrong person {100 * q['wrong_person_share']:.1f}%, no talker {100 * q['no_speaker_share']:.1f}%")

@@ -1,0 +1,225 @@
+"""The two shipped deep-localiser models, and the commands that reproduce them.
+
+``model:cortex``  trained on self-labelled data collected in the simulator with the measured
+                  Surrey Cortex head (``UniS_Anechoic_BRIR_48k.sofa``) plus simulated
+                  reflections (RT60 0.3 s, diffuse noise at 10 dB), training voices only.
+``model:icub``    the same with the iCub's free-field pair in a pyroomacoustics room (RT60 0.3 s).
+
+Both live in ``speakerloc/models/localiser/`` (``<name>.pt``, its learning curve
+``<name>.curve.json``/``.png``, ``<name>.json`` with the commands and the measured numbers, and
+``REPRODUCE.md``). :func:`resolve_model` turns ``"model:cortex"``, ``"cortex"`` or a path into
+the model file.
+
+Reproduce (one command; several tens of minutes on one core)::
+
+    python -m speakerloc.selfsup.defaults build --head cortex --out runs/defaults
+    python -m speakerloc.selfsup.defaults build --head icub --out runs/defaults
+
+which runs ``speakerloc collect`` (several seeds, see :data:`RECIPES`), :func:`merge_datasets`,
+``speakerloc train-localiser`` and, for the ground-truth upper bound, :func:`truth_labelled` +
+``speakerloc train-localiser`` on the same evidence with the simulator's labels.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = ["MODEL_NAMES", "default_model_dir", "default_model_path", "resolve_model", "merge_datasets",
+           "truth_labelled", "RECIPES"]
+
+from ..localiser.shipped import MODEL_NAMES, default_model_dir, default_model_path, resolve_model
+
+# ---------------------------------------------------------------------------------------------
+# dataset helpers of the recipes
+
+
+def merge_datasets(sources, out, *, mirror: bool = False, overwrite: bool = False):
+    """Concatenate datasets of the same rate, head and chunk length into a new one at ``out``.
+
+    The truth group is carried along (quality metadata); the merged config lists the sources.
+    With ``mirror``, every batch is followed by its left-right mirror image (ears swapped,
+    azimuths negated, truth too): both simulated heads are symmetric (the free-field pair
+    exactly, the Surrey dummy head up to its measurement), so this doubles the data and makes
+    the label coverage symmetric. Each mirrored batch sits next to its original, so that a split
+    by collection order keeps them on the same side.
+    """
+    from .dataset import Dataset
+
+    srcs = [Dataset.open(Path(s), "r") for s in sources]
+    if not srcs:
+        raise InputError("no dataset to merge")
+    m0 = srcs[0].metadata
+    for d in srcs[1:]:
+        m = d.metadata
+        if (m.sr, m.head, m.n_samples, m.label_source) != (m0.sr, m0.head, m0.n_samples, m0.label_source):
+            raise InputError(f"cannot merge {d.path} ({m.sr} Hz, {m.head}, {m.n_samples} samples, "
+                             f"{m.label_source}) with {srcs[0].path} ({m0.sr} Hz, {m0.head}, {m0.n_samples}, "
+                             f"{m0.label_source})")
+    cfg = {"kind": "merged", "sources": [str(d.path) for d in srcs], "mirror": bool(mirror),
+           "configs": [d.metadata.config for d in srcs]}
+    out_ds = Dataset.create(out, sr=m0.sr, head=m0.head, mic_distance_m=m0.mic_distance_m,
+                            label_source=m0.label_source, config=cfg, n_samples=m0.n_samples,
+                            commit_every=1 << 30, fsync=False, overwrite=overwrite)
+    try:
+        for d in srcs:
+            for b in d.iter_batches(64):
+                out_ds.extend(b["x"], b["azimuth_deg"], b["elevation_deg"], pan_deg=b["pan_deg"],
+                              tilt_deg=b["tilt_deg"], t=b["t"], truth=_truth_cols(b["truth"]))
+                if mirror:
+                    tr = _truth_cols(b["truth"])
+                    if tr is not None:
+                        tr = {**tr, "azimuth_deg": -tr["azimuth_deg"]}
+                    out_ds.extend(b["x"][:, ::-1], -b["azimuth_deg"], b["elevation_deg"], pan_deg=-b["pan_deg"],
+                                  tilt_deg=b["tilt_deg"], t=b["t"], truth=tr)
+            out_ds.commit()
+    finally:
+        out_ds.close()
+    return Dataset.open(out, "r")
+
+
+def _truth_cols(tr: dict) -> dict | None:
+    if not np.any(tr["present"]):
+        return None
+    return {k: tr[k] for k in ("azimuth_deg", "elevation_deg", "speaker_id", "labelled_id")}
+
+
+def truth_labelled(source, out, *, overwrite: bool = False):
+    """The same evidence as ``source``, labelled with the simulator's truth (the upper bound).
+
+    Samples without a true talker (nobody spoke during the chunk) are left out.
+    """
+    from .dataset import Dataset
+
+    src = Dataset.open(Path(source), "r")
+    m = src.metadata
+    cfg = {"kind": "truth-labelled", "source": str(src.path), "source_config": m.config}
+    out_ds = Dataset.create(out, sr=m.sr, head=m.head, mic_distance_m=m.mic_distance_m,
+                            label_source="ground-truth", config=cfg, n_samples=m.n_samples,
+                            commit_every=1 << 30, fsync=False, overwrite=overwrite)
+    kept = 0
+    try:
+        for b in src.iter_batches(512):
+            tr = b["truth"]
+            ok = tr["present"] & (tr["speaker_id"] >= 0) & np.isfinite(tr["azimuth_deg"])
+            if not ok.any():
+                continue
+            out_ds.extend(b["x"][ok], tr["azimuth_deg"][ok], tr["elevation_deg"][ok], pan_deg=b["pan_deg"][ok],
+                          tilt_deg=b["tilt_deg"][ok], t=b["t"][ok],
+                          truth={k: tr[k][ok] for k in ("azimuth_deg", "elevation_deg", "speaker_id", "labelled_id")})
+            kept += int(ok.sum())
+        out_ds.commit()
+    finally:
+        out_ds.close()
+    if kept == 0:
+        raise InputError(f"{source} has no sample with simulator truth; cannot build ground-truth labels")
+    return Dataset.open(out, "r")
+
+
+# ---------------------------------------------------------------------------------------------
+# the recipes
+
+#: Per shipped model: the collection runs (seed, samples, extra ``collect`` flags), whether the
+#: merged dataset gets mirror images, and the ``train-localiser`` options. The sample counts are
+#: those the shipped models were trained on (a collection stops after the scene that reaches
+#: them, and scenes are a pure function of the seed, so the same command gives the same data).
+#: The first sessions used random glances and an angle gate (``--explore random --gate azimuth``),
+#: the later ones the defaults (glances away from the confirmed face, a delay gate).
+RECIPES: dict[str, dict] = {
+    "cortex": {"head": "cortex", "mirror": True,
+               "collect": [(1, 296, ["--explore", "random", "--gate", "azimuth"]),
+                           (2, 236, ["--explore", "random", "--gate", "azimuth"]),
+                           (7, 215, []), (8, 176, [])],
+               "train": ["--epochs", "30", "--augment-copies", "3", "--time-limit", "540"]},
+    "icub": {"head": "icub", "mirror": True,
+             "collect": [(3, 411, ["--explore", "random", "--gate", "azimuth"]),
+                         (4, 116, ["--explore", "random", "--gate", "azimuth"]),
+                         (9, 260, []), (12, 365, [])],
+             "train": ["--epochs", "30", "--augment-copies", "3", "--time-limit", "540"]},
+}
+
+
+def _run(args: list[str], log: list[str]) -> None:
+    """Run ``speakerloc ARGS`` (this interpreter's package) and log the command line."""
+    log.append("speakerloc " + " ".join(shlex.quote(c) for c in args))
+    print("$", log[-1], flush=True)
+    subprocess.run([sys.executable, "-c", "import sys; from speakerloc.cli import main; sys.exit(main())",
+                    *args], check=True)
+
+
+def build(name: str, out: Path, *, install: bool = False, scale: float = 1.0) -> dict:
+    """Collect, merge (with mirror images), and train one shipped model and its ground-truth
+    upper bound under ``out``; with ``install``, copy the model and its curve into the package."""
+    r = RECIPES[name]
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    log: list[str] = []
+    parts = []
+    for seed, n, flags in r["collect"]:
+        d = out / f"{name}-s{seed}"
+        more = ["--resume"] if (d / "meta.json").exists() else []
+        _run(["collect", "--robot", "sim", "--head", r["head"], "--samples", str(max(1, int(n * scale))),
+              "--seed", str(seed), "--out", str(d), *flags, *more, "--json"], log)
+        parts.append(d)
+    ds, gt = out / f"{name}-selfsup", out / f"{name}-truth"
+    log.append(f"python -m speakerloc.selfsup.defaults merge {' '.join(map(str, parts))} "
+               f"{'--mirror ' if r['mirror'] else ''}--out {ds}")
+    merge_datasets(parts, ds, mirror=r["mirror"], overwrite=True)
+    log.append(f"python -m speakerloc.selfsup.defaults truth-labels {ds} --out {gt}")
+    truth_labelled(ds, gt, overwrite=True)
+    model = out / f"{name}.pt"
+    _run(["train-localiser", str(ds), "--out", str(model), *r["train"], "--json"], log)
+    _run(["train-localiser", str(gt), "--out", str(out / f"{name}-truth.pt"), *r["train"], "--json"], log)
+    info = {"name": name, "commands": log, "dataset": str(ds), "truth_dataset": str(gt)}
+    (out / f"{name}.commands.json").write_text(json.dumps(info, indent=1))
+    if install:
+        import shutil
+
+        dst = default_model_dir()
+        (dst / "upper-bound").mkdir(parents=True, exist_ok=True)
+        for stem, where in ((name, dst), (f"{name}-truth", dst / "upper-bound")):
+            for suffix in (".pt", ".curve.json", ".curve.png"):
+                src = out / f"{stem}{suffix}"
+                if src.exists():
+                    shutil.copy2(src, where / f"{name}{suffix}" if stem == name else where / src.name)
+    return info
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m speakerloc.selfsup.defaults",
+                                 description="Build the shipped localiser models, or their dataset helpers.")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    b = sub.add_parser("build", help="collect + merge + train one shipped model")
+    b.add_argument("--head", choices=MODEL_NAMES, required=True)
+    b.add_argument("--out", type=Path, default=Path("runs/defaults"))
+    b.add_argument("--install", action="store_true", help="copy the model into the package's models/localiser/")
+    b.add_argument("--scale", type=float, default=1.0, help="scale the sample counts (e.g. 0.1 for a quick try)")
+    m = sub.add_parser("merge", help="concatenate datasets")
+    m.add_argument("sources", nargs="+", type=Path)
+    m.add_argument("--out", type=Path, required=True)
+    m.add_argument("--mirror", action="store_true", help="add each sample's left-right mirror image")
+    t = sub.add_parser("truth-labels", help="the same evidence with the simulator's truth as labels")
+    t.add_argument("source", type=Path)
+    t.add_argument("--out", type=Path, required=True)
+    a = ap.parse_args(argv)
+    if a.cmd == "build":
+        print(json.dumps(build(a.head, a.out, install=a.install, scale=a.scale), indent=1))
+    elif a.cmd == "merge":
+        ds = merge_datasets(a.sources, a.out, mirror=a.mirror, overwrite=True)
+        print(f"wrote {a.out}: {len(ds)} samples")
+    else:
+        ds = truth_labelled(a.source, a.out, overwrite=True)
+        print(f"wrote {a.out}: {len(ds)} samples")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

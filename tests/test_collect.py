@@ -1,0 +1,177 @@
+"""Self-supervised collection: labels from the senses only, their quality, drops, resume."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from speakerloc.config import CameraConfig
+from speakerloc.errors import InputError
+from speakerloc.robot.sim import SimRobot
+from speakerloc.selfsup import collect as C
+from speakerloc.selfsup.dataset import Dataset
+from speakerloc.selfsup.quality import attach_truth, quality_of_arrays
+from speakerloc.world.camera import Camera
+
+#: A short scene; the gate and the exploration as in real collections.
+CFG = C.CollectConfig(scene_s=20.0, n_talkers=(2, 2))
+
+
+def _no_truth(monkeypatch):
+    """Make every door to the simulator's truth raise while the collector runs."""
+
+    def boom(*a, **k):
+        raise AssertionError("the collector read the ground truth")
+
+    monkeypatch.setattr(SimRobot, "ground_truth", property(boom))
+    monkeypatch.setattr(SimRobot, "truth", boom)
+
+
+def test_box_direction_inverts_the_camera():
+    cam = Camera(CameraConfig())
+    rng = np.random.default_rng(0)
+    err = []
+    for az, el in zip(rng.uniform(-30, 30, 50), rng.uniform(-20, 20, 50), strict=True):
+        u, v, _ = cam.project_point(az, el, 1.5)
+        a2, e2 = C.box_direction((u - 10, v - 12, 20, 24), CameraConfig())
+        err.append(max(abs(a2 - az), abs(e2 - el)))
+    assert max(err) < 1e-6
+
+
+def test_relative_direction_is_the_pose_difference_on_the_horizon():
+    az, el = C.relative_direction(10.0, 0.0, (20.0, 0.0), (-15.0, 0.0))
+    assert abs(az - 45.0) < 1e-9 and abs(el) < 1e-9
+
+
+@pytest.fixture(scope="module")
+def scene_run():
+    """One short collection with the scripted controller, truth locked away while it runs."""
+    mp = pytest.MonkeyPatch()
+    scene, pan0, tilt0 = C.collection_scene(13, CFG)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        robot = SimRobot(scene, head="icub", pan_deg=pan0, tilt_deg=tilt0)
+    ctl, ecfg = C.make_controller("scripted")
+    _no_truth(mp)
+    try:
+        res = C.collect_scene(robot, ctl, config=CFG, env_config=ecfg, rng=0)
+    finally:
+        mp.undo()
+    truth = attach_truth(robot, res.labelled, sr=CFG.sr)  # the quality step may read it
+    return res, truth
+
+
+def test_labels_come_from_the_senses_and_are_accurate(scene_run):
+    res, truth = scene_run
+    assert len(res.labelled) >= 5, res
+    q = quality_of_arrays([e.azimuth_deg for e in res.labelled], [e.elevation_deg for e in res.labelled],
+                          truth)
+    assert q["label_mae_deg"] <= 5.0, q
+    assert q["wrong_person_share"] <= 0.25, q
+
+
+def test_dropped_evidence_is_counted(scene_run):
+    res, _ = scene_run
+    after = sum(res.dropped[r] for r in C.DROPPED_AFTER_KEEP)
+    assert res.kept == len(res.labelled) + after
+    assert res.onsets >= 2 and res.n_dropped > 0
+    assert set(res.dropped) == set(C.DROP_REASONS)
+
+
+def test_collect_resumes_an_interrupted_dataset(tmp_path):
+    out = tmp_path / "d"
+    cfg = C.CollectConfig(scene_s=8.0, n_talkers=(2, 2), turn_s=(3.0, 5.0), consistency_deg=None)
+    calls = {"n": 0}
+
+    def factory(scene, head, pan0, tilt0, config):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt  # killed while the second scene starts
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return SimRobot(scene, head=head, pan_deg=pan0, tilt_deg=tilt0)
+
+    with pytest.raises(KeyboardInterrupt):
+        C.collect(out, samples=10_000, head="icub", config=cfg, seed=5, robot_factory=factory)
+    first = Dataset.open(out, "r")
+    n1 = len(first)
+    a1 = first.arrays(fields=("t", "azimuth_deg"))
+    assert np.all(a1["t"] < C.SCENE_T_STRIDE)  # only scene 0 was committed
+    assert C._read_log(out)["next_scene"] == 1
+    r = C.collect(out, samples=10_000, head="icub", seed=5, resume=True, max_scenes=1)
+    second = Dataset.open(out, "r")
+    a2 = second.arrays(fields=("t", "azimuth_deg"))
+    assert len(second) == r["samples"] >= n1
+    np.testing.assert_array_equal(a2["t"][:n1], a1["t"])  # the old samples are untouched
+    if len(second) > n1:
+        assert a2["t"][n1:].min() >= C.SCENE_T_STRIDE  # the new ones come from scene 1
+    assert r["scenes"] == 2 and r["quality"]["n_labels"] == len(second)
+
+
+# ------------------------------------------------------------------------------- bad input
+
+
+def test_bad_config_is_refused():
+    with pytest.raises(InputError, match="alpha"):
+        C.CollectConfig(alpha=1.5)
+    with pytest.raises(InputError, match="chunks_per_onset"):
+        C.CollectConfig(chunks_per_onset=0)
+    with pytest.raises(InputError, match="n_talkers"):
+        C.CollectConfig(n_talkers=(3, 2))
+    with pytest.raises(InputError, match="scene_s"):
+        C.CollectConfig(scene_s=2.0)
+
+
+def test_bad_collect_arguments(tmp_path):
+    with pytest.raises(InputError, match="samples"):
+        C.collect(tmp_path / "x", samples=0)
+    with pytest.raises(InputError, match="resume"):
+        C.collect(tmp_path / "missing", samples=5, resume=True)
+    (tmp_path / "exists").mkdir()
+    with pytest.raises(InputError, match="already exists"):
+        C.collect(tmp_path / "exists", samples=5)
+    with pytest.raises(InputError, match="policy"):
+        C.make_controller("no/such/policy.zip")
+
+
+def test_held_out_voices_never_enter_a_collection_scene():
+    assert not set(C.TRAIN_CLIPS) & set(C.TEST_CLIPS)
+    with pytest.raises(InputError, match="held-out"):
+        C.check_training_voices([C.test_clips()[0]])
+    scene, _, _ = C.collection_scene(3, CFG)
+    names = {p.talker.source for p in scene.people if p.talker is not None}
+    C.check_training_voices(names)  # does not raise
+    assert all(not math.isnan(p.azimuth_deg) and abs(p.azimuth_deg) <= CFG.span_deg for p in scene.people)
+
+
+def test_cli_collect_errors():
+    from speakerloc.cli import main
+
+    assert main(["collect", "--out", "/tmp/x", "--robot", "yarp"]) == 2
+    assert main(["collect", "--out", "/tmp/x", "--head", "nohead"]) == 2
+
+
+def test_merge_with_mirror_and_truth_labels(tmp_path):
+    from speakerloc.selfsup.defaults import merge_datasets, truth_labelled
+
+    cfg = C.CollectConfig(scene_s=20.0, n_talkers=(2, 2))
+    src = tmp_path / "src"
+    C.collect(src, samples=5, head="icub", config=cfg, seed=2, max_scenes=3)
+    a = Dataset.open(src).arrays()
+    assert len(a["t"]) >= 1
+    m = merge_datasets([src], tmp_path / "m", mirror=True).arrays()
+    n = len(a["t"])
+    assert len(m["t"]) == 2 * n
+    # every original has its mirror: ears swapped, azimuth negated
+    for i in range(min(n, 5)):
+        j = np.flatnonzero(np.all(m["x"] == a["x"][i][::-1], axis=(1, 2)))
+        assert j.size and np.allclose(m["azimuth_deg"][j], -a["azimuth_deg"][i])
+    g = truth_labelled(tmp_path / "m", tmp_path / "g")
+    b = g.arrays(fields=("azimuth_deg", "truth"))
+    np.testing.assert_allclose(b["azimuth_deg"], b["truth"]["azimuth_deg"])
+    assert g.metadata.label_source == "ground-truth"
+    with pytest.raises(InputError, match="cannot merge"):
+        merge_datasets([src, tmp_path / "g"], tmp_path / "bad")
