@@ -12,6 +12,7 @@ from ._app import app
 from . import attend  # noqa: F401,E402
 from . import collect  # noqa: F401,E402
 from . import correlate  # noqa: F401,E402
+from . import demo  # noqa: F401,E402
 from . import evaluate  # noqa: F401,E402
 from . import localiser  # noqa: F401,E402
 from . import policy  # noqa: F401,E402

@@ -1,0 +1,192 @@
+"""End to end: ``speakerloc demo --quick`` in a fresh working directory, and the run folder it writes.
+
+The quick run (about a minute and a half here) is shared by the tests of this module; it runs
+in a subprocess whose working directory is a temporary folder, so ``runs/`` must be relative.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from speakerloc.cli import main
+from speakerloc.errors import InputError
+from speakerloc.pipeline import DemoConfig, find_chromium, run_demo, screenshot_report
+
+FIGURES = (
+    "scene.png", "fig1_attention_map.png", "fig2_fuzzy.png", "fig3_annotated_frame.png",
+    "fig4_mouth_envelope.png", "fig5_correlation.png", "fig_policy_trajectory.png",
+    "fig_learning_curve.png", "fig_label_errors.png", "fig_localiser_error_by_azimuth.png",
+)
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    cwd = tmp_path_factory.mktemp("demo-cwd")
+    proc = subprocess.run(
+        [sys.executable, "-c", "import sys; from speakerloc.cli import main; sys.exit(main())",
+         "demo", "--quick", "--json"],
+        cwd=cwd, capture_output=True, text=True, timeout=600,
+    )
+    run = cwd / "runs" / "demo-quick"
+    return proc, run
+
+
+@pytest.mark.slow
+def test_quick_demo_exits_cleanly_and_writes_every_file(quick_run):
+    proc, run = quick_run
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    for name in ("report.html", "metrics.json", "config.json", "binaural.wav", "localiser.pt", *FIGURES):
+        assert (run / name).is_file(), f"{name} missing from the run folder"
+    for name in FIGURES:
+        assert (run / name).read_bytes()[:8] == PNG_MAGIC, f"{name} is not a PNG"
+    assert not (run / "metrics.partial.json").exists(), "the partial metrics were not replaced"
+    assert not list(run.rglob("*.part")), "a half-written file was left behind"
+    doc = json.loads((run / "metrics.json").read_text())
+    assert doc == json.loads(proc.stdout), "--json must print the metrics.json document"
+    assert doc["complete"] is True
+    assert {k: v["status"] for k, v in doc["stages"].items()} == dict.fromkeys(
+        ("scene", "attention", "sync", "policy", "collect", "localiser", "report"), "ok")
+    # every figure the stages list exists, and every one of them is inline in the page
+    listed = [f for st in doc["stages"].values() for f in st["figures"]]
+    assert set(FIGURES) <= set(listed)
+    for f in listed:
+        assert (run / f).is_file(), f
+    html = (run / "report.html").read_text()
+    assert html.count('src="data:image/png;base64,') == len(listed)
+    assert "QUICK PRESET" in html
+
+
+@pytest.mark.slow
+def test_quick_demo_metrics_are_sane(quick_run):
+    proc, run = quick_run
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    st = json.loads((run / "metrics.json").read_text())["stages"]
+    att = st["attention"]["metrics"]
+    assert att["single_talker_frames"] >= 20
+    assert att["within_10deg"] >= 0.6, att          # measured 0.98 on this scene
+    assert att["fuzzy_accuracy"] >= 0.5, att        # chance 0.2
+    sync = st["sync"]["metrics"]
+    assert sync["single_talker_windows"] >= 3 and 0.0 <= sync["active_speaker_accuracy"] <= 1.0
+    pol = st["policy"]["metrics"]["controllers"]
+    assert set(pol) == {"policy", "scripted", "random"}
+    assert pol["policy"]["episodes"] == 2
+    assert pol["policy"]["success_rate"] >= 0.5, pol  # the shipped policy fixates (measured 1.0)
+    col = st["collect"]["metrics"]
+    assert col["samples"] >= 10, col
+    q = col["quality"]
+    assert q["label_mae_deg"] is not None and q["label_mae_deg"] < 15.0, q  # measured 3°
+    assert 0.0 <= q["wrong_person_share"] <= 0.5, q
+    loc = st["localiser"]["metrics"]
+    methods = loc["evaluation"]["methods"]
+    assert {"localiser (this run)", "Bayesian map", "GCC-PHAT"} <= set(methods)
+    for name, m in methods.items():
+        assert math.isfinite(m["mae_deg"]) and 0.0 <= m["mae_deg"] <= 180.0, (name, m)
+        assert m["n"] == methods["GCC-PHAT"]["n"] > 0, "every method scores the same segments"
+    # the classic method on the held-out set: a sanity bound on the set itself
+    assert methods["GCC-PHAT"]["mae_deg"] < 35.0, methods
+    assert loc["train"]["samples"] == col["samples"]
+    byp = loc["bypass"]
+    assert byp["bypass"]["episodes"] == 1 and 0.0 <= byp["bypass"]["success_rate"] <= 1.0
+    assert byp["policy"]["episodes"] == 1
+
+
+@pytest.mark.slow
+def test_quick_demo_config_reproduces_the_run(quick_run):
+    proc, run = quick_run
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    saved = json.loads((run / "config.json").read_text())
+    assert DemoConfig.from_dict(saved["demo"]) == DemoConfig.quick()
+    assert saved["command"] == "speakerloc demo --quick"
+
+
+@pytest.mark.slow
+def test_quick_demo_report_renders_in_chromium(quick_run, tmp_path):
+    proc, run = quick_run
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    if find_chromium() is None:
+        pytest.skip("chromium is not installed (apt-get install -y chromium)")
+    shot = screenshot_report(run / "report.html", tmp_path / "report.png", height=4000)
+    doc = json.loads((run / "metrics.json").read_text())
+    n = sum(len(s["figures"]) for s in doc["stages"].values())
+    assert shot["images"] == n and shot["decoded"] == n, shot
+    assert shot["std"] > 20 and shot["colours"] > 500, shot
+
+
+def test_a_failing_stage_leaves_an_honest_record(tmp_path, capsys):
+    # the localiser alone, without a dataset: it fails, the report and the metrics say so
+    code = main(["demo", "--quick", "--root", str(tmp_path), "--name", "broken", "--stages", "localiser",
+                 "--no-progress"])
+    assert code == 1
+    run = tmp_path / "broken"
+    doc = json.loads((run / "metrics.json").read_text())
+    assert doc["stages"]["localiser"]["status"] == "failed"
+    assert "no dataset" in doc["stages"]["localiser"]["error"]
+    assert doc["stages"]["report"]["status"] == "ok"
+    assert "FAILED" in (run / "report.html").read_text()
+    assert "localiser" in capsys.readouterr().err
+
+
+def test_run_demo_rejects_unknown_stages_before_writing(tmp_path):
+    with pytest.raises(InputError, match="unknown stage"):
+        run_demo(DemoConfig.quick(), root=tmp_path, stages=["scene", "bogus"], progress=False)
+    assert not (tmp_path / "demo-quick").exists()
+
+
+@pytest.mark.parametrize("kw, message", [
+    ({"name": "a/b"}, "plain folder name"),
+    ({"n_people": 5}, "n_people must be 2 or 3"),
+    ({"preset": "medium"}, "preset must be"),
+    ({"collect_samples": 0}, "collect_samples must be a positive integer"),
+    ({"scene_s": float("nan")}, "scene_s must be a number > 0"),
+    ({"scene_s": 3.0}, "scene_s must be >= 6"),
+])
+def test_bad_config_is_refused(kw, message):
+    with pytest.raises(InputError, match=message):
+        DemoConfig.quick(**kw)
+
+
+def test_config_round_trip_and_unknown_keys():
+    cfg = DemoConfig.full(seed=3)
+    assert DemoConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
+    with pytest.raises(InputError, match="unknown demo settings"):
+        DemoConfig.from_dict({**cfg.to_dict(), "episodes": 3})
+
+
+def test_cli_reports_bad_input_in_one_line(tmp_path, capsys):
+    assert main(["demo", "--quick", "--root", str(tmp_path), "--name", "x/y"]) == 2
+    assert "plain folder name" in capsys.readouterr().err
+    assert main(["demo", "--config", str(tmp_path / "missing.json")]) == 2
+    assert "no such file" in capsys.readouterr().err
+    (tmp_path / "bad.json").write_text("{not json")
+    assert main(["demo", "--config", str(tmp_path / "bad.json")]) == 2
+    assert "is not JSON" in capsys.readouterr().err
+
+
+def test_icub_room_set_delays_match_the_free_field_pair():
+    from speakerloc.audio.headmodel import FreeFieldHead
+    from speakerloc.pipeline import icub_room_set
+
+    hr = icub_room_set(azimuths_deg=[-60.0, 0.0, 45.0], sr=16_000, rt60_s=0.0)
+    assert {-60.0, 0.0, 45.0} <= set(hr.azimuth_deg.tolist())
+    head = FreeFieldHead()
+    for a in (-60.0, 0.0, 45.0):
+        k = int(np.flatnonzero(hr.azimuth_deg == a)[0])
+        # anechoic: the direct path's peak per ear; ITD = t_right - t_left (positive = left)
+        itd = (np.argmax(np.abs(hr.ir[k, 1])) - np.argmax(np.abs(hr.ir[k, 0]))) / hr.sr
+        assert abs(itd - head.itd(a)) <= 1.5 / hr.sr, (a, itd, head.itd(a))
+
+
+def test_stale_results_are_removed_before_a_run(tmp_path):
+    run = tmp_path / "demo-quick"
+    run.mkdir()
+    (run / "metrics.json").write_text('{"old": true}')
+    code = main(["demo", "--quick", "--root", str(tmp_path), "--stages", "localiser", "--no-progress"])
+    assert code == 1
+    assert "old" not in json.loads((run / "metrics.json").read_text())
