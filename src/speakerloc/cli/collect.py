@@ -31,10 +31,21 @@ def _resolve_head(head: str) -> str:
 @app.command("collect")
 def collect_cmd(
     out: Path = typer.Option(..., "--out", "-o", help="Dataset folder to write (or to continue with --resume)."),
-    robot: str = typer.Option("sim", "--robot", help="Body: 'sim' (the simulator)."),
+    robot: str = typer.Option("sim", "--robot", help="Body: sim (simulated scenes) | yarp (the iCub over YARP)."),
+    prefix: str = typer.Option("/icub", "--prefix", help="YARP robot port prefix: /icub or /icubSim."),
+    server: str = typer.Option(None, "--server", help="YARP name server host:port [default: YARP config, "
+                               "$YARP_NAMESERVER or 127.0.0.1:10000]."),
+    transport: str = typer.Option("auto", "--transport", help="YARP client: auto | bindings | pure."),
+    timeout: float = typer.Option(2.0, "--timeout", min=0.1, help="YARP: seconds for each network operation."),
+    faces: str = typer.Option("dlib", "--faces", help="YARP: face detector on the camera images: dlib | none."),
+    seconds: float = typer.Option(None, "--seconds", help="YARP: stop after this much robot time (s) "
+                                  "[default: at --samples or Ctrl-C]."),
+    segment: float = typer.Option(30.0, "--segment-seconds", help="YARP: commit the labels every this many "
+                                  "seconds of robot time."),
     head: str = typer.Option("icub", "--head", help="Simulated ears: icub (free-field pair in the room), "
                              "cortex (measured Surrey set + simulated reflections) or a SOFA path."),
-    samples: int = typer.Option(2000, "--samples", "-n", help="Stop once the dataset holds this many labels."),
+    samples: int = typer.Option(2000, "--samples", "-n", help="Stop once the dataset holds this many labels "
+                                "(YARP: checked after each segment)."),
     policy: str = typer.Option("scripted", "--policy", help="scripted | random | default | PATH of a trained policy."),
     seed: int = typer.Option(0, "--seed", help="Seed of the scenes and the exploration."),
     resume: bool = typer.Option(False, "--resume", help="Continue an interrupted dataset (same config)."),
@@ -47,7 +58,8 @@ def collect_cmd(
         None, "--max-label-azimuth",
         help="Drop labels beyond ±this azimuth (deg) [default: 90 for a measured set covering only -90..90, "
              "none for icub]."),
-    sr: int = typer.Option(16000, "--sr", help="Rate (Hz) of the stored evidence and of the rendering."),
+    sr: int = typer.Option(16000, "--sr", help="Sim: rate (Hz) of the stored evidence and of the rendering "
+                           "(YARP: the evidence is stored at the sound stream's rate)."),
     explore: str = typer.Option("away", "--explore", help="Glances after a label: away (from the confirmed "
                                 "face) | random (anywhere in the neck's range)."),
     gate: str = typer.Option("itd", "--gate", help="Consistency gate with the chunk's GCC-PHAT: itd (sines) | "
@@ -57,12 +69,20 @@ def collect_cmd(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
     """Run a policy on the robot; label the binaural evidence of each speech onset with the
-    direction of the face it then fixates; write the dataset (append-safe, resumable)."""
-    from ..selfsup.collect import CollectConfig, collect
+    direction of the face it then fixates; write the dataset (append-safe, resumable).
 
-    if robot != "sim":
-        raise InputError(f"--robot {robot!r}: only 'sim' can be collected from here "
-                         "(a real body needs ground truth-free quality, see speakerloc.selfsup.collect)")
+    On the iCub (--robot yarp) there is no ground truth: the label-quality fields are null,
+    with the reason; Ctrl-C stops the head and keeps every committed segment (--resume continues)."""
+    from ..selfsup.collect import CollectConfig, collect
+    from .run import parse_server
+
+    if robot not in ("sim", "yarp"):
+        raise InputError(f"--robot {robot!r}: expected sim or yarp")
+    host, port = parse_server(server)
+    if seconds is not None and not seconds > 0:
+        raise InputError(f"--seconds must be positive, got {seconds}")
+    if faces not in ("dlib", "none"):
+        raise InputError(f"--faces {faces!r}: expected dlib or none")
     try:
         lo, hi = (int(v) for v in talkers.split(","))
     except ValueError:
@@ -89,8 +109,9 @@ def collect_cmd(
             TimeElapsedColumn,
         )
 
+        unit = "scene" if robot == "sim" else "segment"
         bar = Progress(TextColumn("[bold]collecting[/bold]"), BarColumn(), MofNCompleteColumn(),
-                       TextColumn("labels · scene {task.fields[scene]}"), TimeElapsedColumn(),
+                       TextColumn(f"labels · {unit} {{task.fields[scene]}}"), TimeElapsedColumn(),
                        console=Console(stderr=True))
         task = bar.add_task("labels", total=samples, scene=0)
 
@@ -101,13 +122,30 @@ def collect_cmd(
     if bar is not None:
         bar.start()
     try:
-        res = collect(out, samples=samples, head=h, config=cfg, policy=policy, seed=seed, resume=resume,
-                      overwrite=overwrite, max_scenes=max_scenes, progress=progress)
+        if robot == "sim":
+            res = collect(out, samples=samples, head=h, config=cfg, policy=policy, seed=seed, resume=resume,
+                          overwrite=overwrite, max_scenes=max_scenes, progress=progress)
+        else:
+            res = collect(out, samples=samples, config=cfg, policy=policy, seed=seed, resume=resume,
+                          overwrite=overwrite, progress=progress, robot="yarp", prefix=prefix, host=host,
+                          port=port, transport=transport, timeout=timeout, face_detector=faces,
+                          seconds=seconds, segment_s=segment)
     finally:
         if bar is not None:
             bar.stop()
     if as_json:
         sys.stdout.write(json.dumps(res, indent=1) + "\n")
+        return
+    if robot != "sim":
+        typer.echo(
+            f"{res['dataset']}: {res['samples']} labelled samples ({res['head']}, {res['sr']} Hz); this session "
+            f"{res['robot_seconds']:.0f} s of robot time in {res['segments']} segments in all; onsets "
+            f"{res['onsets']}, kept {res['kept']}, labelled {res['labelled']}, dropped {res['dropped']} "
+            f"{res['dropped_by_reason']}" + (" (interrupted)" if res["interrupted"] else "")
+        )
+        if res["error"]:
+            typer.echo(f"the robot stopped answering: {res['error']}", err=True)
+        typer.echo(f"label quality: none ({res['quality']['reason']})")
         return
     q = res["quality"]
     typer.echo(

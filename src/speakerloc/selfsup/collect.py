@@ -52,13 +52,14 @@ import numpy as np
 
 from ..audio.headmodel import mirror_to_front, wrap_deg
 from ..config import MIC_DISTANCE_M, CameraConfig
-from ..errors import DataNotFoundError, InputError
+from ..errors import DataNotFoundError, InputError, RobotError
 
 __all__ = [
     "TRAIN_CLIPS", "TEST_CLIPS", "TEST_SPEECH", "training_clips", "test_clips", "test_speech_files",
     "check_training_voices", "CollectConfig", "Evidence", "SceneResult", "box_direction",
     "relative_direction", "collection_scene", "collect_scene", "collect", "make_controller",
-    "SCENE_T_STRIDE", "LOG_NAME", "DROP_REASONS", "DROPPED_AFTER_KEEP",
+    "SCENE_T_STRIDE", "LOG_NAME", "DROP_REASONS", "DROPPED_AFTER_KEEP", "NO_TRUTH_REASON",
+    "body_head_name",
 ]
 
 # ---------------------------------------------------------------------------------------------
@@ -488,6 +489,8 @@ class SceneResult:
     dropped: dict = field(default_factory=lambda: dict.fromkeys(DROP_REASONS, 0))
     steps: int = 0
     seconds: float = 0.0
+    #: Why the run ended early (the body's RobotError), None when it ran its course.
+    error: str | None = None
 
     @property
     def n_dropped(self) -> int:
@@ -550,7 +553,9 @@ def collect_scene(robot, controller, *, config: CollectConfig = CollectConfig(),
     env_config : EnvConfig, optional
         The controller's environment config (step length, head steps, state layout).
     perception : Perception, optional
-        Built from the robot's rate (and ``robot.head_model()`` when it has one) when omitted.
+        Built when omitted, from ``robot.sr`` when the body has one (the simulator), else from
+        the first Observation's rate (a real body's rate is known only from its stream), with
+        ``robot.head_model()`` when it has one.
     rng : numpy Generator or int, optional
         Exploration poses.
     t_offset : float
@@ -562,6 +567,8 @@ def collect_scene(robot, controller, *, config: CollectConfig = CollectConfig(),
     Returns
     -------
     SceneResult
+        ``error`` holds the RobotError of a body that stopped answering after the first step
+        (the run then ends with what it labelled; a failure on the first read is raised).
     """
     from ..audio.io import resample
     from ..perception import Perception
@@ -573,17 +580,22 @@ def collect_scene(robot, controller, *, config: CollectConfig = CollectConfig(),
     rng = np.random.default_rng(rng)
     camera = robot.camera
     limits = robot.limits
-    if perception is None:
-        hm = robot.head_model() if hasattr(robot, "head_model") else None
-        sr0 = int(getattr(robot, "sr", 0)) or None
-        if sr0 is None:
-            raise InputError("pass a Perception for a robot without an 'sr' attribute")
+    hm = robot.head_model() if hasattr(robot, "head_model") else None
+
+    def build_perception(sr0: int):
+        from ..live import attention_rate
+
         # The collector needs the attention (onsets, L) and the face boxes; the Percept's own R_corr is
         # not used (the calibrated test is done here), so its window is kept minimal, and 16
         # gammatone bands are plenty for the five fuzzy locations: about twice as fast.
-        perception = Perception(sr0, head_model=hm, camera=camera, grid=ecfg.grid, window_s=0.4,
-                                n_bands=cfg.attention_bands)
-    perception.reset()
+        return Perception(int(sr0), head_model=hm, camera=camera, grid=ecfg.grid, window_s=0.4,
+                          n_bands=cfg.attention_bands, attention_sr=attention_rate(sr0))
+
+    if perception is None and getattr(robot, "sr", None):
+        perception = build_perception(int(robot.sr))
+    # else: a real body's rate is known only from its stream; built at the first Observation
+    if perception is not None:
+        perception.reset()
     controller.reset()
     stack = _StateStack(ecfg, limits)
     ring = _AudioRing(cfg.sr, keep_s=max(cfg.corr_window_s + 0.5, cfg.capture_s + step_s + 0.5))
@@ -606,7 +618,7 @@ def collect_scene(robot, controller, *, config: CollectConfig = CollectConfig(),
         gate = make_localiser("gcc-phat", head_model=robot.head_model() if hasattr(robot, "head_model") else None,
                               sr=cfg.sr)
     fix_tid, fix_dirs = None, []
-    explore_target = None
+    explore_target, explore_stalls, prev_now = None, 0, None
 
     def budget() -> float:
         if max_seconds is not None:
@@ -617,7 +629,7 @@ def collect_scene(robot, controller, *, config: CollectConfig = CollectConfig(),
         res.dropped[reason] += n
 
     def start_explore(face_world: float | None = None) -> None:
-        nonlocal explore_target, state
+        nonlocal explore_target, explore_stalls, state
         state = "idle"
         if cfg.explore:
             lo, hi = limits.yaw_min_deg, limits.yaw_max_deg
@@ -636,10 +648,19 @@ def collect_scene(robot, controller, *, config: CollectConfig = CollectConfig(),
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 robot.move(pan, tilt)
-            explore_target = (pan, tilt)
+            explore_target, explore_stalls = (pan, tilt), 0
 
     while budget() >= step_s - 1e-9:
-        obs = robot.read(step_s)
+        try:
+            obs = robot.read(step_s)
+        except RobotError as exc:
+            if res.steps == 0:
+                raise
+            # a body that went away (or stopped streaming) ends the run; what is labelled stays
+            res.error = str(exc)
+            break
+        if perception is None:
+            perception = build_perception(int(obs.audio.sr))
         res.steps += 1
         res.seconds += step_s
         if progress is not None:
@@ -657,12 +678,25 @@ def collect_scene(robot, controller, *, config: CollectConfig = CollectConfig(),
         s = stack.push(p)
         action = controller.act(s, p)
         now = (float(obs.head.pan_deg), float(obs.head.tilt_deg))
+        still = prev_now is not None and max(abs(now[0] - prev_now[0]), abs(now[1] - prev_now[1])) < 0.05
+        prev_now = now
 
         # --- the state machine --------------------------------------------------------------
         if state == "idle" and explore_target is not None:
             # a deliberate glance away: onsets are ignored until the head gets there
             if max(abs(now[0] - explore_target[0]), abs(now[1] - explore_target[1])) < 0.5:
                 explore_target = None
+            elif still:
+                # stopped short of the glance: a real body's watchdog stops a neck that gets no
+                # command for a while (YarpRobot, 1 s). Send it again; after a few tries, give
+                # the glance up and listen from here rather than wait for ever.
+                explore_stalls += 1
+                if explore_stalls > 3:
+                    explore_target = None
+                else:
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore")
+                        robot.move(*explore_target)
             continue
         if state == "idle" and p.speech_onset:
             res.onsets += 1
@@ -839,8 +873,21 @@ def collect(
     max_scenes: int | None = None,
     progress=None,
     robot_factory=None,
+    robot="sim",
+    prefix: str = "/icub",
+    host: str | None = None,
+    port: int | None = None,
+    transport: str = "auto",
+    timeout: float = 2.0,
+    face_detector="dlib",
+    seconds: float | None = None,
+    segment_s: float = 30.0,
 ) -> dict:
-    """Collect ``samples`` self-labelled samples in simulated scenes into the dataset ``out``.
+    """Collect ``samples`` self-labelled samples into the dataset ``out`` (simulated scenes or a body).
+
+    With ``robot="yarp"`` (or a ready Robot object) the same collector runs on a real body
+    instead: see :func:`_collect_body` (no scenes, no ground truth, label quality null with
+    its reason). What follows describes the simulated run (``robot="sim"``).
 
     Scene ``k`` is drawn from ``(seed, k)`` (:func:`collection_scene`); each is run to its end by
     :func:`collect_scene`, its labels get the simulator's truth attached for quality only
@@ -863,6 +910,16 @@ def collect(
         Default: a :class:`~speakerloc.robot.sim.SimRobot` (tests wrap it).
     progress : callable(event: dict), optional
         Called after every step (``{"seconds": s}``) and every scene (``{"scene": k, "n": len}``).
+    robot : {"sim", "yarp"} or Robot
+        ``"sim"``: simulated scenes (above). ``"yarp"``: the iCub over YARP, built by
+        :func:`speakerloc.live.make_robot` from ``prefix``, ``host``, ``port``, ``transport``,
+        ``timeout`` and ``face_detector``. A Robot object: that body (only its Robot protocol is
+        used; it is closed at the end, like the YARP one).
+    seconds : float, optional
+        Body only: stop after this much robot time (default: at ``samples`` or Ctrl-C).
+    segment_s : float
+        Body only: labels are committed every ``segment_s`` seconds of robot time (a crash or
+        Ctrl-C loses at most the segment under way).
 
     Returns
     -------
@@ -876,6 +933,11 @@ def collect(
 
     if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
         raise InputError(f"samples must be a positive integer, got {samples!r}")
+    if not (isinstance(robot, str) and robot == "sim"):
+        return _collect_body(out, samples=samples, body=robot, config=config, policy=policy, seed=seed,
+                             resume=resume, overwrite=overwrite, progress=progress, prefix=prefix, host=host,
+                             port=port, transport=transport, timeout=timeout, face_detector=face_detector,
+                             seconds=seconds, segment_s=segment_s)
     out = Path(out)
     hname = head_name(head)
     mic = MIC_DISTANCE_M if hname == "icub-free-field" else 0.15
@@ -952,3 +1014,139 @@ def collect(
     return {"dataset": str(out), "head": hname, "sr": config.sr, "samples": len(Dataset.open(out, "r")),
             **counts, "dropped": int(sum(dropped.values())), "dropped_by_reason": dropped,
             "simulated_seconds": round(seconds, 1), "quality": q}
+
+
+#: What the label-quality fields say on a body without ground truth.
+NO_TRUTH_REASON = ("no ground truth on a real robot: the labels are self-supervised only "
+                   "(label quality needs a simulated run)")
+
+
+def body_head_name(body, prefix: str = "/icub") -> str:
+    """Dataset head name of a body: ``"icub-yarp:<prefix>"``, or ``"body:<class name>"``."""
+    if isinstance(body, str):
+        if body != "yarp":
+            raise InputError(f"robot {body!r}: expected 'sim', 'yarp' or a Robot object")
+        return f"icub-yarp:{prefix}"
+    return f"body:{type(body).__name__}"
+
+
+def _collect_body(out, *, samples: int, body, config: CollectConfig, policy: str, seed: int, resume: bool,
+                  overwrite: bool, progress, prefix: str, host, port, transport: str, timeout: float,
+                  face_detector, seconds: float | None, segment_s: float) -> dict:
+    """:func:`collect` on a body (``"yarp"`` or a Robot object): self-labelling without truth.
+
+    :func:`collect_scene` runs in segments of ``segment_s`` seconds of robot time; each
+    segment's labels are committed as one shard (an onset still waiting for its fixation at a
+    segment's end is counted ``end_of_run``). The evidence is stored at the rate the body's
+    sound stream has (read once before the dataset is created; the collector resamples to it if
+    the stream changes across sessions). No truth is attached: the quality fields are null,
+    with ``reason``. The body is closed at the end whatever happens (Ctrl-C, errors): closing a
+    YarpRobot stops the neck. Ctrl-C ends the run cleanly (``interrupted``), keeping every
+    committed segment; ``resume`` continues the dataset with its stored configuration.
+    """
+    from dataclasses import replace
+
+    from .dataset import Dataset
+    from .quality import label_quality
+
+    out = Path(out)
+    hname = body_head_name(body, prefix)
+    if seconds is not None and not (isinstance(seconds, (int, float)) and math.isfinite(seconds) and seconds > 0):
+        raise InputError(f"seconds must be a positive number of robot seconds, got {seconds!r}")
+    if not (isinstance(segment_s, (int, float)) and math.isfinite(segment_s) and segment_s > 0):
+        raise InputError(f"segment_s must be a positive number of seconds, got {segment_s!r}")
+    stored = None
+    if resume:
+        if overwrite:
+            raise InputError("resume and overwrite exclude each other")
+        if not (out / "meta.json").exists():
+            raise InputError(f"--resume: {out} is not a dataset folder (no meta.json); start without --resume")
+        from .dataset import read_metadata
+
+        meta = read_metadata(out)
+        stored = dict(meta.config)
+        if stored.get("kind") != "self-supervised collection":
+            raise InputError(f"--resume: {out} was not written by `speakerloc collect`")
+        if meta.head != hname:
+            raise InputError(f"--resume: {out} was collected with head {meta.head!r}, not {hname!r}")
+        config = CollectConfig.from_dict(stored["collect"])
+        seed, policy = int(stored["seed"]), str(stored["policy"])
+    elif out.exists() and not overwrite:
+        raise InputError(f"{out} already exists; pass --resume to continue it or --overwrite to replace it")
+    controller, ecfg = make_controller(policy, seed=seed)  # a bad policy fails before the body moves
+    if isinstance(body, str):
+        from ..live import make_robot
+
+        robot = make_robot("yarp", prefix=prefix, host=host, port=port, transport=transport, timeout=timeout,
+                           face_detector=face_detector)
+    else:
+        robot = body
+    ds = None
+    interrupted, error = False, None
+    try:
+        if resume:
+            ds = Dataset.open(out, "a", commit_every=1 << 30, fsync=True)
+            log = _read_log(out)
+        else:
+            probe = robot.read(float(ecfg.step_s))  # the stream's rate: the evidence is stored at it
+            config = replace(config, sr=int(probe.audio.sr))
+            cfg_json = {"kind": "self-supervised collection", "collect": config.to_dict(), "seed": int(seed),
+                        "policy": str(policy), "head": hname, "robot": "yarp" if isinstance(body, str) else hname,
+                        "prefix": prefix if isinstance(body, str) else None, "stream_sr": int(probe.audio.sr),
+                        "quality": None, "quality_reason": NO_TRUTH_REASON,
+                        "voices": {"train_clips": list(TRAIN_CLIPS), "test_clips": list(TEST_CLIPS),
+                                   "test_speech": list(TEST_SPEECH)}}
+            ds = Dataset.create(out, sr=config.sr, head=hname, mic_distance_m=MIC_DISTANCE_M,
+                                label_source="self-supervised", config=cfg_json,
+                                n_samples=int(round(config.chunk_s * config.sr)), commit_every=1 << 30,
+                                fsync=True, overwrite=overwrite)
+            log = {}
+        counts = {k: int(log.get(k, 0)) for k in ("onsets", "kept", "labelled", "segments")}
+        dropped = dict.fromkeys(DROP_REASONS, 0)
+        dropped.update({k: int(v) for k, v in log.get("dropped", {}).items()})
+        total_s = float(log.get("seconds", 0.0))
+        done = 0.0  # robot seconds in this session
+        step_s = float(ecfg.step_s)
+        k = counts["segments"]
+        try:
+            while len(ds) < samples:
+                seg = segment_s if seconds is None else min(segment_s, seconds - done)
+                if seg < step_s - 1e-9:
+                    break
+                r = collect_scene(robot, controller, config=config, env_config=ecfg,
+                                  rng=np.random.default_rng([int(seed), k, 7]), max_seconds=seg,
+                                  progress=(lambda s: progress({"seconds": s})) if progress else None)
+                if r.labelled:
+                    ds.extend(np.stack([e.x for e in r.labelled]), [e.azimuth_deg for e in r.labelled],
+                              [e.elevation_deg for e in r.labelled], pan_deg=[e.pan_deg for e in r.labelled],
+                              tilt_deg=[e.tilt_deg for e in r.labelled], t=[e.t for e in r.labelled])
+                    ds.commit()
+                counts["onsets"] += r.onsets
+                counts["kept"] += r.kept
+                counts["labelled"] += len(r.labelled)
+                counts["segments"] += 1
+                done += r.seconds
+                total_s += r.seconds
+                for key, v in r.dropped.items():
+                    dropped[key] += v
+                k += 1
+                _write_log(out, {**counts, "dropped": dropped, "seconds": total_s})
+                if progress is not None:
+                    progress({"scene": k, "n": len(ds)})
+                if r.error is not None:
+                    error = r.error
+                    break
+        except KeyboardInterrupt:
+            interrupted = True  # the committed segments stay; the one under way is lost
+    finally:
+        try:
+            robot.close()  # stops the head
+        finally:
+            if ds is not None:
+                ds.close()
+    q = {**label_quality(out), "reason": NO_TRUTH_REASON}
+    return {"dataset": str(out), "robot": "yarp" if isinstance(body, str) else hname, "head": hname,
+            "sr": config.sr, "samples": len(Dataset.open(out, "r")), **counts,
+            "dropped": int(sum(dropped.values())), "dropped_by_reason": dropped,
+            "robot_seconds": round(done, 1), "total_robot_seconds": round(total_s, 1),
+            "interrupted": interrupted, "error": error, "quality": q}
