@@ -411,7 +411,10 @@ def test_sigint_to_the_cli_leaves_a_complete_run_folder(tmp_path):
     p = subprocess.Popen([str(Path(sys.executable).parent / "speakerloc"), "run", "--robot", "sim", "--policy", "scripted",
                           "--seconds", "60", "--realtime", "--status", "lines", "--runs", str(tmp_path),
                           "--name", "live"], cwd=tmp_path, env=env, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True)
+                         stderr=subprocess.PIPE, text=True,
+                         # a background job (nohup, `cmd &`) inherits SIGINT ignored; a user's
+                         # terminal does not: give the child the default disposition
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         n = 0
         deadline = time.monotonic() + 120
