@@ -127,7 +127,7 @@ class StreamingFaceTracker:
         import cv2
 
         from .vision.mouth import inter_ocular, mouth_area
-        from .vision.tracks import _iou, _Track
+        from .vision.tracks import _iou, _Track, match_detections
 
         rgb = np.asarray(image)
         if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
@@ -143,21 +143,7 @@ class StreamingFaceTracker:
         live = self._live
         if i % self.detect_every == 0:
             dets = self.backend.detect(gray)
-            matched_t, matched_d = set(), set()
-            if live and len(dets):
-                iou = _iou(np.stack([tr.box for tr in live]), dets)
-                for flat in np.argsort(-iou, axis=None):
-                    a, b = np.unravel_index(flat, iou.shape)
-                    if iou[a, b] < 0.3:
-                        break
-                    if a in matched_t or b in matched_d:
-                        continue
-                    matched_t.add(a)
-                    matched_d.add(b)
-                    live[a].box = dets[b].copy()
-                    live[a].missed = 0
-                    live[a].last_detected = i
-                    detected[live[a].id] = dets[b]
+            matched_t, matched_d, detected = match_detections(live, dets, i)
             keep = []
             for a, tr in enumerate(live):
                 if a not in matched_t:

@@ -191,6 +191,37 @@ class _Track:
         return np.concatenate([c - wh / 2, wh])
 
 
+def match_detections(live, dets, frame_index: int, *, min_iou: float = 0.3):
+    """Greedy IoU matching of new detections to live tracks (best overlap first).
+
+    Matched tracks take the detection's box, reset their miss count and remember
+    ``frame_index``; the batch tracker and the live loop's streaming tracker share this.
+
+    Returns
+    -------
+    matched_tracks, matched_detections : set of int
+        Indices into ``live`` and ``dets``.
+    detected : dict
+        Track id -> the detection box it was matched to.
+    """
+    matched_t, matched_d, detected = set(), set(), {}
+    if len(live) and len(dets):
+        iou = _iou(np.stack([tr.box for tr in live]), dets)
+        for flat in np.argsort(-iou, axis=None):
+            a, b = np.unravel_index(flat, iou.shape)
+            if iou[a, b] < min_iou:
+                break
+            if a in matched_t or b in matched_d:
+                continue
+            matched_t.add(a)
+            matched_d.add(b)
+            live[a].box = dets[b].copy()
+            live[a].missed = 0
+            live[a].last_detected = frame_index
+            detected[live[a].id] = dets[b]
+    return matched_t, matched_d, detected
+
+
 def track_faces(
     frames: Iterable[tuple[float, np.ndarray]],
     *,
@@ -264,21 +295,7 @@ def track_faces(
         detected: dict[int, np.ndarray] = {}
         if i % detect_every == 0:
             dets = be.detect(gray)
-            matched_t, matched_d = set(), set()
-            if len(live) and len(dets):
-                iou = _iou(np.stack([tr.box for tr in live]), dets)
-                for flat in np.argsort(-iou, axis=None):
-                    a, b = np.unravel_index(flat, iou.shape)
-                    if iou[a, b] < 0.3:
-                        break
-                    if a in matched_t or b in matched_d:
-                        continue
-                    matched_t.add(a)
-                    matched_d.add(b)
-                    live[a].box = dets[b].copy()
-                    live[a].missed = 0
-                    live[a].last_detected = i
-                    detected[live[a].id] = dets[b]
+            matched_t, matched_d, detected = match_detections(live, dets, i)
             keep = []
             for a, tr in enumerate(live):
                 if a not in matched_t:
