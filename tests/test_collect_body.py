@@ -15,6 +15,7 @@ import pytest
 
 from speakerloc.audio.headmodel import wrap_deg
 from speakerloc.errors import InputError, RobotError
+from speakerloc.robot.base import ProtocolOnly
 from speakerloc.robot.sim import SimRobot
 from speakerloc.selfsup import collect as C
 from speakerloc.selfsup.dataset import Dataset
@@ -27,54 +28,23 @@ SCENE_CFG = C.CollectConfig(scene_s=20.0, n_talkers=(2, 2))
 CFG = C.CollectConfig(scene_s=20.0, n_talkers=(2, 2), sr=44_100)
 
 
-class ProtocolBody:
+class ProtocolBody(ProtocolOnly):
     """The Robot protocol of a SimRobot and nothing else; records calls and probes.
 
     ``fail_after``: the read after this many raises ``fail`` (a RobotError or Ctrl-C).
     """
 
     def __init__(self, robot, *, fail_after: int | None = None, fail=None):
-        self._robot = robot
+        super().__init__(robot)
         self._fail_after, self._fail = fail_after, fail
-        self.calls, self.probes = [], []
         self.reads = 0
 
-    @property
-    def camera(self):
-        self.calls.append("camera")
-        return self._robot.camera
-
-    @property
-    def limits(self):
-        self.calls.append("limits")
-        return self._robot.limits
-
     def read(self, seconds):
-        self.calls.append("read")
         if self._fail_after is not None and self.reads >= self._fail_after:
+            self.calls.append("read")
             raise self._fail
         self.reads += 1
-        return self._robot.read(seconds)
-
-    def move(self, pan, tilt):
-        self.calls.append("move")
-        return self._robot.move(pan, tilt)
-
-    def step_head(self, dp, dt):
-        self.calls.append("step_head")
-        return self._robot.step_head(dp, dt)
-
-    def head(self):
-        self.calls.append("head")
-        return self._robot.head()
-
-    def close(self):
-        self.calls.append("close")
-        return self._robot.close()
-
-    def __getattr__(self, name):
-        self.__dict__.setdefault("probes", []).append(name)
-        raise AttributeError(name)
+        return super().read(seconds)
 
 
 def _sim(seed: int = 13) -> SimRobot:

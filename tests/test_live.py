@@ -38,7 +38,7 @@ from speakerloc.live import (
 )
 from speakerloc.rl.baselines import ScriptedController
 from speakerloc.rl.env import EnvConfig, SpeakerEnv
-from speakerloc.robot.base import Face
+from speakerloc.robot.base import Face, ProtocolOnly
 from speakerloc.robot.sim import SimRobot
 from speakerloc.robot.yarp import YarpRobot
 from speakerloc.robot.yarp.bottle import Vocab
@@ -51,54 +51,24 @@ STEPS = 25
 ROOT = Path(__file__).resolve().parents[1]
 
 
-class ProtocolProxy:
-    """A body that exposes the Robot protocol only, and records every call and every probe."""
+class ProtocolProxy(ProtocolOnly):
+    """The Robot protocol only (calls and probes recorded), plus what the body sensed and the
+    relative head commands it got."""
 
     def __init__(self, robot):
-        self._robot = robot
-        self.calls: list[str] = []
-        self.probes: list[str] = []
+        super().__init__(robot)
         self.observations = []
         self.commands: list[tuple] = []  # (pan_now, tilt_now, d_pan, d_tilt)
 
-    @property
-    def camera(self):
-        self.calls.append("camera")
-        return self._robot.camera
-
-    @property
-    def limits(self):
-        self.calls.append("limits")
-        return self._robot.limits
-
     def read(self, seconds):
-        self.calls.append("read")
-        obs = self._robot.read(seconds)
+        obs = super().read(seconds)
         self.observations.append(obs)
         return obs
 
-    def move(self, pan, tilt):
-        self.calls.append("move")
-        return self._robot.move(pan, tilt)
-
     def step_head(self, dp, dt):
-        self.calls.append("step_head")
         h = self._robot.head()
         self.commands.append((h.pan_deg, h.tilt_deg, dp, dt))
-        return self._robot.step_head(dp, dt)
-
-    def head(self):
-        self.calls.append("head")
-        return self._robot.head()
-
-    def close(self):
-        self.calls.append("close")
-        return self._robot.close()
-
-    def __getattr__(self, name):
-        # anything else (ground_truth, scene, head_model...) is not the protocol
-        self.__dict__.setdefault("probes", []).append(name)
-        raise AttributeError(name)
+        return super().step_head(dp, dt)
 
 
 @pytest.fixture(scope="module")

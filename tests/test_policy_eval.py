@@ -20,6 +20,7 @@ from speakerloc.rl.fast import FastWorld
 from speakerloc.rl.full import FullWorld
 from speakerloc.rl.policy import PolicyController, default_model_dir
 from speakerloc.rl.scenario import EpisodeSpec, PersonSpec
+from speakerloc.robot.base import ProtocolOnly
 from speakerloc.robot.sim import SimRobot
 
 
@@ -85,29 +86,6 @@ def _run_spec(env, ctl, spec):
     return run_episode(env, ctl, 0, spec=spec)
 
 
-class _SensesOnly:
-    """A proxy that exposes only the Robot protocol of a SimRobot (no ground truth, no scene)."""
-
-    def __init__(self, robot):
-        self._r = robot
-        self.camera, self.limits = robot.camera, robot.limits
-
-    def read(self, seconds):
-        return self._r.read(seconds)
-
-    def move(self, pan_deg, tilt_deg):
-        self._r.move(pan_deg, tilt_deg)
-
-    def step_head(self, d_pan_deg, d_tilt_deg):
-        self._r.step_head(d_pan_deg, d_tilt_deg)
-
-    def head(self):
-        return self._r.head()
-
-    def close(self):
-        self._r.close()
-
-
 def test_policy_never_reads_the_ground_truth(monkeypatch):
     def forbidden(*a, **k):
         raise AssertionError("the policy path read the simulator's ground truth")
@@ -118,7 +96,7 @@ def test_policy_never_reads_the_ground_truth(monkeypatch):
     def factory(scene, spec, renderer):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            return _SensesOnly(SimRobot(scene, head=renderer, pan_deg=spec.pan0_deg))
+            return ProtocolOnly(SimRobot(scene, head=renderer, pan_deg=spec.pan0_deg))
 
     pc = PolicyController()
     env = SpeakerEnv(FullWorld(config=pc.env_config, robot_factory=factory), config=pc.env_config)

@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 from test_live_yarp import REPLAY_PEER, _write_replay, peer_python, stop_group
 
+from speakerloc.robot.base import ProtocolOnly
 from speakerloc.robot.sim import SimRobot
 from speakerloc.selfsup import collect as C
 from speakerloc.selfsup.dataset import Dataset
@@ -33,22 +34,12 @@ SECONDS = 10.0       # of robot time collected
 SCENE_SEED = 5       # a scene with labels within SECONDS (5 on this seed, none lost at the end)
 
 
-class RecordingBody:
+class RecordingBody(ProtocolOnly):
     """The Robot protocol of a SimRobot only; records Observations and absolute head targets."""
 
     def __init__(self, robot):
-        self._robot = robot
-        self.calls, self.probes, self.observations, self.targets = [], [], [], []
-
-    @property
-    def camera(self):
-        self.calls.append("camera")
-        return self._robot.camera
-
-    @property
-    def limits(self):
-        self.calls.append("limits")
-        return self._robot.limits
+        super().__init__(robot)
+        self.observations, self.targets = [], []
 
     def _target(self, pan, tilt):
         lim = self._robot.limits
@@ -56,33 +47,18 @@ class RecordingBody:
                              min(max(pan, lim.yaw_min_deg), lim.yaw_max_deg)])
 
     def read(self, seconds):
-        self.calls.append("read")
-        obs = self._robot.read(seconds)
+        obs = super().read(seconds)
         self.observations.append(obs)
         return obs
 
     def move(self, pan, tilt):
-        self.calls.append("move")
         self._target(pan, tilt)
-        return self._robot.move(pan, tilt)
+        return super().move(pan, tilt)
 
     def step_head(self, dp, dt):
-        self.calls.append("step_head")
         h = self._robot.head()
         self._target(h.pan_deg + dp, h.tilt_deg + dt)
-        return self._robot.step_head(dp, dt)
-
-    def head(self):
-        self.calls.append("head")
-        return self._robot.head()
-
-    def close(self):
-        self.calls.append("close")
-        return self._robot.close()
-
-    def __getattr__(self, name):
-        self.__dict__.setdefault("probes", []).append(name)
-        raise AttributeError(name)
+        return super().step_head(dp, dt)
 
 
 @pytest.fixture(scope="module")

@@ -32,6 +32,7 @@ import pytest
 
 from speakerloc.live import make_controller, make_perception, make_robot, run_live
 from speakerloc.rl.baselines import ScriptedController
+from speakerloc.robot.base import ProtocolOnly
 from speakerloc.robot.sim import SimRobot
 from speakerloc.robot.yarp.bottle import Vocab
 from speakerloc.robot.yarp.messages import Stamp
@@ -137,50 +138,24 @@ yarp.Network.fini()
 '''
 
 
-class ProtocolProxy:
-    """The Robot protocol only; records calls, probes and what the body sensed."""
+class ProtocolProxy(ProtocolOnly):
+    """The Robot protocol only (calls and probes recorded), plus what the body sensed and the
+    relative head commands it got."""
 
     def __init__(self, robot):
-        self._robot = robot
-        self.calls, self.probes, self.observations, self.commands = [], [], [], []
-
-    @property
-    def camera(self):
-        self.calls.append("camera")
-        return self._robot.camera
-
-    @property
-    def limits(self):
-        self.calls.append("limits")
-        return self._robot.limits
+        super().__init__(robot)
+        self.observations = []
+        self.commands: list[tuple] = []  # (pan_now, tilt_now, d_pan, d_tilt)
 
     def read(self, seconds):
-        self.calls.append("read")
-        obs = self._robot.read(seconds)
+        obs = super().read(seconds)
         self.observations.append(obs)
         return obs
 
-    def move(self, pan, tilt):
-        self.calls.append("move")
-        return self._robot.move(pan, tilt)
-
     def step_head(self, dp, dt):
-        self.calls.append("step_head")
         h = self._robot.head()
         self.commands.append((h.pan_deg, h.tilt_deg, dp, dt))
-        return self._robot.step_head(dp, dt)
-
-    def head(self):
-        self.calls.append("head")
-        return self._robot.head()
-
-    def close(self):
-        self.calls.append("close")
-        return self._robot.close()
-
-    def __getattr__(self, name):
-        self.__dict__.setdefault("probes", []).append(name)
-        raise AttributeError(name)
+        return super().step_head(dp, dt)
 
 
 def _yarp_drops_boundary_frames() -> bool:

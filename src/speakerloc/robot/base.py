@@ -126,3 +126,54 @@ class Robot(Protocol):
     def close(self) -> None:
         """Stop the head and release the body's resources."""
         ...
+
+
+class ProtocolOnly:
+    """A body seen through the :class:`Robot` protocol alone.
+
+    Wraps any body and forwards exactly the protocol (``camera``, ``limits``, ``read``,
+    ``move``, ``step_head``, ``head``, ``close``); anything else (a simulator's ground truth,
+    its scene, its sample rate) raises ``AttributeError``. Hand it to a policy, a collector or
+    the live loop to show they need nothing more. ``calls`` lists the protocol calls in order,
+    ``probes`` the other names asked for.
+    """
+
+    def __init__(self, robot):
+        self._robot = robot
+        self.calls: list[str] = []
+        self.probes: list[str] = []
+
+    @property
+    def camera(self) -> CameraConfig:
+        self.calls.append("camera")
+        return self._robot.camera
+
+    @property
+    def limits(self) -> HeadConfig:
+        self.calls.append("limits")
+        return self._robot.limits
+
+    def read(self, seconds: float) -> Observation:
+        self.calls.append("read")
+        return self._robot.read(seconds)
+
+    def move(self, pan_deg: float, tilt_deg: float) -> None:
+        self.calls.append("move")
+        return self._robot.move(pan_deg, tilt_deg)
+
+    def step_head(self, d_pan_deg: float, d_tilt_deg: float) -> None:
+        self.calls.append("step_head")
+        return self._robot.step_head(d_pan_deg, d_tilt_deg)
+
+    def head(self) -> HeadPose:
+        self.calls.append("head")
+        return self._robot.head()
+
+    def close(self) -> None:
+        self.calls.append("close")
+        return self._robot.close()
+
+    def __getattr__(self, name):
+        # only reached for names that are not the protocol's
+        self.__dict__.setdefault("probes", []).append(name)
+        raise AttributeError(name)
