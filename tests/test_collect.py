@@ -147,11 +147,25 @@ def test_held_out_voices_never_enter_a_collection_scene():
     assert all(not math.isnan(p.azimuth_deg) and abs(p.azimuth_deg) <= CFG.span_deg for p in scene.people)
 
 
-def test_cli_collect_errors():
+def test_cli_collect_errors(tmp_path, capsys):
     from speakerloc.cli import main
 
-    assert main(["collect", "--out", "/tmp/x", "--robot", "yarp"]) == 2
-    assert main(["collect", "--out", "/tmp/x", "--head", "nohead"]) == 2
+    # a body whose name server does not answer: a clear error, exit 2, no dataset left behind
+    out = tmp_path / "yarp"
+    assert main(["collect", "--out", str(out), "--robot", "yarp", "--server", "127.0.0.1:9",
+                 "--timeout", "0.5", "--quiet"]) == 2
+    assert "cannot reach the YARP name server at 127.0.0.1:9" in capsys.readouterr().err
+    assert not out.exists()
+    assert main(["collect", "--out", str(tmp_path / "h"), "--head", "nohead"]) == 2
+    assert "nohead" in capsys.readouterr().err
+
+
+def test_unreachable_rt60_is_refused_before_the_dataset_is_created(tmp_path):
+    # a 6 x 5 x 3 m room cannot reverberate as briefly as 0.1 s even with absorbing walls
+    out = tmp_path / "short"
+    with pytest.raises(InputError, match="RT60 0.1 s cannot be reached"):
+        C.collect(out, samples=5, head="icub", config=C.CollectConfig(rt60_s=0.1))
+    assert not out.exists()
 
 
 def test_merge_with_mirror_and_truth_labels(tmp_path):

@@ -962,6 +962,12 @@ def collect(
     else:
         if out.exists() and not overwrite:
             raise InputError(f"{out} already exists; pass --resume to continue it or --overwrite to replace it")
+        # bad scene settings fail here, before an empty dataset is left on disk
+        first_room = collection_scene(int(seed) * 100_003, config)[0].room
+        if first_room.rt60_s > 0:
+            from ..world.acoustics import room_absorption
+
+            room_absorption(first_room)
         cfg_json = {"kind": "self-supervised collection", "collect": config.to_dict(), "seed": int(seed),
                     "policy": str(policy), "head": str(head),
                     "voices": {"train_clips": list(TRAIN_CLIPS), "test_clips": list(TEST_CLIPS),

@@ -95,6 +95,27 @@ def _nbytes(entry) -> int:
     return entry[1].nbytes if isinstance(entry, tuple) else entry.nbytes
 
 
+def room_absorption(room, *, c: float = SPEED_OF_SOUND) -> tuple[float, int]:
+    """Wall energy absorption and image order that give ``room.rt60_s`` in ``room.size_m``
+    (Sabine's formula, :func:`pyroomacoustics.inverse_sabine`).
+
+    Raises
+    ------
+    InputError
+        The RT60 is too short for the room: even fully absorbing walls reverberate longer.
+    """
+    import pyroomacoustics as pra
+
+    try:
+        return pra.inverse_sabine(room.rt60_s, list(room.size_m), c=c)
+    except ValueError as exc:
+        raise InputError(
+            f"RT60 {room.rt60_s} s cannot be reached in a {room.size_m} m room "
+            f"(pyroomacoustics: {exc}): even fully absorbing walls reverberate longer; "
+            "use a longer RT60, a smaller room, or RT60 0 (anechoic)"
+        ) from exc
+
+
 class Renderer:
     """Base class: binaural impulse responses of the scene's sources for any head pose.
 
@@ -222,13 +243,7 @@ class Renderer:
         if room.rt60_s <= 0:
             imgs, damp = src[:, None], np.ones(1)
         else:
-            try:
-                e_abs, max_order = pra.inverse_sabine(room.rt60_s, list(room.size_m), c=self.c)
-            except ValueError as exc:
-                raise InputError(
-                    f"RT60 {room.rt60_s} s cannot be reached in a {room.size_m} m room "
-                    f"(pyroomacoustics: {exc}); use a smaller RT60 or a larger room"
-                ) from exc
+            e_abs, max_order = room_absorption(room, c=self.c)
             # images beyond direct + RT60 are cut anyway: no need for higher orders
             needed = int(np.ceil(room.rt60_s * self.c / min(room.size_m))) + 1
             max_order = min(int(max_order), needed)
