@@ -246,3 +246,61 @@ def test_cli_render_dataset(tmp_path, capsys):
     assert "unknown speech file" in capsys.readouterr().err
     assert main(["render-dataset", str(out), "--only", "cmu_arctic_us_aew_a0002.wav"]) == 2
     assert "already exists" in capsys.readouterr().err
+
+
+TINY = dict(epochs=6, batch_size=64, lr=3e-3, augment_copies=1, n_bands=16, n_lags=41, conv_channels=(16, 16),
+            cue_hidden=16, hidden=48, progress=False, seed=0)
+
+
+def test_ensemble_averages_its_members_posteriors(datasets, trained):
+    import torch
+
+    from speakerloc.localiser import Localiser, TrainConfig, train
+
+    root, train_ds, test_ds = datasets
+    r = train(TrainConfig(dataset=str(train_ds.path), out=str(root / "ens.pt"), members=3, **TINY))
+    loc = Localiser.load(r.model_path)
+    assert loc.info["net"]["members"] == 3 and len(loc.net.members) == 3
+    w = [m.az_head.weight for m in loc.net.members]
+    assert not torch.equal(w[0], w[1])  # own initialisation each
+    x = test_ds.arrays(stop=64)["x"]
+    got = loc.locate_batch(x, posterior=True)["posterior"]
+    f = loc.features(x)
+    with torch.no_grad():
+        each = [torch.softmax(m(torch.from_numpy(f.gcc), torch.from_numpy(f.cues))[0], 1).numpy()
+                for m in loc.net.members]
+    np.testing.assert_allclose(got, np.mean(each, 0), atol=1e-5)
+    assert loc.evaluate(test_ds)["mae_deg"] < 5.0
+    assert r.n_params == 3 * trained.n_params
+
+
+def test_label_cleaning_drops_the_wrong_labels(tmp_path, datasets):
+    """A fifth of the labels moved 40-80° (wrong-person labels): the cleaning pass finds them."""
+    from speakerloc.localiser import Localiser, TrainConfig, train
+
+    _, train_ds, test_ds = datasets
+    a = train_ds.arrays()
+    n = a["x"].shape[0]
+    rng = np.random.default_rng(5)
+    wrong = rng.random(n) < 0.2
+    shift = rng.uniform(40, 80, n) * rng.choice([-1, 1], n)
+    az = np.where(wrong, np.clip(a["azimuth_deg"] + shift, -90, 90), a["azimuth_deg"])
+    wrong &= np.abs(az - a["azimuth_deg"]) > 30  # clipping at ±90° can make a shift small
+    with Dataset.create(tmp_path / "noisy", sr=48_000, head=train_ds.metadata.head, mic_distance_m=0.15,
+                        label_source="self-supervised", commit_every=10_000, fsync=False) as ds:
+        ds.extend(a["x"], az, a["elevation_deg"], pan_deg=0, tilt_deg=0, t=a["t"])
+    common = dict(dataset=str(tmp_path / "noisy"), **TINY)
+    plain = train(TrainConfig(out=str(tmp_path / "plain.pt"), **common))
+    assert Localiser.load(plain.model_path).info["cleaning"] is None
+    clean = train(TrainConfig(out=str(tmp_path / "clean.pt"), clean_deg=15.0, **common))
+    info = Localiser.load(clean.model_path).info["cleaning"]
+    dropped = np.zeros(n, bool)
+    dropped[info["dropped_indices"]] = True
+    assert info["n_dropped"] == dropped.sum()
+    recall = (dropped & wrong).sum() / wrong.sum()
+    precision = (dropped & wrong).sum() / max(dropped.sum(), 1)
+    assert recall > 0.8 and precision > 0.8, (recall, precision)
+    # the refit on the kept labels still localises the unheard voices (the soft-target loss is
+    # already fairly robust to a fifth of wrong labels on this easy set, so no gain is asserted)
+    assert Localiser.load(clean.model_path).evaluate(test_ds)["mae_deg"] < 5.0
+    assert clean.curve != plain.curve

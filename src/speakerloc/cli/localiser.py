@@ -21,6 +21,9 @@ def train_localiser(
     batch_size: int = typer.Option(128, "--batch-size", min=2),
     lr: float = typer.Option(2e-3, "--lr", help="Peak learning rate (one-cycle schedule)."),
     augment_copies: int = typer.Option(2, "--augment-copies", min=0, help="Noisy, re-levelled copies per sample."),
+    members: int = typer.Option(1, "--members", min=1, help="Networks trained side by side; their posteriors are averaged."),
+    clean: float = typer.Option(None, "--clean", min=1.0, help="Label cleaning: refit without the self-labels a first fit disagrees with by more than this (deg)."),
+    sigma_az: float = typer.Option(4.0, "--sigma-az", min=0.5, help="Width (deg) of the Gaussian azimuth target."),
     val_fraction: float = typer.Option(0.15, "--val-fraction", help="Most recent share of samples kept for validation."),
     time_limit: float = typer.Option(None, "--time-limit", help="Stop training after this many seconds."),
     max_samples: int = typer.Option(None, "--max-samples", help="Use only the first N samples."),
@@ -35,7 +38,9 @@ def train_localiser(
     if out.suffix != ".pt":
         raise InputError(f"--out must end in .pt, got {out}")
     cfg = TrainConfig(dataset=str(dataset), out=str(out), seed=seed, epochs=epochs, batch_size=batch_size,
-                      lr=lr, augment_copies=augment_copies, val_fraction=val_fraction,
+                      lr=lr, augment_copies=augment_copies, members=members, sigma_az_deg=sigma_az,
+                      clean_deg=clean,
+                      val_fraction=val_fraction,
                       time_limit_s=time_limit, max_samples=max_samples, progress=not (quiet or as_json),
                       command="speakerloc " + " ".join(sys.argv[1:]))
     r = train(cfg)

@@ -18,7 +18,14 @@ from ..audio.headmodel import mirror_to_front, wrap_deg
 from ..audio.io import resample, validate_audio, validate_sr
 from ..errors import AudioInputError, InputError, ModelMismatchError
 from .features import FeatureConfig, FeatureExtractor
-from .model import LocaliserNet, NetConfig, decode_azimuth, decode_elevation
+from .model import (
+    LocaliserEnsemble,
+    LocaliserNet,
+    NetConfig,
+    build_net,
+    decode_azimuth,
+    decode_elevation,
+)
 from .train import MODEL_FORMAT, MODEL_VERSION
 
 torch.set_num_threads(1)
@@ -73,7 +80,7 @@ class Localiser:
     result), ``n_params``.
     """
 
-    def __init__(self, net: LocaliserNet, features: FeatureConfig, info: dict, *, path: Path | None = None):
+    def __init__(self, net: LocaliserNet | LocaliserEnsemble, features: FeatureConfig, info: dict, *, path: Path | None = None):
         self.net = net.eval()
         self.features = FeatureExtractor(features)
         self.info = info
@@ -120,7 +127,7 @@ class Localiser:
             raise ModelMismatchError(
                 f"{path} has model version {info['version']}; this speakerloc reads up to {MODEL_VERSION}"
             )
-        net = LocaliserNet(NetConfig.from_dict(info["net"]))
+        net = build_net(NetConfig.from_dict(info["net"]))
         net.load_state_dict(state)
         return cls(net, FeatureConfig(**info["features"]), info, path=path)
 

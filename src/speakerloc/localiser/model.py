@@ -10,6 +10,11 @@ where the data has them and spreads its mass over both mirror images where it do
 Network: a 1-D convolution stack over interaural lags with the frequency bands as channels (GCC
 pattern), a small dense layer for the per-band level/coherence cues, a shared trunk and two heads.
 
+A model may hold several such networks (``NetConfig.members``), trained side by side from
+different initialisations and batch orders; their posteriors are averaged. With a thousand or two
+self-labels one network's azimuth map wobbles by a degree or two from direction to direction
+(variance, not bias: two seeds wobble differently), and the average of a few cancels most of it.
+
 References
 ----------
 W. He, P. Motlicek, J.-M. Odobez, "Deep neural networks for multiple speaker detection and
@@ -43,6 +48,7 @@ class NetConfig:
     el_min_deg: float = -90.0
     el_max_deg: float = 90.0
     el_step_deg: float = 5.0
+    members: int = 1
 
     @property
     def n_elevation(self) -> int:
@@ -67,6 +73,12 @@ class NetConfig:
         d = dict(d)
         d["conv_channels"] = tuple(d["conv_channels"])
         return cls(**d)
+
+    def member(self) -> NetConfig:
+        """The config of one member network."""
+        from dataclasses import replace
+
+        return replace(self, members=1)
 
 
 class LocaliserNet(nn.Module):
@@ -103,6 +115,53 @@ class LocaliserNet(nn.Module):
 
     def n_params(self) -> int:
         return sum(p.numel() for p in self.parameters())
+
+    def member_logits(self, gcc, cues) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        return [self(gcc, cues)]
+
+    def set_cue_standardisation(self, mean: torch.Tensor, std: torch.Tensor) -> None:
+        self.cue_mean.copy_(mean)
+        self.cue_std.copy_(std)
+
+
+class LocaliserEnsemble(nn.Module):
+    """``cfg.members`` :class:`LocaliserNet` s whose posteriors are averaged.
+
+    :meth:`forward` returns the log of the mean posterior (a valid logit: its softmax is the mean
+    posterior), so callers treat it like one network; :meth:`member_logits` gives each member's
+    own logits, for training each member on its own loss.
+    """
+
+    def __init__(self, cfg: NetConfig):
+        super().__init__()
+        if cfg.members < 1:
+            raise ValueError(f"members must be >= 1, got {cfg.members}")
+        self.cfg = cfg
+        self.members = nn.ModuleList(LocaliserNet(cfg.member()) for _ in range(cfg.members))
+
+    def member_logits(self, gcc, cues) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        return [m(gcc, cues) for m in self.members]
+
+    def forward(self, gcc, cues):
+        outs = self.member_logits(gcc, cues)
+        k = torch.log(torch.tensor(float(len(outs))))
+        az = torch.logsumexp(torch.stack([torch.log_softmax(o[0], 1) for o in outs]), 0) - k
+        el = torch.logsumexp(torch.stack([torch.log_softmax(o[1], 1) for o in outs]), 0) - k
+        return az, el
+
+    def set_cue_standardisation(self, mean: torch.Tensor, std: torch.Tensor) -> None:
+        for m in self.members:
+            m.cue_mean.copy_(mean)
+            m.cue_std.copy_(std)
+
+    def n_params(self) -> int:
+        return sum(p.numel() for p in self.parameters())
+
+
+def build_net(cfg: NetConfig) -> LocaliserNet | LocaliserEnsemble:
+    """One :class:`LocaliserNet` (``members == 1``, the layout of version-1 model files) or a
+    :class:`LocaliserEnsemble`."""
+    return LocaliserNet(cfg) if cfg.members == 1 else LocaliserEnsemble(cfg)
 
 
 def azimuth_target(azimuth_deg, cfg: NetConfig, sigma_deg: float) -> np.ndarray:

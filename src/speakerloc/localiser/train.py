@@ -5,7 +5,12 @@ features (the chunk itself plus ``augment_copies`` noisy, re-levelled copies of 
 is done once, before training, so an epoch costs only the network), splits off the most recent
 ``val_fraction`` of samples in collection order for validation (overlapping windows of one
 moment never straddle the split), trains with AdamW and a cosine schedule, keeps the epoch with
-the lowest validation azimuth error and writes
+the lowest validation azimuth error and writes the files below. With ``members > 1`` the model is
+an ensemble of that many networks (own initialisation and batch order each, posteriors averaged).
+With ``clean_deg`` the fit is done twice: the self-labels the first network disagrees with by
+more than ``clean_deg`` (a wrong-person label is usually tens of degrees off, a right one a few)
+are dropped, with their augmented copies, and a fresh network is trained on the rest; which
+samples went is recorded in the model's provenance (``cleaning``).
 
 - ``MODEL.pt``          the network, its feature and network configs and the provenance
                         (training command, dataset path and content hash, every hyper-parameter);
@@ -30,13 +35,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..audio.headmodel import mirror_to_front
 from ..errors import InputError
 from ..selfsup.dataset import Dataset
 from .features import FeatureConfig, FeatureExtractor
 from .model import (
-    LocaliserNet,
     NetConfig,
     azimuth_target,
+    build_net,
     decode_azimuth,
     decode_elevation,
     elevation_target,
@@ -45,7 +51,8 @@ from .model import (
 torch.set_num_threads(1)
 
 MODEL_FORMAT = "speakerloc-localiser"
-MODEL_VERSION = 1
+#: 2: ``net.members`` (an ensemble of networks in one file); version-1 files are one network.
+MODEL_VERSION = 2
 
 
 @dataclass
@@ -72,6 +79,8 @@ class TrainConfig:
     aug_snr_db: tuple[float, float] = (0.0, 30.0)
     aug_gain_db: tuple[float, float] = (-20.0, 6.0)
     aug_max_correlation: float = 0.8
+    # label cleaning: refit without the self-labels a first fit disagrees with by > clean_deg
+    clean_deg: float | None = None
     # features
     frame_s: float = 0.02
     n_bands: int = 32
@@ -84,6 +93,7 @@ class TrainConfig:
     cue_hidden: int = 64
     hidden: int = 128
     dropout: float = 0.1
+    members: int = 1  # networks trained side by side (own init and batch order), posteriors averaged
     el_min_deg: float = -90.0
     el_max_deg: float = 90.0
     el_step_deg: float = 5.0
@@ -192,7 +202,8 @@ def train(cfg: TrainConfig) -> TrainResult:
                          n_lags=cfg.n_lags)
     ncfg = NetConfig(n_bands=cfg.n_bands, n_lags=cfg.n_lags, conv_channels=tuple(cfg.conv_channels),
                      cue_hidden=cfg.cue_hidden, hidden=cfg.hidden, dropout=cfg.dropout,
-                     el_min_deg=cfg.el_min_deg, el_max_deg=cfg.el_max_deg, el_step_deg=cfg.el_step_deg)
+                     el_min_deg=cfg.el_min_deg, el_max_deg=cfg.el_max_deg, el_step_deg=cfg.el_step_deg,
+                     members=cfg.members)
     fx = FeatureExtractor(fcfg)
 
     # 3. features (with augmentation), once; then the split by collection order
@@ -209,71 +220,102 @@ def train(cfg: TrainConfig) -> TrainResult:
                 torch.from_numpy(azimuth_target(az[mask], ncfg, cfg.sigma_az_deg).astype(np.float32)),
                 torch.from_numpy(elevation_target(el[mask], ncfg, cfg.sigma_el_deg).astype(np.float32)))
 
-    tr, va = tensors(is_train), tensors(is_val)
-    az_val, el_val = az[is_val], el[is_val]
-
-    # 4. network, with the cue standardisation fitted on the training split
-    net = LocaliserNet(ncfg)
-    net.cue_mean.copy_(tr[1].mean(0, keepdim=True))
-    net.cue_std.copy_(tr[1].std(0, keepdim=True).clamp_min(1e-3))
-    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    steps_per_epoch = int(np.ceil(tr[0].shape[0] / cfg.batch_size))
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr, epochs=cfg.epochs,
-                                                steps_per_epoch=steps_per_epoch, pct_start=0.15)
+    if cfg.members < 1:
+        raise InputError(f"members must be >= 1, got {cfg.members}")
 
     def loss_fn(out, t_az, t_el):
-        # KL(target || posterior): the soft targets' own entropy is subtracted, so 0 = perfect
+        # KL(target || posterior): the soft targets' own entropy is subtracted, so 0 = perfect.
+        # For an ensemble, `out` is the log of the mean posterior (validation) or one member's.
         la = (torch.special.xlogy(t_az, t_az) - t_az * torch.log_softmax(out[0], 1)).sum(1).mean()
         le = (torch.special.xlogy(t_el, t_el) - t_el * torch.log_softmax(out[1], 1)).sum(1).mean()
         return la + cfg.el_weight * le
 
-    # 5. the loop: one pass over shuffled training features per epoch, then validation
-    curve, best, best_state = [], (np.inf, -1), None
-    t0 = time.perf_counter()
-    bar, advance, info = _progress(cfg.progress, cfg.epochs, "training")
-    with bar:
-        for epoch in range(1, cfg.epochs + 1):
-            net.train()
-            perm = torch.from_numpy(rng.permutation(tr[0].shape[0]))
-            tot, cnt = 0.0, 0
-            for s in range(0, perm.numel(), cfg.batch_size):
-                b = perm[s : s + cfg.batch_size]
-                if b.numel() < 2:  # BatchNorm needs two samples
-                    continue
-                loss = loss_fn(net(tr[0][b], tr[1][b]), tr[2][b], tr[3][b])
-                opt.zero_grad()
-                loss.backward()
-                opt.step()
-                if sched.last_epoch + 1 < sched.total_steps:
-                    sched.step()
-                tot += loss.item() * b.numel()
-                cnt += b.numel()
-            net.eval()
-            with torch.no_grad():
-                out = [net(va[0][s : s + 1024], va[1][s : s + 1024])
-                       for s in range(0, va[0].shape[0], 1024)]
-                o_az, o_el = torch.cat([o[0] for o in out]), torch.cat([o[1] for o in out])
+    def predict(net, g, c):
+        net.eval()
+        with torch.no_grad():
+            out = [net(g[s : s + 1024], c[s : s + 1024]) for s in range(0, g.shape[0], 1024)]
+        return torch.cat([o[0] for o in out]), torch.cat([o[1] for o in out])
+
+    def fit(train_mask, val_mask, description):
+        """4.+5. A fresh network trained on ``train_mask``; the epoch best on ``val_mask`` wins."""
+        tr, va = tensors(train_mask), tensors(val_mask)
+        az_val, el_val = az[val_mask], el[val_mask]
+        # the network, with the cue standardisation fitted on the training split
+        net = build_net(ncfg)
+        net.set_cue_standardisation(tr[1].mean(0, keepdim=True), tr[1].std(0, keepdim=True).clamp_min(1e-3))
+        opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        steps_per_epoch = int(np.ceil(tr[0].shape[0] / cfg.batch_size))
+        sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr, epochs=cfg.epochs,
+                                                    steps_per_epoch=steps_per_epoch, pct_start=0.15)
+        # one pass over shuffled training features per epoch, then validation. Each member of
+        # an ensemble has its own batch order and its own loss; their mean is optimised.
+        curve, best, best_state = [], (np.inf, -1), None
+        t0 = time.perf_counter()
+        bar, advance, info = _progress(cfg.progress, cfg.epochs, description)
+        with bar:
+            for epoch in range(1, cfg.epochs + 1):
+                net.train()
+                members = net.members if cfg.members > 1 else [net]
+                perms = [torch.from_numpy(rng.permutation(tr[0].shape[0])) for _ in members]
+                tot, cnt = 0.0, 0
+                for s in range(0, perms[0].numel(), cfg.batch_size):
+                    if perms[0][s : s + cfg.batch_size].numel() < 2:  # BatchNorm needs two samples
+                        continue
+                    loss = 0.0
+                    for m, perm in zip(members, perms, strict=True):
+                        b = perm[s : s + cfg.batch_size]
+                        loss = loss + loss_fn(m(tr[0][b], tr[1][b]), tr[2][b], tr[3][b])
+                    loss = loss / len(members)
+                    opt.zero_grad()
+                    loss.backward()
+                    opt.step()
+                    if sched.last_epoch + 1 < sched.total_steps:
+                        sched.step()
+                    tot += loss.item() * b.numel()
+                    cnt += b.numel()
+                o_az, o_el = predict(net, va[0], va[1])
                 val_loss = float(loss_fn((o_az, o_el), va[2], va[3]))
-                p_az = torch.softmax(o_az, 1).numpy()
-                p_el = torch.softmax(o_el, 1).numpy()
-            est_az, _ = decode_azimuth(p_az, ncfg)
-            est_el = decode_elevation(p_el, ncfg)
-            mae = float(np.mean(np.abs((est_az - az_val + 180.0) % 360.0 - 180.0)))
-            mae_el = float(np.mean(np.abs(est_el - el_val)))
-            elapsed = time.perf_counter() - t0
-            curve.append({"epoch": epoch, "train_loss": tot / max(cnt, 1), "val_loss": val_loss,
-                          "val_mae_deg": mae, "val_elevation_mae_deg": mae_el,
-                          "lr": float(opt.param_groups[0]["lr"]), "seconds": elapsed})
-            if mae < best[0]:
-                best = (mae, epoch)
-                best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
-            advance()
-            info(f"loss {tot / max(cnt, 1):.3f}/{val_loss:.3f}  val MAE {mae:.1f}°")
-            if cfg.time_limit_s is not None and elapsed >= cfg.time_limit_s:
-                break
+                est_az, _ = decode_azimuth(torch.softmax(o_az, 1).numpy(), ncfg)
+                est_el = decode_elevation(torch.softmax(o_el, 1).numpy(), ncfg)
+                mae = float(np.mean(np.abs((est_az - az_val + 180.0) % 360.0 - 180.0)))
+                mae_el = float(np.mean(np.abs(est_el - el_val)))
+                elapsed = time.perf_counter() - t0
+                curve.append({"epoch": epoch, "train_loss": tot / max(cnt, 1), "val_loss": val_loss,
+                              "val_mae_deg": mae, "val_elevation_mae_deg": mae_el,
+                              "lr": float(opt.param_groups[0]["lr"]), "seconds": elapsed})
+                if mae < best[0]:
+                    best = (mae, epoch)
+                    best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+                advance()
+                info(f"loss {tot / max(cnt, 1):.3f}/{val_loss:.3f}  val MAE {mae:.1f}°")
+                if cfg.time_limit_s is not None and elapsed >= cfg.time_limit_s:
+                    break
+        net.load_state_dict(best_state)
+        return net, curve, best, best_state
+
+    t0 = time.perf_counter()
+    net, curve, best, best_state = fit(is_train, is_val, "training")
+    cleaning = None
+    if cfg.clean_deg is not None:
+        # 6. label cleaning: a self-label the first network disagrees with by more than
+        #    clean_deg (both folded onto the front, so a two-ear front/back ambiguity is no
+        #    disagreement) is most likely a wrong-person label; drop it with its copies, refit.
+        rec = idx[:, 1] == 0
+        o_az, _ = predict(net, torch.from_numpy(gcc[rec]), torch.from_numpy(cues[rec]))
+        est, _ = decode_azimuth(torch.softmax(o_az, 1).numpy(), ncfg)
+        off = np.abs(mirror_to_front(est) - mirror_to_front(az[rec])) > cfg.clean_deg
+        bad = np.zeros(n, bool)
+        bad[idx[rec, 0][off]] = True
+        keep = ~bad[idx[:, 0]]
+        if (is_train & keep).sum() < 8 or (is_val & keep).sum() < 1:
+            raise InputError(f"label cleaning at {cfg.clean_deg}° would leave too few samples; raise clean_deg")
+        cleaning = {"threshold_deg": cfg.clean_deg, "n_dropped": int(bad.sum()),
+                    "dropped_indices": np.flatnonzero(bad).tolist(), "first_pass_best_epoch": best[1],
+                    "first_pass_best_val_mae_deg": best[0]}
+        net, curve, best, best_state = fit(is_train & keep, is_val & keep, "training (cleaned labels)")
     train_seconds = time.perf_counter() - t0
 
-    # 6. write the model (atomically), the curve and its figure
+    # 7. write the model (atomically), the curve and its figure
     out = Path(cfg.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     info_dict = {
@@ -284,6 +326,7 @@ def train(cfg: TrainConfig) -> TrainResult:
         "dataset": {"path": str(Path(cfg.dataset).resolve()), "hash": data_hash, "n_samples": n,
                     "n_val": n_val, "label_source": meta.label_source, "chunk_s": meta.chunk_s,
                     "created": meta.created},
+        "cleaning": cleaning,
         "result": {"best_epoch": best[1], "best_val_mae_deg": best[0], "epochs_run": len(curve),
                    "train_seconds": train_seconds, "n_params": net.n_params()},
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
