@@ -123,6 +123,8 @@ def test_bad_config_is_refused():
         C.CollectConfig(n_talkers=(3, 2))
     with pytest.raises(InputError, match="scene_s"):
         C.CollectConfig(scene_s=2.0)
+    with pytest.raises(InputError, match="explore_mode must be 'away', 'random' or 'edges'"):
+        C.CollectConfig(explore_mode="sideways")
 
 
 def test_bad_collect_arguments(tmp_path):

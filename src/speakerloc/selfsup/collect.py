@@ -186,8 +186,10 @@ class CollectConfig:
         interaural delay a two-ear head measures), allowing ``sin(consistency_deg)`` everywhere,
         so that lateral labels, where a delay error is a large angle error, are not rejected
         more often than frontal ones.
-    explore_mode : {"away", "random"}
-        Glance poses: uniform in the neck's range, or 30-100° away from the face just confirmed.
+    explore_mode : {"away", "random", "edges"}
+        Glance poses: 30-100° away from the face just confirmed, uniform in the neck's range, or
+        within the outer 30 % of the pan range on a random side (a talker is then most often
+        heard from 60-100° off, the directions the other modes label least).
     min_evidence_lead_s : float
         The confirming R_corr only uses mouth and audio samples from this long after the
         evidence's start on (0: from the onset itself). Samples from before the onset belong to
@@ -265,8 +267,8 @@ class CollectConfig:
             raise InputError(f"span_deg must be in (0, 90], got {self.span_deg}")
         if self.consistency_mode not in ("itd", "azimuth"):
             raise InputError(f"consistency_mode must be 'itd' or 'azimuth', got {self.consistency_mode!r}")
-        if self.explore_mode not in ("away", "random"):
-            raise InputError(f"explore_mode must be 'away' or 'random', got {self.explore_mode!r}")
+        if self.explore_mode not in ("away", "random", "edges"):
+            raise InputError(f"explore_mode must be 'away', 'random' or 'edges', got {self.explore_mode!r}")
         if self.scene_s < 4 * self.capture_s:
             raise InputError(f"scene_s {self.scene_s} s is too short for captures of {self.capture_s} s")
 
@@ -634,6 +636,9 @@ def collect_scene(robot, controller, *, config: CollectConfig = CollectConfig(),
         if cfg.explore:
             lo, hi = limits.yaw_min_deg, limits.yaw_max_deg
             pan = float(rng.uniform(lo, hi))
+            if cfg.explore_mode == "edges":
+                edge = hi if rng.random() < 0.5 else lo
+                pan = float(edge - np.sign(edge) * rng.uniform(0.0, 0.3) * (hi - lo) / 2)
             if cfg.explore_mode == "away" and face_world is not None:
                 # glance away from the face just confirmed (it often keeps talking): the next
                 # onset is heard from 30-100 degrees off, where labels are rarest
