@@ -29,6 +29,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent
 RESULTS = ROOT / "results" / "selfsup.json"
+PLOTS = ROOT / "results" / "plots"  # error by azimuth, one figure per set and head map
 
 
 #: The collection scenes' room (6 x 5 x 3 m, head at 40 % of x, centred, 1.2 m high) and another one.
@@ -65,23 +66,32 @@ def room_sofa(path: Path, *, rt60_s: float = 0.3, sr: int = 48_000, distance_m: 
     return path
 
 
-def label_quality(head: str, *, scenes: int, seed: int, out: Path) -> dict:
+#: Collection settings measured for label quality: the defaults, and those of the shipped models'
+#: newest sessions (glances near a neck limit, an angle gate), which label more lateral directions.
+LABEL_SETTINGS = {"defaults": {}, "edges + angle gate": {"explore_mode": "edges", "consistency_mode": "azimuth"}}
+
+
+def label_quality(head: str, *, scenes: int, seed: int, out: Path, settings: str = "defaults") -> dict:
     from speakerloc.data import data_path
     from speakerloc.selfsup.collect import CollectConfig, collect
+    from speakerloc.selfsup.dataset import Dataset
 
     h = "icub" if head == "icub" else str(data_path("brir", "UniS_Anechoic_BRIR_48k.sofa"))
-    cfg = CollectConfig(max_label_azimuth_deg=None if head == "icub" else 90.0)
+    cfg = CollectConfig(max_label_azimuth_deg=None if head == "icub" else 90.0, **LABEL_SETTINGS[settings])
     t0 = time.perf_counter()
     r = collect(out, samples=10**9, head=h, config=cfg, seed=seed, max_scenes=scenes, overwrite=True)
     wall = time.perf_counter() - t0
-    return {"head": head, "scenes": r["scenes"], "simulated_s": r["simulated_seconds"], "wall_s": round(wall, 1),
+    az = Dataset.open(out).arrays(fields=("azimuth_deg",))["azimuth_deg"]
+    return {"head": head, "settings": settings, "lateral_share": round(float(np.mean(np.abs(az) > 60)), 3),
+            "scenes": r["scenes"], "simulated_s": r["simulated_seconds"], "wall_s": round(wall, 1),
             "real_time_factor": round(wall / max(r["simulated_seconds"], 1e-9), 3),
             "onsets": r["onsets"], "kept": r["kept"], "labelled": r["labelled"], "dropped": r["dropped"],
             "dropped_by_reason": r["dropped_by_reason"], **r["quality"]}
 
 
-def localisation(sofa, methods_by_head: dict, *, max_segments: int, head_label: str) -> dict:
+def localisation(sofa, methods_by_head: dict, *, max_segments: int, head_label: str, key: str) -> dict:
     from speakerloc.evaluation import evaluate_localisation
+    from speakerloc.report.localisation import plot_error_by_azimuth
     from speakerloc.selfsup.collect import test_speech_files
 
     speech = test_speech_files()
@@ -94,6 +104,9 @@ def localisation(sofa, methods_by_head: dict, *, max_segments: int, head_label: 
                                         methods=list(methods), head_model=head_model,
                                         max_segments_per_file=max_segments, seed=0)
         d = res.to_dict()
+        plot = PLOTS / f"selfsup_{key}_{head_model}.png"
+        plot.parent.mkdir(parents=True, exist_ok=True)
+        plot_error_by_azimuth(res, plot, title=f"{head_label}, {head_model} head map")
         for name, s in d["methods"].items():
             label = methods[name]
             out[label] = {**s, "head_model": head_model, "method": name}
@@ -122,14 +135,19 @@ def main(argv=None) -> int:
     scenes = 2 if a.quick else 8
     segs = 2 if a.quick else 6
     if not a.skip_labels:
-        results["labels"] = {h: label_quality(h, scenes=scenes, seed=900 + k, out=a.work / f"labels-{h}")
-                             for k, h in enumerate(("cortex", "icub"))}
+        results["labels"] = {
+            (h if st == "defaults" else f"{h}, {st}"): label_quality(
+                h, scenes=scenes, seed=900 + k, settings=st,
+                out=a.work / f"labels-{h}{'' if st == 'defaults' else '-' + st.split()[0]}")
+            for st in LABEL_SETTINGS for k, h in enumerate(("cortex", "icub"))}
         t = Table(title="self-supervised labels on fresh scenes (2-3 talkers, RT60 0.3 s, SNR 10 dB)")
-        for c in ("head", "labels", "kept", "dropped", "label MAE (°)", "wrong person (%)", "RTF"):
+        for c in ("head, settings", "labels", "kept", "dropped", "label MAE (°)", "wrong person (%)",
+                  "|az| > 60° (%)", "RTF"):
             t.add_column(c, justify="right")
         for h, q in results["labels"].items():
             t.add_row(h, str(q["labelled"]), str(q["kept"]), str(q["dropped"]), f"{q['label_mae_deg']}",
-                      f"{100 * (q['wrong_person_share'] or 0):.1f}", f"{q['real_time_factor']}")
+                      f"{100 * (q['wrong_person_share'] or 0):.1f}", f"{100 * q['lateral_share']:.1f}",
+                      f"{q['real_time_factor']}")
         con.print(t)
 
     ub = mdir / "upper-bound"
@@ -140,7 +158,8 @@ def main(argv=None) -> int:
     if (ub / "cortex-truth.pt").is_file():
         cortex["measured"][f"model:{ub / 'cortex-truth.pt'}"] = "same net, ground-truth labels"
     surrey = data_path("brir", "UniS_Anechoic_BRIR_48k.sofa")
-    results["cortex"] = localisation(surrey, cortex, max_segments=segs, head_label="Surrey anechoic (measured)")
+    results["cortex"] = localisation(surrey, cortex, max_segments=segs, head_label="Surrey anechoic (measured)",
+                                    key="cortex")
 
     for key, room_name in (("icub", "collection room"), ("icub_other_room", "another room")):
         room = room_sofa(a.work / f"icub_{room_name.replace(' ', '_')}_rt60_0.3.sofa", room=room_name)
@@ -149,7 +168,8 @@ def main(argv=None) -> int:
         if (ub / "icub-truth.pt").is_file():
             icub["free-field"][f"model:{ub / 'icub-truth.pt'}"] = "same net, ground-truth labels"
         results[key] = localisation(room, icub, max_segments=segs,
-                                    head_label=f"iCub free-field pair, {room_name}, RT60 0.3 s ({room})")
+                                    head_label=f"iCub free-field pair, {room_name}, RT60 0.3 s ({room})",
+                                    key=key)
 
     for key in ("cortex", "icub", "icub_other_room"):
         t = Table(title=f"{results[key]['_config']['set']} · 0.5 s · diffuse noise 10 dB · held-out voices")
