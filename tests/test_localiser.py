@@ -304,3 +304,22 @@ def test_label_cleaning_drops_the_wrong_labels(tmp_path, datasets):
     # already fairly robust to a fifth of wrong labels on this easy set, so no gain is asserted)
     assert Localiser.load(clean.model_path).evaluate(test_ds)["mae_deg"] < 5.0
     assert clean.curve != plain.curve
+
+
+def test_build_does_not_retrain_an_up_to_date_model(tmp_path, datasets):
+    """The shipped models' build resumes: the same command on the same data is not run twice,
+    a changed command is."""
+    from speakerloc.selfsup import defaults
+
+    _, train_ds, _ = datasets
+    a = train_ds.arrays(stop=120)
+    with Dataset.create(tmp_path / "d", sr=48_000, head=train_ds.metadata.head, mic_distance_m=0.15,
+                        label_source="self-supervised", commit_every=1000, fsync=False) as ds:
+        ds.extend(a["x"], a["azimuth_deg"], a["elevation_deg"], pan_deg=0, tilt_deg=0, t=a["t"])
+    model, log = tmp_path / "m.pt", []
+    defaults._train(tmp_path / "d", model, ["--epochs", "1", "--augment-copies", "0"], log)
+    first = model.stat().st_mtime_ns
+    defaults._train(tmp_path / "d", model, ["--epochs", "1", "--augment-copies", "0"], log)
+    assert model.stat().st_mtime_ns == first and len(log) == 2 and log[0] == log[1]
+    defaults._train(tmp_path / "d", model, ["--epochs", "2", "--augment-copies", "0"], log)
+    assert model.stat().st_mtime_ns != first

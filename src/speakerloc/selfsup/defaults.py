@@ -2,18 +2,22 @@
 
 ``model:cortex``  trained on self-labelled data collected in the simulator with the measured
                   Surrey Cortex head (``UniS_Anechoic_BRIR_48k.sofa``) plus simulated
-                  reflections (RT60 0.3 s, diffuse noise at 10 dB), training voices only.
-``model:icub``    the same with the iCub's free-field pair in a pyroomacoustics room (RT60 0.3 s).
+                  reflections (rooms of RT60 0.2-0.45 s, diffuse noise at 10 dB), training
+                  voices only; an ensemble of four networks.
+``model:icub``    the same with the iCub's free-field pair in pyroomacoustics-style rooms, its
+                  self-labels cleaned by a first fit (``train-localiser --clean``).
 
 Both live in ``speakerloc/models/localiser/`` (``<name>.pt``, its learning curve
 ``<name>.curve.json``/``.png``, ``<name>.json`` with the commands and the measured numbers, and
 ``REPRODUCE.md``). :func:`resolve_model` turns ``"model:cortex"``, ``"cortex"`` or a path into
 the model file.
 
-Reproduce (one command; several tens of minutes on one core)::
+Reproduce (one command per model; about an hour each on one core)::
 
-    python -m speakerloc.selfsup.defaults build --head cortex --out runs/defaults
-    python -m speakerloc.selfsup.defaults build --head icub --out runs/defaults
+    python -m speakerloc.selfsup.defaults build --head cortex --out runs/defaults --install
+    python -m speakerloc.selfsup.defaults build --head icub --out runs/defaults --install
+    python benchmarks/selfsup.py                      # the measured numbers
+    python -m speakerloc.selfsup.defaults recipe --out runs/defaults   # recipe.json from both
 
 which runs ``speakerloc collect`` (several seeds, see :data:`RECIPES`), :func:`merge_datasets`,
 ``speakerloc train-localiser`` and, for the ground-truth upper bound, :func:`truth_labelled` +
@@ -34,7 +38,7 @@ import numpy as np
 from ..errors import InputError
 
 __all__ = ["MODEL_NAMES", "default_model_dir", "default_model_path", "resolve_model", "merge_datasets",
-           "truth_labelled", "RECIPES"]
+           "truth_labelled", "RECIPES", "build", "write_recipe"]
 
 from ..localiser.shipped import MODEL_NAMES, default_model_dir, default_model_path, resolve_model
 
@@ -128,22 +132,35 @@ def truth_labelled(source, out, *, overwrite: bool = False):
 # the recipes
 
 #: Per shipped model: the collection runs (seed, samples, extra ``collect`` flags), whether the
-#: merged dataset gets mirror images, and the ``train-localiser`` options. The sample counts are
-#: those the shipped models were trained on (a collection stops after the scene that reaches
-#: them, and scenes are a pure function of the seed, so the same command gives the same data).
-#: The first sessions used random glances and an angle gate (``--explore random --gate azimuth``),
-#: the later ones the defaults (glances away from the confirmed face, a delay gate).
+#: merged dataset gets mirror images, and the ``train-localiser`` options. A collection stops
+#: after the scene that reaches its sample count, and scenes are a pure function of the seed, so
+#: the same commands give the same data.
+#:
+#: Sessions, in the order they were recorded: random glances with an angle gate (``--explore
+#: random --gate azimuth``) and the defaults (glances away from the confirmed face, a delay gate)
+#: in the collection room (RT60 0.3 s); then rooms of RT60 0.2 / 0.3 / 0.45 s, glances near a neck
+#: limit (``--explore edges``, for more lateral labels). The Surrey set only covers −90…90°, so
+#: its later sessions drop labels beyond (``--max-label-azimuth 90``): farther sources are
+#: rendered through the edge response and would teach a wrong cue.
+_RANDOM = ["--explore", "random", "--gate", "azimuth"]
+_EDGES = ["--explore", "edges", "--gate", "azimuth"]
+_CAP = ["--max-label-azimuth", "90"]
+
+
+def _rooms(seeds, n, flags, rt60s):
+    return [(seed, n, [*flags, "--rt60", str(rt)]) for seed, rt in zip(seeds, rt60s, strict=True)]
+
+
 RECIPES: dict[str, dict] = {
     "cortex": {"head": "cortex", "mirror": True,
-               "collect": [(1, 296, ["--explore", "random", "--gate", "azimuth"]),
-                           (2, 236, ["--explore", "random", "--gate", "azimuth"]),
-                           (7, 215, []), (8, 176, [])],
-               "train": ["--epochs", "30", "--augment-copies", "3", "--time-limit", "540"]},
+               "collect": [(1, 296, _RANDOM), (2, 236, _RANDOM), (7, 215, []), (8, 176, []),
+                           *_rooms((31, 32, 33), 400, [*_RANDOM, *_CAP], (0.2, 0.3, 0.45)),
+                           *_rooms((41, 42, 43, 44, 45, 46), 500, [*_EDGES, *_CAP], (0.3, 0.2, 0.45, 0.2, 0.3, 0.45))],
+               "train": ["--epochs", "30", "--augment-copies", "3", "--members", "4", "--sigma-az", "2"]},
     "icub": {"head": "icub", "mirror": True,
-             "collect": [(3, 411, ["--explore", "random", "--gate", "azimuth"]),
-                         (4, 116, ["--explore", "random", "--gate", "azimuth"]),
-                         (9, 260, []), (12, 365, [])],
-             "train": ["--epochs", "30", "--augment-copies", "3", "--time-limit", "540"]},
+             "collect": _rooms((51, 52, 53, 54, 55, 56), 500, _EDGES, (0.3, 0.2, 0.45, 0.3, 0.2, 0.45)),
+             "train": ["--epochs", "30", "--augment-copies", "3", "--members", "4", "--sigma-az", "2",
+                       "--clean", "12"]},
 }
 
 
@@ -153,6 +170,24 @@ def _run(args: list[str], log: list[str]) -> None:
     print("$", log[-1], flush=True)
     subprocess.run([sys.executable, "-c", "import sys; from speakerloc.cli import main; sys.exit(main())",
                     *args], check=True)
+
+
+def _train(dataset: Path, model: Path, flags: list[str], log: list[str]) -> None:
+    """``speakerloc train-localiser``, unless ``model`` was already made by this very command
+    from this very data (same command line, same dataset content hash): a build interrupted
+    after a long training resumes without redoing it."""
+    from .dataset import Dataset
+
+    args = ["train-localiser", str(dataset), "--out", str(model), *flags, "--json"]
+    sidecar = model.with_suffix(".json")
+    if model.is_file() and sidecar.is_file():
+        info = json.loads(sidecar.read_text())
+        if (info.get("train", {}).get("command") == "speakerloc " + " ".join(args)
+                and info.get("dataset", {}).get("hash") == Dataset.open(dataset, "r").content_hash()):
+            log.append("speakerloc " + " ".join(shlex.quote(c) for c in args))
+            print(f"$ {log[-1]}   (up to date: {model} was made by this command from this data)", flush=True)
+            return
+    _run(args, log)
 
 
 def build(name: str, out: Path, *, install: bool = False, scale: float = 1.0) -> dict:
@@ -176,8 +211,8 @@ def build(name: str, out: Path, *, install: bool = False, scale: float = 1.0) ->
     log.append(f"python -m speakerloc.selfsup.defaults truth-labels {ds} --out {gt}")
     truth_labelled(ds, gt, overwrite=True)
     model = out / f"{name}.pt"
-    _run(["train-localiser", str(ds), "--out", str(model), *r["train"], "--json"], log)
-    _run(["train-localiser", str(gt), "--out", str(out / f"{name}-truth.pt"), *r["train"], "--json"], log)
+    _train(ds, model, r["train"], log)
+    _train(gt, out / f"{name}-truth.pt", r["train"], log)
     info = {"name": name, "commands": log, "dataset": str(ds), "truth_dataset": str(gt)}
     (out / f"{name}.commands.json").write_text(json.dumps(info, indent=1))
     if install:
@@ -191,6 +226,58 @@ def build(name: str, out: Path, *, install: bool = False, scale: float = 1.0) ->
                 if src.exists():
                     shutil.copy2(src, where / f"{name}{suffix}" if stem == name else where / src.name)
     return info
+
+
+def write_recipe(out: Path, *, results: Path | None = None, dest: Path | None = None) -> Path:
+    """``recipe.json`` of the installed models from a build folder ``out``: per model its files,
+    size, training result, the commands the build ran, the summed collection counts, the label
+    quality of its training set (against the simulator's truth) and, when ``results`` (the
+    JSON of ``benchmarks/selfsup.py``) exists, the measured evaluation."""
+    from ..localiser.infer import Localiser
+    from .dataset import Dataset
+
+    out = Path(out)
+    mdir = default_model_dir()
+    dest = Path(dest) if dest is not None else mdir / "recipe.json"
+    bench = json.loads(Path(results).read_text()) if results is not None and Path(results).is_file() else {}
+    recipe = {}
+    for name in MODEL_NAMES:
+        cmds = out / f"{name}.commands.json"
+        if not cmds.is_file():
+            continue
+        loc = Localiser.load(mdir / f"{name}.pt")
+        counts = {"onsets": 0, "kept": 0, "labelled": 0, "scenes": 0, "seconds": 0.0, "dropped": {}}
+        for seed, _, _ in RECIPES[name]["collect"]:
+            log = json.loads((out / f"{name}-s{seed}" / "collect.json").read_text())
+            for k in ("onsets", "kept", "labelled", "scenes", "seconds"):
+                counts[k] += log.get(k, 0)
+            for k, v in log.get("dropped", {}).items():
+                counts["dropped"][k] = counts["dropped"].get(k, 0) + int(v)
+        counts["seconds"] = round(counts["seconds"], 1)
+        ds = Dataset.open(out / f"{name}-selfsup", "r")
+        az = ds.arrays(fields=("azimuth_deg",))["azimuth_deg"]
+        edges = np.arange(-120, 121, 20)
+        recipe[name] = {
+            "model": f"{name}.pt", "upper_bound": f"upper-bound/{name}-truth.pt", "sr": loc.sr,
+            "head": loc.head, "members": int(loc.net.cfg.members), "n_params": loc.n_params,
+            "bytes": (mdir / f"{name}.pt").stat().st_size,
+            "trained": {k: loc.info[k] for k in ("dataset", "result", "cleaning", "created") if k in loc.info},
+            "commands": json.loads(cmds.read_text())["commands"],
+            "collection": counts,
+            "label_quality": {k: (round(v, 4) if isinstance(v, float) else v) for k, v in ds.quality().items()},
+            "label_histogram_20deg": {"edges": edges.tolist(),
+                                      "counts": np.histogram(az, bins=edges)[0].tolist()},
+        }
+        if recipe[name]["trained"].get("cleaning"):
+            recipe[name]["trained"]["cleaning"] = {k: v for k, v in recipe[name]["trained"]["cleaning"].items()
+                                                   if k != "dropped_indices"}
+        keys = ("cortex",) if name == "cortex" else ("icub", "icub_other_room")
+        if bench:
+            recipe[name]["evaluation"] = {k: bench[k] for k in keys if k in bench}
+    part = dest.with_name(dest.name + ".part")
+    part.write_text(json.dumps(recipe, indent=1) + "\n")
+    part.replace(dest)
+    return dest
 
 
 def main(argv=None) -> int:
@@ -209,8 +296,14 @@ def main(argv=None) -> int:
     t = sub.add_parser("truth-labels", help="the same evidence with the simulator's truth as labels")
     t.add_argument("source", type=Path)
     t.add_argument("--out", type=Path, required=True)
+    w = sub.add_parser("recipe", help="write recipe.json of the installed models from a build folder")
+    w.add_argument("--out", type=Path, default=Path("runs/defaults"), help="the build folder")
+    w.add_argument("--results", type=Path, default=Path("benchmarks/results/selfsup.json"),
+                   help="benchmarks/selfsup.py's JSON (the measured evaluation)")
     a = ap.parse_args(argv)
-    if a.cmd == "build":
+    if a.cmd == "recipe":
+        print(f"wrote {write_recipe(a.out, results=a.results)}")
+    elif a.cmd == "build":
         print(json.dumps(build(a.head, a.out, install=a.install, scale=a.scale), indent=1))
     elif a.cmd == "merge":
         ds = merge_datasets(a.sources, a.out, mirror=a.mirror, overwrite=True)
