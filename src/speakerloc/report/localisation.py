@@ -61,7 +61,10 @@ def plot_error_by_azimuth(result, path, *, title: str | None = None) -> Path:
     try:
         for name, scores in result.methods.items():
             az, mean, p90 = error_by_azimuth(scores)
-            (line,) = ax.plot(az, mean, marker="o", ms=3, label=f"{name} (MAE {scores.summary()['mae_deg']:.1f}°)")
+            # a model's path says nothing the file name does not: keep the legend readable
+            shown = f"model:{Path(name[6:]).stem}" if name.startswith("model:") and "/" in name else name
+            (line,) = ax.plot(az, mean, marker="o", ms=3,
+                              label=f"{shown} (MAE {scores.summary()['mae_deg']:.2f}°)")
             ax.fill_between(az, mean, p90, color=line.get_color(), alpha=0.12, lw=0)
         c = result.config
         snr = "clean" if c.get("snr_db") is None else f"SNR {c['snr_db']:g} dB"
