@@ -292,6 +292,10 @@ def test_label_cleaning_drops_the_wrong_labels(tmp_path, datasets):
     common = dict(dataset=str(tmp_path / "noisy"), **TINY)
     plain = train(TrainConfig(out=str(tmp_path / "plain.pt"), **common))
     assert Localiser.load(plain.model_path).info["cleaning"] is None
+    with pytest.raises(InputError, match="clean_deg must be > 0"):
+        train(TrainConfig(out=str(tmp_path / "bad.pt"), clean_deg=0.0, **common))
+    with pytest.raises(InputError, match="members must be an integer >= 1"):
+        train(TrainConfig(out=str(tmp_path / "bad.pt"), members=0, **common))
     clean = train(TrainConfig(out=str(tmp_path / "clean.pt"), clean_deg=15.0, **common))
     info = Localiser.load(clean.model_path).info["cleaning"]
     dropped = np.zeros(n, bool)

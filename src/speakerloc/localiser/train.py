@@ -192,6 +192,10 @@ def train(cfg: TrainConfig) -> TrainResult:
     ds = Dataset.open(cfg.dataset, "r")
     meta = ds.metadata
     n = len(ds) if cfg.max_samples is None else min(len(ds), int(cfg.max_samples))
+    if isinstance(cfg.members, bool) or not isinstance(cfg.members, int) or cfg.members < 1:
+        raise InputError(f"members must be an integer >= 1, got {cfg.members!r}")
+    if cfg.clean_deg is not None and not cfg.clean_deg > 0:
+        raise InputError(f"clean_deg must be > 0 degrees (or None: no cleaning), got {cfg.clean_deg!r}")
     if not 0 < cfg.val_fraction < 1:
         raise InputError(f"val_fraction must be in (0, 1), got {cfg.val_fraction}")
     n_val = max(1, int(round(n * cfg.val_fraction)))
@@ -219,9 +223,6 @@ def train(cfg: TrainConfig) -> TrainResult:
         return (torch.from_numpy(gcc[mask]), torch.from_numpy(cues[mask]),
                 torch.from_numpy(azimuth_target(az[mask], ncfg, cfg.sigma_az_deg).astype(np.float32)),
                 torch.from_numpy(elevation_target(el[mask], ncfg, cfg.sigma_el_deg).astype(np.float32)))
-
-    if cfg.members < 1:
-        raise InputError(f"members must be >= 1, got {cfg.members}")
 
     def loss_fn(out, t_az, t_el):
         # KL(target || posterior): the soft targets' own entropy is subtracted, so 0 = perfect.
