@@ -61,7 +61,7 @@ def collect_cmd(
     sr: int = typer.Option(16000, "--sr", help="Sim: rate (Hz) of the stored evidence and of the rendering "
                            "(YARP: the evidence is stored at the sound stream's rate)."),
     explore: str = typer.Option("away", "--explore", help="Glances after a label: away (from the confirmed "
-                                "face) | random (anywhere in the neck's range) | edges (near a neck limit: most 60-100° labels)."),
+                                "face) | random (anywhere in the neck's range) | edges (near a neck limit: more labels beyond ±60°)."),
     gate: str = typer.Option("itd", "--gate", help="Consistency gate with the chunk's GCC-PHAT: itd (sines) | "
                              "azimuth (angles) | off."),
     max_scenes: int = typer.Option(None, "--max-scenes", help="Stop after this many scenes in this session."),

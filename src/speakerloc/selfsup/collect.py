@@ -188,8 +188,9 @@ class CollectConfig:
         more often than frontal ones.
     explore_mode : {"away", "random", "edges"}
         Glance poses: 30-100° away from the face just confirmed, uniform in the neck's range, or
-        within the outer 30 % of the pan range on a random side (a talker is then most often
-        heard from 60-100° off, the directions the other modes label least).
+        within the outer 30 % of the pan range on a random side (more onsets are heard from far
+        off: labels beyond ±60° go from 7 to 18 % (Cortex) and 0 to 7 % (iCub) in
+        ``benchmarks/selfsup.py``; most labels stay frontal, the near talker often speaks next).
     min_evidence_lead_s : float
         The confirming R_corr only uses mouth and audio samples from this long after the
         evidence's start on (0: from the onset itself). Samples from before the onset belong to
