@@ -338,23 +338,6 @@ def make_controller(policy: str | os.PathLike | None = "default", *, localiser=N
     return ctl, ctl.env_config
 
 
-class _StateStack:
-    """The stacked state S_t of :class:`~speakerloc.rl.env.SpeakerEnv` (oldest first)."""
-
-    def __init__(self, env_config, limits):
-        self.cfg, self.limits = env_config, limits
-        self.frames: list[np.ndarray] = []
-
-    def push(self, percept) -> np.ndarray:
-        from .rl.env import encode
-
-        o = encode(percept, self.cfg, self.limits)
-        if not self.frames:
-            self.frames = [np.zeros_like(o) for _ in range(self.cfg.stack - 1)]
-        self.frames = (self.frames + [o])[-self.cfg.stack:]
-        return np.concatenate(self.frames).astype(np.float32, copy=False)
-
-
 class RobotWorld:
     """Any :class:`~speakerloc.robot.base.Robot` as the *world* of :class:`~speakerloc.rl.env.SpeakerEnv`.
 
@@ -662,7 +645,7 @@ def run_live(robot, controller, *, env_config=None, perception=None, seconds: fl
         Summary: steps, robot and wall seconds, step rate, real-time factor, actions histogram,
         share of steps with a face centred, ``interrupted``, ``stopped_by`` and the files written.
     """
-    from .rl.env import ACTIONS, EnvConfig, action_delta
+    from .rl.env import ACTIONS, EnvConfig, StateStack, action_delta
 
     cfg = env_config if env_config is not None else EnvConfig()
     if seconds is not None and not (math.isfinite(seconds) and seconds > 0):
@@ -678,7 +661,7 @@ def run_live(robot, controller, *, env_config=None, perception=None, seconds: fl
             raise InputError(f"seconds={seconds} is shorter than one step ({cfg.step_s} s)")
         max_steps = n if max_steps is None else min(max_steps, n)
     folder = RunFolder(run_dir, {**(config or {}), "env": cfg.to_dict()}, overwrite=overwrite) if run_dir else None
-    stack = _StateStack(cfg, robot.limits)
+    stack = StateStack(cfg, robot.limits)
     observe = getattr(controller, "observe", None)
     records: list[dict] = []
     maps: list = []

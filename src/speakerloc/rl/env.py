@@ -163,6 +163,22 @@ def encode(percept, cfg: EnvConfig, limits: HeadConfig) -> np.ndarray:
     return out
 
 
+class StateStack:
+    """The stacked state S_t of :class:`SpeakerEnv` (oldest observation first), built outside the
+    env from Percepts: what a controller driving a real or simulated body sees."""
+
+    def __init__(self, env_config: EnvConfig, limits: HeadConfig):
+        self.cfg, self.limits = env_config, limits
+        self.frames: list[np.ndarray] = []
+
+    def push(self, percept) -> np.ndarray:
+        o = encode(percept, self.cfg, self.limits)
+        if not self.frames:
+            self.frames = [np.zeros_like(o) for _ in range(self.cfg.stack - 1)]
+        self.frames = (self.frames + [o])[-self.cfg.stack:]
+        return np.concatenate(self.frames).astype(np.float32, copy=False)
+
+
 def _scale(v: float, lo: float, hi: float) -> float:
     return float(np.clip(2.0 * (v - lo) / (hi - lo) - 1.0, -1.0, 1.0))
 

@@ -500,23 +500,6 @@ class SceneResult:
         return int(sum(self.dropped.values()))
 
 
-class _StateStack:
-    """The environment's stacked state S_t for a learned policy (oldest observation first)."""
-
-    def __init__(self, env_config, limits):
-        self.cfg, self.limits = env_config, limits
-        self.frames: list[np.ndarray] = []
-
-    def push(self, percept) -> np.ndarray:
-        from ..rl.env import encode
-
-        o = encode(percept, self.cfg, self.limits)
-        if not self.frames:
-            self.frames = [np.zeros_like(o) for _ in range(self.cfg.stack - 1)]
-        self.frames = (self.frames + [o])[-self.cfg.stack:]
-        return np.concatenate(self.frames).astype(np.float32, copy=False)
-
-
 def make_controller(spec: str = "scripted", *, seed: int = 0):
     """A controller from a name (``"scripted"``, ``"random"``) or a trained policy's path.
 
@@ -575,7 +558,7 @@ def collect_scene(robot, controller, *, config: CollectConfig = CollectConfig(),
     """
     from ..audio.io import resample
     from ..perception import Perception
-    from ..rl.env import EnvConfig, action_delta
+    from ..rl.env import EnvConfig, StateStack, action_delta
 
     cfg = config
     ecfg = env_config if env_config is not None else EnvConfig()
@@ -600,7 +583,7 @@ def collect_scene(robot, controller, *, config: CollectConfig = CollectConfig(),
     if perception is not None:
         perception.reset()
     controller.reset()
-    stack = _StateStack(ecfg, limits)
+    stack = StateStack(ecfg, limits)
     ring = _AudioRing(cfg.sr, keep_s=max(cfg.corr_window_s + 0.5, cfg.capture_s + step_s + 0.5))
     sig = _Significance(cfg.corr_window_s)
     n_chunk = int(round(cfg.chunk_s * cfg.sr))
