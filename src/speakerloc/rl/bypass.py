@@ -24,7 +24,6 @@ Gonzalez-Billandon et al. (2020), Sec. IV-C (the trained localiser bypasses the 
 from __future__ import annotations
 
 import math
-import time
 import warnings
 
 import numpy as np
@@ -193,50 +192,22 @@ def evaluate_with_bypass(
 ) -> dict:
     """Evaluate the bypass next to other controllers on the same full-fidelity episodes.
 
-    Mirrors :func:`speakerloc.rl.evaluate.evaluate` (episodes ``seed .. seed+episodes-1``, the same
-    :func:`~speakerloc.rl.evaluate.run_episode` and :func:`~speakerloc.rl.evaluate.summarise`),
-    with the simulated robot wrapped in an :class:`AudioTap` so that the bypass hears.
+    :func:`speakerloc.rl.evaluate.evaluate` at full fidelity (episodes ``seed .. seed+episodes-1``),
+    whose simulated robot is wrapped in an :class:`AudioTap` so that the bypass hears.
 
     Returns
     -------
     dict
         ``{name: metrics}``, the bypass under ``"bypass"``, plus ``wall_s`` per controller.
     """
-    from .env import EnvConfig, SpeakerEnv
-    from .evaluate import run_episode, summarise
-    from .full import FullWorld
-    from .scenario import preset
+    from .env import EnvConfig
+    from .evaluate import evaluate
 
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise InputError(f"episodes must be a positive integer, got {episodes!r}")
     cfg = env_config if env_config is not None else EnvConfig()
     if abs(cfg.pan_step_deg - bypass.pan_step_deg) > 1e-9:
         raise InputError(f"the bypass steps {bypass.pan_step_deg}° but the environment {cfg.pan_step_deg}°")
-    ctls = {"bypass": bypass, **(controllers or {})}
-
-    world = FullWorld(config=cfg, robot_factory=tap_factory([bypass]))
-    env = SpeakerEnv(world, scenario=preset(scenario), config=cfg)
-    recs = {k: [] for k in ctls}
-    wall = dict.fromkeys(ctls, 0.0)
-    total, done = episodes * len(ctls), 0
-    try:
-        for k in range(episodes):
-            ep = int(seed) + k
-            for name, ctl in ctls.items():
-                t0 = time.time()
-                recs[name].append(run_episode(env, ctl, ep))
-                wall[name] += time.time() - t0
-                done += 1
-                if progress is not None:
-                    progress(done, total)
-    finally:
-        env.close()
-    out = {}
-    for name, rr in recs.items():
-        out[name] = summarise(rr)
-        out[name]["wall_s"] = round(wall[name], 1)
-        out[name]["fidelity"] = "full"
-        if keep_records:
-            out[name]["records"] = rr
+    # evaluate() taps the episode's robot for every controller that listens (has `observe`)
+    out = evaluate({"bypass": bypass, **(controllers or {})}, episodes=episodes, seed=seed, fidelity="full",
+                   scenario=scenario, env_config=cfg, progress=progress, keep_records=keep_records)
     out["bypass"]["model"] = str(bypass.path)
     return out
