@@ -21,29 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".part")
-    fmt = path.suffix.lstrip(".").lower() or "png"
-    try:
-        fig.savefig(tmp, format=fmt, dpi=120, bbox_inches="tight")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+from ._figure import pyplot, save
 
 
 def plot_map(result, path, *, true_azimuth_world=None, title: str | None = None) -> Path:
@@ -63,7 +41,7 @@ def plot_map(result, path, *, true_azimuth_world=None, title: str | None = None)
     -------
     Path
     """
-    plt = _pyplot()
+    plt = pyplot(force=True)
     t, post = result.t, result.posterior
     if post.ndim != 2 or post.shape[0] != t.size:
         raise InputError(f"result.posterior must be (frames, 360), got {post.shape}")
@@ -92,7 +70,7 @@ def plot_map(result, path, *, true_azimuth_world=None, title: str | None = None)
     if title:
         ax.set_title(title)
     try:
-        return _save(fig, path)
+        return save(fig, path, dpi=120)
     finally:
         plt.close(fig)
 
@@ -111,7 +89,7 @@ def plot_fuzzy(path, *, azimuth_ego=None, breakpoints=None, title: str | None = 
     from ..fuzzy import BREAKPOINTS, LOCATIONS, location, memberships
 
     bp = BREAKPOINTS if breakpoints is None else breakpoints
-    plt = _pyplot()
+    plt = pyplot(force=True)
     az = np.linspace(-90, 90, 721)
     m = memberships(az, breakpoints=bp)
     fig, ax = plt.subplots(figsize=(7, 3.2))
@@ -137,7 +115,7 @@ def plot_fuzzy(path, *, azimuth_ego=None, breakpoints=None, title: str | None = 
     ax.set_ylim(-0.02, 1.05)
     ax.legend(fontsize=7, ncol=5, loc="upper center", bbox_to_anchor=(0.5, -0.2))
     try:
-        return _save(fig, path)
+        return save(fig, path, dpi=120)
     finally:
         plt.close(fig)
 

@@ -7,28 +7,11 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".part")
-    fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight")
-    os.replace(tmp, path)
-    return path
+from ._figure import pyplot, save
 
 
 def _smooth(y: np.ndarray, n: int) -> np.ndarray:
@@ -51,7 +34,7 @@ def plot_learning_curve(curve: dict, path, *, window: int = 100, title: str = ""
     curve : dict
         ``{"steps", "return", "success"}`` arrays (:func:`speakerloc.rl.train.learning_curve`).
     """
-    plt = _plt()
+    plt = pyplot()
     steps = np.asarray(curve["steps"], dtype=np.float64)
     ret = np.asarray(curve["return"], dtype=np.float64)
     suc = np.asarray(curve["success"], dtype=np.float64)
@@ -68,7 +51,7 @@ def plot_learning_curve(curve: dict, path, *, window: int = 100, title: str = ""
     ax[0].set_title(title or "head policy: training in the fast world")
     fig.tight_layout()
     try:
-        return _save(fig, path)
+        return save(fig, path, dpi=110, fmt="png")
     finally:
         plt.close(fig)
 
@@ -84,7 +67,7 @@ def plot_trajectory(trace: dict, path, *, title: str = "") -> Path:
         ``speaking`` (steps, people) bool, ``centred`` (steps,) bool (the current talker
         centred, from the ground truth).
     """
-    plt = _plt()
+    plt = pyplot()
     t = np.asarray(trace["t"])
     fig, ax = plt.subplots(figsize=(8, 3.8))
     sp = np.asarray(trace["speaking"], dtype=bool)
@@ -106,6 +89,6 @@ def plot_trajectory(trace: dict, path, *, title: str = "") -> Path:
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     fig.tight_layout()
     try:
-        return _save(fig, path)
+        return save(fig, path, dpi=110, fmt="png")
     finally:
         plt.close(fig)

@@ -7,28 +7,11 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
-
-def _fig():
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".part")
-    fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight")
-    os.replace(tmp, path)
-    return path
+from ._figure import pyplot, save
 
 
 def _z(x):
@@ -49,7 +32,7 @@ def plot_mouth_envelope(path, tracks, env_times, env, *, lags=None, title: str =
     lags : sequence of float, optional
         Per-face lag (s): the envelope is drawn shifted by it (audio late = shifted left).
     """
-    plt = _fig()
+    plt = pyplot()
     k = max(1, len(tracks))
     fig, axes = plt.subplots(k, 1, figsize=(9, 2.2 * k), sharex=True, squeeze=False)
     e = np.atleast_2d(env).mean(axis=0)
@@ -66,7 +49,7 @@ def plot_mouth_envelope(path, tracks, env_times, env, *, lags=None, title: str =
     axes[-1, 0].set_xlabel("time (s)")
     if title:
         fig.suptitle(title)
-    out = _save(fig, path)
+    out = save(fig, path, dpi=110, fmt="png")
     plt.close(fig)
     return out
 
@@ -78,7 +61,7 @@ def plot_r_windows(path, windows_per_face: dict, *, alpha: float = 0.05, title: 
     ----------
     windows_per_face : dict face id -> list of WindowCorr
     """
-    plt = _fig()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(9, 3))
     for j, (fid, ws) in enumerate(windows_per_face.items()):
         tc = np.array([(w.t0 + w.t1) / 2 for w in ws])
@@ -94,14 +77,14 @@ def plot_r_windows(path, windows_per_face: dict, *, alpha: float = 0.05, title: 
     ax.set_title(title or f"r per window (filled: calibrated p < {alpha})")
     if windows_per_face:
         ax.legend(fontsize=8)
-    out = _save(fig, path)
+    out = save(fig, path, dpi=110, fmt="png")
     plt.close(fig)
     return out
 
 
 def plot_annotated_frame(path, image: np.ndarray, tracks, frame_index: int, *, title: str = "") -> Path:
     """One RGB frame with each face's box, id and 68 landmarks (inner lips in red)."""
-    plt = _fig()
+    plt = pyplot()
     from matplotlib.patches import Rectangle
 
     h, w = image.shape[:2]
@@ -120,6 +103,6 @@ def plot_annotated_frame(path, image: np.ndarray, tracks, frame_index: int, *, t
         ax.fill(lm[60:68, 0], lm[60:68, 1], color="red", alpha=0.5)
     ax.set_axis_off()
     ax.set_title(title, fontsize=9)
-    out = _save(fig, path)
+    out = save(fig, path, dpi=110, fmt="png")
     plt.close(fig)
     return out
