@@ -10,8 +10,11 @@ import pytest
 from speakerloc.errors import InputError
 from speakerloc.selfsup.defaults import MODEL_NAMES, default_model_dir, resolve_model
 
-pytestmark = pytest.mark.skipif(not (default_model_dir() / "icub.pt").is_file(),
-                                reason="the shipped model:icub is not built yet")
+
+def test_shipped_model_icub_is_present():
+    # a missing shipped model is a broken package, not a reason to skip
+    p = default_model_dir() / "icub.pt"
+    assert p.is_file(), f"the shipped model:icub is missing: {p}"
 
 
 def test_shipped_models_resolve_and_are_small():

@@ -18,8 +18,11 @@ from speakerloc.localiser import Localiser
 from speakerloc.selfsup import collect as C
 from speakerloc.selfsup.defaults import default_model_dir
 
-pytestmark = pytest.mark.skipif(not (default_model_dir() / "cortex.pt").is_file(),
-                                reason="the shipped model:cortex is not built yet")
+
+def test_shipped_model_cortex_is_present():
+    # a missing shipped model is a broken package, not a reason to skip
+    p = default_model_dir() / "cortex.pt"
+    assert p.is_file(), f"the shipped model:cortex is missing: {p}"
 
 
 @pytest.fixture(scope="module")

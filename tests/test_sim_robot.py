@@ -181,7 +181,7 @@ def test_errors_are_typed(scene2):
 
 
 def test_attention_on_a_turning_head_keeps_the_talker_in_world_coordinates():
-    att = pytest.importorskip("speakerloc.audio.attention")
+    from speakerloc.audio import attention as att
     from speakerloc.data import data_path
     from speakerloc.world.scene import Person, Room, Scene
     from speakerloc.world.voices import load_voice

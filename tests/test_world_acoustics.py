@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
+from speakerloc.audio.attention import estimate_azimuth
 from speakerloc.audio.doa import GccPhat, gcc_phat
 from speakerloc.data import data_path
 from speakerloc.errors import HeadModelError, InputError
@@ -83,21 +84,12 @@ def test_gcc_phat_localises_static_talker_within_5_deg(rt60, room, az):
 
 
 def test_attention_localises_static_talker_within_5_deg():
-    att = pytest.importorskip("speakerloc.audio.attention")
-    fn = getattr(att, "estimate_azimuth", None)
-    if fn is None:
-        pytest.skip("speakerloc.audio.attention has no estimate_azimuth yet")
     errs = []
     for az in (-50.0, -20.0, 10.0, 45.0):
         sc = one_source(az, rt60=0.3, snr=20.0, room=(5.0, 4.0, 2.8), dist=1.3)
         r = make_renderer(sc, "icub")
         y = SceneAudio(sc, r).render(0, 2 * SR, still())
-        out = fn(y, SR, head_model=r.head_model())
-        for name in ("azimuth_ego", "azimuth_ego_deg", "azimuth_deg", "azimuth"):
-            if hasattr(out, name):
-                out = getattr(out, name)
-                break
-        errs.append(abs(float(np.median(np.ravel(out))) - az))
+        errs.append(abs(estimate_azimuth(y, SR, head_model=r.head_model()) - az))
     assert max(errs) < 5.0, errs
 
 
