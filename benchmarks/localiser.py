@@ -30,7 +30,7 @@ from rich.table import Table
 
 from speakerloc.audio.hrir import load_sofa
 from speakerloc.audio.io import load_audio
-from speakerloc.data import data_path, noise_files, speech_files
+from speakerloc.data import data_path, noise_files, portable_path, speech_files
 from speakerloc.localiser import Localiser, TrainConfig, train
 from speakerloc.selfsup.dataset import Dataset, render_dataset
 
@@ -105,7 +105,7 @@ def _run(name, train_ds, test_ds, args, console, *, model_path: Path) -> dict:
     scores = loc.evaluate(test_ds)
     x = test_ds.arrays(stop=min(len(test_ds), 64))["x"]
     timing = _timing(loc, x, 50 if args.quick else 300)
-    return {"name": name, "model": str(loc.path), "model_bytes": loc.path.stat().st_size,
+    return {"name": name, "model": portable_path(loc.path), "model_bytes": loc.path.stat().st_size,
             "n_params": loc.n_params, "train": train_info, "train_samples": len(train_ds),
             "test_samples": len(test_ds), "scores": scores, "timing": timing}
 

@@ -89,6 +89,12 @@ def label_quality(head: str, *, scenes: int, seed: int, out: Path, settings: str
             "dropped_by_reason": r["dropped_by_reason"], **r["quality"]}
 
 
+def _portable_method(name: str) -> str:
+    from speakerloc.data import portable_path
+
+    return f"model:{portable_path(name[6:])}" if name.startswith("model:") else name
+
+
 def localisation(sofa, methods_by_head: dict, *, max_segments: int, head_label: str, key: str) -> dict:
     from speakerloc.evaluation import evaluate_localisation
     from speakerloc.report.localisation import plot_error_by_azimuth
@@ -109,7 +115,7 @@ def localisation(sofa, methods_by_head: dict, *, max_segments: int, head_label: 
         plot_error_by_azimuth(res, plot, title=f"{head_label}, {head_model} head map")
         for name, s in d["methods"].items():
             label = methods[name]
-            out[label] = {**s, "head_model": head_model, "method": name}
+            out[label] = {**s, "head_model": head_model, "method": _portable_method(name)}
         out.setdefault("_config", {})[head_model] = {k: d["config"][k] for k in (
             "sofa", "sr", "segment_s", "snr_db", "speech_files", "segments_per_direction")}
         out["_config"][head_model]["wall_s"] = round(time.perf_counter() - t0, 1)

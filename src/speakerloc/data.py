@@ -61,3 +61,31 @@ def av_clips() -> list[Path]:
     """The real talking-face clips with their audio, sorted by path."""
     root = data_path("av")
     return sorted(p for p in root.rglob("*") if p.suffix in {".mpg", ".mp4"})
+
+
+def portable_path(path) -> str:
+    """``path`` as a string another machine can read: never an absolute path of this one.
+
+    Inside the shared data folder it becomes ``$SPEAKERLOC_DATA/<relative>``; inside this
+    project's checkout (the folder holding ``src/speakerloc``) or the working directory, a path
+    relative to it; anything else is returned as given. Provenance written into models,
+    recipes and results goes through here, so a shipped file names no one's home folder.
+    """
+    p = Path(path).expanduser()
+    try:
+        r = p.resolve()
+    except OSError:
+        return str(path)
+    try:
+        roots = [(data_dir().resolve(), f"${ENV_VAR}/")]
+    except DataNotFoundError:
+        roots = []
+    roots += [(_PROJECT_ROOT, ""), (Path.cwd().resolve(), "")]
+    for root, prefix in roots:
+        if r == root or root in r.parents:
+            return prefix + r.relative_to(root).as_posix()
+    return str(path)
+
+
+# the checkout this module was imported from (src/speakerloc/data.py → the project)
+_PROJECT_ROOT = Path(__file__).resolve().parents[2]

@@ -36,6 +36,7 @@ import numpy as np
 import torch
 
 from ..audio.headmodel import mirror_to_front
+from ..data import portable_path
 from ..errors import InputError
 from ..selfsup.dataset import Dataset
 from .features import FeatureConfig, FeatureExtractor
@@ -324,7 +325,7 @@ def train(cfg: TrainConfig) -> TrainResult:
         "sr": meta.sr, "head": meta.head, "mic_distance_m": meta.mic_distance_m,
         "features": fcfg.to_dict(), "net": ncfg.to_dict(),
         "train": _jsonable(asdict(cfg)),
-        "dataset": {"path": str(Path(cfg.dataset).resolve()), "hash": data_hash, "n_samples": n,
+        "dataset": {"path": portable_path(cfg.dataset), "hash": data_hash, "n_samples": n,
                     "n_val": n_val, "label_source": meta.label_source, "chunk_s": meta.chunk_s,
                     "created": meta.created},
         "cleaning": cleaning,

@@ -1,15 +1,16 @@
 """Real voices and real mouths for the simulated people.
 
-A *talker* is one real talking-face clip (``/work/shared/data/av``): its own audio track and the
-mouth-area track of its face, extracted once by :mod:`speakerloc.vision` (dlib 68-point landmarks)
+A *talker* is one real talking-face clip (``../shared/data/av``, or ``$SPEAKERLOC_DATA/av``): its own
+audio track and the mouth-area track of its face, extracted once by :mod:`speakerloc.vision` (dlib 68-point landmarks)
 and cached on disk. The simulator plays the clip's voiced stretch in a loop during the person's
 turns and shows, at the same clip time, the mouth area that was measured on the real face, so the
 speech–mouth correlation seen by the robot has the statistics of real recordings.
 While the person is silent the camera shows mouth areas taken from the clip's own silent frames
 (real closed-mouth samples), never a synthetic signal.
 
-A *voice* is a real speech recording (``/work/shared/data/speech``) without a face: a hidden
-talker or a radio. Real noise recordings (``/work/shared/data/noise``) feed the diffuse background.
+A *voice* is a real speech recording (``../shared/data/speech``) without a face: a hidden
+talker or a radio. Real noise recordings (``../shared/data/noise``) feed the diffuse background
+(both under ``$SPEAKERLOC_DATA`` when it is set).
 
 All audio leaves this module mono, float64, at the requested rate (48 kHz by default), normalised
 to :data:`LEVEL_RMS` over its voiced stretch so that scenes mix at known levels.
