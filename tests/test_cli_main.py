@@ -32,3 +32,32 @@ def test_python_dash_m_runs_the_cli():
     out = subprocess.run([sys.executable, "-m", "speakerloc", "--help"], capture_output=True,
                          text=True, timeout=300)
     assert out.returncode == 0 and "attend" in out.stdout
+
+
+def test_every_option_shows_its_default_and_bracketed_text_survives():
+    """Each option with a default shows it in --help; text in [brackets] is printed, not eaten
+    as markup (the first version's help lost 'host:port' and the default-90° rule this way)."""
+    import click
+    from typer.main import get_command
+
+    from speakerloc.cli import app
+
+    group = get_command(app)
+    missing = []
+    for name, cmd in sorted(group.commands.items()):
+        ctx = click.Context(cmd, info_name=name, parent=click.Context(group, info_name="speakerloc"))
+        page = cmd.get_help(ctx)
+        for p in cmd.params:
+            if not isinstance(p, click.Option) or p.hidden or p.name == "help":
+                continue
+            if p.is_flag or p.required or p.default is None:
+                continue
+            record = p.get_help_record(ctx)
+            if record is None or "default:" not in record[1]:
+                missing.append(f"{name} {p.opts[0]}")
+        assert "<bool>" not in page, f"{name}: a flag shows a <bool> value"
+        for p in cmd.params:
+            if isinstance(p, click.Option) and p.help and "[" in p.help:
+                frag = p.help[p.help.index("["):][:12]
+                assert " ".join(frag.split()) in " ".join(page.split()), (name, p.opts[0], frag)
+    assert not missing, "options whose default is not shown: " + ", ".join(missing)

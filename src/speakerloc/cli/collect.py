@@ -33,8 +33,8 @@ def collect_cmd(
     out: Path = typer.Option(..., "--out", "-o", help="Dataset folder to write (or to continue with --resume)."),
     robot: str = typer.Option("sim", "--robot", help="Body: sim (simulated scenes) | yarp (the iCub over YARP)."),
     prefix: str = typer.Option("/icub", "--prefix", help="YARP robot port prefix: /icub or /icubSim."),
-    server: str = typer.Option(None, "--server", help="YARP name server host:port [default: YARP config, "
-                               "$YARP_NAMESERVER or 127.0.0.1:10000]."),
+    server: str = typer.Option(None, "--server", help="YARP name server host:port [default: $SPEAKERLOC_YARP_SERVER, "
+                               "the YARP config, or 127.0.0.1:10000]."),
     transport: str = typer.Option("auto", "--transport", help="YARP client: auto | bindings | pure."),
     timeout: float = typer.Option(2.0, "--timeout", min=0.1, help="YARP: seconds for each network operation."),
     faces: str = typer.Option("dlib", "--faces", help="YARP: face detector on the camera images: dlib | none."),

@@ -47,8 +47,8 @@ def train_policy_cmd(
     robot: str = typer.Option(None, "--robot", help="With --resume: the body to train on, sim | yarp "
                                                    "(default sim)."),
     prefix: str = typer.Option("/icub", "--prefix", help="YARP robot port prefix: /icub or /icubSim."),
-    server: str = typer.Option(None, "--server", help="YARP name server host:port (default: YARP config, "
-                                                      "$SPEAKERLOC_YARP_SERVER, 127.0.0.1:10000)."),
+    server: str = typer.Option(None, "--server", help="YARP name server host:port [default: $SPEAKERLOC_YARP_SERVER, "
+                                                      "the YARP config, or 127.0.0.1:10000]."),
     transport: str = typer.Option("auto", "--transport", help="YARP client: auto | bindings | pure."),
     faces: str = typer.Option("dlib", "--faces", help="YARP: face detector on the camera images: dlib | none."),
     timeout: float = typer.Option(2.0, "--timeout", min=0.1, help="YARP: seconds for each network operation."),

@@ -41,8 +41,8 @@ def run_cmd(
     rt60: float = typer.Option(0.3, "--rt60", help="Sim: reverberation time (s)."),
     snr: float = typer.Option(20.0, "--snr", help="Sim: diffuse-noise SNR (dB)."),
     realtime: bool = typer.Option(False, "--realtime", help="Sim: pace the loop at wall-clock speed."),
-    server: str = typer.Option(None, "--server", help="YARP name server host:port [default: YARP config, "
-                                                      "$SPEAKERLOC_YARP_SERVER, 127.0.0.1:10000]."),
+    server: str = typer.Option(None, "--server", help="YARP name server host:port [default: $SPEAKERLOC_YARP_SERVER, "
+                                                      "the YARP config, or 127.0.0.1:10000]."),
     transport: str = typer.Option("auto", "--transport", help="YARP client: auto | bindings | pure."),
     faces: str = typer.Option("dlib", "--faces", help="YARP: face detector on the camera images: dlib | none."),
     audio_port: str = typer.Option(None, "--audio-port", help="YARP sound port [<prefix>/microphone/audio:o]."),
