@@ -37,6 +37,7 @@ from .audio.envelope import CUTOFF_HZ, ENV_RATE, hilbert_envelope
 from .config import CameraConfig
 from .errors import InputError
 from .robot.base import Observation
+from .sync import TRACK_MAX_LAG_S, LagTracker, lag_curve
 from .vision.grid import GRID, centre_cells, face_grid
 
 #: Rate (Hz) and gammatone bands of the attention inside the RL loop. The full iCub setting
@@ -224,7 +225,14 @@ class Perception:
     window_s : float
         R_corr window (s).
     lag_s : float
-        Audio-video lag (s) applied in R_corr (positive = audio late).
+        Audio-video lag (s) applied in R_corr (positive = audio late): the prior of every face's
+        lag tracker, or the fixed lag when ``max_lag_s`` is 0.
+    max_lag_s : float
+        Each face track's lag is followed within ``lag_s ± max_lag_s`` (s) by a
+        :class:`~speakerloc.sync.LagTracker` (its r-vs-lag curve accumulated over the windows),
+        and R_corr is read at that lag. Real recordings and a robot's camera and microphones
+        carry offsets of about 100 ms, at which the lag-0 correlation of a talking face is
+        negative. 0 = the paper's R_corr at the fixed ``lag_s``.
     attention_sr : int
         Rate (Hz) the audio is decimated to for the attention and the envelope; must divide ``sr``.
     n_bands : int
@@ -241,7 +249,7 @@ class Perception:
 
     def __init__(self, sr: int, *, head_model=None, camera: CameraConfig | None = None,
                  grid: tuple[int, int] = GRID, window_s: float = CORR_WINDOW_S, lag_s: float = 0.0,
-                 attention_sr: int = ATTENTION_SR, n_bands: int = ATTENTION_BANDS, attention=None):
+                 max_lag_s: float = TRACK_MAX_LAG_S, attention_sr: int = ATTENTION_SR, n_bands: int = ATTENTION_BANDS, attention=None):
         if not (isinstance(sr, (int, np.integer)) and sr > 0):
             raise InputError(f"sr must be a positive integer (Hz), got {sr!r}")
         if not (math.isfinite(window_s) and 0.4 <= window_s <= 20.0):
@@ -251,6 +259,9 @@ class Perception:
         self.grid = tuple(grid)
         self.window_s = float(window_s)
         self.lag_s = float(lag_s)
+        if not (math.isfinite(max_lag_s) and 0.0 <= max_lag_s <= 1.0):
+            raise InputError(f"max_lag_s must be in [0, 1] s, got {max_lag_s!r}")
+        self.max_lag_s = float(max_lag_s)
         self._head_model = head_model
         if self.sr % int(attention_sr):
             raise InputError(f"attention_sr {attention_sr} Hz must divide the audio rate {self.sr} Hz")
@@ -269,6 +280,7 @@ class Perception:
         self._audio_n = 0
         self._audio_t_end = None
         self._mouths: dict[int, _MouthBuffer] = {}
+        self._lags: dict[int, LagTracker] = {}
         self._was_active = False
         self._last = None
 
@@ -285,7 +297,7 @@ class Perception:
         self._audio.append(y)
         self._audio_n += y.shape[1]
         self._audio_t_end = t0 + samples.shape[1] / self.sr
-        keep = int(math.ceil((self.window_s + 0.3 + abs(self.lag_s)) * sr))
+        keep = int(math.ceil((self.window_s + 0.3 + abs(self.lag_s) + self.max_lag_s) * sr))
         while self._audio and self._audio_n - self._audio[0].shape[1] >= keep:
             self._audio_n -= self._audio.popleft().shape[1]
 
@@ -345,6 +357,7 @@ class Perception:
             buf.trim(t_min)
             if not buf.t:
                 del self._mouths[tid]
+                self._lags.pop(tid, None)
         last = obs.frames[-1] if obs.frames else None
         faces = tuple((int(f.track_id), tuple(float(v) for v in f.box)) for f in last.faces) if last else ()
         m = face_grid([b for _, b in faces], image_size=(camera.width, camera.height), grid=self.grid)
@@ -358,8 +371,14 @@ class Perception:
             if env is None or buf is None or len(buf.t) < 10:
                 rc[tid] = (0.0, False)
                 continue
-            res = r_corr_env(np.fromiter(buf.t, float), np.fromiter(buf.a, float), env[0], env[1], env[2],
-                             lag_s=self.lag_s)
+            bt, ba = np.fromiter(buf.t, float), np.fromiter(buf.a, float)
+            lag = self.lag_s
+            if self.max_lag_s > 0:
+                tr = self._lags.get(tid)
+                if tr is None:
+                    tr = self._lags[tid] = LagTracker(max_lag_s=self.max_lag_s, prior_lag_s=self.lag_s)
+                lag = tr.update(t_end, *lag_curve(bt, ba, env[0], env[1], env[2], tr.lags))
+            res = r_corr_env(bt, ba, env[0], env[1], env[2], lag_s=lag)
             rc[tid] = (float(res.r), bool(res.defined))
 
         p = Percept(

@@ -43,6 +43,7 @@ a few hundred ms in real recordings).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -192,6 +193,42 @@ def _prep_mouth(mouth_t, mouth_area):
     return t, m
 
 
+def _lag_core(t, m, env, env_rate, env_t0, lags, *, detrend_hz, min_samples, min_coverage, min_std, lag_s):
+    """Detrended r at every lag and channel, or a :class:`CorrResult` saying why it is undefined.
+
+    Returns ``(r (lags, channels), live (channels,), mz (n,), ez (lags, channels, n), tv (n,), n)``.
+    """
+    n_all = len(t)
+    if n_all < min_samples:
+        return _undefined(f"{n_all} mouth samples, need at least {min_samples}", lag_s=lag_s, n=n_all)
+    # envelope at every lag: (lags, channels, n)
+    e = np.stack([resample_envelope(t + lg, env, env_rate, env_t0) for lg in lags])
+    valid = np.isfinite(m) & np.all(np.isfinite(e), axis=(0, 1))
+    n = int(valid.sum())
+    if n < max(min_samples, min_coverage * n_all):
+        why = "face missing" if np.sum(np.isfinite(m)) < min_coverage * n_all else "audio does not cover the window"
+        return _undefined(f"{n} of {n_all} samples usable ({why})", lag_s=lag_s, n=n)
+    tv, mv, ev = t[valid], m[valid], e[:, :, valid]
+    if np.std(mv) < min_std:
+        return _undefined(f"mouth does not move (std {np.std(mv):.2g} < {min_std:g})", lag_s=lag_s, n=n)
+    w = _detrend_matrix(tv, np.ones(n, bool), detrend_hz)
+    if w is not None:
+        mv = mv - w @ mv
+        ev = ev - np.einsum("ij,lcj->lci", w, ev)
+    mz = mv - mv.mean()
+    ez = ev - ev.mean(axis=2, keepdims=True)
+    sm = np.sqrt(np.sum(mz * mz))
+    se = np.sqrt(np.sum(ez * ez, axis=2))  # (lags, channels)
+    live = np.all(se / np.sqrt(n) >= MIN_ENV_STD, axis=0)  # channels that are not silent
+    if sm / np.sqrt(n) < min_std * 0.1:
+        return _undefined("mouth does not move once slow drift is removed", lag_s=lag_s, n=n)
+    if not np.any(live):
+        return _undefined("audio is silent or constant over the window", lag_s=lag_s, n=n)
+    r = np.einsum("i,lci->lc", mz, ez) / (sm * np.maximum(se, 1e-300))
+    r[:, ~live] = -np.inf
+    return r, live, mz, ez, tv, n
+
+
 def r_corr_env(
     mouth_t,
     mouth_area,
@@ -227,31 +264,11 @@ def r_corr_env(
         return _undefined(f"{n_all} mouth samples, need at least {min_samples}", lag_s=lag_s, n=n_all)
     n_half = int(np.floor(max_lag_s / lag_step_s + 1e-9))
     lags = lag_s + lag_step_s * np.arange(-n_half, n_half + 1)
-    # envelope at every lag: (lags, channels, n)
-    e = np.stack([resample_envelope(t + lg, env, env_rate, env_t0) for lg in lags])
-    valid = np.isfinite(m) & np.all(np.isfinite(e), axis=(0, 1))
-    n = int(valid.sum())
-    if n < max(min_samples, min_coverage * n_all):
-        why = "face missing" if np.sum(np.isfinite(m)) < min_coverage * n_all else "audio does not cover the window"
-        return _undefined(f"{n} of {n_all} samples usable ({why})", lag_s=lag_s, n=n)
-    tv, mv, ev = t[valid], m[valid], e[:, :, valid]
-    if np.std(mv) < min_std:
-        return _undefined(f"mouth does not move (std {np.std(mv):.2g} < {min_std:g})", lag_s=lag_s, n=n)
-    w = _detrend_matrix(tv, np.ones(n, bool), detrend_hz)
-    if w is not None:
-        mv = mv - w @ mv
-        ev = ev - np.einsum("ij,lcj->lci", w, ev)
-    mz = mv - mv.mean()
-    ez = ev - ev.mean(axis=2, keepdims=True)
-    sm = np.sqrt(np.sum(mz * mz))
-    se = np.sqrt(np.sum(ez * ez, axis=2))  # (lags, channels)
-    live = np.all(se / np.sqrt(n) >= MIN_ENV_STD, axis=0)  # channels that are not silent
-    if sm / np.sqrt(n) < min_std * 0.1:
-        return _undefined("mouth does not move once slow drift is removed", lag_s=lag_s, n=n)
-    if not np.any(live):
-        return _undefined("audio is silent or constant over the window", lag_s=lag_s, n=n)
-    r = np.einsum("i,lci->lc", mz, ez) / (sm * np.maximum(se, 1e-300))
-    r[:, ~live] = -np.inf
+    core = _lag_core(t, m, env, env_rate, env_t0, lags, detrend_hz=detrend_hz, min_samples=min_samples,
+                     min_coverage=min_coverage, min_std=min_std, lag_s=lag_s)
+    if isinstance(core, CorrResult):
+        return core
+    r, live, mz, ez, tv, n = core
     best_lag = np.argmax(r, axis=0)  # per channel: the lag with the largest positive r
     r_ch = r[best_lag, np.arange(r.shape[1])]
     ch = int(np.argmax(np.where(live, np.abs(r_ch), -np.inf)))  # smaller p = larger |r| (same n)
@@ -482,3 +499,130 @@ def active_speaker(
     if best is not None and require_significant and not results[best].p_calibrated < alpha:
         return None
     return best
+
+
+#: Lag search of the per-face lag tracker (s): real recordings and a robot's own camera and
+#: microphones put the audio up to a few hundred ms off the video (Chung & Zisserman 2016).
+TRACK_MAX_LAG_S = 0.3
+#: Step (s) of the lag grid searched by the tracker: 20 ms, half a 25 frames/s video frame.
+TRACK_LAG_STEP_S = 0.02
+#: Forgetting time constant (s) of a tracker's accumulated r-vs-lag curve: a lag is a property
+#: of a recording chain, constant over minutes, so the curve is averaged over many windows.
+TRACK_TAU_S = 20.0
+
+
+def lag_curve(
+    mouth_t,
+    mouth_area,
+    env,
+    env_rate: float,
+    env_t0: float,
+    lags,
+    *,
+    detrend_hz: float | None = DETREND_HZ,
+    min_samples: int = 10,
+    min_coverage: float = 0.5,
+    min_std: float = MIN_MOUTH_STD,
+) -> tuple[np.ndarray, int]:
+    """Detrended r (best channel) of one window at every lag of ``lags``.
+
+    Parameters
+    ----------
+    mouth_t, mouth_area : array_like, shape (n,)
+        As in :func:`r_corr`.
+    env : ndarray, shape (channels, m)
+        Envelope at ``env_rate`` Hz from time ``env_t0`` (s).
+    lags : array_like, shape (k,)
+        Audio-video lags (s, positive = audio late) to evaluate.
+
+    Returns
+    -------
+    r : ndarray, shape (k,)
+        r at each lag, the larger over channels; all NaN when the window is undefined (still
+        mouth, silent audio, too few samples).
+    n : int
+        Samples correlated (0 when undefined).
+    """
+    t, m = _prep_mouth(mouth_t, mouth_area)
+    env = np.atleast_2d(np.asarray(env, dtype=np.float64))
+    lags = np.asarray(lags, dtype=np.float64).ravel()
+    core = _lag_core(t, m, env, env_rate, env_t0, lags, detrend_hz=detrend_hz, min_samples=min_samples,
+                     min_coverage=min_coverage, min_std=min_std, lag_s=0.0)
+    if isinstance(core, CorrResult):
+        return np.full(lags.size, np.nan), 0
+    r, _, _, _, _, n = core
+    return np.clip(np.max(r, axis=1), -1.0, 1.0), int(n)
+
+
+class LagTracker:
+    """Audio-video lag of one face (or one body), followed over time.
+
+    Each window's r-vs-lag curve (:func:`lag_curve`) is Fisher-z transformed, weighted by its
+    samples and added to an exponentially forgotten sum (time constant ``tau_s``); the lag is the
+    peak of that sum, refined by a parabola. Averaging over windows is what makes the lag search
+    honest: a single 1.6 s window's peak over ±300 ms is mostly chance (and searching it per
+    window would hand every silent face a positive r), while the accumulated curve of a face
+    that talks peaks at its true offset and stays there.
+
+    Parameters
+    ----------
+    max_lag_s, step_s : float
+        Lag grid ``-max_lag_s..max_lag_s`` (s).
+    tau_s : float
+        Forgetting time constant (s).
+    prior_lag_s : float
+        Lag (s) returned until some evidence has been accumulated.
+    min_weight : float
+        Accumulated weight (effective samples) before the curve's peak is trusted.
+    """
+
+    def __init__(self, *, max_lag_s: float = TRACK_MAX_LAG_S, step_s: float = TRACK_LAG_STEP_S,
+                 tau_s: float = TRACK_TAU_S, prior_lag_s: float = 0.0, min_weight: float = 30.0):
+        if not (max_lag_s >= 0 and step_s > 0 and tau_s > 0):
+            raise InputError(f"max_lag_s >= 0, step_s > 0 and tau_s > 0 expected, got {max_lag_s}, {step_s}, {tau_s}")
+        n_half = int(np.floor(max_lag_s / step_s + 1e-9))
+        self.lags = prior_lag_s + step_s * np.arange(-n_half, n_half + 1)
+        self.tau_s = float(tau_s)
+        self.prior_lag_s = float(prior_lag_s)
+        self.min_weight = float(min_weight)
+        self._z = np.zeros(self.lags.size)
+        self._w = 0.0
+        self._t = None
+
+    def update(self, t: float, r: np.ndarray, n: int) -> float:
+        """Add one window's curve ``r`` (shape of :attr:`lags`, NaN = undefined) of ``n`` samples, ending at ``t`` (s)."""
+        r = np.asarray(r, dtype=np.float64)
+        if self._t is not None and t > self._t:
+            decay = math.exp(-(t - self._t) / self.tau_s)
+            self._z *= decay
+            self._w *= decay
+        self._t = float(t) if self._t is None else max(self._t, float(t))
+        if n > 0 and np.all(np.isfinite(r)):
+            self._z += n * np.arctanh(np.clip(r, -0.999, 0.999))
+            self._w += n
+        return self.lag_s
+
+    @property
+    def weight(self) -> float:
+        """Accumulated (forgotten) number of samples behind the curve."""
+        return self._w
+
+    @property
+    def curve(self) -> np.ndarray:
+        """Mean Fisher z at each lag (zeros before any evidence)."""
+        return self._z / self._w if self._w > 0 else np.zeros_like(self._z)
+
+    @property
+    def lag_s(self) -> float:
+        """Current lag estimate (s); ``prior_lag_s`` until ``min_weight`` samples were seen."""
+        if self._w < self.min_weight or self.lags.size == 1:
+            return self.prior_lag_s
+        c = self.curve
+        i = int(np.argmax(c))
+        best = float(self.lags[i])
+        if 0 < i < c.size - 1:
+            y0, y1, y2 = c[i - 1 : i + 2]
+            den = y0 - 2 * y1 + y2
+            if den < 0:
+                best += float(0.5 * (y0 - y2) / den) * float(self.lags[1] - self.lags[0])
+        return best
