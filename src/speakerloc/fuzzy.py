@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .angles import mirror_to_front, wrap_deg
 from .errors import InputError
 
 #: The five labels, from the robot's left to its right (index order of memberships and one-hot).
@@ -53,11 +54,9 @@ def _front(azimuth_ego_deg, behind: str) -> np.ndarray:
         raise InputError("azimuth contains NaN or inf; expected finite degrees")
     if behind not in BEHIND_MODES:
         raise InputError(f"behind must be one of {BEHIND_MODES}, got {behind!r}")
-    a = (az + 180.0) % 360.0 - 180.0
-    a = np.where(a == -180.0, 180.0, a)
     if behind == "fold":
-        return np.where(a > 90.0, 180.0 - a, np.where(a < -90.0, -180.0 - a, a))
-    return np.clip(a, -90.0, 90.0)
+        return mirror_to_front(az)
+    return np.clip(wrap_deg(az), -90.0, 90.0)
 
 
 def memberships(

@@ -58,6 +58,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .angles import wrap_deg
 from .errors import InputError, SpeakerlocError
 
 __all__ = [
@@ -301,10 +302,6 @@ def _save_fig(fig, path) -> Path:
     return path
 
 
-def _wrap(a):
-    return (np.asarray(a, dtype=np.float64) + 180.0) % 360.0 - 180.0
-
-
 # ---------------------------------------------------------------------------------------------
 # stage: scene
 
@@ -437,8 +434,8 @@ def stage_attention(cfg: DemoConfig, out: Path, ctx: RunContext) -> StageResult:
     sp = scene.speaking(res.t)  # (frames, people)
     single = (sp.sum(axis=1) == 1) & res.active
     who = np.argmax(sp, axis=1)
-    err = np.abs(_wrap(res.azimuth_world - true_az[who]))
-    true_ego = _wrap(true_az[who] - res.pan_deg)
+    err = np.abs(wrap_deg(res.azimuth_world - true_az[who]))
+    true_ego = wrap_deg(true_az[who] - res.pan_deg)
     est_loc = np.array([location(a) for a in res.azimuth_ego])
     true_loc = np.array([location(a) for a in true_ego])
     n1 = int(single.sum())
@@ -710,7 +707,7 @@ def plot_label_errors(path, label_az, truth: dict, *, title: str = "") -> Path:
     taz = np.asarray(truth["azimuth_deg"], dtype=np.float64)
     present = np.asarray(truth.get("present", np.ones(la.size, bool)), bool) & np.isfinite(taz)
     wrong = np.asarray(truth["speaker_id"]) != np.asarray(truth["labelled_id"])
-    err = np.abs(_wrap(la - taz))
+    err = np.abs(wrap_deg(la - taz))
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
     ok = present & ~wrong
     bad = present & wrong

@@ -19,20 +19,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..angles import mirror_to_front, wrap_deg  # noqa: F401  (re-exported: the historical home)
 from ..config import MIC_DISTANCE_M, SPEED_OF_SOUND
 from ..errors import HeadModelError
-
-
-def mirror_to_front(azimuth_deg):
-    """Fold any azimuth onto the front hemifield [-90, 90] (its front/back mirror image)."""
-    az = (np.asarray(azimuth_deg, dtype=np.float64) + 180.0) % 360.0 - 180.0
-    return np.where(az > 90.0, 180.0 - az, np.where(az < -90.0, -180.0 - az, az))
-
-
-def wrap_deg(azimuth_deg):
-    """Wrap angles to (-180, 180]."""
-    a = (np.asarray(azimuth_deg, dtype=np.float64) + 180.0) % 360.0 - 180.0
-    return np.where(a == -180.0, 180.0, a)
 
 
 class HeadModel:

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..angles import wrap_deg
 from ..errors import HeadModelError
-from .headmodel import wrap_deg
 from .io import resample, validate_sr
 
 

@@ -29,6 +29,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..angles import wrap_deg
 from .features import N_CUES
 
 torch.set_num_threads(1)
@@ -166,7 +167,7 @@ def build_net(cfg: NetConfig) -> LocaliserNet | LocaliserEnsemble:
 
 def azimuth_target(azimuth_deg, cfg: NetConfig, sigma_deg: float) -> np.ndarray:
     """Wrapped-Gaussian soft target (N, n_azimuth), each row summing to 1."""
-    d = (np.asarray(azimuth_deg, float)[:, None] - cfg.azimuth_grid[None] + 180.0) % 360.0 - 180.0
+    d = wrap_deg(np.asarray(azimuth_deg, float)[:, None] - cfg.azimuth_grid[None])
     t = np.exp(-0.5 * (d / sigma_deg) ** 2)
     return t / t.sum(1, keepdims=True)
 
@@ -187,13 +188,13 @@ def decode_azimuth(prob: np.ndarray, cfg: NetConfig, *, half_width_deg: float = 
     """
     grid = cfg.azimuth_grid
     k = np.argmax(prob, axis=1)
-    d = (grid[None] - grid[k][:, None] + 180.0) % 360.0 - 180.0
+    d = wrap_deg(grid[None] - grid[k][:, None])
     near = np.abs(d) <= half_width_deg
     w = prob * near
     rad = np.deg2rad(grid)
     az = np.rad2deg(np.arctan2((w * np.sin(rad)).sum(1), (w * np.cos(rad)).sum(1)))
     az = np.where(az <= -180.0, az + 360.0, az)
-    d2 = np.abs((grid[None] - az[:, None] + 180.0) % 360.0 - 180.0)
+    d2 = np.abs(wrap_deg(grid[None] - az[:, None]))
     conf = (prob * (d2 <= conf_width_deg)).sum(1)
     return az, conf
 

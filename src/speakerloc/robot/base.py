@@ -13,6 +13,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from ..config import CameraConfig, HeadConfig
+from ..vision.frames import CameraFrame, Face  # noqa: F401  (part of the interface; defined with the vision)
 
 
 @dataclass(frozen=True)
@@ -22,37 +23,6 @@ class HeadPose:
     pan_deg: float
     tilt_deg: float
     t: float = 0.0
-
-
-@dataclass(frozen=True, eq=False)
-class Face:
-    """One face in one camera frame.
-
-    Attributes
-    ----------
-    track_id : int
-        Stable id of the person across frames (the tracker's or the simulator's).
-    box : tuple of float
-        ``(x, y, w, h)`` in pixels, origin top-left of the image.
-    mouth_area : float
-        Inner-lip area normalised by the face scale (dimensionless); NaN when not measurable.
-    landmarks : ndarray, shape (68, 2), optional
-        Pixel coordinates of the 68 landmarks, when the body measured them.
-    """
-
-    track_id: int
-    box: tuple[float, float, float, float]
-    mouth_area: float
-    landmarks: np.ndarray | None = None
-
-
-@dataclass(frozen=True, eq=False)
-class CameraFrame:
-    """The faces seen in one image at time ``t`` (s); ``image`` (H, W, 3) uint8 RGB when kept."""
-
-    t: float
-    faces: tuple[Face, ...] = ()
-    image: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..config import CameraConfig
 from ..errors import InputError
-from ..robot.base import CameraFrame, Face
+from ..vision.frames import CameraFrame, Face
 from ..vision.grid import GRID, face_grid
 from .scene import Scene
 
