@@ -41,7 +41,7 @@ class BypassController:
     ----------
     model : str or Path
         ``"model:icub"``, ``"model:cortex"``, ``"icub"``, ``"cortex"`` or a model file
-        (:func:`speakerloc.selfsup.defaults.resolve_model`).
+        (:func:`speakerloc.localiser.shipped.resolve_model`).
     chunk_s : float
         Audio (s) listened to, with the head still, before the estimate.
     pan_step_deg : float
@@ -61,7 +61,7 @@ class BypassController:
                  min_confidence: float = 0.0, limits=None):
         from ..config import HeadConfig
         from ..localiser.infer import Localiser
-        from ..selfsup.defaults import resolve_model
+        from ..localiser.shipped import resolve_model
 
         if not (math.isfinite(chunk_s) and 0.05 <= chunk_s <= 5.0):
             raise InputError(f"chunk_s must be in [0.05, 5] s, got {chunk_s!r}")
