@@ -4,11 +4,11 @@ import pytest
 from speakerloc.audio.hrir import interaural_delays, load_sofa
 from speakerloc.audio.render import diffuse_noise, mix_at_snr, render_direction
 from speakerloc.data import data_path
-from speakerloc.errors import AudioInputError, HeadModelError
+from speakerloc.errors import AudioInputError, HeadModelError, SofaConventionWarning
 
 
 def test_surrey_clockwise_labels_are_corrected_with_a_warning():
-    with pytest.warns(UserWarning, match="clockwise"):
+    with pytest.warns(SofaConventionWarning, match="clockwise"):  # a category callers can filter by
         hr = load_sofa(data_path("brir", "UniS_Anechoic_BRIR_48k.sofa"))
     assert hr.sign_corrected
     left = hr.nearest(90, 0)

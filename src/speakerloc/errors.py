@@ -33,3 +33,15 @@ class DataNotFoundError(SpeakerlocError, FileNotFoundError):
 
 class RobotError(SpeakerlocError):
     """A robot body failed: connection, port, protocol or motion fault."""
+
+
+class SpeakerlocWarning(UserWarning):
+    """Base of every warning this package issues: filter by these categories, never blanket."""
+
+
+class HeadLimitWarning(SpeakerlocWarning):
+    """A head command outside the neck limits was clamped (every body warns with this one)."""
+
+
+class SofaConventionWarning(SpeakerlocWarning):
+    """A SOFA set's labels break the project's convention (e.g. clockwise azimuth) and were corrected."""

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..angles import wrap_deg
-from ..errors import HeadModelError
+from ..errors import HeadModelError, SofaConventionWarning
 from .io import resample, validate_sr
 
 
@@ -146,7 +146,8 @@ def load_sofa(path, *, check_sign: bool = True) -> HRIRSet:
         raise HeadModelError(f"SOFA file {path} does not exist")
     try:
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
+            # sofar's own notes on optional fields; our checks of the content follow
+            warnings.filterwarnings("ignore", module=r"sofar(\.|$)")
             sofa = sofar.read_sofa(str(path), verify=False, verbose=False)
     except Exception as exc:
         raise HeadModelError(f"cannot read SOFA file {path}: {exc}") from exc
@@ -183,6 +184,7 @@ def _check_azimuth_sign(hr: HRIRSet) -> HRIRSet:
     warnings.warn(
         f"{hr.name}: azimuth labels are clockwise (a source labelled +90° reaches the right ear "
         "first); negating them to the project's convention (positive = left)",
+        SofaConventionWarning,
         stacklevel=3,
     )
     return HRIRSet(

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from ..errors import InputError
+from ..errors import InputError, SofaConventionWarning
 from ._app import app
 
 
@@ -116,7 +116,7 @@ def render_dataset_cmd(
     from ..selfsup.dataset import render_dataset
 
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the Surrey sign correction is expected
+        warnings.simplefilter("ignore", SofaConventionWarning)  # the Surrey sign correction is expected
         hr = load_sofa(sofa or data_path("brir", "UniS_Anechoic_BRIR_48k.sofa"))
     files = speech_files()
     names = {f.name for f in files}

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, SofaConventionWarning
 from ._figure import pyplot, save
 
 
@@ -203,7 +203,7 @@ def run_attention_demo(out_dir, *, seed: int = 0, azimuth_world_deg: float = 150
     out_dir.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+        warnings.simplefilter("ignore", SofaConventionWarning)
         hr = load_sofa(data_path("hrtf", "MIT_KEMAR_normal_pinna.sofa")).resampled(SR)
     head = MeasuredHead.from_hrir(hr)
     files = [p for p in speech_files() if p.stem.startswith("sisec2011")] or speech_files()

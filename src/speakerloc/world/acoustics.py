@@ -68,7 +68,7 @@ from ..audio.headmodel import FreeFieldHead, HeadModel, MeasuredHead
 from ..audio.hrir import HRIRSet, load_sofa
 from ..audio.render import NOISE_TAPS, diffuse_field_spectra, diffuse_filters, free_field_spectra
 from ..config import MIC_DISTANCE_M, SPEED_OF_SOUND
-from ..errors import HeadModelError, InputError
+from ..errors import HeadModelError, InputError, SofaConventionWarning
 from .scene import Scene, direction_vector, head_rotation, vector_direction
 
 #: Hop (samples) at which the head pose is sampled; responses crossfade over one hop (5 ms at 48 kHz).
@@ -411,7 +411,7 @@ def _load_sofa_cached(path: str, sr: int) -> HRIRSet:
 
     with warnings.catch_warnings():
         # Surrey's clockwise labels are corrected by load_sofa; the warning is for humans
-        warnings.simplefilter("ignore")
+        warnings.simplefilter("ignore", SofaConventionWarning)
         return _normalised(load_sofa(path), sr)
 
 

@@ -19,11 +19,9 @@ import warnings
 import numpy as np
 
 from ..config import HeadConfig
-from ..errors import InputError
+from ..errors import HeadLimitWarning, InputError
 
-
-class HeadLimitWarning(UserWarning):
-    """A head command outside the neck limits was clamped."""
+__all__ = ["HeadKinematics", "HeadLimitWarning", "clamp_pose"]
 
 
 def _finite(name: str, value) -> float:
