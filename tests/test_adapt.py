@@ -23,6 +23,7 @@ from speakerloc.errors import InputError, ModelMismatchError
 from speakerloc.live import RobotWorld, make_robot
 from speakerloc.rl.env import EnvConfig, SpeakerEnv
 from speakerloc.rl.policy import PolicyController, default_model_dir, load_config
+from speakerloc.rl.policyfile import load_algo
 from speakerloc.rl.train import adapt
 
 SRC = default_model_dir()
@@ -62,7 +63,7 @@ def sim_env(cfg: EnvConfig, *, seed=0, duration_s=80.0):
 
 def test_adapt_continues_the_loaded_weights_on_a_robot_world(tmp_path):
     cfg = load_config(SRC)
-    src = PPO.load(str(SRC / "model.zip"), device="cpu")
+    src = load_algo(SRC / "model.pt")[0]
     rec = Record()
     info = adapt(tmp_path / "ad", SRC, sim_env(cfg.env), steps=200, n_steps=100, callback=rec)
     # the first decision is the saved policy's own, not a fresh network's
@@ -72,21 +73,21 @@ def test_adapt_continues_the_loaded_weights_on_a_robot_world(tmp_path):
     assert np.max(np.abs(_probs(fresh.policy, rec.first_obs) - rec.first_probs)) > 0.05
     # and it kept learning from there: step count continued, weights moved by the updates
     assert info["steps"] == int(src.num_timesteps) + 200 and info["adapted_steps"] == 200
-    out = PPO.load(str(tmp_path / "ad" / "model.zip"), device="cpu")
+    out = load_algo(tmp_path / "ad" / "model.pt")[0]
     assert out.num_timesteps == src.num_timesteps + 200 and out.n_steps == 100
     moved = max(float(torch.max(torch.abs(a.detach() - b.detach())))
                 for a, b in zip(out.policy.parameters(), src.policy.parameters(), strict=True))
     assert moved > 1e-5
     # a policy folder like train()'s
-    for f in ("model.zip", "config.json", "learning_curve.png", "train.json", "errormodel.json"):
+    for f in ("model.pt", "config.json", "learning_curve.png", "train.json", "errormodel.json"):
         assert (tmp_path / "ad" / f).exists(), f
-    assert not list((tmp_path / "ad").rglob("*.part*"))
+    assert not list((tmp_path / "ad").rglob(".*.tmp"))
     saved = json.loads((tmp_path / "ad" / "config.json").read_text())
     assert saved["adapt"]["source_steps"] == src.num_timesteps and saved["adapt"]["steps"] == 200
     pc = PolicyController(tmp_path / "ad")
     assert pc.env_config == cfg.env
-    assert sorted(p.name for p in (tmp_path / "ad" / "checkpoints").glob("*.zip")) == [
-        f"model_{src.num_timesteps + 100}_steps.zip", f"model_{src.num_timesteps + 200}_steps.zip"]
+    assert sorted(p.name for p in (tmp_path / "ad" / "checkpoints").glob("*.pt")) == [
+        f"model_{src.num_timesteps + 100}_steps.pt", f"model_{src.num_timesteps + 200}_steps.pt"]
 
 
 def _dummy_env(cfg):
@@ -100,7 +101,7 @@ def test_cli_resume_on_the_sim_body_is_resumable_after_an_interruption(tmp_path,
     checkpoint when the same command is run again."""
     import speakerloc.rl.train as T
 
-    src_steps = int(PPO.load(str(SRC / "model.zip"), device="cpu").num_timesteps)
+    src_steps = int(load_algo(SRC / "model.pt")[0].num_timesteps)
     real = T.adapt
     first = {}
 

@@ -59,7 +59,7 @@ def test_load_real_speech_resampled(tmp_path):
     out = save_audio(tmp_path / "x.wav", np.vstack([y, y]), sr)
     z, _ = load_audio(out, sr=None, channels=2)
     assert np.max(np.abs(z[0] - y[0])) < 1e-5  # 24-bit PCM
-    assert not list(tmp_path.glob("*.part"))
+    assert not list(tmp_path.glob(".*.tmp"))
 
 
 def test_load_errors(tmp_path):

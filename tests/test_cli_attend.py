@@ -40,7 +40,7 @@ def test_attend_json_with_measured_head(capsys, wav_left40, tmp_path):
     assert np.median(np.abs(ego[3:] - 40.0)) <= 5.0
     assert {f["location"] for f in frames[3:]} <= {"left", "far_left"}
     assert all(0 < f["confidence"] <= 1 for f in frames)
-    assert plot.stat().st_size > 10_000 and not (tmp_path / "map.png.part").exists()
+    assert plot.stat().st_size > 10_000 and not list(tmp_path.glob(".*.tmp"))
 
 
 def test_attend_pan_and_pan_track(capsys, wav_left40, tmp_path):

@@ -57,7 +57,7 @@ def test_table_out_and_plot_and_the_surrey_warning_reaches_the_user(speech_dir, 
     rows = d["segments"]["gcc-phat"]
     assert len(rows) == 5 * 2 and {r["true_azimuth_deg"] for r in rows} == {-90, -45, 0, 45, 90}
     assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert not list(tmp_path.glob("*.part"))
+    assert not list(tmp_path.glob(".*.tmp"))
 
 
 @pytest.mark.parametrize(

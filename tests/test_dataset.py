@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from speakerloc.audio.render import render_direction
-from speakerloc.errors import AudioInputError, InputError, ModelMismatchError
+from speakerloc.errors import AudioInputError, CorruptFileError, InputError, ModelMismatchError
 from speakerloc.selfsup.dataset import Dataset, read_metadata
 
 SR = 48_000
@@ -152,7 +152,7 @@ def test_sigkilled_writer_leaves_every_committed_sample_readable(tmp_path):
     # 4. a clean resume removes leftovers and ends with a single merged file
     with Dataset.open(path, "a") as ds:
         assert len(ds) == n3
-    assert not list(path.glob("*.part"))
+    assert not list(path.glob(".*.tmp"))
     _check_contents(path, n3)
 
 
@@ -207,5 +207,8 @@ def test_bad_input_errors(tmp_path, chunks):
     with pytest.raises(InputError, match="not a speakerloc dataset; refusing"):
         _new(tmp_path / "f", overwrite=True)
     assert read_metadata(tmp_path / "d").n_samples == N
-    os.remove(next((tmp_path / "d").glob("samples-*.h5")))
-    assert len(Dataset.open(tmp_path / "d")) == 0
+    gone = next((tmp_path / "d").glob("samples-*.h5"))
+    os.remove(gone)
+    # a deleted shard is named (issue 14), not silently a shorter dataset
+    with pytest.raises(CorruptFileError, match=gone.name):
+        Dataset.open(tmp_path / "d")

@@ -47,7 +47,7 @@ def test_quick_demo_exits_cleanly_and_writes_every_file(quick_run):
     for name in FIGURES:
         assert (run / name).read_bytes()[:8] == PNG_MAGIC, f"{name} is not a PNG"
     assert not (run / "metrics.partial.json").exists(), "the partial metrics were not replaced"
-    assert not list(run.rglob("*.part")), "a half-written file was left behind"
+    assert not list(run.rglob(".*.tmp")), "a half-written file was left behind"
     doc = json.loads((run / "metrics.json").read_text())
     assert doc == json.loads(proc.stdout), "--json must print the metrics.json document"
     assert doc["complete"] is True

@@ -373,7 +373,7 @@ def test_interrupt_stops_the_head_and_closes_the_run_folder(scene, tmp_path):
     assert [json.loads(x)["step"] for x in lines] == list(range(7))
     cfg = json.loads((tmp_path / "r" / "config.json").read_text())
     assert cfg["summary"]["interrupted"] is True
-    assert not list((tmp_path / "r").glob("*.part"))
+    assert not list((tmp_path / "r").glob(".*.tmp"))
 
 
 def test_sigint_to_the_cli_leaves_a_complete_run_folder(tmp_path):
@@ -408,7 +408,7 @@ def test_sigint_to_the_cli_leaves_a_complete_run_folder(tmp_path):
     for f in ("trajectory.png", "map.png"):
         assert (d / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert np.load(d / "map.npz")["posterior"].shape == (len(recs), 360)
-    assert not list(d.glob("*.part"))
+    assert not list(d.glob(".*.tmp"))
     assert "run folder" in out
 
 

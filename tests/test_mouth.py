@@ -80,7 +80,7 @@ def test_cache_round_trip(tmp_path):
     clip = data_path("av", "grid", "swiz3n.mpg")
     ft = cached_face_tracks(clip, cache_dir=tmp_path)
     entries = list((tmp_path / "face_tracks").glob("*.npz"))
-    assert len(entries) == 1 and not list((tmp_path / "face_tracks").glob("*.part"))
+    assert len(entries) == 1 and not list((tmp_path / "face_tracks").glob(".*.tmp"))
     again = cached_face_tracks(clip, cache_dir=tmp_path)
     assert np.array_equal(again.times, ft.times)
     assert np.allclose(again.tracks[0].mouth_area, ft.tracks[0].mouth_area, equal_nan=True)

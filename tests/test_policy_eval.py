@@ -115,7 +115,7 @@ def test_policy_never_reads_the_ground_truth(monkeypatch):
 
 def test_shipped_policy_files():
     d = default_model_dir()
-    for name in ("model.zip", "config.json", "errormodel.json", "learning_curve.png", "train.json"):
+    for name in ("model.pt", "config.json", "errormodel.json", "learning_curve.png", "train.json"):
         assert (d / name).exists(), name
     size = sum(p.stat().st_size for p in d.iterdir())
     assert size < 5e6

@@ -26,15 +26,15 @@ def tiny_run(tmp_path_factory):
 def test_tiny_training_writes_a_complete_run(tiny_run):
     out, info = tiny_run
     assert info["steps"] >= 1024
-    for name in ("model.zip", "config.json", "errormodel.json", "learning_curve.png", "train.json"):
+    for name in ("model.pt", "config.json", "errormodel.json", "learning_curve.png", "train.json"):
         assert (out / name).exists(), name
-    assert list((out / "checkpoints").glob("model_*_steps.zip"))
+    assert list((out / "checkpoints").glob("model_*_steps.pt"))
     cfg = json.loads((out / "config.json").read_text())["train"]
     assert TrainConfig.from_dict(cfg) == TrainConfig(total_steps=1024, **TINY)
     curve = learning_curve(out)
     assert curve["steps"].size >= 8 and np.all(np.diff(curve["steps"]) > 0)
     assert np.all(np.isfinite(curve["return"]))
-    assert not list(out.rglob("*.part*"))
+    assert not list(out.rglob(".*.tmp"))
 
 
 def test_resume_continues_from_the_checkpoint(tiny_run, tmp_path):
@@ -71,7 +71,7 @@ def test_policy_controller_loads_and_acts(tiny_run):
 def test_dqn_option_trains(tmp_path):
     info = train(tmp_path, TrainConfig(algo="dqn", total_steps=600, learning_starts=100, buffer_size=1000,
                                        **{k: v for k, v in TINY.items() if k != "n_epochs"}))
-    assert info["steps"] >= 600 and (tmp_path / "model.zip").exists()
+    assert info["steps"] >= 600 and (tmp_path / "model.pt").exists()
     assert 0 <= PolicyController(tmp_path).act(np.zeros(EnvConfig().stack * EnvConfig().obs_size, np.float32), None) < 5
 
 

@@ -45,7 +45,7 @@ def test_video_without_audio_track(tmp_path):
     assert not probe(silent).has_audio
     with pytest.raises(AudioInputError, match="no audio track"):
         read_audio(silent)
-    assert not list(tmp_path.glob("*.part"))
+    assert not list(tmp_path.glob(".*.tmp"))
 
 
 def test_corrupt_and_missing_files(tmp_path):

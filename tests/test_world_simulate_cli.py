@@ -22,7 +22,7 @@ def test_simulate_writes_audio_faces_truth_and_figure(tmp_path, capsys):
     summary = json.loads(capsys.readouterr().out)
     for name in summary["files"]:
         assert (out / name).exists(), name
-    assert not list(out.glob("*.part*"))
+    assert not list(out.glob(".*.tmp"))
     y, sr = load_audio(out / "binaural.wav", sr=None)
     assert sr == 48_000 and y.shape == (2, 3 * 48_000) and np.std(y) > 0
     with open(out / "head.csv") as fh:

@@ -33,3 +33,21 @@ class DataNotFoundError(SpeakerlocError, FileNotFoundError):
 
 class RobotError(SpeakerlocError):
     """A robot body failed: connection, port, protocol or motion fault."""
+
+
+class ModelFileError(InputError):
+    """A model file (policy or localiser) that is not in speakerloc's safe format: not a zip,
+    truncated, compressed (possible deflate bomb), with wrong keys or shapes, or non-finite weights."""
+
+
+class UnsafeModelFileError(ModelFileError):
+    """A model file whose loading would execute code (a pickle, e.g. a Stable-Baselines3 zip's
+    ``data`` entry); refused without reading it."""
+
+
+class CorruptFileError(InputError):
+    """A file of ours (dataset shard, checkpoint, cache) that is truncated or damaged."""
+
+
+class StorageError(SpeakerlocError, OSError):
+    """A file could not be written: disk full, file-size limit, permission; says what was kept."""

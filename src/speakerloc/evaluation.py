@@ -30,7 +30,6 @@ binaural auditory front-end", IEEE TASLP 19(1), 2011.
 from __future__ import annotations
 
 import json
-import os
 import time
 import warnings
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -40,6 +39,7 @@ from pathlib import Path
 import numpy as np
 from scipy import signal
 
+from .atomic import write_text
 from .audio.doa import Localiser, make_localiser
 from .audio.headmodel import HeadModel, MeasuredHead, make_head_model, mirror_to_front, wrap_deg
 from .audio.hrir import HRIRSet, load_sofa
@@ -437,15 +437,9 @@ class EvaluationResult:
         return out
 
     def save_json(self, path, *, per_segment: bool = True) -> Path:
-        """Write :meth:`to_dict` as JSON, atomically (``path.part`` then rename)."""
+        """Write :meth:`to_dict` as JSON, atomically (:mod:`speakerloc.atomic`)."""
         path = Path(path)
-        tmp = path.with_name(path.name + ".part")
-        try:
-            tmp.write_text(json.dumps(self.to_dict(per_segment=per_segment), indent=2) + "\n")
-            os.replace(tmp, path)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
+        write_text(path, json.dumps(self.to_dict(per_segment=per_segment), indent=2) + "\n")
         return path
 
 

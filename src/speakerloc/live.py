@@ -26,7 +26,7 @@ Also here, because every command that runs on a body needs them:
   continuing PPO training on the real body (the paper's domain adaptation);
 - :class:`RunFolder`: ``runs/<name>/`` with ``config.json``, ``steps.jsonl`` (one line per
   step, flushed as it goes), ``summary.json``, ``trajectory.png``, ``map.png`` and ``map.npz``;
-  every file but the streamed log is written to ``name.part`` then renamed, and the run is
+  every file but the streamed log is written atomically (:mod:`speakerloc.atomic`), and the run is
   finished with Ctrl-C masked, so an interrupt never leaves a half-written file.
 
 References
@@ -52,6 +52,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_path, write_text
 from .config import CameraConfig, HeadConfig
 from .errors import InputError, RobotError
 from .robot.base import Face, Observation
@@ -308,7 +309,7 @@ def make_controller(policy: str | os.PathLike | None = "default", *, localiser=N
     ----------
     policy : str or path
         ``"default"`` (the shipped policy), ``"scripted"``, ``"random"``, or a trained policy's run
-        folder / ``model.zip``.
+        folder / ``model.pt``.
     localiser : str, optional
         A deep localiser (``"model:icub"``, ``"model:cortex"`` or a model file): the head then
         turns straight to its estimates (:class:`~speakerloc.rl.bypass.BypassController`) instead
@@ -333,7 +334,7 @@ def make_controller(policy: str | os.PathLike | None = "default", *, localiser=N
 
     if name not in ("default", "policy") and not Path(name).exists():
         raise InputError(f"policy {name!r}: expected 'default', 'scripted', 'random' or the path of a "
-                         "trained policy (run folder or model.zip)")
+                         "trained policy (run folder or model.pt)")
     ctl = PolicyController(None if name in ("default", "policy") else name)
     return ctl, ctl.env_config
 
@@ -404,13 +405,7 @@ class RobotWorld:
 # ---------------------------------------------------------------------------------------------
 # the run folder
 def _atomic_write_text(path: Path, text: str) -> Path:
-    tmp = path.with_name(path.name + ".part")
-    with open(tmp, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    return path
+    return write_text(path, text)
 
 
 def _json_default(o):
@@ -503,10 +498,8 @@ def _write_figures(folder: Path, records: list[dict], maps: list, *, truth=None,
         true_az = [p["azimuth_world"] for p in people if abs(p["azimuth_world"]) <= 180]
     out["map"] = str(plot_map(res, folder / "map.png", true_azimuth_world=true_az,
                               title=f"{title}: attention map over time (one column per step)"))
-    tmp = folder / "map.npz.part"
-    with open(tmp, "wb") as f:
+    with atomic_path(folder / "map.npz") as tmp, open(tmp, "wb") as f:
         np.savez_compressed(f, t=t, posterior=post, azimuth_grid_deg=MAP_AZIMUTH_DEG, pan_deg=pan)
-    os.replace(tmp, folder / "map.npz")
     out["map_data"] = str(folder / "map.npz")
     return out
 

@@ -58,6 +58,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_path
+from .atomic import write_text as atomic_text
 from .errors import InputError, SpeakerlocError
 
 __all__ = [
@@ -242,15 +244,9 @@ class RunContext:
 
 
 def write_json(path, obj) -> Path:
-    """Write JSON atomically (``name.part`` then ``os.replace``)."""
+    """Write JSON atomically (:mod:`speakerloc.atomic`)."""
     path = Path(path)
-    tmp = path.with_name(path.name + ".part")
-    try:
-        tmp.write_text(json.dumps(obj, indent=1, default=_jsonable) + "\n")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    atomic_text(path, json.dumps(obj, indent=1, default=_jsonable) + "\n")
     return path
 
 
@@ -291,13 +287,8 @@ def _pyplot():
 
 def _save_fig(fig, path) -> Path:
     path = Path(path)
-    tmp = path.with_name(path.name + ".part")
-    try:
+    with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return path
 
 
@@ -623,8 +614,8 @@ def _learning_curve_fig(src_dir: Path, out: Path) -> Path | None:
     if not src.exists():
         return None
     dst = out / "fig_learning_curve.png"
-    shutil.copyfile(src, dst.with_name(dst.name + ".part"))
-    os.replace(dst.with_name(dst.name + ".part"), dst)
+    with atomic_path(dst) as tmp:
+        shutil.copyfile(src, tmp)
     return dst
 
 
@@ -632,7 +623,7 @@ def _policy_dir(cfg: DemoConfig, out: Path) -> Path:
     from .rl.policy import default_model_dir
 
     trained = out / "policy"
-    if cfg.train_policy or (trained / "model.zip").exists() and (trained / "config.json").exists():
+    if cfg.train_policy or (trained / "model.pt").exists() and (trained / "config.json").exists():
         return trained
     return default_model_dir()
 
@@ -682,7 +673,7 @@ def stage_policy(cfg: DemoConfig, out: Path, ctx: RunContext) -> StageResult:
         figs.append(("Learning curve of the policy in the fast world (return and perceived success)"
                      + ("" if cfg.train_policy else ": the shipped policy's training run"), lc))
     src = "trained in this run" if cfg.train_policy else "the default policy shipped with the package"
-    m = {"policy": src, "model": str(model_dir / "model.zip") if cfg.train_policy else "shipped",
+    m = {"policy": src, "model": str(model_dir / "model.pt") if cfg.train_policy else "shipped",
          "episodes": cfg.policy_episodes, "seeds": [cfg.policy_seed, cfg.policy_seed + cfg.policy_episodes - 1],
          "controllers": res}
     if train_info is not None:

@@ -327,17 +327,17 @@ def test_train_policy_resume_on_a_real_peer_continues_the_saved_policy(yarp_env,
     """``speakerloc train-policy --resume default --robot yarp``: PPO continued on the body, the
     first decision the saved policy's own, checkpoints written, the head stopped at the end."""
     import torch
-    from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from typer.testing import CliRunner
 
     import speakerloc.rl.train as T
     from speakerloc.cli import app
     from speakerloc.rl.policy import default_model_dir
+    from speakerloc.rl.policyfile import load_algo
 
     host, port, _, _ = yarp_env
     proc, logfile = peer_starter(prefix="/icubAdapt")
-    src = PPO.load(str(default_model_dir() / "model.zip"), device="cpu")
+    src = load_algo(default_model_dir() / "model.pt")[0]
 
     def probs(policy, obs):
         with torch.no_grad():
@@ -363,10 +363,10 @@ def test_train_policy_resume_on_a_real_peer_continues_the_saved_policy(yarp_env,
     assert info["adapted_steps"] == 24 and info["steps"] == src.num_timesteps + 24
     np.testing.assert_allclose(seen.probs, probs(src.policy, seen.obs), atol=1e-6)
     assert np.any(seen.obs != 0)  # the state came from the peer's senses (head pose at least)
-    got = PPO.load(str(out / "model.zip"), device="cpu")
+    got = load_algo(out / "model.pt")[0]
     assert got.num_timesteps == src.num_timesteps + 24
-    assert sorted(p.name for p in (out / "checkpoints").glob("*.zip")) == [
-        f"model_{src.num_timesteps + 12}_steps.zip", f"model_{src.num_timesteps + 24}_steps.zip"]
+    assert sorted(p.name for p in (out / "checkpoints").glob("*.pt")) == [
+        f"model_{src.num_timesteps + 12}_steps.pt", f"model_{src.num_timesteps + 24}_steps.pt"]
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["adapt"]["robot"] == "yarp" and cfg["adapt"]["prefix"] == "/icubAdapt"
     cmds = [json.loads(x)["cmd"] for x in logfile.read_text().splitlines() if x]

@@ -157,13 +157,12 @@ def load_audio(
 
 def save_audio(path, y, sr: int) -> Path:
     """Write ``(channels, samples)`` float audio as 24-bit PCM WAV, atomically."""
-    import os
-
     import soundfile as sf
+
+    from ..atomic import atomic_path
 
     y = validate_audio(y, sr, channels=None)
     path = Path(path)
-    tmp = path.with_name(path.name + ".part")
-    sf.write(str(tmp), np.clip(y, -1.0, 1.0).T, int(sr), subtype="PCM_24", format="WAV")
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        sf.write(str(tmp), np.clip(y, -1.0, 1.0).T, int(sr), subtype="PCM_24", format="WAV")
     return path

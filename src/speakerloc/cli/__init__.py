@@ -21,15 +21,25 @@ from . import simulate  # noqa: F401,E402
 from . import yarp  # noqa: F401,E402
 
 
+def _one_line(text: str) -> str:
+    return "; ".join(s.strip() for s in str(text).splitlines() if s.strip())
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point: typed errors become one clear line and exit status 2.
+    """Entry point: typed errors (and OSError on a user's path) become one line on stderr and
+    exit status 2, never a traceback.
 
     Usage errors (unknown command, bad option) are click's own: a usage line and status 2.
     """
     try:
         app(args=argv, prog_name="speakerloc")
     except SpeakerlocError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a path the user gave: unreadable, a folder, disk full, ...
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        what = exc.strerror or str(exc) or type(exc).__name__
+        print(f"error: {_one_line(where + what)}", file=sys.stderr)
         return 2
     except SystemExit as exc:  # standalone mode always ends here: --help, usage errors, success
         code = exc.code

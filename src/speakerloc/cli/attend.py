@@ -134,6 +134,10 @@ def attend_cmd(
     from rich.progress import Progress
     from rich.table import Table
 
+    if plot is not None:  # before the work: a finished analysis must not lose its figure
+        from ._checks import check_writable
+
+        check_writable(plot, "--plot")
     err = Console(stderr=True)
     if json_out or not sys.stderr.isatty():
         res, locs, info = analyse(

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import typer
 
+from ..atomic import write_json
 from ._app import app
 
 
@@ -179,8 +180,4 @@ def _write_report(folder: Path, video: Path, out: dict, extra: dict) -> None:
             plot_annotated_frame(folder / "faces.png", rgb, ft.tracks, k,
                                  title=f"{video.name} frame {k} (t = {ft.times[k]:.2f} s)")
             break
-    with open(folder / "correlate.json.part", "w") as fh:
-        json.dump(out, fh, indent=1)
-    import os
-
-    os.replace(folder / "correlate.json.part", folder / "correlate.json")
+    write_json(folder / "correlate.json", out)

@@ -71,6 +71,10 @@ def evaluate_localisation_cmd(
     for p, what in ((out, "--out"), (plot, "--plot")):
         if p is not None and not p.parent.exists():
             raise InputError(f"{what} {p}: folder {p.parent} does not exist")
+        if p is not None:
+            from ._checks import check_writable
+
+            check_writable(p, what)
 
     with warnings.catch_warnings():
         warnings.simplefilter("always")

@@ -33,16 +33,19 @@ def train_localiser(
     """Train the deep localiser on a dataset's labels (never on its truth group)."""
     import sys
 
-    from ..localiser.train import TrainConfig, train
+    from ..cli._checks import check_writable
+    from ..localiser.train import TrainConfig, check_config, train
 
     if out.suffix != ".pt":
         raise InputError(f"--out must end in .pt, got {out}")
+    check_writable(out, "--out")
     cfg = TrainConfig(dataset=str(dataset), out=str(out), seed=seed, epochs=epochs, batch_size=batch_size,
                       lr=lr, augment_copies=augment_copies, members=members, sigma_az_deg=sigma_az,
                       clean_deg=clean,
                       val_fraction=val_fraction,
                       time_limit_s=time_limit, max_samples=max_samples, progress=not (quiet or as_json),
                       command="speakerloc " + " ".join(sys.argv[1:]))
+    check_config(cfg)  # before the dataset is read: --lr nan / -1 / 1e8 and the like
     r = train(cfg)
     res = {"model": str(r.model_path), "curve_json": str(r.curve_json),
            "curve_png": None if r.curve_png is None else str(r.curve_png), "best_epoch": r.best_epoch,

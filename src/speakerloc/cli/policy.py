@@ -42,7 +42,7 @@ def train_policy_cmd(
         None, "--error-model", help="Attention error model JSON (default: the shipped measured one)."),
     fresh: bool = typer.Option(False, "--fresh", help="Ignore checkpoints in --out and start over."),
     resume_from: Path | None = typer.Option(
-        None, "--resume", help="Continue training this saved policy (a policy folder or its model.zip, "
+        None, "--resume", help="Continue training this saved policy (a policy folder or its model.pt, "
                                "'default' = the shipped one) on --robot: domain adaptation."),
     robot: str = typer.Option(None, "--robot", help="With --resume: the body to train on, sim | yarp "
                                                    "(default sim)."),
@@ -67,9 +67,11 @@ def train_policy_cmd(
     same on a simulated scene through the same code path."""
     from ..rl.errormodel import ErrorModel
     from ..rl.train import TrainConfig, train
+    from ._checks import check_writable
 
     if steps < 1:
         raise InputError(f"--steps must be >= 1, got {steps}")
+    check_writable(out, "--out", folder=True)
     if resume_from is None and (robot is not None or n_steps is not None):
         raise InputError("--robot and --n-steps go with --resume PATH (training a saved policy on a body); "
                          "without --resume, train-policy trains in the fast world")
@@ -155,7 +157,7 @@ def _adapt(out: Path, source: Path, *, robot: str, steps: int, seed: int, fresh:
 
 @app.command("evaluate-policy")
 def evaluate_policy_cmd(
-    model: Path | None = typer.Argument(None, help="Run folder or model.zip (default: the shipped policy)."),
+    model: Path | None = typer.Argument(None, help="Run folder or model.pt (default: the shipped policy)."),
     episodes: int = typer.Option(20, "--episodes", help="Evaluation episodes (the same for every controller)."),
     seed: int = typer.Option(10_000, "--seed", help="Seed of the first episode."),
     fidelity: str = typer.Option("full", "--fidelity", help="full (binaural rendering + real perception) | fast."),
@@ -188,6 +190,11 @@ def evaluate_policy_cmd(
         raise InputError(f"--details {details}: folder {details.parent} does not exist")
     if plot is not None and plot.exists() and not plot.is_dir():
         raise InputError(f"--plot {plot} exists and is not a folder")
+    from ._checks import check_writable
+
+    for p, what, is_dir in ((details, "--details", False), (plot, "--plot", True)):
+        if p is not None:
+            check_writable(p, what, folder=is_dir)
     check_episodes_drawable(seed, episodes, scenario)
     pc = PolicyController(model)
     ctl = {"policy": pc, "scripted": ScriptedController(), "random": RandomController(seed)}
@@ -210,11 +217,9 @@ def evaluate_policy_cmd(
             plot_trajectory(v.pop("trace"), plot / f"trajectory_{n}_ep{seed}.png",
                             title=f"{n}, episode {seed} ({fidelity} fidelity)")
     if details is not None:
-        import os
+        from ..atomic import write_json
 
-        tmp = details.with_name(details.name + ".part")
-        tmp.write_text(json.dumps(res, indent=1, default=float))
-        os.replace(tmp, details)
+        write_json(details, res, default=float)
         for v in res.values():
             v.pop("records", None)
     if as_json:
@@ -249,6 +254,9 @@ def measure_error_model_cmd(
         raise InputError(f"--scenes must be >= 1, got {scenes}")
     if not 0.0 <= epsilon <= 1.0:
         raise InputError(f"--epsilon must be in [0, 1], got {epsilon}")
+    from ._checks import check_writable
+
+    check_writable(out, "--out")
     t0 = time.time()
     prog, cb = _progress(scenes, "measure")
     with prog:

@@ -5,13 +5,13 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 import typer
 
+from ..atomic import atomic_path, write_text
 from ..errors import InputError
 from ._app import app
 
@@ -39,9 +39,7 @@ def parse_pan_track(text: str | None) -> list[tuple[float, float, float]]:
 
 
 def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    write_text(path, text)
 
 
 def _csv(rows: list[dict], fields: list[str]) -> str:
@@ -83,10 +81,11 @@ def plot_scene(path: Path, truth_rows: list[dict], people: list[dict], head_rows
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    tmp = path.with_name(path.stem + ".part.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=110, format="png")
+    finally:
+        plt.close(fig)
     return path
 
 

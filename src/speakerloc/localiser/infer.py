@@ -16,7 +16,7 @@ import torch
 
 from ..audio.headmodel import mirror_to_front, wrap_deg
 from ..audio.io import resample, validate_audio, validate_sr
-from ..errors import AudioInputError, InputError, ModelMismatchError
+from ..errors import AudioInputError, InputError, ModelFileError, ModelMismatchError
 from .features import FeatureConfig, FeatureExtractor
 from .model import (
     LocaliserEnsemble,
@@ -29,6 +29,9 @@ from .model import (
 from .train import MODEL_FORMAT, MODEL_VERSION
 
 torch.set_num_threads(1)
+
+#: largest localiser file read (the shipped ones are 3.3 MB; an ensemble of 5 large nets ~100 MB)
+_MAX_MODEL_BYTES = 512 << 20
 
 
 @dataclass(frozen=True)
@@ -105,31 +108,46 @@ class Localiser:
         Raises
         ------
         InputError
-            The file is missing or not a localiser model.
+            The file is missing.
+        ModelFileError
+            Not a localiser model file: not a zip, truncated, compressed (a deflate bomb is refused
+            from the zip's directory before anything is unpacked), a pickle that is not plain
+            weights, missing or extra keys, wrong shapes, non-finite weights.
         ModelMismatchError
             The file was written by a newer model format.
         """
+        from ..modelfile import check_state_dict, load_weights
         from .shipped import MODEL_NAMES, default_model_path
 
         name = str(path)[len("model:"):] if str(path).startswith("model:") else str(path)
         path = default_model_path(name) if name in MODEL_NAMES else Path(name)
         if not path.is_file():
             raise InputError(f"model file {path} does not exist")
+        what = "speakerloc localiser model file"
+        blob = load_weights(path, what=what, max_bytes=_MAX_MODEL_BYTES)
         try:
-            blob = torch.load(path, map_location="cpu", weights_only=True)
             info = json.loads(blob["info_json"])
             state = blob["state_dict"]
-        except Exception as exc:  # torch raises many kinds (pickle, zip, key) for a foreign file
-            raise InputError(f"{path} is not a speakerloc localiser model file: {exc}") from exc
+            if not isinstance(info, dict):
+                raise TypeError(f"info is a {type(info).__name__}")
+        except (KeyError, TypeError, json.JSONDecodeError) as exc:
+            raise ModelFileError(f"{path} is not a {what} (expected 'info_json' and 'state_dict': {exc})") from exc
         if info.get("format") != MODEL_FORMAT:
-            raise InputError(f"{path} is not a speakerloc localiser model (format={info.get('format')!r})")
-        if int(info.get("version", -1)) > MODEL_VERSION:
+            raise ModelFileError(f"{path} is not a speakerloc localiser model (format={info.get('format')!r})")
+        if not isinstance(info.get("version"), int):
+            raise ModelFileError(f"{path}: model version {info.get('version')!r} is not an integer")
+        if info["version"] > MODEL_VERSION:
             raise ModelMismatchError(
                 f"{path} has model version {info['version']}; this speakerloc reads up to {MODEL_VERSION}"
             )
-        net = build_net(NetConfig.from_dict(info["net"]))
+        try:
+            net = build_net(NetConfig.from_dict(info["net"]))
+            feats = FeatureConfig(**info["features"])
+        except (KeyError, TypeError, ValueError, InputError) as exc:
+            raise ModelFileError(f"{path}: its network or feature configuration is not valid ({exc})") from exc
+        check_state_dict(state, net.state_dict(), path=path, what="localiser")
         net.load_state_dict(state)
-        return cls(net, FeatureConfig(**info["features"]), info, path=path)
+        return cls(net, feats, info, path=path)
 
     # ------------------------------------------------------------------------------ checks
     def check_compatible(self, *, sr: int | None = None, head: str | None = None, what: str = "input") -> None:

@@ -24,8 +24,9 @@ never read here.
 
 from __future__ import annotations
 
+import io
 import json
-import os
+import math
 import random
 import sys
 import time
@@ -35,6 +36,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..atomic import atomic_path, write_bytes, write_text
 from ..audio.headmodel import mirror_to_front
 from ..errors import InputError
 from ..selfsup.dataset import Dataset
@@ -116,6 +118,58 @@ class TrainResult:
     train_seconds: float
 
 
+#: (name, lowest, highest, lowest included) of the float options; a NaN or infinity is refused
+_RANGES = (
+    ("lr", 0.0, 1.0, False), ("weight_decay", 0.0, 1.0, True), ("sigma_az_deg", 0.0, 90.0, False),
+    ("sigma_el_deg", 0.0, 90.0, False), ("el_weight", 0.0, 100.0, True), ("frame_s", 0.0, 1.0, False),
+    ("fmin_hz", 0.0, 1e5, True), ("fmax_hz", 0.0, 1e5, False), ("max_itd_s", 0.0, 0.01, False),
+    ("dropout", 0.0, 1.0, True), ("aug_max_correlation", 0.0, 1.0, True),
+)
+
+
+def check_config(cfg: TrainConfig) -> None:
+    """Refuse non-finite or out-of-range numbers before any work (a NaN learning rate used to
+    train for the whole run, then fail saving a ``None`` state).
+
+    Raises
+    ------
+    InputError
+        Naming the option, its value and the accepted range.
+    """
+    def bad(name, v, want):
+        raise InputError(f"{name} must be {want}, got {v!r}")
+
+    for name, lo, hi, lo_ok in _RANGES:
+        v = getattr(cfg, name)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                or not (lo <= v if lo_ok else lo < v) or v > hi:
+            bad(name, v, f"a finite number in {'[' if lo_ok else '('}{lo:g}, {hi:g}]")
+    for name in ("epochs", "batch_size", "n_bands", "n_lags", "cue_hidden", "hidden", "members"):
+        v = getattr(cfg, name)
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            bad(name, v, "an integer >= 1")
+    if isinstance(cfg.augment_copies, bool) or not isinstance(cfg.augment_copies, (int, np.integer)) \
+            or cfg.augment_copies < 0:
+        bad("augment_copies", cfg.augment_copies, "an integer >= 0")
+    for name in ("val_fraction",):
+        v = getattr(cfg, name)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and 0 < v < 1):
+            bad(name, v, "a number in (0, 1)")
+    if cfg.time_limit_s is not None and not (isinstance(cfg.time_limit_s, (int, float))
+                                             and math.isfinite(cfg.time_limit_s) and cfg.time_limit_s > 0):
+        bad("time_limit_s", cfg.time_limit_s, "a finite number of seconds > 0 (or None)")
+    if cfg.max_samples is not None and (isinstance(cfg.max_samples, bool) or not isinstance(cfg.max_samples, int)
+                                        or cfg.max_samples < 1):
+        bad("max_samples", cfg.max_samples, "an integer >= 1 (or None)")
+    if cfg.clean_deg is not None and not (isinstance(cfg.clean_deg, (int, float)) and math.isfinite(cfg.clean_deg)
+                                          and cfg.clean_deg > 0):
+        bad("clean_deg", cfg.clean_deg, "a finite angle > 0 degrees (or None: no cleaning)")
+    for name in ("aug_snr_db", "aug_gain_db"):
+        v = getattr(cfg, name)
+        if len(v) != 2 or not all(isinstance(x, (int, float)) and math.isfinite(x) for x in v) or v[0] > v[1]:
+            bad(name, v, "a (low, high) pair of finite dB values with low <= high")
+
+
 def augment(x: np.ndarray, rng: np.random.Generator, cfg: TrainConfig) -> np.ndarray:
     """Noise and level augmentation of chunks (N, 2, n).
 
@@ -181,6 +235,7 @@ def _progress(enabled: bool, total: int, description: str):
 
 def train(cfg: TrainConfig) -> TrainResult:
     """Train a localiser on ``cfg.dataset`` and write ``cfg.out`` (+ curve JSON/PNG beside it)."""
+    check_config(cfg)
     # 1. seeds: Python, numpy, torch; one thread (the machine is shared; inference is one core)
     torch.set_num_threads(1)
     random.seed(cfg.seed)
@@ -343,17 +398,14 @@ def train(cfg: TrainConfig) -> TrainResult:
 
 
 def save_model(path: Path, state: dict, info: dict) -> None:
-    """One file: ``{"info_json": str, "state_dict": {...}}`` written as ``.part`` then renamed."""
-    path = Path(path)
-    part = path.with_name(path.name + ".part")
-    torch.save({"info_json": json.dumps(info), "state_dict": state}, part)
-    os.replace(part, path)
+    """One file: ``{"info_json": str, "state_dict": {...}}``, written atomically."""
+    buf = io.BytesIO()  # in memory: torch names the zip's folder after the (temporary) file
+    torch.save({"info_json": json.dumps(info), "state_dict": state}, buf)
+    write_bytes(path, buf.getvalue())
 
 
 def _atomic_text(path: Path, text: str) -> None:
-    part = path.with_name(path.name + ".part")
-    part.write_text(text + "\n", encoding="utf-8")
-    os.replace(part, path)
+    write_text(path, text + "\n")
 
 
 def _jsonable(d):
@@ -384,8 +436,9 @@ def _plot_curve(curve: list[dict], path: Path, *, title: str) -> Path | None:
     a2.set_yscale("log")
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    part = path.with_name(path.stem + ".part.png")
-    fig.savefig(part, dpi=110)
-    plt.close(fig)
-    os.replace(part, path)
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=110, format="png")
+    finally:
+        plt.close(fig)
     return path

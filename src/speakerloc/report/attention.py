@@ -8,18 +8,17 @@
   turns a simulated head so that the front mirror image dies out, and writes both figures and
   the metrics.
 
-Figures are written atomically (``name.part`` then ``os.replace``) with matplotlib's Agg backend.
+Figures are written atomically (:mod:`speakerloc.atomic`) with matplotlib's Agg backend.
 """
 
 from __future__ import annotations
 
-import json
-import os
 import warnings
 from pathlib import Path
 
 import numpy as np
 
+from ..atomic import write_json
 from ..errors import InputError
 from ._figure import pyplot, save
 
@@ -243,9 +242,7 @@ def run_attention_demo(out_dir, *, seed: int = 0, azimuth_world_deg: float = 150
              title=f"{speech_path.name} at {azimuth_world_deg:g}° (KEMAR), head turning, {snr_db:g} dB noise")
     plot_fuzzy(out_dir / "fuzzy.png", azimuth_ego=float(res.azimuth_ego[-1]), title="last frame")
     doc = dict(metrics, frames_detail=res.rows(), files={"map": "map.png", "fuzzy": "fuzzy.png"})
-    tmp = out_dir / "attention.json.part"
-    tmp.write_text(json.dumps(doc, indent=1))
-    os.replace(tmp, out_dir / "attention.json")
+    write_json(out_dir / "attention.json", doc)
     metrics["files"] = {k: str(out_dir / v) for k, v in doc["files"].items()}
     metrics["files"]["json"] = str(out_dir / "attention.json")
     return metrics

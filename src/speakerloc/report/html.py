@@ -9,10 +9,10 @@ from __future__ import annotations
 import base64
 import html
 import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..atomic import write_text
 from ..errors import InputError
 
 
@@ -128,7 +128,5 @@ def write_report(
         parts.append(html.escape(json.dumps(config, indent=2, default=str)))
         parts.append("</code></pre>")
     parts.append("</body></html>")
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_text("\n".join(parts), encoding="utf-8")
-    os.replace(tmp, path)
+    write_text(path, "\n".join(parts))
     return path

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
+from ..atomic import atomic_path
 from ..errors import InputError
 
 
@@ -78,13 +78,8 @@ def plot_error_by_azimuth(result, path, *, title: str | None = None) -> Path:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
         fig.tight_layout()
-        tmp = path.with_name(path.name + ".part")
-        try:
+        with atomic_path(path) as tmp:
             fig.savefig(tmp, format=fmt)
-            os.replace(tmp, path)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
     finally:
         plt.close(fig)
     return path

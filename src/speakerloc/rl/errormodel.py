@@ -34,12 +34,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from ..atomic import write_json
 from ..audio.headmodel import wrap_deg
 from ..errors import InputError, ModelMismatchError
 
@@ -224,12 +224,9 @@ class ErrorModel:
                 "corr_quantiles": self.corr_quantiles.tolist(), "meta": self.meta}
 
     def save(self, path) -> Path:
-        """Write JSON atomically (``path.part`` then rename)."""
+        """Write JSON atomically (:mod:`speakerloc.atomic`)."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".part")
-        tmp.write_text(json.dumps(self.to_dict(), indent=1))
-        os.replace(tmp, path)
+        write_json(path, self.to_dict())
         return path
 
     @classmethod

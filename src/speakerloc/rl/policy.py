@@ -1,20 +1,20 @@
 """The learned controller: a Stable-Baselines3 model behind the :class:`~speakerloc.rl.baselines.Controller` protocol.
 
-The default policy ships with the package in ``speakerloc/models/policy/``: ``model.zip`` (the SB3
-model), ``config.json`` (the :class:`~speakerloc.rl.train.TrainConfig` that reproduces it with
+The default policy ships with the package in ``speakerloc/models/policy/``: ``model.pt`` (the SB3
+model's weights and configuration, :mod:`speakerloc.rl.policyfile`; never a pickle), ``config.json`` (the :class:`~speakerloc.rl.train.TrainConfig` that reproduces it with
 ``speakerloc train-policy``), ``errormodel.json`` (the measured attention error model it was
 trained on), ``learning_curve.png`` and ``train.json`` (wall-clock time and final numbers).
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataNotFoundError, ModelMismatchError
+from ..errors import DataNotFoundError, ModelMismatchError, UnsafeModelFileError
 from .env import EnvConfig
+from .policyfile import MODEL_NAME, load_algo, read_policy
 from .train import TrainConfig
 
 
@@ -24,27 +24,35 @@ def default_model_dir() -> Path:
 
 
 def _resolve(model) -> tuple[Path, Path]:
-    """(model.zip, config.json) of a model path (a run folder or a .zip beside its config)."""
+    """(model.pt, config.json) of a model path (a run folder or a policy file beside its config).
+
+    The config may be missing (the policy file holds its own configuration).
+    """
     p = Path(model) if model is not None else default_model_dir()
     if p.is_dir():
-        z, c = p / "model.zip", p / "config.json"
+        z, c = p / MODEL_NAME, p / "config.json"
+        if not z.exists() and (p / "model.zip").exists():
+            raise UnsafeModelFileError(
+                f"{p} holds only model.zip, a Stable-Baselines3 pickle (loading it would run code from "
+                "the file); refused. Retrain it with `speakerloc train-policy` (writes model.pt)")
     else:
         z, c = p, p.parent / "config.json"
     if not z.exists():
         hint = " (train one with `speakerloc train-policy`)" if model is None else ""
         raise DataNotFoundError(f"policy model {z} does not exist{hint}")
-    if not c.exists():
-        raise DataNotFoundError(f"policy config {c} (written by train-policy beside the model) does not exist")
     return z, c
 
 
 def load_config(model=None) -> TrainConfig:
-    """The training configuration stored beside a model (default: the shipped policy)."""
-    _, c = _resolve(model)
-    try:
-        return TrainConfig.from_dict(json.loads(c.read_text())["train"])
-    except (KeyError, json.JSONDecodeError, TypeError) as exc:
-        raise ModelMismatchError(f"{c} is not a train-policy configuration: {exc}") from exc
+    """The training configuration stored in a policy file (default: the shipped policy).
+
+    Raises
+    ------
+    ModelFileError, UnsafeModelFileError
+        The file is not a speakerloc policy file (nothing from it is executed).
+    """
+    z, _ = _resolve(model)
+    return read_policy(z)[1]
 
 
 class PolicyController:
@@ -53,7 +61,7 @@ class PolicyController:
     Parameters
     ----------
     model : str or Path, optional
-        A run folder (``model.zip`` + ``config.json``) or a ``.zip``; default the shipped policy.
+        A run folder (``model.pt`` + ``config.json``) or a policy file; default the shipped policy.
     deterministic : bool
     env_config : EnvConfig, optional
         Checked against the model's own; the environment must be built with the model's
@@ -64,17 +72,15 @@ class PolicyController:
 
     def __init__(self, model=None, *, deterministic: bool = True, env_config: EnvConfig | None = None):
         import torch
-        from stable_baselines3 import DQN, PPO
 
         torch.set_num_threads(1)
         z, _ = _resolve(model)
-        self.train_config = load_config(model)
+        _, self.train_config, _ = read_policy(z)
         self.env_config = self.train_config.env
         if env_config is not None and env_config != self.env_config:
             raise ModelMismatchError(
                 f"policy {z} was trained with {self.env_config}, the environment uses {env_config}")
-        algo = PPO if self.train_config.algo == "ppo" else DQN
-        self.model = algo.load(str(z), device="cpu")
+        self.model, _ = load_algo(z)
         n = self.env_config.stack * self.env_config.obs_size
         shape = tuple(self.model.observation_space.shape)
         if shape != (n,):

@@ -6,8 +6,8 @@ environment's :class:`~speakerloc.rl.env.EnvConfig`, the episodes' scenario, see
 
 ``config.json``          the full configuration (reproduces the run)
 ``monitor.csv``          one line per training episode (return, length, perceived success)
-``checkpoints/``         ``model_<steps>_steps.zip`` every ``checkpoint_every`` steps
-``model.zip``            the final model (written atomically)
+``checkpoints/``         ``model_<steps>_steps.pt`` every ``checkpoint_every`` steps (atomic)
+``model.pt``             the final model (:mod:`~speakerloc.rl.policyfile`; written atomically)
 ``errormodel.json``      the attention error model the fast world used
 ``learning_curve.png``   return and perceived success against steps
 ``train.json``           wall-clock time, steps/s, final numbers
@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import re
 import time
 from dataclasses import asdict, dataclass, field
@@ -28,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError, ModelMismatchError
+from ..atomic import atomic_path, write_json
+from ..errors import CorruptFileError, InputError, ModelFileError, ModelMismatchError
 from .env import EnvConfig, SpeakerEnv
 from .errormodel import ErrorModel, load_default
 from .fast import FastWorld
@@ -132,17 +132,48 @@ def make_fast_env(config: TrainConfig | None = None, *, error_model: ErrorModel 
 
 def _latest_checkpoint(ckpt_dir: Path) -> tuple[Path | None, int]:
     best, best_n = None, -1
-    for p in ckpt_dir.glob("model_*_steps.zip"):
-        m = re.match(r"model_(\d+)_steps\.zip$", p.name)
+    for p in ckpt_dir.glob("model_*_steps.pt"):
+        m = re.match(r"model_(\d+)_steps\.pt$", p.name)
         if m and int(m.group(1)) > best_n:
             best, best_n = p, int(m.group(1))
+    if best is None and any(ckpt_dir.glob("model_*_steps.zip")):
+        raise ModelFileError(
+            f"{ckpt_dir} holds only Stable-Baselines3 checkpoints (pickled .zip files, which are not "
+            "loaded: they could run code); start over with --fresh or another --out")
     return best, max(best_n, 0)
 
 
-def _save_atomic(model, path: Path) -> None:
-    tmp = path.with_name(path.stem + ".part.zip")
-    model.save(str(tmp))
-    os.replace(tmp, path)
+def _load_checkpoint(ckpt: Path, env, **kw):
+    """Load a checkpoint to resume from; a damaged one is refused with what to do."""
+    from .policyfile import load_algo
+
+    try:
+        return load_algo(ckpt, env, **kw)[0]
+    except ModelFileError as exc:
+        raise CorruptFileError(
+            f"checkpoint {ckpt} is damaged ({exc}); delete it to resume from the previous checkpoint, "
+            "or start over with --fresh") from exc
+
+
+def _save_atomic(model, path: Path, cfg: TrainConfig) -> None:
+    from .policyfile import save_policy
+
+    save_policy(model, path, cfg)
+
+
+def _checkpoint_callback(out: Path, every: int, cfg: TrainConfig):
+    """Every ``every`` calls (steps of the vectorised env), an atomic checkpoint in our format
+    (SB3's CheckpointCallback pickles and writes in place, so a kill mid-save left a file that
+    broke every later resume)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class _Ckpt(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.n_calls % every == 0:
+                save_checkpoint(self.model, out, int(self.model.num_timesteps), cfg)
+            return True
+
+    return _Ckpt()
 
 
 def train(
@@ -174,9 +205,9 @@ def train(
         ``{"steps", "wall_s", "steps_per_s", "model", "final_mean_return", "final_success"}``.
     """
     import torch
-    from stable_baselines3 import DQN, PPO
-    from stable_baselines3.common.callbacks import CheckpointCallback
     from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from .policyfile import build_algo
 
     torch.set_num_threads(1)
     out = Path(out_dir)
@@ -186,16 +217,17 @@ def train(
     ckpt_dir = out / "checkpoints"
     ckpt, done_steps = _latest_checkpoint(ckpt_dir) if resume else (None, 0)
     if ckpt is not None and cfg_path.exists():
-        saved = TrainConfig.from_dict(json.loads(cfg_path.read_text())["train"])
+        try:
+            saved = TrainConfig.from_dict(json.loads(cfg_path.read_text())["train"])
+        except (json.JSONDecodeError, KeyError, TypeError, UnicodeDecodeError) as exc:
+            raise CorruptFileError(f"{cfg_path} is damaged ({exc}); use another --out or --fresh") from exc
         if saved != cfg:
             raise ModelMismatchError(
                 f"{out} holds a run with another configuration; use another --out or resume with "
                 f"the same settings (saved: {saved.to_dict()})")
     em = error_model if error_model is not None else load_default()
     em.save(out / "errormodel.json")
-    tmp = cfg_path.with_name("config.json.part")
-    tmp.write_text(json.dumps({"train": cfg.to_dict(), "error_model_meta": em.meta}, indent=1))
-    os.replace(tmp, cfg_path)
+    write_json(cfg_path, {"train": cfg.to_dict(), "error_model_meta": em.meta})
 
     mon_dir = out / "monitor"
     mon_dir.mkdir(exist_ok=True)
@@ -206,31 +238,20 @@ def train(
     ]
     venv = DummyVecEnv(fns)
     venv.seed(cfg.seed + 7919 * part)
-    policy_kwargs = {"net_arch": list(cfg.net_arch)}
-    algo = PPO if cfg.algo == "ppo" else DQN
     if ckpt is not None:
-        model = algo.load(str(ckpt), env=venv, device="cpu")
-    elif cfg.algo == "ppo":
-        model = PPO("MlpPolicy", venv, learning_rate=cfg.learning_rate, n_steps=cfg.n_steps,
-                    batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, gamma=cfg.gamma,
-                    gae_lambda=cfg.gae_lambda, ent_coef=cfg.ent_coef, clip_range=cfg.clip_range,
-                    policy_kwargs=policy_kwargs, seed=cfg.seed, device="cpu", verbose=verbose)
+        model = _load_checkpoint(ckpt, venv, seed=cfg.seed)
     else:
-        model = DQN("MlpPolicy", venv, learning_rate=cfg.learning_rate, gamma=cfg.gamma,
-                    buffer_size=cfg.buffer_size, learning_starts=cfg.learning_starts,
-                    exploration_fraction=cfg.exploration_fraction, batch_size=cfg.batch_size,
-                    policy_kwargs=policy_kwargs, seed=cfg.seed, device="cpu", verbose=verbose)
+        model = build_algo(cfg, venv, seed=cfg.seed, verbose=verbose)
     remaining = cfg.total_steps - int(model.num_timesteps)
     t0, c0 = time.time(), time.process_time()
     if ckpt is None and cfg.bc_steps > 0 and cfg.algo == "ppo":
         behaviour_clone(model, cfg, em)
     if remaining > 0:
-        cb = CheckpointCallback(save_freq=max(1, cfg.checkpoint_every // cfg.n_envs), save_path=str(ckpt_dir),
-                                name_prefix="model")
+        cb = _checkpoint_callback(out, max(1, cfg.checkpoint_every // cfg.n_envs), cfg)
         model.learn(total_timesteps=remaining, callback=cb, reset_num_timesteps=ckpt is None,
                     progress_bar=progress)
     wall, cpu = time.time() - t0, time.process_time() - c0
-    _save_atomic(model, out / "model.zip")
+    _save_atomic(model, out / "model.pt", cfg)
     venv.close()
     curve = learning_curve(out)
     from ..report.policy import plot_learning_curve
@@ -240,16 +261,21 @@ def train(
     succ = curve["success"][-200:] if curve["success"].size else np.zeros(1)
     info = {"steps": int(model.num_timesteps), "wall_s": round(wall, 1), "cpu_s": round(cpu, 1),
             "steps_per_s": round(max(remaining, 0) / max(wall, 1e-9), 1),
-            "model": str(out / "model.zip"), "final_mean_return": float(np.mean(tail)),
+            "model": str(out / "model.pt"), "final_mean_return": float(np.mean(tail)),
             "final_success": float(np.mean(succ)), "resumed_from": done_steps}
-    prev = {}
-    if (out / "train.json").exists():
-        prev = json.loads((out / "train.json").read_text())
+    prev = _read_prev(out / "train.json")
     info["total_wall_s"] = round(prev.get("total_wall_s", 0.0) * (ckpt is not None) + wall, 1)
-    tmp = out / "train.json.part"
-    tmp.write_text(json.dumps(info, indent=1))
-    os.replace(tmp, out / "train.json")
+    write_json(out / "train.json", info)
     return info
+
+
+def _read_prev(path: Path) -> dict:
+    """A run's earlier train.json, or {} when missing or damaged (it only carries a wall time)."""
+    try:
+        d = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError):
+        return {}
+    return d if isinstance(d, dict) else {}
 
 
 def behaviour_clone(model, cfg: TrainConfig, error_model: ErrorModel) -> float:
@@ -314,8 +340,8 @@ def learning_curve(run_dir) -> dict:
 
 # ---------------------------------------------------------------------------------------------
 # domain adaptation: continuing a trained policy on a body
-def _adapt_checkpoint_callback(out: Path, every: int, base):
-    """An SB3 callback that writes ``checkpoints/model_<steps>_steps.zip`` atomically.
+def _adapt_checkpoint_callback(out: Path, every: int, base, cfg: TrainConfig):
+    """An SB3 callback that writes ``checkpoints/model_<steps>_steps.pt`` atomically.
 
     It saves at the start of a rollout, i.e. right after the previous update (a checkpoint
     taken at a rollout's end would hold the weights from before that rollout's update), once
@@ -333,7 +359,7 @@ def _adapt_checkpoint_callback(out: Path, every: int, base):
         def _on_rollout_start(self) -> None:
             n = self.updated_at = int(self.model.num_timesteps)
             if n - self.last >= every:
-                save_checkpoint(self.model, out, n)
+                save_checkpoint(self.model, out, n, cfg)
                 self.last = n
 
         def _on_step(self) -> bool:
@@ -342,12 +368,11 @@ def _adapt_checkpoint_callback(out: Path, every: int, base):
     return _Ckpt()
 
 
-def save_checkpoint(model, out_dir, steps: int) -> Path:
-    """Write ``<out_dir>/checkpoints/model_<steps>_steps.zip`` atomically; returns its path."""
+def save_checkpoint(model, out_dir, steps: int, cfg: TrainConfig) -> Path:
+    """Write ``<out_dir>/checkpoints/model_<steps>_steps.pt`` atomically; returns its path."""
     d = Path(out_dir) / "checkpoints"
-    d.mkdir(parents=True, exist_ok=True)
-    p = d / f"model_{int(steps)}_steps.zip"
-    _save_atomic(model, p)
+    p = d / f"model_{int(steps)}_steps.pt"
+    _save_atomic(model, p, cfg)
     return p
 
 
@@ -366,14 +391,14 @@ def adapt(
 ) -> dict:
     """Continue training a saved PPO policy on another world (the paper's domain adaptation).
 
-    The model is loaded from ``source`` with its weights, optimiser-independent hyper-parameters
-    and step count (``PPO.load``), attached to ``env`` (typically
+    The model is rebuilt from ``source``'s configuration with its weights, optimiser state and
+    step count (:func:`~speakerloc.rl.policyfile.load_algo`), attached to ``env`` (typically
     ``SpeakerEnv(RobotWorld(make_robot("yarp"), config=cfg), config=cfg)`` with ``cfg`` the
     source's :class:`~speakerloc.rl.env.EnvConfig`), and trained for ``steps`` more
     environment steps with ``reset_num_timesteps=False``. ``out_dir`` gets the files
     :func:`train` writes (``config.json`` with the source's TrainConfig plus an ``"adapt"``
     section, ``errormodel.json`` when the source has one, ``monitor/``, ``checkpoints/``,
-    ``model.zip``, ``learning_curve.png`` of the adaptation episodes, ``train.json``); it is a
+    ``model.pt``, ``learning_curve.png`` of the adaptation episodes, ``train.json``); it is a
     policy folder (:class:`~speakerloc.rl.policy.PolicyController`, ``--policy``). Calling
     again on the same folder with the same arguments continues from its latest checkpoint.
 
@@ -381,7 +406,7 @@ def adapt(
     ----------
     out_dir : str or Path
     source : str or Path
-        A policy folder (``model.zip`` + ``config.json``) or its ``model.zip``.
+        A policy folder (``model.pt`` + ``config.json``) or its ``model.pt``.
     env : SpeakerEnv
         Built with the source's EnvConfig (checked). Closed at the end (the head is stopped).
     steps : int
@@ -420,11 +445,11 @@ def adapt(
     import shutil
 
     import torch
-    from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList
     from stable_baselines3.common.monitor import Monitor
 
-    from .policy import _resolve, load_config
+    from .policy import _resolve
+    from .policyfile import load_algo, read_policy
 
     torch.set_num_threads(1)
     for name, v, lo in (("steps", steps, 1), ("n_steps", n_steps, 2), ("checkpoint_every", checkpoint_every, 1)):
@@ -433,7 +458,7 @@ def adapt(
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
             raise InputError(f"{name} must be an integer >= {lo}, got {v!r}")
     src_zip, src_cfg = _resolve(source)
-    cfg = load_config(source)
+    src_meta, cfg, _ = read_policy(src_zip)
     if cfg.algo != "ppo":
         raise ModelMismatchError(f"{src_zip} is a {cfg.algo} policy; adaptation continues PPO only")
     env_cfg = getattr(env, "config", None)
@@ -445,41 +470,44 @@ def adapt(
     out.mkdir(parents=True, exist_ok=True)
     ckpt_dir = out / "checkpoints"
     cfg_path = out / "config.json"
-    src_steps = int(PPO.load(str(src_zip), device="cpu").num_timesteps)
+    src_steps = int(src_meta["num_timesteps"])
     want = {"source": str(src_zip.resolve()), "source_steps": src_steps, "steps": int(steps),
             "n_steps": None if n_steps is None else int(n_steps)}
     ckpt, _ = _latest_checkpoint(ckpt_dir) if resume else (None, 0)
     if ckpt is not None and cfg_path.exists():
-        saved = json.loads(cfg_path.read_text()).get("adapt", {})
+        try:
+            saved = json.loads(cfg_path.read_text()).get("adapt", {})
+        except (json.JSONDecodeError, AttributeError, UnicodeDecodeError) as exc:
+            raise CorruptFileError(f"{cfg_path} is damaged ({exc}); use another --out or --fresh") from exc
         if {k: saved.get(k) for k in want} != want:
             raise ModelMismatchError(
                 f"{out} holds an adaptation run with other settings ({ {k: saved.get(k) for k in want} }); "
                 f"use another --out, --fresh, or the same arguments ({want})")
     if not resume:  # start over: this folder's earlier adaptation must not be resumed or plotted
-        for p in [*ckpt_dir.glob("model_*_steps.zip"), *(out / "monitor").glob("*.monitor.csv")]:
+        for p in [*ckpt_dir.glob("model_*_steps.pt"), *(out / "monitor").glob("*.monitor.csv")]:
             p.unlink()
     adapt_meta = {**want, **(meta or {})}
-    tmp = cfg_path.with_name("config.json.part")
-    tmp.write_text(json.dumps({"train": cfg.to_dict(), "adapt": adapt_meta}, indent=1, default=str))
-    os.replace(tmp, cfg_path)
+    write_json(cfg_path, {"train": cfg.to_dict(), "adapt": adapt_meta}, default=str)
     if (src_cfg.parent / "errormodel.json").exists() and src_cfg.parent.resolve() != out.resolve():
-        shutil.copyfile(src_cfg.parent / "errormodel.json", out / "errormodel.json.part")
-        os.replace(out / "errormodel.json.part", out / "errormodel.json")
+        with atomic_path(out / "errormodel.json") as tmp:
+            shutil.copyfile(src_cfg.parent / "errormodel.json", tmp)
 
     mon_dir = out / "monitor"
     mon_dir.mkdir(exist_ok=True)
     part = len(list(mon_dir.glob("*.monitor.csv")))
     menv = Monitor(env, str(mon_dir / f"p{part}_e0"), info_keywords=("is_success",))
-    custom = None
+    custom = {}
     if n_steps is not None:
         custom = {"n_steps": int(n_steps), "batch_size": min(int(cfg.batch_size), int(n_steps))}
-    model = PPO.load(str(ckpt if ckpt is not None else src_zip), env=menv, device="cpu",
-                     custom_objects=custom)
+    if ckpt is not None:
+        model = _load_checkpoint(ckpt, menv, **custom)
+    else:
+        model = load_algo(src_zip, menv, **custom)[0]
     model.set_random_seed(cfg.seed + 7919 * (part + 1))
     target = src_steps + int(steps)
     remaining = target - int(model.num_timesteps)
     every = int(checkpoint_every) if checkpoint_every is not None else int(model.n_steps)
-    ckpt_cb = _adapt_checkpoint_callback(out, every, BaseCallback)
+    ckpt_cb = _adapt_checkpoint_callback(out, every, BaseCallback, cfg)
     cbs = [ckpt_cb]
     if callback is not None:
         cbs.append(callback)
@@ -494,8 +522,8 @@ def adapt(
         # up to it only, so that a resumed run collects the unfinished rollout again.
         if int(model.num_timesteps) < target and ckpt_cb.updated_at is not None:
             model.num_timesteps = ckpt_cb.updated_at
-        save_checkpoint(model, out, int(model.num_timesteps))
-        _save_atomic(model, out / "model.zip")
+        save_checkpoint(model, out, int(model.num_timesteps), cfg)
+        _save_atomic(model, out / "model.pt", cfg)
         menv.close()
     wall, cpu = time.time() - t0, time.process_time() - c0
     curve = learning_curve(out)
@@ -506,13 +534,11 @@ def adapt(
     succ = curve["success"][-200:] if curve["success"].size else np.zeros(1)
     info = {"steps": int(model.num_timesteps), "wall_s": round(wall, 1), "cpu_s": round(cpu, 1),
             "steps_per_s": round(max(remaining, 0) / max(wall, 1e-9), 1),
-            "model": str(out / "model.zip"), "final_mean_return": float(np.mean(tail)),
+            "model": str(out / "model.pt"), "final_mean_return": float(np.mean(tail)),
             "final_success": float(np.mean(succ)), "resumed_from": int(target - remaining),
             "source_steps": src_steps, "adapted_steps": int(model.num_timesteps) - src_steps,
             "n_steps": int(model.n_steps)}
-    prev = json.loads((out / "train.json").read_text()) if (out / "train.json").exists() else {}
+    prev = _read_prev(out / "train.json")
     info["total_wall_s"] = round(prev.get("total_wall_s", 0.0) * (ckpt is not None) + wall, 1)
-    tmp = out / "train.json.part"
-    tmp.write_text(json.dumps(info, indent=1))
-    os.replace(tmp, out / "train.json")
+    write_json(out / "train.json", info)
     return info

@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import warnings
 from collections import deque
 from dataclasses import asdict, dataclass, field
@@ -50,6 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import write_json
 from ..audio.headmodel import mirror_to_front, wrap_deg
 from ..config import MIC_DISTANCE_M, CameraConfig
 from ..errors import DataNotFoundError, InputError, RobotError
@@ -517,7 +517,7 @@ def make_controller(spec: str = "scripted", *, seed: int = 0):
     p = None if spec in ("policy", "default") else spec
     if p is not None and not Path(p).exists():
         raise InputError(f"--policy {spec!r}: expected 'scripted', 'random', 'default' or the path of a "
-                         "trained policy (run folder or .zip)")
+                         "trained policy (run folder or model.pt)")
     ctl = PolicyController(p)
     return ctl, ctl.env_config
 
@@ -834,9 +834,7 @@ def head_name(head) -> str:
 
 
 def _write_log(folder: Path, log: dict) -> None:
-    tmp = folder / (LOG_NAME + ".part")
-    tmp.write_text(json.dumps(log, indent=1))
-    os.replace(tmp, folder / LOG_NAME)
+    write_json(folder / LOG_NAME, log)
 
 
 def _read_log(folder: Path) -> dict:

@@ -12,11 +12,11 @@ A dataset is a **folder** of HDF5 shards plus one JSON header::
 Why shards and not one growing HDF5 file: HDF5 updates its B-trees and superblock in place, so a
 SIGKILL or a power cut in the middle of an append can leave the whole file unreadable (SWMR avoids
 inconsistency for readers but still marks the file as open-for-write and needs ``h5clear``). Here
-every commit writes a *new* small file as ``name.part``, closes (and optionally fsyncs) it and
+every commit writes a *new* small file under a temporary name (:mod:`speakerloc.atomic`), closes (and optionally fsyncs) it and
 renames it with :func:`os.replace`, which is atomic on POSIX: a shard either exists complete or not
-at all. A reader lists the complete shards and ignores ``*.part`` leftovers; a writer re-opened with
+at all. A reader lists the complete shards and ignores temporary leftovers; a writer re-opened with
 ``mode="a"`` deletes them and resumes after the last committed sample. On :meth:`Dataset.close` runs
-of small shards are merged into one (again written as ``.part`` then renamed; shards made redundant
+of small shards are merged into one (again written atomically; shards made redundant
 by a merge are skipped by readers and deleted by the next writer), so a finished collection session
 leaves one file, not thousands.
 
@@ -45,9 +45,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import TMP_GLOB, atomic_path, storage_error, write_bytes, write_text
 from ..audio.headmodel import wrap_deg
 from ..audio.io import validate_audio, validate_sr
-from ..errors import AudioInputError, InputError, ModelMismatchError
+from ..errors import AudioInputError, CorruptFileError, InputError, ModelMismatchError, StorageError
 
 FORMAT = "speakerloc-dataset"
 FORMAT_VERSION = 1
@@ -120,15 +121,7 @@ class Sample:
 
 
 def _atomic_write_text(path: Path, text: str, *, fsync: bool) -> None:
-    tmp = path.with_name(path.name + ".part")
-    with open(tmp, "w", encoding="utf-8") as f:
-        f.write(text)
-        f.flush()
-        if fsync:
-            os.fsync(f.fileno())
-    os.replace(tmp, path)
-    if fsync:
-        _fsync_dir(path.parent)
+    write_text(path, text, fsync=fsync)
 
 
 def _fsync_dir(folder: Path) -> None:
@@ -279,7 +272,8 @@ class Dataset:
         lock_fd = _acquire_lock(folder)
         try:
             for p in folder.iterdir():
-                if p.is_file() and p.name != ".lock":
+                # only the dataset's own files: a user's notes or figures in the folder stay
+                if p.is_file() and _is_own_file(p.name):
                     p.unlink()
             meta = DatasetMetadata(
                 sr=sr, n_samples=None if n_samples is None else int(n_samples), head=head,
@@ -306,18 +300,19 @@ class Dataset:
         if self.writable and self._lock_fd is None:
             self._lock_fd = _acquire_lock(self.path)
         cover, redundant = _scan_shards(self.path)
+        _check_manifest(self.path, cover)
         if self.writable:
             # Leftovers of a killed writer or of an interrupted merge: never part of the data.
-            for p in self.path.glob("*.part"):
+            for p in [*self.path.glob("*.part"), *self.path.glob(TMP_GLOB)]:
                 p.unlink(missing_ok=True)
             for p in redundant:
                 p.unlink(missing_ok=True)
+        for _, _, p in cover:  # a truncated shard is named now, not half-way through a training
+            _open_shard(p).close()
         self._shards = cover
         self._n_committed = cover[-1][1] if cover else 0
         if self._meta.n_samples is None and cover:
-            import h5py
-
-            with h5py.File(cover[0][2], "r") as f:
+            with _open_shard(cover[0][2]) as f:
                 self._meta = _replace(self._meta, n_samples=int(f["x"].shape[-1]))
 
     # ----------------------------------------------------------------------------- properties
@@ -463,11 +458,20 @@ class Dataset:
         start = self._n_committed
         stop = start + blk["x"].shape[0]
         path = self.path / _shard_name(start, stop)
-        _write_shard(path, blk, start=start, meta=self._meta, fsync=self.fsync)
+        try:
+            _write_shard(path, blk, start=start, meta=self._meta, fsync=self.fsync)
+        except OSError as exc:
+            self._pending = []  # not retried by close(): the disk is still full
+            raise storage_error(exc, path, kept=self._kept()) from exc
         self._shards.append((start, stop, path))
         self._n_committed = stop
         self._pending = []
+        _write_manifest(self.path, self._shards, fsync=self.fsync)
         return stop
+
+    def _kept(self) -> str:
+        return (f"the {len(self._shards)} committed shard(s) of {self.path} ({self._n_committed} samples) "
+                "are intact and readable; free some space and continue with --resume")
 
     def compact(self, *, merge_below: int = MERGE_BELOW) -> None:
         """Merge each run of consecutive small shards (< ``merge_below`` samples) into one file."""
@@ -485,7 +489,15 @@ class Dataset:
         if len(run) > 1:
             runs.append(run)
         for run in runs:
-            _merge_shards(self.path, run, meta=self._meta, fsync=self.fsync)
+            try:
+                _merge_shards(self.path, run, meta=self._meta, fsync=self.fsync)
+            except OSError as exc:
+                if isinstance(exc, StorageError):
+                    exc = exc.__cause__ or exc
+                raise storage_error(exc, self.path / _shard_name(run[0][0], run[-1][1]),
+                                    kept=self._kept().replace("are intact", "are intact (not merged)")) from exc
+            self._shards, _ = _scan_shards(self.path)
+            _write_manifest(self.path, self._shards, fsync=self.fsync)
             for _, _, p in run:
                 p.unlink(missing_ok=True)
         if runs:
@@ -512,7 +524,6 @@ class Dataset:
         str, ``index`` (b,) int, and ``truth`` (dict of arrays, with ``present`` (b,) bool).
         ``fields`` limits what is read (e.g. ``("azimuth_deg", "truth")`` skips the audio).
         """
-        import h5py
 
         if self.writable:
             self.commit()
@@ -523,7 +534,7 @@ class Dataset:
             if lo >= hi:
                 continue
             try:
-                f = h5py.File(p, "r")
+                f = _open_shard(p)
             except FileNotFoundError as exc:
                 raise InputError(
                     f"shard {p.name} of {self.path} is gone: a writer merged shards since this dataset "
@@ -534,14 +545,17 @@ class Dataset:
                     z = min(a + batch_size, hi)
                     sl = slice(a - s0, z - s0)
                     out = {"index": np.arange(a, z)}
-                    for k in ("x", *COLUMNS):
-                        if want is None or k in want:
-                            out[k] = f[k][sl]
-                    if want is None or "label_source" in want:
-                        out["label_source"] = f["label_source"].asstr()[sl]
-                    if want is None or "truth" in want:
-                        g = f["truth"]
-                        out["truth"] = {k: g[k][sl] for k in ("present", *TRUTH_FLOAT, *TRUTH_INT)}
+                    try:
+                        for k in ("x", *COLUMNS):
+                            if want is None or k in want:
+                                out[k] = f[k][sl]
+                        if want is None or "label_source" in want:
+                            out["label_source"] = f["label_source"].asstr()[sl]
+                        if want is None or "truth" in want:
+                            g = f["truth"]
+                            out["truth"] = {k: g[k][sl] for k in ("present", *TRUTH_FLOAT, *TRUTH_INT)}
+                    except (OSError, KeyError, ValueError) as exc:
+                        raise _corrupt(p, exc) from exc
                     yield out
 
     def arrays(self, fields=None, *, start: int = 0, stop: int | None = None) -> dict:
@@ -611,6 +625,72 @@ class Dataset:
 
 
 # --------------------------------------------------------------------------------- helpers
+MANIFEST_NAME = "shards.json"
+#: files a collection writes beside the shards (its log), also the dataset's own
+OWN_EXTRA = ("collect.json",)
+
+
+def _is_own_file(name: str) -> bool:
+    """A file the dataset (or its collection) wrote: header, manifest, shards, their temporaries."""
+    import fnmatch
+
+    return (name in (META_NAME, MANIFEST_NAME, *OWN_EXTRA) or bool(_SHARD_RE.match(name))
+            or (name.startswith("samples-") and name.endswith(".h5.part"))
+            or (fnmatch.fnmatch(name, TMP_GLOB) and (name[1:].startswith("samples-")
+                                                      or name[1:].startswith(META_NAME))))
+
+
+def _corrupt(p: Path, exc: BaseException) -> CorruptFileError:
+    first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    return CorruptFileError(
+        f"dataset shard {p} is damaged or truncated ({first}); expected a complete HDF5 shard. "
+        "Delete it and collect again with --resume (the shards before it are intact)")
+
+
+def _open_shard(p: Path):
+    """``h5py.File(p, "r")``; a truncated or foreign file is a CorruptFileError naming it."""
+    import h5py
+
+    try:
+        return h5py.File(p, "r")
+    except FileNotFoundError:
+        raise
+    except (OSError, ValueError) as exc:  # "Unable to synchronously open file (truncated file...)"
+        raise _corrupt(p, exc) from exc
+
+
+def _write_manifest(folder: Path, shards: list, *, fsync: bool) -> None:
+    """Record the committed shards and their count (so a deleted shard is noticed, not skipped)."""
+    write_text(folder / MANIFEST_NAME, json.dumps(
+        {"n_committed": int(shards[-1][1]) if shards else 0,
+         "shards": [p.name for _, _, p in shards]}, indent=1) + "\n", fsync=fsync)
+
+
+def _check_manifest(folder: Path, cover: list) -> None:
+    """A dataset must hold at least the samples its manifest recorded (older datasets have none).
+
+    Raises
+    ------
+    CorruptFileError
+        Naming the missing shard file(s).
+    """
+    p = folder / MANIFEST_NAME
+    if not p.exists():
+        return
+    try:
+        man = json.loads(p.read_text(encoding="utf-8"))
+        n_rec = int(man["n_committed"])
+        names = [str(n) for n in man["shards"]]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise CorruptFileError(f"{p} is damaged ({exc}); expected the JSON list of committed shards") from exc
+    have = cover[-1][1] if cover else 0
+    if have < n_rec:
+        missing = [n for n in names if not (folder / n).exists()]
+        raise CorruptFileError(
+            f"dataset {folder} is missing shard file(s) {', '.join(missing) or '?'}: it holds {have} of "
+            f"the {n_rec} committed samples ({MANIFEST_NAME}); restore the file(s) or collect again")
+
+
 def _acquire_lock(folder: Path) -> int:
     """Hold an exclusive flock on ``folder/.lock``; the kernel drops it when the process dies."""
     import fcntl
@@ -733,37 +813,54 @@ def _fill(f, blk: dict, at: int) -> None:
         f["truth"][k][sl] = v
 
 
-def _finish(path_part: Path, path: Path, *, fsync: bool) -> None:
-    if fsync:
-        with open(path_part, "rb+") as fh:
-            os.fsync(fh.fileno())
-    os.replace(path_part, path)
-    if fsync:
-        _fsync_dir(path.parent)
-
-
 def _write_shard(path: Path, blk: dict, *, start: int, meta: DatasetMetadata, fsync: bool) -> None:
-    part = path.with_name(path.name + ".part")
+    """One commit's shard: built in memory by HDF5, then written by Python atomically.
+
+    HDF5 never writes to the disk here, so a full disk or a file-size limit is one OSError from
+    ``write`` (HDF5 failing mid-file used to print a traceback per object and then segfault).
+    A commit is small (a scene's labels), so holding its image is cheap.
+    """
+    import io
+
     n = blk["x"].shape[0]
-    with _new_shard_file(part, n, meta, start=start, n_samples=blk["x"].shape[-1]) as f:
+    buf = io.BytesIO()
+    with _new_shard_file(buf, n, meta, start=start, n_samples=blk["x"].shape[-1]) as f:
         _fill(f, blk, 0)
-    _finish(part, path, fsync=fsync)
+    write_bytes(path, buf.getvalue(), fsync=fsync)
+
+
+def _preflight(tmp: Path, nbytes: int) -> None:
+    """Reserve ``nbytes`` for ``tmp`` before HDF5 writes it (which it cannot survive failing).
+
+    Raises the OSError (ENOSPC, EFBIG) that the write would have met; the reservation is
+    dropped again (HDF5 truncates the file on create), it only proves the space is there.
+    """
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+    try:
+        if hasattr(os, "posix_fallocate"):
+            os.posix_fallocate(fd, 0, int(nbytes))
+        else:  # pragma: no cover - macOS: write the last byte
+            os.pwrite(fd, b"\0", int(nbytes) - 1)
+    finally:
+        os.close(fd)
 
 
 def _merge_shards(folder: Path, run: list, *, meta: DatasetMetadata, fsync: bool) -> None:
-    import h5py
 
     start, stop = run[0][0], run[-1][1]
     path = folder / _shard_name(start, stop)
-    part = path.with_name(path.name + ".part")
-    with _new_shard_file(part, stop - start, meta, start=start, n_samples=meta.n_samples) as f:
-        for s0, _s1, p in run:  # stream shard by shard: a merge never holds all audio in memory
-            with h5py.File(p, "r") as g:
-                blk = {k: g[k][()] for k in ("x", *COLUMNS)}
-                blk["label_source"] = g["label_source"].asstr()[()]
-                blk["truth"] = {k: g["truth"][k][()] for k in g["truth"]}
-            _fill(f, blk, s0 - start)
-    _finish(part, path, fsync=fsync)
+    # the merged file is about the pieces' total; HDF5 writes it straight to disk (streamed, so
+    # memory stays one shard), hence the space is reserved first with a margin
+    need = int(sum(p.stat().st_size for _, _, p in run) * 1.05) + (1 << 20)
+    with atomic_path(path, fsync=fsync) as part:
+        _preflight(part, need)
+        with _new_shard_file(part, stop - start, meta, start=start, n_samples=meta.n_samples) as f:
+            for s0, _s1, p in run:  # stream shard by shard: a merge never holds all audio in memory
+                with _open_shard(p) as g:
+                    blk = {k: g[k][()] for k in ("x", *COLUMNS)}
+                    blk["label_source"] = g["label_source"].asstr()[()]
+                    blk["truth"] = {k: g["truth"][k][()] for k in g["truth"]}
+                _fill(f, blk, s0 - start)
 
 
 # --------------------------------------------------------------------------------- ground truth

@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import write_text
 from ..errors import InputError
 
 __all__ = ["MODEL_NAMES", "default_model_dir", "default_model_path", "resolve_model", "merge_datasets",
@@ -214,7 +215,7 @@ def build(name: str, out: Path, *, install: bool = False, scale: float = 1.0) ->
     _train(ds, model, r["train"], log)
     _train(gt, out / f"{name}-truth.pt", r["train"], log)
     info = {"name": name, "commands": log, "dataset": str(ds), "truth_dataset": str(gt)}
-    (out / f"{name}.commands.json").write_text(json.dumps(info, indent=1))
+    write_text(out / f"{name}.commands.json", json.dumps(info, indent=1))
     if install:
         import shutil
 
@@ -274,9 +275,7 @@ def write_recipe(out: Path, *, results: Path | None = None, dest: Path | None = 
         keys = ("cortex",) if name == "cortex" else ("icub", "icub_other_room")
         if bench:
             recipe[name]["evaluation"] = {k: bench[k] for k in keys if k in bench}
-    part = dest.with_name(dest.name + ".part")
-    part.write_text(json.dumps(recipe, indent=1) + "\n")
-    part.replace(dest)
+    write_text(dest, json.dumps(recipe, indent=1) + "\n")
     return dest
 
 

@@ -299,16 +299,15 @@ def read_av(path, *, audio=None, sr: int | None = None):
 def strip_audio(src, dst) -> Path:
     """Copy the video stream of ``src`` into ``dst`` without its audio (re-encoded, MPEG-4 Part 2).
 
-    Useful to build a "video without audio" input. Written atomically (``dst.part`` then rename).
+    Useful to build a "video without audio" input. Written atomically (:mod:`speakerloc.atomic`).
     """
-    import os
+    from ..atomic import atomic_path
 
     dst = Path(dst)
-    tmp = dst.with_name(dst.name + ".part")
     _, frames = read_frames(src)
     info = probe(src)
-    write_video(tmp, frames, fps=info.fps or 25.0, fmt=dst.suffix.lstrip(".") or "mp4")
-    os.replace(tmp, dst)
+    with atomic_path(dst) as tmp:
+        write_video(tmp, frames, fps=info.fps or 25.0, fmt=dst.suffix.lstrip(".") or "mp4")
     return dst
 
 
@@ -324,7 +323,7 @@ def write_video(
     """Encode ``frames (n, H, W, 3)`` uint8 RGB (and optional mono/stereo ``audio``) into a file.
 
     MPEG-4 Part 2 video (``mpeg4``, no extra codec needed) and AAC audio. Not atomic by itself;
-    callers that need it write to a ``.part`` name and rename.
+    callers that need it write through :func:`speakerloc.atomic.atomic_path`.
     """
     from fractions import Fraction
 
