@@ -38,10 +38,16 @@ def demo_cmd(
         if not config.is_file():
             raise InputError(f"--config {config}: no such file")
         try:
-            d = json.loads(config.read_text())
-        except json.JSONDecodeError as exc:
-            raise InputError(f"--config {config} is not JSON: {exc}") from exc
-        cfg = DemoConfig.from_dict(d.get("demo", d))
+            d = json.loads(config.read_bytes().decode("utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise InputError(f"--config {config} is not JSON (a UTF-8 config.json): {exc}") from exc
+        if not isinstance(d, dict) or not isinstance(d.get("demo", d), dict):
+            raise InputError(f"--config {config}: expected a JSON object (a demo config.json), "
+                             f"got {type(d).__name__}")
+        try:
+            cfg = DemoConfig.from_dict(d.get("demo", d))
+        except (TypeError, ValueError, KeyError) as exc:  # InputError included: name the file
+            raise InputError(f"--config {config} is not a demo configuration: {exc}") from exc
         if name is not None:
             cfg = DemoConfig.from_dict({**cfg.to_dict(), "name": name})
     else:

@@ -14,12 +14,15 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import warnings
+import zipfile
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from ..atomic import atomic_path
 from ..errors import InputError, VideoInputError
 from .faces import DETECT_HEIGHT, FaceBackend, make_backend
 from .mouth import inter_ocular, mouth_area
@@ -123,10 +126,8 @@ class FaceTracks:
             landmarks=(np.stack([t.landmarks for t in self.tracks]) if k
                        else np.zeros((0, n, 68, 2), np.float32)),
         )
-        tmp = path.with_name(path.name + ".part")
-        with open(tmp, "wb") as fh:
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
             np.savez_compressed(fh, **arrays)
-        os.replace(tmp, path)
         return path
 
     @classmethod
@@ -140,7 +141,7 @@ class FaceTracks:
                     FaceTrack(int(i), times, m, b, lm)
                     for i, m, b, lm in zip(z["ids"], z["mouth"], z["boxes"], z["landmarks"], strict=True)
                 )
-        except (OSError, KeyError, ValueError) as exc:
+        except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
             raise InputError(f"{path} is not a face-track file written by speakerloc: {exc}") from exc
         fw, fh = meta.pop("frame_size")
         return cls((int(fw), int(fh)), float(meta.pop("fps")), times, tracks,
@@ -433,8 +434,9 @@ def cached_face_tracks(
         try:
             ft = FaceTracks.load(entry)
             return FaceTracks(ft.frame_size, ft.fps, ft.times, ft.tracks, source=p.name, meta=ft.meta)
-        except InputError:
-            pass  # recompute below
+        except InputError as exc:  # truncated or foreign: a cache miss, rebuilt (and replaced) below
+            warnings.warn(f"face-track cache entry {entry} is unreadable ({exc}); recomputing it",
+                          RuntimeWarning, stacklevel=2)
     ft = extract_face_tracks(p, backend=backend, detect_every=detect_every, max_faces=max_faces,
                              progress=progress)
     d.mkdir(parents=True, exist_ok=True)
