@@ -45,3 +45,19 @@ class HeadLimitWarning(SpeakerlocWarning):
 
 class SofaConventionWarning(SpeakerlocWarning):
     """A SOFA set's labels break the project's convention (e.g. clockwise azimuth) and were corrected."""
+class ModelFileError(InputError):
+    """A model file (policy or localiser) that is not in speakerloc's safe format: not a zip,
+    truncated, compressed (possible deflate bomb), with wrong keys or shapes, or non-finite weights."""
+
+
+class UnsafeModelFileError(ModelFileError):
+    """A model file whose loading would execute code (a pickle, e.g. a Stable-Baselines3 zip's
+    ``data`` entry); refused without reading it."""
+
+
+class CorruptFileError(InputError):
+    """A file of ours (dataset shard, checkpoint, cache) that is truncated or damaged."""
+
+
+class StorageError(SpeakerlocError, OSError):
+    """A file could not be written: disk full, file-size limit, permission; says what was kept."""
