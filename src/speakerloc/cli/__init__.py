@@ -13,6 +13,7 @@ from . import attend  # noqa: F401,E402
 from . import collect  # noqa: F401,E402
 from . import correlate  # noqa: F401,E402
 from . import demo  # noqa: F401,E402
+from . import enhance  # noqa: F401,E402
 from . import evaluate  # noqa: F401,E402
 from . import localiser  # noqa: F401,E402
 from . import policy  # noqa: F401,E402
