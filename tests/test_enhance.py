@@ -162,3 +162,54 @@ def test_cli_help_json_and_errors(capsys, tmp_path, mix_icub):
     assert err.startswith("error:") and "channel" in err and len(err.splitlines()) == 1
     assert main(["enhance", str(wav), "--azimuth", "190", "--out", str(tmp_path / "x.wav")]) == 2
     assert "outside [-180, 180]" in capsys.readouterr().err
+
+
+def test_live_writer_at_48k_equals_offline_enhancement_of_the_decimated_ears(tmp_path):
+    from types import SimpleNamespace
+
+    from scipy import signal
+
+    from speakerloc.enhance.attended import AttendedVoice, _Decimator
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        mx = two_talker_mixture(data_path("speech", TARGET), data_path("speech", INTERFERER), target_azimuth=AZ_T,
+                                interferer_azimuth=AZ_I, head="icub", rt60_s=0.3, room_size_m=ROOM,
+                                distance_m=1.2, snr_db=10.0, seed=3, sr=48_000, duration_s=2.0)
+    voice = AttendedVoice(tmp_path / "attended.wav")
+    # the percept says speech at the map's maximum for the first half, nothing after: the direction holds
+    rng = np.random.default_rng(1)
+    n, s = mx.mix.shape[1], 0
+    while s < n:
+        k = int(rng.integers(2000, 15000))
+        p = SimpleNamespace(speech_active=s < n // 2, azimuth_ego=AZ_T, centred=False)
+        voice.feed(mx.mix[:, s : s + k], 48_000, p)
+        s += k
+    info = voice.close()
+    assert info["sr"] == 16_000 and info["seconds"] == 2.0 and set(info["steered_from"]) == {"map", "none"}
+    y, sr = sf.read(tmp_path / "attended.wav")
+    assert sr == 16_000 and not list(tmp_path.glob("*.part"))
+    dec = _Decimator(3)
+    x16 = signal.lfilter(dec.b, 1.0, mx.mix, axis=-1)[:, ::3]
+    ref = enhance(x16, 16_000, azimuth_ego=AZ_T)
+    # the file keeps the ears' clock (the filter's 24 ms latency is not in it)
+    assert y.size == ref.size == 32_000
+    assert np.max(np.abs(y - ref)) < 1e-5  # 24-bit PCM
+    steer = parse_track(json.loads((tmp_path / "attended_steering.json").read_text()))[1]
+    assert np.all(steer == AZ_T)
+
+
+def test_run_writes_attended_wav_on_the_ears_clock(tmp_path, capsys):
+    code = main(["run", "--robot", "sim", "--policy", "scripted", "--seconds", "1", "--runs", str(tmp_path),
+                 "--name", "a", "--json", "--talkers", "1"])
+    assert code == 0
+    res = json.loads(capsys.readouterr().out)
+    att = res["attended"]
+    y, sr = sf.read(tmp_path / "a" / "attended.wav")
+    assert sr == 16_000 and y.size == int(att["seconds"] * sr) == 16_000 and np.std(y) > 0
+    steer = json.loads((tmp_path / "a" / "attended_steering.json").read_text())
+    assert len(steer["t"]) == res["steps"] and sum(att["steered_from"].values()) == res["steps"]
+    code = main(["run", "--robot", "sim", "--policy", "scripted", "--seconds", "1", "--runs", str(tmp_path),
+                 "--name", "b", "--json", "--talkers", "1", "--no-attended"])
+    assert code == 0 and "attended" not in json.loads(capsys.readouterr().out)
+    assert not (tmp_path / "b" / "attended.wav").exists()

@@ -606,7 +606,7 @@ def _stop_head(robot) -> None:
 def run_live(robot, controller, *, env_config=None, perception=None, seconds: float | None = None,
              steps: int | None = None, run_dir=None, config: dict | None = None, overwrite: bool = False,
              status: str = "none", realtime: bool = False, close_robot: bool = True, truth=None,
-             on_step: Callable[[dict, object], None] | None = None) -> dict:
+             on_step: Callable[[dict, object], None] | None = None, attended=None) -> dict:
     """Drive ``robot`` with ``controller`` until ``seconds`` of robot time or ``steps`` steps (or Ctrl-C).
 
     Parameters
@@ -638,6 +638,10 @@ def run_live(robot, controller, *, env_config=None, perception=None, seconds: fl
         ``people()`` and ``speaking(t)`` of a simulated scene, for the trajectory figure only (it
         is read after the run, never by the loop).
     on_step : callable(record, percept), optional
+    attended : AttendedVoice, optional
+        Gets every chunk of the ears with its percept and writes the attended talker's enhanced
+        voice (:class:`speakerloc.enhance.attended.AttendedVoice`, e.g. ``run_dir/attended.wav``);
+        closed with the run.
 
     Returns
     -------
@@ -687,6 +691,8 @@ def run_live(robot, controller, *, env_config=None, perception=None, seconds: fl
             percept = perception.update(obs)
             if observe is not None:
                 observe(obs)
+            if attended is not None:
+                attended.feed(obs.audio.samples, int(obs.audio.sr), percept)
             state = stack.push(percept)
             action = int(controller.act(state, percept))
             d_pan, d_tilt = action_delta(action, cfg)
@@ -732,6 +738,12 @@ def run_live(robot, controller, *, env_config=None, perception=None, seconds: fl
                 "frac_speech": round(float(np.mean([r["speech_active"] for r in records])), 4) if records else None,
                 "interrupted": interrupted, "stopped_by": stopped_by, "error": error,
             }
+            if attended is not None:
+                # a run that crashed leaves no half-written attended.wav (interrupted is clean)
+                try:
+                    summary["attended"] = attended.close(ok=sys.exc_info()[0] in (None, KeyboardInterrupt))
+                except Exception as exc:  # noqa: BLE001 - report, keep closing the folder
+                    summary["error"] = f"{error + '; ' if error else ''}attended voice failed: {exc}"
             if folder is not None:
                 summary["files"] = folder.close(summary, records=records, maps=maps, truth=truth)
                 summary["run_dir"] = str(folder.path)

@@ -50,11 +50,16 @@ def run_cmd(
     timeout: float = typer.Option(2.0, "--timeout", min=0.1, help="YARP: seconds for each network operation."),
     status: str = typer.Option("auto", "--status", help="Status line: auto | live | lines | none."),
     as_json: bool = typer.Option(False, "--json", help="Print the run summary as JSON."),
+    attended: bool = typer.Option(True, "--attended/--no-attended",
+                                  help="Write attended.wav: the attended talker's enhanced voice."),
+    attend_from: str = typer.Option("auto", "--attend-from",
+                                    help="Where attended.wav is steered: auto | track | map | fixation."),
+    enhance_method: str = typer.Option("mask", "--enhance-method", help="attended.wav's filter: mask | mvdr | ds."),
 ) -> None:
     """Run the head's live loop: read the senses, perceive (attention map and fuzzy L, faces and
     R_corr), act (the policy, or the localiser bypass), move the head. Writes runs/<name>/
-    (config.json, steps.jsonl, summary.json, trajectory.png, map.png, map.npz). Ctrl-C stops the
-    head and closes the run folder."""
+    (config.json, steps.jsonl, summary.json, trajectory.png, map.png, map.npz, attended.wav and
+    attended_steering.json). Ctrl-C stops the head and closes the run folder."""
     from ..live import ROBOTS, make_controller, make_robot, run_live
 
     if robot not in ROBOTS:
@@ -91,8 +96,16 @@ def run_cmd(
                           face_detector=faces, audio_port=audio_port, camera_port=camera_port)
         config["yarp"] = {"prefix": prefix, "server": server, "transport": body.transport.describe(),
                           "faces": faces, "audio_port": body.ports.audio, "camera_port": body.ports.camera}
+    voice = None
+    if attended:
+        from ..enhance import EnhanceConfig
+        from ..enhance.attended import AttendedVoice
+
+        voice = AttendedVoice(runs / name / "attended.wav", source=attend_from,
+                              config=EnhanceConfig(method=enhance_method))
+        config["attended"] = {"source": attend_from, "method": enhance_method}
     res = run_live(body, controller, env_config=env_config, seconds=seconds, run_dir=runs / name, config=config,
-                   overwrite=overwrite, status=status, realtime=realtime, truth=truth)
+                   overwrite=overwrite, status=status, realtime=realtime, truth=truth, attended=voice)
     res.pop("records", None)
     if as_json:
         sys.stdout.write(json.dumps(res, indent=1, default=str) + "\n")

@@ -1,0 +1,174 @@
+"""The attended voice of a live run, streamed into ``attended.wav`` as the loop goes.
+
+:class:`AttendedVoice` takes each chunk of the robot's ears with the chunk's :class:`Percept` and
+steers an :class:`~speakerloc.enhance.core.Enhancer` at the attended talker. Where the direction
+comes from is a parameter (``source``):
+
+``"track"``     the attended track of the multi-talker tracker, when the percept carries tracks
+                (``percept.tracks``: :class:`speakerloc.tracking.Track` objects): the one talking,
+                else the active one nearest to where the head looks;
+``"map"``       the Bayesian map's maximum (``percept.azimuth_ego``) while speech is detected;
+``"fixation"``  straight ahead (0°) while a face is centred — the head's fixation target — else
+                the map's maximum;
+``"auto"``      (default) ``"track"`` when tracks are there, else ``"map"``.
+
+Between detections the last direction holds. The ears are low-passed and decimated to 16 kHz
+first when their rate is a multiple of it (speech needs no more, and it costs a ninth), by a
+stateful FIR so that chunk edges leave no trace. ``attended.wav`` is written to
+``attended.wav.part`` and renamed when the run closes cleanly (removed otherwise), beside
+``attended_steering.json`` (the direction used over time, readable by ``speakerloc enhance --track``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+from scipy import signal
+
+from ..audio.headmodel import wrap_deg
+from ..errors import InputError
+from .core import EnhanceConfig, Enhancer
+
+SOURCES = ("auto", "track", "map", "fixation")
+#: Output rate (Hz) when the input rate is a whole multiple of it.
+OUT_SR = 16_000
+
+
+class _Decimator:
+    """Stateful low-pass + integer decimation of a (2, n) stream."""
+
+    def __init__(self, factor: int):
+        self.factor = int(factor)
+        self.b = signal.firwin(24 * self.factor + 1, 0.9 / self.factor)
+        self.zi = np.zeros((2, self.b.size - 1))
+        self.phase = 0
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        if self.factor == 1:
+            return x
+        y, self.zi = signal.lfilter(self.b, 1.0, x, axis=-1, zi=self.zi)
+        out = y[:, self.phase :: self.factor]
+        self.phase = (self.phase - x.shape[1]) % self.factor
+        return out
+
+
+def attended_azimuth(percept, *, source: str = "auto") -> tuple[float | None, str]:
+    """The attended direction (deg, head frame) in one percept, and where it came from.
+
+    Returns ``(None, "none")`` when the percept says nothing (no speech, no track).
+    """
+    if source not in SOURCES:
+        raise InputError(f"attended source {source!r}: expected one of {list(SOURCES)}")
+    tracks = getattr(percept, "tracks", None)
+    if source in ("auto", "track") and tracks:
+        talking = [t for t in tracks if getattr(t, "talking", False)]
+        pool = talking or [t for t in tracks if getattr(t, "active", False)]
+        if pool:
+            best = min(pool, key=lambda t: abs(float(t.azimuth_ego)))
+            return float(wrap_deg(best.azimuth_ego)), "track"
+    if source == "fixation" and getattr(percept, "centred", False):
+        return 0.0, "fixation"
+    if getattr(percept, "speech_active", False) and getattr(percept, "azimuth_ego", None) is not None:
+        return float(wrap_deg(percept.azimuth_ego)), "map"
+    return None, "none"
+
+
+class AttendedVoice:
+    """Streams the enhanced voice of the attended talker of a live run into a WAV file.
+
+    Parameters
+    ----------
+    path : path
+        The WAV to write (``attended.wav`` of the run folder).
+    head : str, HeadModel, HRIRSet or path
+        Whose transfer functions steer the filter (default the iCub's free-field pair).
+    config : EnhanceConfig, optional
+    source : str
+        Where the direction comes from (:data:`SOURCES`).
+    """
+
+    def __init__(self, path, *, head="icub", config: EnhanceConfig | None = None, source: str = "auto"):
+        if source not in SOURCES:
+            raise InputError(f"attended source {source!r}: expected one of {list(SOURCES)}")
+        self.path = Path(path)
+        self.head, self.config, self.source = head, config or EnhanceConfig(), source
+        self._enh: Enhancer | None = None
+        self._dec: _Decimator | None = None
+        self._file = None
+        self._az = 0.0
+        self._steer: list[tuple[float, float, str]] = []
+        self._n_in = 0
+        self._skip = 0
+        self.sr_in: int | None = None
+
+    @property
+    def part(self) -> Path:
+        return self.path.with_name(self.path.name + ".part")
+
+    def _open(self, sr: int) -> None:
+        import soundfile as sf
+
+        self.sr_in = int(sr)
+        factor = self.sr_in // OUT_SR if self.sr_in % OUT_SR == 0 else 1
+        self._dec = _Decimator(factor)
+        self._enh = Enhancer(self.sr_in // factor, head=self.head, config=self.config)
+        # the file keeps the ears' clock: its sample k is ear sample k enhanced (the filter's
+        # latency is dropped from its start, and flushed at the end)
+        self._skip = self._enh.latency_samples
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = sf.SoundFile(str(self.part), "w", samplerate=self._enh.sr, channels=1,
+                                  subtype="PCM_24", format="WAV")
+
+    def feed(self, samples, sr: int, percept=None, *, t: float | None = None) -> None:
+        """One chunk of the ears (2, n) at ``sr`` and the percept computed from it (``t``: the
+        chunk's start on the file's clock, default the samples fed so far)."""
+        if self._enh is None:
+            self._open(sr)
+        elif int(sr) != self.sr_in:
+            raise InputError(f"audio rate changed from {self.sr_in} to {sr} Hz during the run")
+        az, why = attended_azimuth(percept, source=self.source) if percept is not None else (None, "none")
+        if az is not None:
+            self._az = az
+        # stream time of the chunk's first sample: the file's own time axis
+        tt = float(t) if t is not None else self._n_in / self.sr_in
+        self._steer.append((round(tt, 4), round(self._az, 3), why))
+        x = self._dec(np.asarray(samples, dtype=np.float64))
+        self._n_in += np.shape(samples)[-1]
+        if x.shape[1]:
+            self._write(self._enh.process(x, azimuth_ego=self._az))
+
+    def _write(self, y: np.ndarray) -> None:
+        if self._skip:
+            k = min(self._skip, y.size)
+            y, self._skip = y[k:], self._skip - k
+        if y.size:
+            self._file.write(np.clip(y, -1.0, 1.0))
+
+    def close(self, *, ok: bool = True) -> dict:
+        """Flush and rename into place (``ok``), or remove the partial file. Returns what was written."""
+        if self._file is None:
+            return {}
+        if ok:
+            self._write(self._enh.flush(azimuth_ego=self._az))
+        self._file.close()
+        self._file = None
+        if not ok:
+            self.part.unlink(missing_ok=True)
+            return {}
+        os.replace(self.part, self.path)
+        steer = self.path.with_name(self.path.stem + "_steering.json")
+        rows = [{"t": t, "azimuth_ego": a, "from": w} for t, a, w in self._steer]
+        tmp = steer.with_name(steer.name + ".part")
+        tmp.write_text(json.dumps({"t": [r["t"] for r in rows], "azimuth_ego": [r["azimuth_ego"] for r in rows],
+                                   "from": [r["from"] for r in rows]}))
+        os.replace(tmp, steer)
+        froms = [w for _, _, w in self._steer]
+        return {
+            "attended": str(self.path), "attended_steering": str(steer), "sr": self._enh.sr,
+            "seconds": round(self._n_in / self.sr_in, 3), "latency_ms": round(1e3 * self._enh.latency_samples / self._enh.sr, 1),
+            "method": self.config.method, "source": self.source,
+            "steered_from": {k: froms.count(k) for k in sorted(set(froms))},
+        }
