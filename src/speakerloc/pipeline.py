@@ -9,6 +9,7 @@ and writes a run folder ``runs/<name>/``:
 ``report.html``            one self-contained page (figures inline, no server needed)
 ``*.png``                  every figure of the report
 ``binaural.wav``           the demo scene as the robot's two ears hear it (48 kHz, 0 = left)
+``attended.wav``           the voice the map attends to, enhanced (16 kHz mono; attention stage)
 ``policy/``, ``dataset/``, ``localiser.pt`` ...   the artefacts of the stages
 
 Every stage is a function ``stage_<name>(cfg, out, ctx)`` that can be called alone: it takes the
@@ -418,6 +419,48 @@ def _scene_objects(cfg: DemoConfig, out: Path, ctx: RunContext):
 # stage: attention
 
 
+def attended_voice(out: Path, scene, y, sr: int, track, res, *, bars=None, method: str = "mask") -> dict:
+    """``attended.wav``: the scene's ears enhanced towards the map's maximum (held between detections),
+    scored per 1 s segment against the attended talker's own image (:mod:`speakerloc.enhance.scene_eval`)."""
+    from .audio.io import save_audio
+    from .enhance import EnhanceConfig
+    from .enhance.scene_eval import enhance_scene, score_in_scene
+
+    upd = bars.task("attention: the attended voice", 1) if bars is not None else None
+    half = 0.5 * res.frame_length / res.sr
+    az, last = np.zeros(res.t.size), 0.0
+    for k in range(res.t.size):
+        if res.active[k] and np.isfinite(res.azimuth_ego[k]):
+            last = float(res.azimuth_ego[k])
+        az[k] = last
+    steer_t = np.maximum(res.t - half, 0.0)
+    mono, sr_out, ears = enhance_scene(y, sr, steer_t, az, config=EnhanceConfig(method=method))
+    save_audio(out / "attended.wav", mono[None, :], sr_out)
+    doc = score_in_scene(scene, mono, ears, sr_out, track, steer_t, az, sr_in=sr)
+    doc.update(file="attended.wav", sr=sr_out, method=method, steered_by="the map's maximum (ego), held between detections")
+    if upd is not None:
+        upd(1)
+    return doc
+
+
+def _attended_text(a: dict) -> str:
+    if not a.get("segments"):
+        return "attended.wav holds the attended voice (no speech segment to score it on)."
+    ov, si = a.get("median_si_sdr_gain_overlap_db"), a.get("median_si_sdr_gain_single_db")
+    parts = []
+    if ov is not None:
+        parts.append(f"{ov:+.1f} dB in the {a['overlap_segments']} segments where talkers overlap")
+    if si is not None:
+        parts.append(f"{si:+.1f} dB where one talks alone (nothing to remove there but reverberation, "
+                     "which the reference keeps: a mask can only lose)")
+    return (f"attended.wav is the voice the map attends to, enhanced (binaural time-frequency mask from "
+            f"the head's interaural cues, steered by the map's maximum). Against the attended talker's own "
+            f"reverberant image, over {a['segments']} one-second segments with speech, its median SI-SDR "
+            f"gain over the better ear is " + "; ".join(parts)
+            + f"; the filter was steered within 10° of a talking person in {_pct(a['steered_within_10deg'])} "
+            "of them. (benchmarks/enhance.py measures the filter itself on two-talker mixtures.)")
+
+
 def stage_attention(cfg: DemoConfig, out: Path, ctx: RunContext) -> StageResult:
     """The Bayesian azimuth map over the demo scene (Fig. 1) and the fuzzy locations (Fig. 2)."""
     from .audio.attention import attend
@@ -458,11 +501,14 @@ def stage_attention(cfg: DemoConfig, out: Path, ctx: RunContext) -> StageResult:
     f2 = plot_fuzzy(out / "fig2_fuzzy.png", azimuth_ego=float(res.azimuth_ego[k]),
                     title=f"t = {res.t[k]:.1f} s, {names[who[k]]} talking")
     ctx.objects["attention"] = res
+    att = attended_voice(out, scene, y, sr, track, res, bars=ctx.bars)
+    m["attended"] = {k: v for k, v in att.items() if k != "rows"}
     text = (f"Frames of {FRAME_MS:g} ms with exactly one talker and speech detected: {n1} of {res.t.size}. "
             f"The map maximum is within 10° of the talker's true direction in "
             f"{_pct(m['within_10deg'])} of them (a random front direction would be in about 11 %); "
             f"the fuzzy location (5 labels) matches the talker's in {_pct(m['fuzzy_accuracy'])} "
-            f"(chance 20 %). Between turns the map keeps the last talker (its memory is a few frames).")
+            f"(chance 20 %). Between turns the map keeps the last talker (its memory is a few frames). "
+            + _attended_text(m["attended"]))
     return StageResult("attention", m, [
         ("Fig. 1: the Bayesian map p(θ) over time in the room's frame, its maximum (red), the head's "
          "pan (white) and the talkers' true directions (dashed)", f1),
@@ -966,6 +1012,12 @@ def headlines(cfg: DemoConfig, results: dict) -> list:
                           _pct(a.metrics["within_10deg"]), "random front direction ≈ 11 %"))
         H.append(Headline("attention" + q, "fuzzy location right", _pct(a.metrics["fuzzy_accuracy"]),
                           "chance 20 %"))
+        av = a.metrics.get("attended") or {}
+        if av.get("median_si_sdr_gain_overlap_db") is not None:
+            H.append(Headline("attended voice" + q, "SI-SDR gain over the better ear, overlapping talkers "
+                              f"(median of {av['overlap_segments']} 1 s segments)",
+                              f"{av['median_si_sdr_gain_overlap_db']:+.1f} dB",
+                              f"one talker alone {av.get('median_si_sdr_gain_single_db')} dB; the better ear 0 dB"))
     s = results.get("sync")
     if s and s.status == "ok":
         H.append(Headline("who is talking" + q, "best-correlated face is the talker",
