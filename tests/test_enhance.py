@@ -213,3 +213,20 @@ def test_run_writes_attended_wav_on_the_ears_clock(tmp_path, capsys):
                  "--name", "b", "--json", "--talkers", "1", "--no-attended"])
     assert code == 0 and "attended" not in json.loads(capsys.readouterr().out)
     assert not (tmp_path / "b" / "attended.wav").exists()
+
+
+def test_attended_direction_prefers_the_talking_track_then_the_map():
+    from types import SimpleNamespace as NS
+
+    from speakerloc.enhance.attended import attended_azimuth
+
+    tracks = [NS(id=1, azimuth_world=-50.0, azimuth_ego=-50.0, active=True, talking=False),
+              NS(id=2, azimuth_world=40.0, azimuth_ego=40.0, active=True, talking=True)]
+    p = NS(head=(10.0, 0.0), speech_active=True, azimuth_ego=-60.0, centred=True)
+    # the head turned to pan 10° since the tracks' last update: steer at 40 - 10
+    assert attended_azimuth(p, tracks=tracks) == (30.0, "track")
+    assert attended_azimuth(p, source="map", tracks=tracks) == (-60.0, "map")
+    assert attended_azimuth(p, source="fixation") == (0.0, "fixation")
+    assert attended_azimuth(NS(head=(0.0, 0.0), speech_active=False, azimuth_ego=None)) == (None, "none")
+    with pytest.raises(InputError, match="attended source"):
+        attended_azimuth(p, source="loudest")

@@ -101,8 +101,11 @@ def run_cmd(
         from ..enhance import EnhanceConfig
         from ..enhance.attended import AttendedVoice
 
+        # a track-driven controller keeps the talkers' tracks: the attended voice follows them
+        tracker = getattr(controller, "tracker", None)
         voice = AttendedVoice(runs / name / "attended.wav", source=attend_from,
-                              config=EnhanceConfig(method=enhance_method))
+                              config=EnhanceConfig(method=enhance_method),
+                              tracks=(lambda: tracker.tracks) if hasattr(tracker, "tracks") else None)
         config["attended"] = {"source": attend_from, "method": enhance_method}
     res = run_live(body, controller, env_config=env_config, seconds=seconds, run_dir=runs / name, config=config,
                    overwrite=overwrite, status=status, realtime=realtime, truth=truth, attended=voice)

@@ -4,9 +4,11 @@
 steers an :class:`~speakerloc.enhance.core.Enhancer` at the attended talker. Where the direction
 comes from is a parameter (``source``):
 
-``"track"``     the attended track of the multi-talker tracker, when the percept carries tracks
-                (``percept.tracks``: :class:`speakerloc.tracking.Track` objects): the one talking,
-                else the active one nearest to where the head looks;
+``"track"``     the attended track of the multi-talker tracker (``tracks=``: a callable giving the
+                current :class:`speakerloc.tracking.Track` list, e.g. a track-driven controller's
+                ``tracker.tracks``; or ``percept.tracks`` when the percept carries them): the one
+                talking, else the active one, nearest to where the head looks; steered at its room
+                direction minus the head's current pan;
 ``"map"``       the Bayesian map's maximum (``percept.azimuth_ego``) while speech is detected;
 ``"fixation"``  straight ahead (0°) while a face is centred — the head's fixation target — else
                 the map's maximum;
@@ -55,20 +57,29 @@ class _Decimator:
         return out
 
 
-def attended_azimuth(percept, *, source: str = "auto") -> tuple[float | None, str]:
+def attended_azimuth(percept, *, source: str = "auto", tracks=None) -> tuple[float | None, str]:
     """The attended direction (deg, head frame) in one percept, and where it came from.
 
+    ``tracks``: the tracker's current tracks (default ``percept.tracks`` when it has them).
     Returns ``(None, "none")`` when the percept says nothing (no speech, no track).
     """
     if source not in SOURCES:
         raise InputError(f"attended source {source!r}: expected one of {list(SOURCES)}")
-    tracks = getattr(percept, "tracks", None)
+    if tracks is None:
+        tracks = getattr(percept, "tracks", None)
     if source in ("auto", "track") and tracks:
         talking = [t for t in tracks if getattr(t, "talking", False)]
         pool = talking or [t for t in tracks if getattr(t, "active", False)]
         if pool:
-            best = min(pool, key=lambda t: abs(float(t.azimuth_ego)))
-            return float(wrap_deg(best.azimuth_ego)), "track"
+            head = getattr(percept, "head", None)
+            pan = float(head[0]) if head is not None else None
+
+            def ego(t):
+                # the head may have turned since the track's last update: its room direction is what holds
+                return float(wrap_deg(t.azimuth_world - pan)) if pan is not None else float(wrap_deg(t.azimuth_ego))
+
+            best = min(pool, key=lambda t: abs(ego(t)))
+            return ego(best), "track"
     if source == "fixation" and getattr(percept, "centred", False):
         return 0.0, "fixation"
     if getattr(percept, "speech_active", False) and getattr(percept, "azimuth_ego", None) is not None:
@@ -88,13 +99,17 @@ class AttendedVoice:
     config : EnhanceConfig, optional
     source : str
         Where the direction comes from (:data:`SOURCES`).
+    tracks : callable, optional
+        ``tracks() -> list of Track``: the multi-talker tracker's current tracks.
     """
 
-    def __init__(self, path, *, head="icub", config: EnhanceConfig | None = None, source: str = "auto"):
+    def __init__(self, path, *, head="icub", config: EnhanceConfig | None = None, source: str = "auto",
+                 tracks=None):
         if source not in SOURCES:
             raise InputError(f"attended source {source!r}: expected one of {list(SOURCES)}")
         self.path = Path(path)
         self.head, self.config, self.source = head, config or EnhanceConfig(), source
+        self._tracks = tracks
         self._enh: Enhancer | None = None
         self._dec: _Decimator | None = None
         self._file = None
@@ -129,7 +144,9 @@ class AttendedVoice:
             self._open(sr)
         elif int(sr) != self.sr_in:
             raise InputError(f"audio rate changed from {self.sr_in} to {sr} Hz during the run")
-        az, why = attended_azimuth(percept, source=self.source) if percept is not None else (None, "none")
+        tracks = self._tracks() if self._tracks is not None else None
+        az, why = (attended_azimuth(percept, source=self.source, tracks=tracks) if percept is not None
+                   else (None, "none"))
         if az is not None:
             self._az = az
         # stream time of the chunk's first sample: the file's own time axis
