@@ -9,12 +9,13 @@ real one):
 * ours: ``mask`` (binaural time-frequency mask from the head's own interaural cues), ``mvdr``
   (that mask weighting the noise covariance of an MVDR steered by the head's RTF, then the mask
   as post-filter), ``ds`` (delay-and-sum on the head's RTF + the mask);
+* an oracle bound: MVDR on the head's RTF given the true interferer+noise covariance;
 * pyroomacoustics' ``Beamformer`` on a free-field pair with the head's ITD range: delay-and-sum
   (``far_field_weights``) and time-domain MVDR (``rake_mvdr_filters``, given the true interferer
   direction too: more than ours gets).
 
 Tuned on one head and room: the MIT KEMAR set in a 6×5×3 m room with SiSec 2011 voices (a small
-grid over the mask's concentration, width and cue smoothing). Reported on others: the ARI NH898
+grid over the mask's concentration and width, and whether it learns where the others are). Reported on others: the ARI NH898
 set and the iCub's free-field pair in a 7×5.5×3.2 m room, with CMU ARCTIC sentences (a0001-a0006)
 as targets and other SiSec / VCTK voices as interferers — voices, heads and room never tuned on.
 
@@ -120,6 +121,26 @@ def pra_mvdr(mix, sr, az, az_i, R, noise_power) -> np.ndarray:
     return bf.process(FD=False)[: mix.shape[1]]
 
 
+def oracle_mvdr(mx, az, head, ref: int) -> np.ndarray:
+    """MVDR steered by the head's RTF with the TRUE interferer+noise covariance (time-invariant):
+    what a linear two-ear beamformer can do at best here (not a method: it needs the answer)."""
+    from scipy import signal
+
+    from speakerloc.audio.spatial import SteeringTable, mvdr_weights
+    from speakerloc.enhance import resolve_head
+
+    N = 512
+    kw = dict(fs=mx.sr, nperseg=N, noverlap=3 * N // 4, window="hann")
+    X = signal.stft(mx.mix, **kw)[2]
+    V = signal.stft(mx.interferer + mx.noise, **kw)[2]
+    phi = np.einsum("cbt,dbt->bcd", V, np.conj(V)) / V.shape[-1]
+    d = SteeringTable(resolve_head(head), sr=mx.sr, nfft=N).vectors(az, reference=ref)
+    w = mvdr_weights(phi, d)
+    y = signal.istft(np.einsum("cb,cbt->bt", np.conj(w), X), **kw)[1]
+    n = mx.mix.shape[1]
+    return np.pad(y[:n], (0, max(0, n - y.size)))
+
+
 def score(mx, y, ref: int) -> dict:
     """SI-SDR (early, reverberant) and STOI of one output, and the better ear's."""
     ya = align(mx.target_early[ref], y, mx.sr)
@@ -169,8 +190,8 @@ def main() -> int:
 
     kemar = str(data_path("hrtf", "MIT_KEMAR_normal_pinna.sofa"))
     nh898 = str(data_path("hrtf", "hrtf_c_nh898.sofa"))
-    grid = [dict(kappa=k, width_deg=w, smooth_ms=s) for k in (5.0, 10.0, 20.0) for w in (15.0, 25.0)
-            for s in (20.0, 40.0)]
+    grid = [dict(kappa=k, width_deg=w, prior_tau_s=p) for k in (20.0, 40.0, 80.0) for w in (8.0, 12.0, 15.0)
+            for p in (0.0, 1.0)]
     if args.quick:
         grid = grid[::4]
     print("tuning on MIT KEMAR, 6×5×3 m room, SiSec voices")
@@ -213,6 +234,7 @@ def main() -> int:
             t = time.process_time()
             outs["pra MVDR"] = pra_mvdr(mx.mix, SR, a, b, R, float(np.mean(mx.noise**2)))
             cpu["pra MVDR"] += time.process_time() - t
+            outs["MVDR, true noise covariance (oracle bound)"] = oracle_mvdr(mx, a, head, ref)
             for name, y in outs.items():
                 row["methods"][name] = score(mx, y, ref)
             if not args.quick:

@@ -63,9 +63,9 @@ def test_steered_at_the_target_beats_the_better_ear(which, request, nh898_path):
     head = nh898_path if which == "nh898" else "icub"
     y = enhance(mx.mix, mx.sr, azimuth_ego=AZ_T, head=head)
     assert y.shape == (mx.mix.shape[1],)
-    # measured: +3.9 dB (NH898) and +3.3 dB (iCub) on this mixture
+    # measured: +3.7 dB (NH898) and +3.2 dB (iCub) on this mixture
     assert _gain(mx, y) >= 2.0
-    # the gain is spatial: steered at the interferer, the target is lost (measured -17.7 / -5.8 dB)
+    # the gain is spatial: steered at the interferer, the target is lost (measured -21.7 / -9.1 dB)
     wrong = enhance(mx.mix, mx.sr, azimuth_ego=AZ_I, head=head)
     assert _gain(mx, wrong) <= -4.0
     # and the intelligibility index agrees

@@ -60,6 +60,10 @@ METHODS = ("mvdr", "mask", "ds")
 class EnhanceConfig:
     """How the attended voice is computed (travels into every result's JSON).
 
+    The defaults of the mask (``kappa``, ``width_deg``, ``prior_tau_s``) are the best of the grid
+    in ``benchmarks/enhance.py`` on its tuning set (MIT KEMAR, one room, SiSec voices); the
+    other heads, room and voices there are held out.
+
     Attributes
     ----------
     method : str
@@ -98,14 +102,14 @@ class EnhanceConfig:
 
     method: str = "mask"
     frame_ms: float = 32.0
-    kappa: float = 10.0
+    kappa: float = 20.0
     width_deg: float = 15.0
     grid_step_deg: float = 5.0
     tau_s: float = 1.0
     mask_floor: float = 0.1
     postfilter: bool = True
     loading: float = 1e-3
-    prior_tau_s: float = 0.0
+    prior_tau_s: float = 1.0
     prior_floor: float = 0.05
     smooth_ms: float = 40.0
     diffuse: float = 0.3
