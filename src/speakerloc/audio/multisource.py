@@ -1,0 +1,406 @@
+"""Several sources in the map: a mixture map over the gammatone ITD beams and its peaks.
+
+The Bayesian map of :mod:`.attention` multiplies the frames' and bands' likelihoods: the product
+of a mixture's evidence collapses onto its strongest source, which is what a single-maximum
+read-out wants and what several talkers do not. Here the same gammatone bands and ITD beams
+(:class:`~.attention.BayesianAzimuthMap`'s own filterbank and beam bank, state kept across frames)
+are read as a *mixture*: speech is sparse in time and frequency, so each short frame of each band
+is dominated by one talker (W-disjoint orthogonality), and the map is the **mean** over the
+band-frames of a window of each one's normalised salience ``(P(θ) / max P) ** exponent``, rather
+than their product. Every talker then keeps a peak whose height follows the share of
+time-frequency units it dominates.
+
+As in :mod:`.attention`, a two-ear head cannot tell a front direction from its mirror behind: each
+frame's front curve is mirrored to the back and turned into the room's frame by the head pan at
+that frame, so that over a window with a turning head the true source stays put while its mirror
+moves and fades. :func:`find_sources` keeps, of a front/back pair of peaks, the stronger (the
+front one when they nearly tie, as a still head hears them: the camera can check the front).
+
+Detections: the peaks of the window's map whose *relative height*
+``(peak - median) / (max - median)`` reaches a threshold, at least ``min_separation_deg`` apart.
+The threshold is calibrated on held-out data to a false-alarm rate (:func:`calibrate_threshold`;
+``benchmarks/multi.py`` does it on one-talker frames of one head and reports on the others); the
+count of sources is never fixed.
+
+References
+----------
+O. Yilmaz, S. Rickard, "Blind separation of speech mixtures via time-frequency masking", IEEE
+Trans. Signal Processing 52(7), 2004 (W-disjoint orthogonality of speech). A. Kothig et al., "A
+Bayesian system for noise-robust binaural sound localisation for humanoid robots", ROSE 2019.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config import FMAX_HZ, FMIN_HZ, N_BANDS, SR
+from ..errors import AudioInputError, InputError
+from .attention import MAP_AZIMUTH_DEG, BayesianAzimuthMap, _pan_per_frame
+from .headmodel import HeadModel, mirror_to_front, wrap_deg
+from .io import validate_audio
+
+__all__ = [
+    "Peak", "SourceFrame", "MultiSourceMap", "find_sources", "calibrate_threshold", "DEFAULT_THRESHOLD",
+    "localise_sources",
+]
+
+#: Relative-height threshold of a detection, calibrated by ``benchmarks/multi.py`` on the ARI
+#: NH898 head (one-talker segments, 10 % of segments with a false peak); held-out heads there.
+DEFAULT_THRESHOLD = 0.45
+#: Analysis frame (ms): short, so that one talker dominates a band-frame.
+MULTI_FRAME_MS = 20.0
+#: Default exponent of the normalised salience.
+EXPONENT = 3.0
+#: Front/back peaks within this angle (deg) of each other's mirror image are one pair.
+MIRROR_TOL_DEG = 6.0
+#: A back peak beats its front mirror only when it is this much higher (relative).
+MIRROR_REL_TOL = 0.05
+
+
+@dataclass(frozen=True)
+class Peak:
+    """One source hypothesis of a map.
+
+    Attributes
+    ----------
+    azimuth_world, azimuth_ego : float
+        Direction (deg, positive left) in the room and relative to the head (``world - pan``).
+    score : float
+        Relative height ``(peak - median) / (max - median)`` in [0, 1]; the strongest peak has 1.
+    height : float
+        The map's value at the peak (mean normalised salience, in [0, 1]).
+    """
+
+    azimuth_world: float
+    azimuth_ego: float
+    score: float
+    height: float
+
+
+@dataclass(frozen=True)
+class SourceFrame:
+    """The mixture map after one frame.
+
+    Attributes
+    ----------
+    t : float
+        Frame centre time (s).
+    pan_deg : float
+    map : ndarray, shape (360,)
+        Mean normalised salience over the window, on :data:`~.attention.MAP_AZIMUTH_DEG` (world).
+    peaks : tuple of Peak
+        Detections (score >= threshold), strongest first.
+    active : bool
+        Speech activity in the window (some frame's energy above the running noise floor).
+    energy_db : float
+        In-band energy of this frame (dB re full scale).
+    """
+
+    t: float
+    pan_deg: float
+    map: np.ndarray
+    peaks: tuple
+    active: bool
+    energy_db: float
+
+
+def _refine(values: np.ndarray, i: int) -> float:
+    n = values.size
+    a, b, c = values[(i - 1) % n], values[i], values[(i + 1) % n]
+    den = a - 2.0 * b + c
+    if not np.isfinite(den) or den >= 0:
+        return 0.0
+    return float(np.clip(0.5 * (a - c) / den, -0.5, 0.5))
+
+
+def find_sources(
+    world_map,
+    pan_deg: float = 0.0,
+    *,
+    threshold: float = DEFAULT_THRESHOLD,
+    min_separation_deg: float = 15.0,
+    max_sources: int = 6,
+    front_only: bool = False,
+) -> list[Peak]:
+    """Source hypotheses of a world-frame azimuth map: its peaks above a relative-height threshold.
+
+    Parameters
+    ----------
+    world_map : array_like, shape (360,)
+        Non-negative map over world azimuths -180..179 (1° bins): a :class:`MultiSourceMap`'s, or
+        the Bayesian map's posterior.
+    pan_deg : float
+        Head pan (deg) of the map's last frame, for the ego azimuths and the front/back rule.
+    threshold : float
+        Minimum relative height ``(peak - median) / (max - median)``, in [0, 1].
+    min_separation_deg : float
+        Of two peaks closer than this (deg), only the higher is kept.
+    max_sources : int
+        At most this many peaks, strongest first.
+    front_only : bool
+        Fold every peak onto the front hemifield (a still head, scored against front truths).
+
+    Returns
+    -------
+    list of Peak, strongest first.
+    """
+    m = np.asarray(world_map, dtype=np.float64)
+    if m.shape != (MAP_AZIMUTH_DEG.size,):
+        raise InputError(f"world_map must have shape ({MAP_AZIMUTH_DEG.size},), got {m.shape}")
+    if not np.all(np.isfinite(m)):
+        raise InputError("world_map contains NaN or inf")
+    if not (np.isfinite(threshold) and 0.0 <= threshold <= 1.0):
+        raise InputError(f"threshold must be in [0, 1], got {threshold!r}")
+    if not (np.isfinite(min_separation_deg) and min_separation_deg >= 0):
+        raise InputError(f"min_separation_deg must be >= 0, got {min_separation_deg!r}")
+    pan = float(pan_deg)
+    floor, top = float(np.median(m)), float(np.max(m))
+    if top - floor <= 1e-12 * max(top, 1e-300):
+        return []
+    left, right = np.roll(m, 1), np.roll(m, -1)
+    idx = np.flatnonzero((m >= left) & (m > right))
+    idx = idx[np.argsort(-m[idx], kind="stable")]
+    kept: list[tuple[float, float, float]] = []  # (world, ego, height)
+    for i in idx:
+        h = float(m[i])
+        score = (h - floor) / (top - floor)
+        if score < threshold:
+            break
+        world = float(wrap_deg(MAP_AZIMUTH_DEG[i] + _refine(m, int(i))))
+        ego = float(wrap_deg(world - pan))
+        if front_only and abs(ego) > 90.0:
+            ego = float(mirror_to_front(ego))
+            world = float(wrap_deg(ego + pan))
+        if any(abs(float(wrap_deg(world - w))) < min_separation_deg for w, _, _ in kept):
+            continue
+        # the mirror image of a peak already kept (front/back pair): keep one of the two
+        mirror = float(wrap_deg(float(mirror_to_front(ego)) + pan)) if abs(ego) > 90.0 else \
+            float(wrap_deg((180.0 - ego if ego >= 0 else -180.0 - ego) + pan))
+        pair = [k for k, (w, _, _) in enumerate(kept) if abs(float(wrap_deg(w - mirror))) <= MIRROR_TOL_DEG]
+        if pair:
+            k = pair[0]
+            w_k, e_k, h_k = kept[k]
+            # a front peak nearly tied with a stronger back one takes its place
+            if abs(ego) <= 90.0 < abs(e_k) and h >= h_k * (1.0 - MIRROR_REL_TOL):
+                kept[k] = (world, ego, h)
+            continue
+        kept.append((world, ego, h))
+        if len(kept) >= max_sources:
+            break
+    return [Peak(w, e, (h - floor) / (top - floor), h) for w, e, h in kept]
+
+
+def calibrate_threshold(false_scores, *, false_alarm_rate: float = 0.1) -> float:
+    """The detection threshold that gives a target false-alarm rate on held-out frames.
+
+    Parameters
+    ----------
+    false_scores : array_like, shape (frames,)
+        Per calibration frame (noise-only or one-talker, true directions known), the score of its
+        strongest *false* peak (a peak further than the tolerance from every true source; 0 when
+        there is none).
+    false_alarm_rate : float
+        Target fraction of frames with at least one false detection, in (0, 1).
+
+    Returns
+    -------
+    float
+        The smallest threshold whose false-alarm rate on those frames is at most the target.
+    """
+    s = np.asarray(false_scores, dtype=np.float64).ravel()
+    if s.size == 0:
+        raise InputError("no calibration frames given")
+    if not np.all(np.isfinite(s)):
+        raise InputError("false_scores must be finite")
+    if not (0.0 < false_alarm_rate < 1.0):
+        raise InputError(f"false_alarm_rate must be in (0, 1), got {false_alarm_rate!r}")
+    return float(min(1.0, np.quantile(s, 1.0 - false_alarm_rate, method="higher") + 1e-6))
+
+
+class MultiSourceMap:
+    """Streaming mixture map over the gammatone ITD beams, and its peaks per frame.
+
+    Parameters
+    ----------
+    sr : int
+        Sample rate (Hz).
+    head_model : HeadModel, optional
+        Default the iCub free-field pair.
+    n_bands, fmin, fmax
+        Gammatone filterbank.
+    frame_ms : float
+        Analysis frame (ms), 20 by default.
+    window_s : float
+        The map is the mean over the frames of the last ``window_s`` seconds.
+    exponent : float
+        Exponent of the normalised per-band salience (higher: sharper, fewer band-frames share).
+    threshold, min_separation_deg, max_sources
+        Peak detection (:func:`find_sources`).
+    activity_threshold_db : float
+        A frame is active when its energy exceeds the running noise floor by this much (dB).
+
+    Examples
+    --------
+    >>> ms = MultiSourceMap(48000)
+    >>> for frame, pan in zip(frames, pans):            # frame: (2, ms.frame_length)
+    ...     sf = ms.update(frame, pan)
+    ...     [p.azimuth_world for p in sf.peaks]
+    """
+
+    def __init__(
+        self,
+        sr: int = SR,
+        *,
+        head_model: HeadModel | None = None,
+        n_bands: int = N_BANDS,
+        fmin: float = FMIN_HZ,
+        fmax: float = FMAX_HZ,
+        frame_ms: float = MULTI_FRAME_MS,
+        window_s: float = 0.5,
+        exponent: float = EXPONENT,
+        threshold: float = DEFAULT_THRESHOLD,
+        min_separation_deg: float = 15.0,
+        max_sources: int = 6,
+        activity_threshold_db: float = 6.0,
+    ):
+        # The Bayesian map's own front end (gammatone + beams, their state kept across frames).
+        self._att = BayesianAzimuthMap(sr, head_model=head_model, n_bands=n_bands, fmin=fmin, fmax=fmax,
+                                       frame_ms=frame_ms)
+        self.sr = self._att.sr
+        self.head_model = self._att.head_model
+        self.frame_length = self._att.frame_length
+        self.frame_s = self.frame_length / self.sr
+        if not (math.isfinite(window_s) and window_s >= self.frame_s):
+            raise InputError(f"window_s must be at least one frame ({self.frame_s:.3f} s), got {window_s!r}")
+        if not (math.isfinite(exponent) and exponent > 0):
+            raise InputError(f"exponent must be a positive number, got {exponent!r}")
+        if isinstance(max_sources, bool) or not isinstance(max_sources, (int, np.integer)) or max_sources < 1:
+            raise InputError(f"max_sources must be a positive integer, got {max_sources!r}")
+        self.window_frames = max(1, int(round(window_s / self.frame_s)))
+        self.exponent = float(exponent)
+        self.threshold = float(threshold)
+        self.min_separation_deg = float(min_separation_deg)
+        self.max_sources = int(max_sources)
+        self.activity_threshold_db = float(activity_threshold_db)
+        self.front_grid_deg = self._att.front_grid_deg
+        self.reset()
+
+    def reset(self) -> None:
+        """Start a new stream."""
+        self._att.reset()
+        self._ring: deque = deque(maxlen=self.window_frames)
+        self._act: deque = deque(maxlen=self.window_frames)
+        self._sum = np.zeros(MAP_AZIMUTH_DEG.size)
+        self._floor_db: float | None = None
+        self._n = 0
+        self._pan_key = None
+
+    def frame_curve(self, power: np.ndarray) -> np.ndarray:
+        """Mean over bands of the normalised salience ``(P / max P) ** exponent`` on the front grid.
+
+        Parameters
+        ----------
+        power : ndarray, shape (bands, lags)
+            One frame's beam power (the attention's ``_frame_power``).
+
+        Returns
+        -------
+        ndarray, shape (G,)
+        """
+        p = self._att.beams.on_grid(power)
+        mx = p.max(axis=-1, keepdims=True)
+        p = p / np.where(mx > 0, mx, 1.0)
+        return (p**self.exponent).mean(axis=0)
+
+    def _to_world(self, curve: np.ndarray, pan: float) -> np.ndarray:
+        if self._pan_key != pan:
+            self._pan_key = pan
+            self._ego_front = mirror_to_front(wrap_deg(MAP_AZIMUTH_DEG - pan))
+        return np.interp(self._ego_front, self.front_grid_deg, curve)
+
+    def update(self, frame, pan_deg: float = 0.0, *, t: float | None = None) -> SourceFrame:
+        """Add one frame (2, frame_length) heard with the head at ``pan_deg`` (deg)."""
+        frame = validate_audio(frame, self.sr, channels=2, name="frame")
+        if frame.shape[1] != self.frame_length:
+            raise AudioInputError(f"frame has {frame.shape[1]} samples, expected exactly {self.frame_length}")
+        pan = float(pan_deg)
+        if not math.isfinite(pan):
+            raise InputError(f"pan_deg must be finite, got {pan_deg!r}")
+        power, energy = self._att._frame_power(np.ascontiguousarray(frame))
+        if t is None:
+            t = (self._n + 0.5) * self.frame_s
+        return self._step(power, energy, pan, float(t))
+
+    def _step(self, power, energy: float, pan: float, t: float) -> SourceFrame:
+        w = self._to_world(self.frame_curve(power), pan)
+        if len(self._ring) == self._ring.maxlen:
+            self._sum -= self._ring[0]
+        self._ring.append(w)
+        self._sum += w
+        e_db = float(10.0 * np.log10(energy + 1e-30))
+        if self._floor_db is None:
+            self._floor_db = e_db
+        self._floor_db = min(e_db, self._floor_db + 0.5 * self.frame_s / 0.085)  # 0.5 dB per 85 ms
+        self._act.append(bool(e_db > -100.0 and e_db > self._floor_db + self.activity_threshold_db))
+        self._n += 1
+        m = self._sum / len(self._ring)
+        peaks = find_sources(m, pan, threshold=self.threshold, min_separation_deg=self.min_separation_deg,
+                             max_sources=self.max_sources)
+        return SourceFrame(t=t, pan_deg=pan, map=m, peaks=tuple(peaks), active=any(self._act), energy_db=e_db)
+
+    def run(self, y, pan_deg=0.0, *, every: int = 1) -> list[SourceFrame]:
+        """A whole signal from a fresh stream (the same numbers as :meth:`update` frame by frame).
+
+        Parameters
+        ----------
+        y : array_like, shape (2, samples)
+        pan_deg : float or array_like, shape (frames,)
+        every : int
+            Return every ``every``-th frame only (all frames are processed).
+        """
+        y = validate_audio(y, self.sr, channels=2, name="audio")
+        n = self.frame_length
+        n_frames = y.shape[1] // n
+        if n_frames < 1:
+            raise AudioInputError(f"audio has {y.shape[1]} samples, shorter than one frame of {n}")
+        pans = _pan_per_frame(pan_deg, n_frames)
+        self.reset()
+        y = np.ascontiguousarray(y[:, : n_frames * n])
+        out = []
+        for j in range(n_frames):
+            sf = self.update(y[:, j * n : (j + 1) * n], float(pans[j]), t=(j + 0.5) * n / self.sr)
+            if (j + 1) % every == 0 or j + 1 == n_frames:
+                out.append(sf)
+        return out
+
+
+def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, threshold: float = DEFAULT_THRESHOLD,
+                     n_bands: int = N_BANDS, exponent: float = EXPONENT, min_separation_deg: float = 15.0,
+                     max_sources: int = 6, front_only: bool = True) -> tuple[list[Peak], np.ndarray]:
+    """Source hypotheses of a still-head segment (e.g. 0.5 s): the mixture map over all its frames.
+
+    Parameters
+    ----------
+    y : array_like, shape (2, samples)
+    sr : int
+    front_only : bool
+        Fold onto the front hemifield (a still head cannot tell front from back).
+
+    Returns
+    -------
+    peaks : list of Peak
+        Strongest first (ego = world: pan 0).
+    map : ndarray, shape (360,)
+    """
+    y = validate_audio(y, sr, channels=2, name="audio")
+    ms = MultiSourceMap(sr, head_model=head_model, n_bands=n_bands, exponent=exponent,
+                        window_s=max(y.shape[1] / sr, MULTI_FRAME_MS / 1000.0), threshold=threshold,
+                        min_separation_deg=min_separation_deg, max_sources=max_sources)
+    last = ms.run(y, 0.0)[-1]
+    peaks = find_sources(last.map, 0.0, threshold=threshold, min_separation_deg=min_separation_deg,
+                         max_sources=max_sources, front_only=front_only)
+    return peaks, last.map
