@@ -221,7 +221,7 @@ class TalkerTracker:
         velocity_tau_s: float = 1.0,
         confirm_hits: int = 2,
         tentative_s: float = 0.6,
-        max_silence_s: float = 3.0,
+        max_silence_s: float = 5.0,
         birth_exclusion_deg: float = 15.0,
         active_hold_s: float = 0.3,
         max_std_deg: float = 20.0,

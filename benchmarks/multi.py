@@ -1,0 +1,298 @@
+"""Several talkers at once: localisation of 2-3 simultaneous talkers, tracking, turning to a new talker.
+
+Three tables (``--parts loc,track,turn``):
+
+- **loc**: 2 and 3 simultaneous talkers (real speech, equal level, at least 30° apart in the front
+  hemifield), 0.5 s segments, 10 dB real diffuse noise, heard through measured heads (ARI NH898,
+  MIT KEMAR HRIRs, Surrey pseudo-anechoic BRIRs) and by the iCub's free-field pair in
+  pyroomacoustics image-source rooms (6×5×3 m, RT60 0.3 and 0.6 s). Precision / recall / F1 within
+  10° (one-to-one matching) of the mixture map's peaks (:mod:`speakerloc.audio.multisource`,
+  count not given) beside pyroomacoustics SRP-PHAT and NormMUSIC given the true ``num_src`` (their
+  top-``num_src`` spectral peaks). The detection threshold is calibrated on NH898 alone (one-talker
+  segments, 10 % of them with a false peak); the other heads and rooms are held out.
+- **track**: synthetic-from-real scenes (KEMAR, real speech, 10 dB noise): two or three talkers
+  taking turns with overlaps, one walking, while the head turns; OSPA (c = 30°, p = 1) over time
+  and identity switches per minute of :class:`speakerloc.tracking.TalkerTracker` fed with the
+  mixture map's peaks, beside the same tracker fed with the single maximum of the Bayesian map.
+- **turn**: median time to fixation and re-fixation of the track-driven controller
+  (:class:`speakerloc.rl.tracks.TrackController`) beside the shipped policy, the scripted
+  controller and the localiser bypass, on the same full-fidelity episodes
+  (:func:`speakerloc.rl.evaluate.evaluate`).
+
+    python benchmarks/multi.py [--quick] [--parts loc,track,turn]
+
+Prints the tables and writes ``benchmarks/results/multi.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+from scipy import signal
+
+from speakerloc.audio.doa import SPECTRUM_GRID_DEG, make_localiser
+from speakerloc.audio.headmodel import FreeFieldHead, MeasuredHead
+from speakerloc.audio.hrir import load_sofa
+from speakerloc.audio.io import load_audio
+from speakerloc.audio.multisource import calibrate_threshold, localise_sources
+from speakerloc.audio.render import (
+    NOISE_TAPS,
+    diffuse_filters,
+    diffuse_noise,
+    free_field_spectra,
+    mix_at_snr,
+    render_direction,
+)
+from speakerloc.config import MIC_DISTANCE_M, SPEED_OF_SOUND
+from speakerloc.data import data_path, noise_files, speech_files
+from speakerloc.evaluation import active_segment_starts
+
+SR = 48_000
+SNR_DB = 10.0
+SEGMENT_S = 0.5
+TOL_DEG = 10.0
+MIN_SEP_DEG = 30.0
+FALSE_ALARM = 0.10
+HEADS = {
+    "NH898": ("hrtf", "hrtf_c_nh898.sofa"),
+    "KEMAR": ("hrtf", "MIT_KEMAR_normal_pinna.sofa"),
+    "Surrey": ("brir", "UniS_Anechoic_BRIR_48k.sofa"),
+}
+ROOMS = {"room RT60 0.3": 0.3, "room RT60 0.6": 0.6}
+TUNE = "NH898"
+
+
+# ------------------------------------------------------------------------------------------------
+# rendering
+
+class _HeadCondition:
+    """A measured head: HRIR convolution, the head's own diffuse-field noise."""
+
+    def __init__(self, name, parts):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            self.hr = load_sofa(data_path(*parts)).resampled(SR)
+        self.name = name
+        self.head = MeasuredHead.from_hrir(self.hr)
+        fr = self.hr.horizontal_front()
+        self.directions = np.array([a for a in fr.azimuth_deg if abs(a) <= 80.0 and abs(a - round(a / 5) * 5) < 1e-6])
+
+    def render(self, x, az):
+        return render_direction(x, self.hr, az)
+
+    def noise(self, noise, n, rng):
+        return diffuse_noise(noise, self.hr, n, rng=rng)
+
+
+class _RoomCondition:
+    """The iCub's free-field pair in a pyroomacoustics shoebox (image sources + ray-free Sabine)."""
+
+    def __init__(self, name, rt60):
+        import pyroomacoustics as pra
+
+        self.name, self.rt60 = name, rt60
+        self.head = FreeFieldHead(MIC_DISTANCE_M)
+        self.directions = np.arange(-80.0, 81.0, 5.0)
+        size = np.array([6.0, 5.0, 3.0])
+        e_abs, order = pra.inverse_sabine(rt60, size)
+        centre = np.array([2.6, 2.3, 1.2])
+        room = pra.ShoeBox(size, fs=SR, materials=pra.Material(e_abs), max_order=min(order, 17))
+        d = MIC_DISTANCE_M / 2
+        room.add_microphone_array(np.array([centre + [0, d, 0], centre + [0, -d, 0]]).T)  # left = +y
+        for az in self.directions:
+            a = np.deg2rad(az)
+            room.add_source(centre + 1.5 * np.array([np.cos(a), np.sin(a), 0.05]))
+        room.compute_rir()
+        L = max(len(room.rir[m][s]) for m in range(2) for s in range(len(self.directions)))
+        self.irs = {}
+        for s, az in enumerate(self.directions):
+            ir = np.zeros((2, L))
+            for m in range(2):
+                ir[m, : len(room.rir[m][s])] = room.rir[m][s]
+            self.irs[float(az)] = ir
+        freqs = np.fft.rfftfreq(2 * NOISE_TAPS, 1.0 / SR)
+        self.firs = diffuse_filters(*free_field_spectra(freqs, mic_distance_m=MIC_DISTANCE_M, c=SPEED_OF_SOUND))
+
+    def render(self, x, az):
+        return signal.fftconvolve(x[None, :], self.irs[float(az)], axes=-1)[:, : x.size]
+
+    def noise(self, noise, n, rng):
+        # the free-field pair's diffuse field: diffuse_noise's shaping, with sinc coherence
+        need = n + NOISE_TAPS - 1
+
+        def excerpt():
+            r = noise[rng.integers(len(noise))]
+            r = np.tile(r, int(np.ceil(need / r.size))) if r.size < need else r
+            s = rng.integers(0, r.size - need + 1)
+            return r[s : s + need]
+
+        x1, x2 = excerpt(), excerpt()
+        f = self.firs
+        left = signal.fftconvolve(x1, f[0], mode="valid")
+        right = signal.fftconvolve(x1, f[1], mode="valid") + signal.fftconvolve(x2, f[2], mode="valid")
+        return np.stack([left, right])
+
+
+def _draw_directions(rng, pool, k):
+    while True:
+        az = list(rng.choice(pool, size=k, replace=False))
+        if all(abs(a - b) >= MIN_SEP_DEG for i, a in enumerate(az) for b in az[:i]):
+            return [float(a) for a in az]
+
+
+def mixtures(cond, speech, noise, k, n_mix, seed):
+    """(true azimuths, binaural 0.5 s mixture) of ``k`` equal-level talkers, ``n_mix`` of them."""
+    rng = np.random.default_rng(seed)
+    n = int(SEGMENT_S * SR)
+    hist = int(0.3 * SR)  # the IR's (room's) history before the segment
+    for _ in range(n_mix):
+        az = _draw_directions(rng, cond.directions, k)
+        talkers = rng.choice(len(speech), size=k, replace=False)
+        y = np.zeros((2, n))
+        for a, ti in zip(az, talkers, strict=True):
+            x, starts = speech[ti]
+            s = int(starts[rng.integers(starts.size)])
+            seg = np.concatenate([x[max(0, s - hist) : s], x[s : s + n]])
+            part = cond.render(seg, a)[:, -n:]
+            y += part / np.sqrt(np.mean(part**2))
+        yield az, 0.1 * mix_at_snr(y, cond.noise(noise, n, rng), SNR_DB)
+
+
+def _match(est, truth):
+    used, hits = set(), 0
+    pairs = sorted((abs(e - t), i, j) for i, e in enumerate(est) for j, t in enumerate(truth))
+    ti = set()
+    for d, i, j in pairs:
+        if d <= TOL_DEG and i not in used and j not in ti:
+            used.add(i)
+            ti.add(j)
+            hits += 1
+    return hits
+
+
+def _prf(rows):
+    tp = sum(h for h, _, _ in rows)
+    ne = sum(e for _, e, _ in rows)
+    nt = sum(t for _, _, t in rows)
+    p = tp / ne if ne else 0.0
+    r = tp / nt if nt else 0.0
+    f = 2 * p * r / (p + r) if p + r else 0.0
+    return {"precision": round(p, 3), "recall": round(r, 3), "f1": round(f, 3), "segments": len(rows)}
+
+
+def _top_k(spectrum, k):
+    s = np.asarray(spectrum)
+    idx = [i for i in range(s.size) if (i == 0 or s[i] >= s[i - 1]) and (i == s.size - 1 or s[i] > s[i + 1])]
+    idx = sorted(idx, key=lambda i: -s[i])[:k]
+    return [float(SPECTRUM_GRID_DEG[i]) for i in idx]
+
+
+def run_loc(console, speech, noise, quick):
+    n_mix = 8 if quick else 30
+    conds = [_HeadCondition(n, p) for n, p in HEADS.items()] + [_RoomCondition(n, r) for n, r in ROOMS.items()]
+    out = {"config": {"segment_s": SEGMENT_S, "snr_db": SNR_DB, "tol_deg": TOL_DEG, "min_separation_deg": MIN_SEP_DEG,
+                      "mixtures_per_cell": n_mix, "tuned_on": TUNE, "false_alarm_rate": FALSE_ALARM}}
+    # calibration: one-talker segments of the tuning head, the strongest false peak's score
+    tune = conds[0]
+    false_scores = []
+    for az, y in mixtures(tune, speech, noise, 1, 2 * n_mix, seed=100):
+        peaks, _ = localise_sources(y, SR, head_model=tune.head, threshold=0.0)
+        fs = [p.score for p in peaks if min(abs(p.azimuth_ego - a) for a in az) > TOL_DEG]
+        false_scores.append(max(fs, default=0.0))
+    thr = calibrate_threshold(false_scores, false_alarm_rate=FALSE_ALARM)
+    out["threshold"] = round(thr, 3)
+    console.print(f"threshold calibrated on {TUNE} one-talker segments: {thr:.3f} "
+                  f"({FALSE_ALARM:.0%} of segments with a false peak)")
+    table = Table(title=f"{SEGMENT_S:g} s segments, {SNR_DB:g} dB diffuse noise: P / R / F1 within {TOL_DEG:g}°")
+    for col in ("condition", "talkers", "mixture map (P/R/F1)", "SRP-PHAT, num_src (P/R/F1)", "MUSIC, num_src (P/R/F1)",
+                "n"):
+        table.add_column(col)
+    res = {}
+    for cond in conds:
+        srp = make_localiser("srp-phat", head_model=cond.head, sr=SR)
+        music = make_localiser("music", head_model=cond.head, sr=SR)
+        res[cond.name] = {}
+        for k in (1, 2, 3):
+            rows = {"map": [], "srp-phat": [], "music": []}
+            t_cpu = {"map": 0.0, "srp-phat": 0.0, "music": 0.0}
+            for az, y in mixtures(cond, speech, noise, k, n_mix, seed=k):
+                c0 = time.process_time()
+                peaks, m = localise_sources(y, SR, head_model=cond.head, threshold=thr)
+                est = [p.azimuth_ego for p in peaks]
+                t_cpu["map"] += time.process_time() - c0
+                rows["map"].append((_match(est, az), len(est), k))
+                for name, loc in (("srp-phat", srp), ("music", music)):
+                    c0 = time.process_time()
+                    e = _top_k(loc.locate(y, SR).spectrum, k)
+                    t_cpu[name] += time.process_time() - c0
+                    rows[name].append((_match(e, az), len(e), k))
+            cell = {name: {**_prf(r), "cpu_ms_per_segment": round(1e3 * t_cpu[name] / len(r), 1)} for name, r in rows.items()}
+            res[cond.name][str(k)] = cell
+            fmt = lambda c: f"{c['precision']:.2f} / {c['recall']:.2f} / {c['f1']:.2f}"  # noqa: E731
+            held = "" if cond.name != TUNE else " (tuning)"
+            table.add_row(cond.name + held, str(k), fmt(cell["map"]), fmt(cell["srp-phat"]), fmt(cell["music"]),
+                          str(cell["map"]["segments"]))
+        table.add_section()
+    console.print(table)
+    out["results"] = res
+    return out
+
+
+def load_data(quick):
+    paths = speech_files()
+    speech = []
+    for p in paths:
+        x = load_audio(p, sr=SR, channels=1)[0][0]
+        st = active_segment_starts(x, SR, SEGMENT_S, min_active=0.7)
+        st = st[st >= int(0.3 * SR)]
+        if st.size:
+            speech.append((x, st))
+    noise = [load_audio(p, sr=SR, channels=1)[0][0] for p in noise_files()]
+    return speech, noise
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer mixtures and episodes")
+    ap.add_argument("--parts", default="loc,track,turn", help="comma-separated: loc, track, turn")
+    ap.add_argument("--episodes", type=int, default=10, help="full-fidelity episodes of the turn table")
+    ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "multi.json")
+    args = ap.parse_args()
+    parts = [p.strip() for p in args.parts.split(",") if p.strip()]
+    console = Console(width=max(Console().width, 130))
+    prev = json.loads(args.out.read_text()) if args.out.exists() else {}
+    out = dict(prev)
+    t0 = time.perf_counter()
+    if "loc" in parts or "track" in parts:
+        speech, noise = load_data(args.quick)
+    if "loc" in parts:
+        out["localisation"] = run_loc(console, speech, noise, args.quick)
+    if "track" in parts:
+        from _multi_track import run_track
+
+        out["tracking"] = run_track(console, speech, noise, args.quick)
+    if "turn" in parts:
+        from _multi_track import run_turn
+
+        out["turning"] = run_turn(console, args.episodes if not args.quick else 3)
+    out["wall_s_last_run"] = round(time.perf_counter() - t0, 1)
+    out["quick"] = args.quick
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_name(args.out.name + ".part")
+    tmp.write_text(json.dumps(out, indent=2) + "\n")
+    os.replace(tmp, args.out)
+    console.print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

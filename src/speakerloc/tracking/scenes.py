@@ -1,0 +1,200 @@
+"""Synthetic-from-real tracking scenes, and the two trackers compared on them.
+
+A scene is real speech from measured directions of an HRIR set (horizontal plane, full circle),
+talkers taking turns with overlaps, some walking, heard by a head that turns: rendered block by
+block (the impulse response of each block is that of the measured direction nearest the talker's
+ego direction at the block's centre, overlap-added), plus a diffuse field of real noise.
+
+:func:`track_scene` runs the tracker on such audio fed either by the mixture map's peaks
+(:class:`~speakerloc.audio.multisource.MultiSourceMap`) or by the single maximum of the Bayesian map
+(:class:`~speakerloc.audio.attention.BayesianAzimuthMap`), and :func:`score_tracking` gives OSPA
+over time and identity switches per minute against the scene's truth.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import signal
+
+from ..errors import InputError
+from .metrics import identity_switches, ospa
+from .tracker import TalkerTracker
+
+__all__ = ["Talker", "Scene", "render_scene", "track_scene", "score_tracking"]
+
+
+@dataclass(frozen=True)
+class Talker:
+    """One talker: a world-azimuth path and turns.
+
+    Attributes
+    ----------
+    azimuth_deg : tuple of (t, azimuth)
+        Breakpoints (s, deg world) of a piecewise-linear path (one point: standing still).
+    turns : tuple of (start, end)
+        When the talker speaks (s).
+    """
+
+    azimuth_deg: tuple
+    turns: tuple
+
+    def azimuth_at(self, t) -> np.ndarray:
+        p = np.asarray(self.azimuth_deg, dtype=np.float64).reshape(-1, 2)
+        return np.interp(t, p[:, 0], p[:, 1])
+
+    def speaking(self, t) -> np.ndarray:
+        t = np.asarray(t, dtype=np.float64)
+        return np.any([(t >= a) & (t < b) for a, b in self.turns], axis=0) if self.turns else np.zeros(t.shape, bool)
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Talkers, a head pan path and a duration.
+
+    Attributes
+    ----------
+    talkers : tuple of Talker
+    pan_deg : tuple of (t, pan)
+        Breakpoints of the head's pan (s, deg).
+    seconds : float
+    """
+
+    talkers: tuple
+    pan_deg: tuple = ((0.0, 0.0),)
+    seconds: float = 10.0
+    snr_db: float = 10.0
+    extra: dict = field(default_factory=dict)
+
+    def pan_at(self, t) -> np.ndarray:
+        p = np.asarray(self.pan_deg, dtype=np.float64).reshape(-1, 2)
+        return np.interp(t, p[:, 0], p[:, 1])
+
+    def truth(self, t: float) -> list[tuple[int, float]]:
+        """(talker index, world azimuth) of those speaking at ``t``."""
+        return [(i, float(k.azimuth_at(t))) for i, k in enumerate(self.talkers) if k.speaking(t)]
+
+
+def render_scene(scene: Scene, hrirs, speech, noise, *, rng=0, block: int = 1024) -> np.ndarray:
+    """Render a scene through a measured head.
+
+    Parameters
+    ----------
+    scene : Scene
+    hrirs : HRIRSet
+        Needs horizontal-plane directions all around (e.g. MIT KEMAR).
+    speech : sequence of ndarray
+        Mono real speech at ``hrirs.sr``, one per talker (looped as needed).
+    noise : sequence of ndarray
+        Mono real noise recordings for the diffuse field.
+    block : int
+        Samples per rendering block.
+
+    Returns
+    -------
+    ndarray, shape (2, samples), channel 0 = left.
+    """
+    from ..audio.render import diffuse_noise, mix_at_snr
+
+    if len(speech) < len(scene.talkers):
+        raise InputError(f"need one speech recording per talker ({len(scene.talkers)}), got {len(speech)}")
+    sr = hrirs.sr
+    n = int(round(scene.seconds * sr))
+    el0 = hrirs.elevation_deg[np.argmin(np.abs(hrirs.elevation_deg))]
+    ring = np.flatnonzero(np.abs(hrirs.elevation_deg - el0) < 1e-6)
+    ring_az = hrirs.azimuth_deg[ring]
+    taps = hrirs.ir.shape[-1]
+    y = np.zeros((2, n + taps))
+    t_samp = np.arange(n) / sr
+    for i, talker in enumerate(scene.talkers):
+        x = np.asarray(speech[i], dtype=np.float64)
+        x = np.tile(x, int(np.ceil(n / x.size)))[:n] / (np.sqrt(np.mean(x**2)) + 1e-12)
+        x = x * talker.speaking(t_samp)
+        for b0 in range(0, n, block):
+            seg = x[b0 : b0 + block]
+            if not np.any(seg):
+                continue
+            tc = (b0 + seg.size / 2) / sr
+            ego = (float(talker.azimuth_at(tc)) - float(scene.pan_at(tc)) + 180.0) % 360.0 - 180.0
+            d = np.abs((ring_az - ego + 180.0) % 360.0 - 180.0)
+            ir = hrirs.ir[ring[int(np.argmin(d))]]
+            y[:, b0 : b0 + seg.size + taps - 1] += signal.fftconvolve(seg[None, :], ir, axes=-1)
+    y = y[:, :n]
+    return 0.1 * mix_at_snr(y, diffuse_noise(noise, hrirs, n, rng=np.random.default_rng(rng)), scene.snr_db)
+
+
+def track_scene(y, sr: int, scene: Scene, *, head_model, method: str = "multi", n_bands: int = 32,
+                step_s: float = 0.1, tracker: TalkerTracker | None = None, threshold: float | None = None,
+                hold_s: float = 0.5):
+    """Run a tracker over a rendered scene.
+
+    Parameters
+    ----------
+    y : ndarray, shape (2, samples)
+    sr : int
+    scene : Scene
+        For the head's pan only (what the robot knows of its own head).
+    head_model : HeadModel
+    method : {"multi", "single-max"}
+        Detections from the mixture map's peaks, or the Bayesian map's single maximum.
+    step_s : float
+        The tracker is updated every ``step_s`` seconds with the detections of that instant.
+    hold_s : float
+        A track is reported (for scoring) while it was updated within the last ``hold_s`` s.
+
+    Returns
+    -------
+    list of (t, [(track_id, azimuth_world)])
+    """
+    from ..audio.attention import BayesianAzimuthMap
+    from ..audio.multisource import DEFAULT_THRESHOLD, MultiSourceMap
+
+    tr = tracker if tracker is not None else TalkerTracker()
+    tr.reset()
+    out = []
+    if method == "multi":
+        ms = MultiSourceMap(sr, head_model=head_model, n_bands=n_bands, window_s=0.3,
+                            threshold=DEFAULT_THRESHOLD if threshold is None else threshold)
+        frame_n = ms.frame_length
+    elif method == "single-max":
+        ms = BayesianAzimuthMap(sr, head_model=head_model, n_bands=n_bands)
+        frame_n = ms.frame_length
+    else:
+        raise InputError(f"method must be 'multi' or 'single-max', got {method!r}")
+    n_frames = y.shape[1] // frame_n
+    next_t = step_s
+    for j in range(n_frames):
+        tc = (j + 0.5) * frame_n / sr
+        pan = float(scene.pan_at(tc))
+        f = ms.update(y[:, j * frame_n : (j + 1) * frame_n], pan, t=tc)
+        if tc + 1e-9 < next_t:
+            continue
+        next_t += step_s
+        if method == "multi":
+            dets = [p.azimuth_world for p in f.peaks] if f.active else []
+        else:
+            dets = [f.azimuth_world] if f.active else []
+        tracks = tr.update(tc, dets, pan_deg=pan)
+        out.append((tc, [(k.id, k.azimuth_world) for k in tracks if tc - k.t_last <= hold_s]))
+    return out
+
+
+def score_tracking(frames, scene: Scene, *, c: float = 30.0) -> dict:
+    """OSPA over time and identity switches of a :func:`track_scene` output against the truth.
+
+    Returns
+    -------
+    dict
+        ``ospa_mean_deg``, ``ospa_deg`` (per frame), ``t``, ``id_switches``, ``id_switches_per_min``,
+        ``minutes``.
+    """
+    if not frames:
+        raise InputError("no tracker frames to score")
+    t = np.array([f[0] for f in frames])
+    d = np.array([ospa([a for _, a in tracks], [a for _, a in scene.truth(tt)], c=c) for tt, tracks in frames])
+    sw = identity_switches([(tracks, scene.truth(tt)) for tt, tracks in frames])
+    minutes = float(t[-1] - t[0] + (t[1] - t[0] if t.size > 1 else 0.0)) / 60.0
+    return {"ospa_mean_deg": round(float(d.mean()), 2), "ospa_deg": [round(float(v), 2) for v in d],
+            "t": [round(float(v), 2) for v in t], "id_switches": int(sw),
+            "id_switches_per_min": round(sw / max(minutes, 1e-9), 2), "minutes": round(minutes, 3)}
