@@ -204,6 +204,9 @@ class TalkerTracker:
         not open its gate to the whole room.
     face_gate_deg : float
         A face joins a track when their world azimuths are within this angle (deg).
+    merge_deg : float
+        Two confirmed tracks that come closer than this (deg) are one talker: the younger is
+        dropped and the older keeps its id.
 
     Examples
     --------
@@ -217,15 +220,16 @@ class TalkerTracker:
         self,
         *,
         meas_std_deg: float = 4.0,
-        accel_std_deg_s2: float = 40.0,
-        velocity_tau_s: float = 1.0,
-        confirm_hits: int = 2,
+        accel_std_deg_s2: float = 20.0,
+        velocity_tau_s: float = 0.5,
+        confirm_hits: int = 3,
         tentative_s: float = 0.6,
         max_silence_s: float = 5.0,
         birth_exclusion_deg: float = 15.0,
         active_hold_s: float = 0.3,
         max_std_deg: float = 20.0,
         face_gate_deg: float = 12.0,
+        merge_deg: float = 10.0,
     ):
         self.r = _positive("meas_std_deg", meas_std_deg) ** 2
         self.q = _positive("accel_std_deg_s2", accel_std_deg_s2) ** 2
@@ -239,6 +243,7 @@ class TalkerTracker:
         self.active_hold_s = _positive("active_hold_s", active_hold_s, allow_zero=True)
         self.max_std_deg = _positive("max_std_deg", max_std_deg)
         self.face_gate_deg = _positive("face_gate_deg", face_gate_deg)
+        self.merge_deg = _positive("merge_deg", merge_deg, allow_zero=True)
         self.reset()
 
     def reset(self) -> None:
@@ -308,15 +313,29 @@ class TalkerTracker:
             near = [abs(float(_wrap(z[di] - tr.kf.x[0]))) for tr in self._tracks if tr.confirmed]
             if near and min(near) < self.birth_exclusion_deg:
                 continue
-            self._tracks.append(_TrackState(self._next_id, _KF(z[di], std0=math.sqrt(self.r) * 1.5, vstd0=20.0), t))
+            self._tracks.append(_TrackState(self._next_id, _KF(z[di], std0=math.sqrt(self.r) * 1.5, vstd0=5.0), t))
             self._next_id += 1
         self._tracks = [
             tr for tr in self._tracks
             if (tr.confirmed and t - tr.t_last <= self.max_silence_s)
             or (not tr.confirmed and t - tr.t_birth <= self.tentative_s)
         ]
-        self._join_faces(faces, talking)
+        self._merge()
+        self.join_faces(faces, talking)
         return self.tracks
+
+    def _merge(self) -> None:
+        conf = sorted((tr for tr in self._tracks if tr.confirmed), key=lambda s: s.id)
+        drop = set()
+        for i, a in enumerate(conf):
+            if a.id in drop:
+                continue
+            for b in conf[i + 1 :]:
+                if b.id not in drop and abs(float(_wrap(a.kf.x[0] - b.kf.x[0]))) < self.merge_deg:
+                    drop.add(b.id)
+                    a.t_last = max(a.t_last, b.t_last)
+        if drop:
+            self._tracks = [tr for tr in self._tracks if tr.id not in drop]
 
     def _assign(self, z: np.ndarray) -> list[tuple[int, int]]:
         if not self._tracks or not z.size:
@@ -332,7 +351,16 @@ class TalkerTracker:
         rows, cols = linear_sum_assignment(cost)
         return [(int(r), int(c)) for r, c in zip(rows, cols, strict=True) if cost[r, c] < _BIG]
 
-    def _join_faces(self, faces, talking) -> None:
+    def join_faces(self, faces, talking=None) -> None:
+        """Join the confirmed tracks to the camera's faces (GNN on world azimuth, ``face_gate_deg``).
+
+        Parameters
+        ----------
+        faces : sequence of (face_id, azimuth_world, elevation) or None
+            None keeps the previous joins; an empty sequence clears them.
+        talking : mapping face_id -> bool, optional
+            Who-is-talking per face.
+        """
         conf = [tr for tr in self._tracks if tr.confirmed]
         if faces is None:
             return
