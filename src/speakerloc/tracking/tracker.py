@@ -135,10 +135,10 @@ class _KF:
         self.x = np.array([float(_wrap(az)), 0.0])
         self.P = np.diag([std0**2, vstd0**2])
 
-    def predict(self, dt: float, q: float, tau: float) -> None:
+    def predict(self, dt: float, q: float, tau: float, *, coasting: bool = False) -> None:
         if dt <= 0:
             return
-        decay = math.exp(-dt / tau)
+        decay = math.exp(-dt / tau) if coasting else 1.0
         F = np.array([[1.0, dt], [0.0, decay]])
         Q = q * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
         self.x = F @ self.x
@@ -188,7 +188,8 @@ class TalkerTracker:
         Process noise: white angular acceleration (deg/s²); sets how fast a talker may move
         and how fast a silent track's uncertainty grows.
     velocity_tau_s : float
-        A track's velocity decays with this time constant (s) between updates.
+        A track silent for more than ``active_hold_s`` has its velocity decay with this time
+        constant (s).
     confirm_hits : int
         Hits that confirm a tentative track.
     tentative_s : float
@@ -291,7 +292,8 @@ class TalkerTracker:
         dt = 0.0 if self._t is None else t - self._t
         self._t, self._pan = t, float(pan_deg)
         for tr in self._tracks:
-            tr.kf.predict(dt, self.q, self.tau)
+            # a silent track's velocity decays: it stays near where the talker was last heard
+            tr.kf.predict(dt, self.q, self.tau, coasting=(t - tr.t_last) > self.active_hold_s)
             cap = self.max_std_deg**2
             if tr.kf.P[0, 0] > cap:
                 tr.kf.P[0, :] *= math.sqrt(cap / tr.kf.P[0, 0])
