@@ -247,6 +247,122 @@ def run_loc(console, speech, noise, quick):
     return out
 
 
+# ------------------------------------------------------------------------------------------------
+# tracking
+
+TRACK_SR = 16_000
+
+
+def _random_scene(rng, seconds=20.0, spread=120.0):
+    from speakerloc.tracking.scenes import Scene, Talker
+
+    while True:
+        az = rng.uniform(-spread, spread, size=3)
+        if all(abs(a - b) >= 40 for i, a in enumerate(az) for b in az[:i]):
+            break
+    order, t, turns = [], 0.3, {0: [], 1: [], 2: []}
+    last = None
+    while t < seconds - 1.0:
+        who = int(rng.choice([k for k in range(3) if k != last]))
+        d = float(rng.uniform(2.0, 4.0))
+        turns[who].append((t, min(seconds, t + d)))
+        order.append(who)
+        last = who
+        t += d - float(rng.uniform(0.0, 0.7))  # overlaps up to 0.7 s
+    walker = int(rng.integers(3))
+    talkers = []
+    for k in range(3):
+        path = ((0.0, float(az[k])),) if k != walker else ((0.0, float(az[k])), (seconds, float(az[k] + rng.choice([-30, 30]))))
+        talkers.append(Talker(path, tuple(turns[k])))
+    pans, tt, p = [(0.0, 0.0)], 0.0, 0.0
+    while tt < seconds:
+        q = float(rng.uniform(-40, 40))
+        tt += abs(q - p) / 30.0
+        pans.append((tt, q))
+        tt += float(rng.uniform(0.5, 2.0))
+        pans.append((tt, q))
+        p = q
+    return Scene(talkers=tuple(talkers), pan_deg=tuple(pans), seconds=seconds)
+
+
+def run_track(console, quick):
+    from speakerloc.tracking.scenes import render_scene, score_tracking, track_scene
+
+    n_scenes = 2 if quick else 5
+    by = {p.name: p for p in speech_files()}
+    voices = [load_audio(by[n], sr=TRACK_SR, channels=1)[0][0] for n in sorted(by) if "picovoice" not in n]
+    noise = [load_audio(p, sr=TRACK_SR, channels=1)[0][0] for p in noise_files()]
+    res = {}
+    table = Table(title="tracking 3 turn-taking talkers (one walking, overlaps) with a turning head, 10 dB: "
+                        "OSPA (c = 30°, p = 1) and identity switches")
+    for col in ("head", "tracker fed by", "OSPA mean (°)", "OSPA median (°)", "id switches / min", "scenes", "minutes"):
+        table.add_column(col)
+    for head_name, spread in (("KEMAR", 80.0), ("NH898", 80.0), ("KEMAR", 120.0), ("NH898", 120.0)):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            hr = load_sofa(data_path(*HEADS[head_name])).resampled(TRACK_SR)
+        head = MeasuredHead.from_hrir(hr)
+        rng = np.random.default_rng(7 if spread == 80.0 else 8)
+        per = {"multi": [], "single-max": []}
+        for s in range(n_scenes):
+            scene = _random_scene(rng, spread=spread)
+            vi = rng.choice(len(voices), size=3, replace=False)
+            y = render_scene(scene, hr, [voices[i] for i in vi], noise, rng=s)
+            for method in per:
+                per[method].append(score_tracking(track_scene(y, TRACK_SR, scene, head_model=head, method=method), scene))
+        key = f"{head_name}, talkers within ±{spread:g}°"
+        res[key] = {}
+        for method, scores in per.items():
+            d = np.concatenate([sc["ospa_deg"] for sc in scores])
+            sw = sum(sc["id_switches"] for sc in scores)
+            mins = sum(sc["minutes"] for sc in scores)
+            cell = {"ospa_mean_deg": round(float(d.mean()), 2), "ospa_median_deg": round(float(np.median(d)), 2),
+                    "id_switches_per_min": round(sw / mins, 2), "scenes": len(scores), "minutes": round(mins, 2),
+                    "ospa_over_time_first_scene": {"t": scores[0]["t"], "ospa_deg": scores[0]["ospa_deg"]}}
+            res[key][method] = cell
+            label = "mixture-map peaks" if method == "multi" else "single Bayesian-map maximum"
+            table.add_row(key, label, f"{cell['ospa_mean_deg']:.1f}", f"{cell['ospa_median_deg']:.1f}",
+                          f"{cell['id_switches_per_min']:.1f}", str(cell["scenes"]), f"{cell['minutes']:.1f}")
+        table.add_section()
+    console.print(table)
+    return {"config": {"sr": TRACK_SR, "snr_db": 10.0, "scenes_per_head": n_scenes, "scene_s": 20.0,
+                       "ospa_c_deg": 30.0, "ospa_p": 1, "tracker_update_s": 0.1,
+                       "note": "tracker parameters set by hand on one KEMAR scene (tests/test_tracking.py); "
+                               "NH898 scenes held out"}, "results": res}
+
+
+# ------------------------------------------------------------------------------------------------
+# turning to a new talker
+
+def run_turn(console, episodes):
+    from speakerloc.rl.baselines import ScriptedController
+    from speakerloc.rl.bypass import BypassController
+    from speakerloc.rl.evaluate import evaluate
+    from speakerloc.rl.policy import PolicyController
+    from speakerloc.rl.tracks import TrackController
+
+    pc = PolicyController()
+    cfg = pc.env_config
+    ctl = {"tracks": TrackController(pan_step_deg=cfg.pan_step_deg), "policy": pc, "scripted": ScriptedController(),
+           "bypass": BypassController("model:icub", pan_step_deg=cfg.pan_step_deg)}
+    res = evaluate(ctl, episodes=episodes, seed=0, fidelity="full", scenario="eval", env_config=cfg, keep_records=True)
+    table = Table(title=f"turning to a talker: {episodes} full-fidelity episodes (seeds 0..{episodes - 1}, 'eval' scenario)")
+    for col in ("controller", "median time to fixation (s)", "median re-fixation (s)", "re-fixation rate",
+                "success ≤ 10 s", "speaker changes"):
+        table.add_column(col)
+    out = {}
+    for name, m in res.items():
+        recs = m.pop("records")
+        out[name] = {**m, "time_to_fixation_s": [r["time_to_fixation_s"] for r in recs],
+                     "refixation_s": [x for r in recs for x in r["refixation_s"]]}
+        g = lambda v: "—" if v is None else f"{v:.2f}"  # noqa: E731
+        table.add_row(name, g(m["median_time_to_fixation_s"]), g(m["median_refixation_s"]), g(m["refixation_rate"]),
+                      g(m["success_rate"]), str(m["speaker_changes"]))
+    console.print(table)
+    return {"config": {"episodes": episodes, "seed": 0, "scenario": "eval", "fidelity": "full"},
+            "results": json.loads(json.dumps(out, default=lambda x: None if x != x else x))}
+
+
 def load_data(quick):
     paths = speech_files()
     speech = []
@@ -272,17 +388,13 @@ def main() -> int:
     prev = json.loads(args.out.read_text()) if args.out.exists() else {}
     out = dict(prev)
     t0 = time.perf_counter()
-    if "loc" in parts or "track" in parts:
+    if "loc" in parts:
         speech, noise = load_data(args.quick)
     if "loc" in parts:
         out["localisation"] = run_loc(console, speech, noise, args.quick)
     if "track" in parts:
-        from _multi_track import run_track
-
-        out["tracking"] = run_track(console, speech, noise, args.quick)
+        out["tracking"] = run_track(console, args.quick)
     if "turn" in parts:
-        from _multi_track import run_turn
-
         out["turning"] = run_turn(console, args.episodes if not args.quick else 3)
     out["wall_s_last_run"] = round(time.perf_counter() - t0, 1)
     out["quick"] = args.quick

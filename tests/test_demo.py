@@ -22,6 +22,7 @@ FIGURES = (
     "scene.png", "fig1_attention_map.png", "fig2_fuzzy.png", "fig3_annotated_frame.png",
     "fig4_mouth_envelope.png", "fig5_correlation.png", "fig_policy_trajectory.png",
     "fig_learning_curve.png", "fig_label_errors.png", "fig_localiser_error_by_azimuth.png",
+    "fig_tracks.png",
 )
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -52,7 +53,7 @@ def test_quick_demo_exits_cleanly_and_writes_every_file(quick_run):
     assert doc == json.loads(proc.stdout), "--json must print the metrics.json document"
     assert doc["complete"] is True
     assert {k: v["status"] for k, v in doc["stages"].items()} == dict.fromkeys(
-        ("scene", "attention", "sync", "policy", "collect", "localiser", "report"), "ok")
+        ("scene", "attention", "sync", "policy", "collect", "localiser", "tracks", "report"), "ok")
     # every figure the stages list exists, and every one of them is inline in the page
     listed = [f for st in doc["stages"].values() for f in st["figures"]]
     assert set(FIGURES) <= set(listed)

@@ -475,6 +475,63 @@ def _pct(v) -> str:
 
 
 # ---------------------------------------------------------------------------------------------
+# stage: tracks (several talkers at once)
+
+
+def stage_tracks(cfg: DemoConfig, out: Path, ctx: RunContext) -> StageResult:
+    """Talker tracks over the demo scene (mixture-map peaks -> Kalman/GNN tracker), beside the
+    same tracker fed with the Bayesian map's single maximum; the figure of the tracks over the map."""
+    from scipy import signal as _signal
+
+    from .report.tracks import plot_tracks
+    from .tracking import identity_switches, ospa
+    from .tracking.scenes import track_audio
+
+    scene, y, sr, track, head_model = _scene_objects(cfg, out, ctx)
+    tsr = 16_000 if sr % 16_000 == 0 else sr  # the perception's attention rate
+    y16 = _signal.resample_poly(y, 1, sr // tsr, axis=-1) if tsr != sr else y
+    pan_at = lambda t: float(np.interp(t, track[:, 0], track[:, 1]))  # noqa: E731
+    upd = ctx.bars.task("tracks: mixture map + tracker, then the single-maximum tracker", 2.0)
+    run = track_audio(y16, tsr, pan_at, head_model=head_model, keep_map=True, progress=lambda d, n: upd(d / n))
+    single = track_audio(y16, tsr, pan_at, head_model=head_model, method="single-max",
+                         progress=lambda d, n: upd(1.0 + d / n))
+    true_az = np.array([p.azimuth_deg for p in scene.people])
+    names = [p.name for p in scene.people]
+
+    def scored(r):
+        sp = scene.speaking(r.t)
+        frames = [([(k.id, k.azimuth_world) for k in tr if tc - k.t_last <= 0.5],
+                   [(j, float(true_az[j])) for j in np.flatnonzero(sp[i])]) for i, (tc, _, tr) in enumerate(r.history)]
+        d = np.array([ospa([a for _, a in e], [a for _, a in g]) for e, g in frames])
+        minutes = max(float(r.t[-1] - r.t[0]), 1e-9) / 60.0 if r.t.size > 1 else 1e-9
+        return d, identity_switches(frames) / minutes
+
+    d_multi, sw_multi = scored(run)
+    d_single, sw_single = scored(single)
+    ids = sorted({k.id for _, _, tr in run.history for k in tr})
+    m = {"updates": int(run.t.size), "tracks_confirmed": len(ids),
+         "ospa_mean_deg": round(float(d_multi.mean()), 2) if d_multi.size else None,
+         "ospa_mean_deg_single_max": round(float(d_single.mean()), 2) if d_single.size else None,
+         "id_switches_per_min": round(float(sw_multi), 2), "id_switches_per_min_single_max": round(float(sw_single), 2),
+         "attention_sr": tsr, "people": names}
+    fig = plot_tracks(out / "fig_tracks.png", run.t, run.map, run.history, pan_deg=run.pan_deg,
+                      true_azimuth_world=true_az, speaking=scene.speaking(run.t),
+                      title="talker tracks (colours: track ids) over the mixture map; dashed: true directions")
+    ctx.objects["tracks"] = run
+    text = (f"The mixture map's peaks (several per frame, a calibrated threshold, front/back pairs resolved "
+            f"by the head's turns) feed a tracker in the room's frame (a Kalman filter per talker, χ² gating, "
+            f"global nearest neighbour, birth and death): {len(ids)} tracks confirmed over the scene. "
+            f"OSPA (c = 30°) against the sources that sound: {m['ospa_mean_deg']}° on average, against "
+            f"{m['ospa_mean_deg_single_max']}° for the same tracker fed with the Bayesian map's single maximum; "
+            f"identity switches {m['id_switches_per_min']} / min (single maximum "
+            f"{m['id_switches_per_min_single_max']} / min).")
+    return StageResult("tracks", m, [
+        ("Fig. 6: talker tracks over the mixture map in the room's frame (one colour per track, dots "
+         "where it was heard), the head's pan (white) and the true directions (dashed, thick while talking)", fig),
+    ], text)
+
+
+# ---------------------------------------------------------------------------------------------
 # stage: sync (who is talking)
 
 
@@ -1012,7 +1069,8 @@ def headlines(cfg: DemoConfig, results: dict) -> list:
 
 _TITLES = {"scene": "1. The scene", "attention": "2. Audio attention (Figs. 1-2)",
            "sync": "3. Who is talking (Figs. 3-5)", "policy": "4. The head policy",
-           "collect": "5. Self-supervised labelling", "localiser": "6. The deep localiser and the bypass"}
+           "collect": "5. Self-supervised labelling", "localiser": "6. The deep localiser and the bypass",
+           "tracks": "7. Several talkers: tracks (Fig. 6)"}
 
 
 def stage_report(cfg: DemoConfig, out: Path, ctx: RunContext) -> StageResult:
@@ -1055,6 +1113,7 @@ STAGES: dict[str, tuple[Callable, tuple[str, ...]]] = {
     "policy": (stage_policy, ()),
     "collect": (stage_collect, ("policy",)),
     "localiser": (stage_localiser, ("collect",)),
+    "tracks": (stage_tracks, ("scene",)),
 }
 
 

@@ -20,7 +20,7 @@ def demo_cmd(
     root: Path = typer.Option(Path("runs"), "--root", help="Folder of the runs (relative to the working directory)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the scene, the collection and the training."),
     stages: str | None = typer.Option(
-        None, "--stages", help="Comma list of stages to run (scene,attention,sync,policy,collect,localiser); "
+        None, "--stages", help="Comma list of stages to run (scene,attention,sync,policy,collect,localiser,tracks); "
                                "the report is always written."),
     config: Path | None = typer.Option(None, "--config", help="A config.json of an earlier run to reproduce."),
     screenshot: bool = typer.Option(False, "--screenshot",

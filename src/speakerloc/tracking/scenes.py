@@ -22,7 +22,7 @@ from ..errors import InputError
 from .metrics import identity_switches, ospa
 from .tracker import TalkerTracker
 
-__all__ = ["Talker", "Scene", "render_scene", "track_scene", "score_tracking"]
+__all__ = ["Talker", "Scene", "render_scene", "TrackingRun", "track_audio", "track_scene", "score_tracking"]
 
 
 @dataclass(frozen=True)
@@ -124,50 +124,70 @@ def render_scene(scene: Scene, hrirs, speech, noise, *, rng=0, block: int = 1024
     return 0.1 * mix_at_snr(y, diffuse_noise(noise, hrirs, n, rng=np.random.default_rng(rng)), scene.snr_db)
 
 
-def track_scene(y, sr: int, scene: Scene, *, head_model, method: str = "multi", n_bands: int = 32,
+@dataclass
+class TrackingRun:
+    """A tracker's run over a signal.
+
+    Attributes
+    ----------
+    t : ndarray, shape (updates,)
+        Tracker update times (s).
+    pan_deg : ndarray, shape (updates,)
+    map : ndarray, shape (updates, 360) or None
+        The detector's world map at each update (the mixture map, or the Bayesian posterior).
+    history : list of (t, pan, [Track])
+        The confirmed tracks after each update.
+    """
+
+    t: np.ndarray
+    pan_deg: np.ndarray
+    map: np.ndarray | None
+    history: list
+
+
+def track_audio(y, sr: int, pan_at, *, head_model=None, method: str = "multi", n_bands: int = 32,
                 step_s: float = 0.1, tracker: TalkerTracker | None = None, threshold: float | None = None,
-                hold_s: float = 0.5):
-    """Run a tracker over a rendered scene.
+                keep_map: bool = False, progress=None) -> TrackingRun:
+    """Run the tracker over a binaural signal heard by a (possibly turning) head.
 
     Parameters
     ----------
     y : ndarray, shape (2, samples)
     sr : int
-    scene : Scene
-        For the head's pan only (what the robot knows of its own head).
-    head_model : HeadModel
+    pan_at : callable
+        ``pan_at(t) -> pan (deg)``: the head's own pan (what the robot knows of its body).
     method : {"multi", "single-max"}
         Detections from the mixture map's peaks, or the Bayesian map's single maximum.
     step_s : float
         The tracker is updated every ``step_s`` seconds with the detections of that instant.
-    hold_s : float
-        A track is reported (for scoring) while it was updated within the last ``hold_s`` s.
-
-    Returns
-    -------
-    list of (t, [(track_id, azimuth_world)])
+    keep_map : bool
+        Keep the map at every update (for figures).
+    progress : callable, optional
+        ``progress(done, total)`` in frames.
     """
     from ..audio.attention import BayesianAzimuthMap
     from ..audio.multisource import DEFAULT_THRESHOLD, MultiSourceMap
 
     tr = tracker if tracker is not None else TalkerTracker()
     tr.reset()
-    out = []
     if method == "multi":
         ms = MultiSourceMap(sr, head_model=head_model, n_bands=n_bands, window_s=0.3,
                             threshold=DEFAULT_THRESHOLD if threshold is None else threshold)
-        frame_n = ms.frame_length
     elif method == "single-max":
         ms = BayesianAzimuthMap(sr, head_model=head_model, n_bands=n_bands)
-        frame_n = ms.frame_length
     else:
         raise InputError(f"method must be 'multi' or 'single-max', got {method!r}")
+    frame_n = ms.frame_length
+    y = np.ascontiguousarray(np.asarray(y, dtype=np.float64))
     n_frames = y.shape[1] // frame_n
     next_t = step_s
+    ts, pans, maps, hist = [], [], [], []
     for j in range(n_frames):
         tc = (j + 0.5) * frame_n / sr
-        pan = float(scene.pan_at(tc))
+        pan = float(pan_at(tc))
         f = ms.update(y[:, j * frame_n : (j + 1) * frame_n], pan, t=tc)
+        if progress is not None and (j % 50 == 0 or j + 1 == n_frames):
+            progress(j + 1, n_frames)
         if tc + 1e-9 < next_t:
             continue
         next_t += step_s
@@ -176,8 +196,28 @@ def track_scene(y, sr: int, scene: Scene, *, head_model, method: str = "multi", 
         else:
             dets = [f.azimuth_world] if f.active else []
         tracks = tr.update(tc, dets, pan_deg=pan)
-        out.append((tc, [(k.id, k.azimuth_world) for k in tracks if tc - k.t_last <= hold_s]))
-    return out
+        ts.append(tc)
+        pans.append(pan)
+        hist.append((tc, pan, tracks))
+        if keep_map:
+            maps.append(f.map if method == "multi" else f.posterior)
+    return TrackingRun(np.asarray(ts), np.asarray(pans), np.asarray(maps) if keep_map else None, hist)
+
+
+def track_scene(y, sr: int, scene: Scene, *, head_model, method: str = "multi", n_bands: int = 32,
+                step_s: float = 0.1, tracker: TalkerTracker | None = None, threshold: float | None = None,
+                hold_s: float = 0.5):
+    """Run a tracker over a rendered :class:`Scene` (:func:`track_audio` with the scene's pan).
+
+    Returns
+    -------
+    list of (t, [(track_id, azimuth_world)])
+        The tracks updated within the last ``hold_s`` seconds (for scoring).
+    """
+    run = track_audio(y, sr, scene.pan_at, head_model=head_model, method=method, n_bands=n_bands,
+                      step_s=step_s, tracker=tracker, threshold=threshold)
+    return [(tc, [(k.id, k.azimuth_world) for k in tracks if tc - k.t_last <= hold_s])
+            for tc, _, tracks in run.history]
 
 
 def score_tracking(frames, scene: Scene, *, c: float = 30.0) -> dict:
