@@ -108,3 +108,24 @@ def test_metrics_and_bad_input():
         tr.update(0.5, [0.0])
     with pytest.raises(InputError, match="confirm_hits"):
         TalkerTracker(confirm_hits=0)
+
+
+def test_live_loop_with_the_track_controller_logs_tracks_and_draws_them(tmp_path):
+    import json
+
+    from speakerloc.live import make_controller, run_live
+    from speakerloc.robot.sim import SimRobot
+    from speakerloc.world.scene import make_scene
+
+    scene = make_scene(1, duration_s=4.0, seed=3, rt60_s=0.3, snr_db=20.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        body = SimRobot(scene, head="icub")
+    ctl, cfg = make_controller("tracks")
+    res = run_live(body, ctl, env_config=cfg, steps=15, run_dir=tmp_path / "r", truth=body.ground_truth)
+    lines = [json.loads(x) for x in (tmp_path / "r" / "steps.jsonl").read_text().splitlines()]
+    assert all("tracks" in r for r in lines)
+    talker = scene.people[0].azimuth_deg
+    late = [t["azimuth_world"] for r in lines[8:] for t in r["tracks"] if t["active"]]
+    assert late and min(abs(a - talker) for a in late) < 10.0, (talker, late)
+    assert (tmp_path / "r" / "tracks.png").stat().st_size > 10_000 and res["files"]["tracks"].endswith("tracks.png")

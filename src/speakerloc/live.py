@@ -307,8 +307,9 @@ def make_controller(policy: str | os.PathLike | None = "default", *, localiser=N
     Parameters
     ----------
     policy : str or path
-        ``"default"`` (the shipped policy), ``"scripted"``, ``"random"``, or a trained policy's run
-        folder / ``model.zip``.
+        ``"default"`` (the shipped policy), ``"scripted"``, ``"random"``, ``"tracks"`` (turn to the
+        newest talker track, :class:`~speakerloc.rl.tracks.TrackController`), or a trained
+        policy's run folder / ``model.zip``.
     localiser : str, optional
         A deep localiser (``"model:icub"``, ``"model:cortex"`` or a model file): the head then
         turns straight to its estimates (:class:`~speakerloc.rl.bypass.BypassController`) instead
@@ -327,12 +328,17 @@ def make_controller(policy: str | os.PathLike | None = "default", *, localiser=N
         cfg = EnvConfig()
         return BypassController(localiser, chunk_s=chunk_s, pan_step_deg=cfg.pan_step_deg, limits=limits), cfg
     name = str(policy) if policy is not None else "default"
+    if name == "tracks":
+        from .rl.tracks import TrackController
+
+        cfg = EnvConfig()
+        return TrackController(pan_step_deg=cfg.pan_step_deg, limits=limits, keep_history=True), cfg
     if name in controllers:
         return controllers[name](seed), EnvConfig()
     from .rl.policy import PolicyController
 
     if name not in ("default", "policy") and not Path(name).exists():
-        raise InputError(f"policy {name!r}: expected 'default', 'scripted', 'random' or the path of a "
+        raise InputError(f"policy {name!r}: expected 'default', 'scripted', 'random', 'tracks' or the path of a "
                          "trained policy (run folder or model.zip)")
     ctl = PolicyController(None if name in ("default", "policy") else name)
     return ctl, ctl.env_config
@@ -603,6 +609,27 @@ def _stop_head(robot) -> None:
         pass
 
 
+def _tracks_figure(path: Path, controller, truth) -> str | None:
+    """``tracks.png`` of a track-driven controller's history (None for other controllers)."""
+    hist = getattr(controller, "history", None)
+    if not hist:
+        return None
+    from .report.tracks import plot_tracks
+
+    t = np.array([h[0] for h in hist])
+    maps = getattr(controller, "maps", None)
+    true_az = speaking = None
+    if truth is not None:
+        try:
+            true_az = [p["azimuth_world"] for p in truth.people()]
+            speaking = np.asarray(truth.speaking(t), dtype=bool).reshape(t.size, -1)
+        except (AttributeError, TypeError, KeyError):
+            true_az = speaking = None
+    p = plot_tracks(Path(path) / "tracks.png", t, np.asarray(maps) if maps and len(maps) == t.size else None, hist,
+                    pan_deg=[h[1] for h in hist], true_azimuth_world=true_az, speaking=speaking)
+    return p.name
+
+
 def run_live(robot, controller, *, env_config=None, perception=None, seconds: float | None = None,
              steps: int | None = None, run_dir=None, config: dict | None = None, overwrite: bool = False,
              status: str = "none", realtime: bool = False, close_robot: bool = True, truth=None,
@@ -696,6 +723,9 @@ def run_live(robot, controller, *, env_config=None, perception=None, seconds: fl
                     robot.step_head(d_pan, d_tilt)
             wall = time.monotonic() - t_wall0
             rec = _record(k, percept, action, wall)
+            tracker = getattr(controller, "tracker", None)
+            if tracker is not None:  # a track-driven controller: its talker tracks, in the log
+                rec["tracks"] = [tr.to_dict() for tr in tracker.tracks]
             records.append(rec)
             maps.append(None if percept.map is None else np.asarray(percept.map, dtype=np.float32))
             counts[ACTIONS[action]] += 1
@@ -735,5 +765,8 @@ def run_live(robot, controller, *, env_config=None, perception=None, seconds: fl
             if folder is not None:
                 summary["files"] = folder.close(summary, records=records, maps=maps, truth=truth)
                 summary["run_dir"] = str(folder.path)
+                fig = _tracks_figure(folder.path, controller, truth)
+                if fig is not None:
+                    summary["files"]["tracks"] = str(folder.path / fig)
     summary["records"] = records
     return summary

@@ -21,8 +21,8 @@ def plot_tracks(path, t, world_map, history, *, pan_deg=None, true_azimuth_world
         PNG to write (atomically).
     t : array_like, shape (frames,)
         Times (s) of the map's rows.
-    world_map : array_like, shape (frames, 360)
-        Mixture map over world azimuths -180..179.
+    world_map : array_like, shape (frames, 360), or None
+        Mixture map over world azimuths -180..179 (the background; none when None).
     history : sequence of (t, pan, [Track])
         Tracker output over time.
     pan_deg : array_like, shape (frames,), optional
@@ -34,10 +34,10 @@ def plot_tracks(path, t, world_map, history, *, pan_deg=None, true_azimuth_world
     """
     plt = pyplot()
     t = np.asarray(t, dtype=np.float64)
-    m = np.asarray(world_map, dtype=np.float64)
+    m = np.zeros((0, 0)) if world_map is None else np.asarray(world_map, dtype=np.float64)
     fig, ax = plt.subplots(figsize=(9, 3.8))
     try:
-        if t.size:
+        if t.size and m.ndim == 2 and m.shape[0] == t.size:
             ax.imshow(m.T, origin="lower", aspect="auto", cmap="viridis",
                       extent=(float(t[0]), float(t[-1]), -180.5, 179.5), interpolation="nearest")
         if true_azimuth_world is not None:

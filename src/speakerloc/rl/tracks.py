@@ -77,7 +77,9 @@ class TrackController:
     ----------
     tracker : TalkerTracker
     history : list of (t, pan_deg, [Track])
-        The tracks after every tracker update (for the figures of the live loop and the demo).
+        With ``keep_history``: the tracks after every tracker update (for the live loop's figure).
+    maps : list of ndarray, shape (360,)
+        With ``keep_history``: the mixture map at every tracker update.
     """
 
     name = "tracks"
@@ -130,6 +132,7 @@ class TrackController:
         self._next_update = -math.inf
         self.tracker.reset()
         self.history = []
+        self.maps = []
         self.reset()
 
     def observe(self, obs) -> None:
@@ -159,6 +162,7 @@ class TrackController:
                 tracks = self.tracker.update(tc, dets, pan_deg=pan)
                 if self.keep_history:
                     self.history.append((tc, pan, tracks))
+                    self.maps.append(sf.map.astype(np.float32))
 
     # -- control -------------------------------------------------------------------------------
     def _choose(self, t: float, pan: float, percept):
