@@ -43,7 +43,7 @@ from speakerloc.audio.doa import SPECTRUM_GRID_DEG, make_localiser
 from speakerloc.audio.headmodel import FreeFieldHead, MeasuredHead
 from speakerloc.audio.hrir import load_sofa
 from speakerloc.audio.io import load_audio
-from speakerloc.audio.multisource import calibrate_threshold, localise_sources
+from speakerloc.audio.multisource import DEFAULT_THRESHOLD, calibrate_threshold, localise_sources
 from speakerloc.audio.render import (
     NOISE_TAPS,
     diffuse_filters,
@@ -213,8 +213,8 @@ def run_loc(console, speech, noise, quick):
     console.print(f"threshold calibrated on {TUNE} one-talker segments: {thr:.3f} "
                   f"({FALSE_ALARM:.0%} of segments with a false peak)")
     table = Table(title=f"{SEGMENT_S:g} s segments, {SNR_DB:g} dB diffuse noise: P / R / F1 within {TOL_DEG:g}°")
-    for col in ("condition", "talkers", "mixture map (P/R/F1)", "SRP-PHAT, num_src (P/R/F1)", "MUSIC, num_src (P/R/F1)",
-                "n"):
+    for col in ("condition", "talkers", f"mixture map, thr {thr:.2f} (calibrated)",
+                f"mixture map, thr {DEFAULT_THRESHOLD:.2f} (default)", "SRP-PHAT, num_src", "MUSIC, num_src", "n"):
         table.add_column(col)
     res = {}
     for cond in conds:
@@ -222,25 +222,27 @@ def run_loc(console, speech, noise, quick):
         music = make_localiser("music", head_model=cond.head, sr=SR)
         res[cond.name] = {}
         for k in (1, 2, 3):
-            rows = {"map": [], "srp-phat": [], "music": []}
-            t_cpu = {"map": 0.0, "srp-phat": 0.0, "music": 0.0}
+            rows = {"map": [], "map_default": [], "srp-phat": [], "music": []}
+            t_cpu = dict.fromkeys(rows, 0.0)
             for az, y in mixtures(cond, speech, noise, k, n_mix, seed=k):
                 c0 = time.process_time()
-                peaks, m = localise_sources(y, SR, head_model=cond.head, threshold=thr)
-                est = [p.azimuth_ego for p in peaks]
+                peaks, _ = localise_sources(y, SR, head_model=cond.head, threshold=0.0)
                 t_cpu["map"] += time.process_time() - c0
-                rows["map"].append((_match(est, az), len(est), k))
+                for key, th in (("map", thr), ("map_default", DEFAULT_THRESHOLD)):
+                    est = [p.azimuth_ego for p in peaks if p.score >= th]
+                    rows[key].append((_match(est, az), len(est), k))
                 for name, loc in (("srp-phat", srp), ("music", music)):
                     c0 = time.process_time()
                     e = _top_k(loc.locate(y, SR).spectrum, k)
                     t_cpu[name] += time.process_time() - c0
                     rows[name].append((_match(e, az), len(e), k))
+            t_cpu["map_default"] = t_cpu["map"]
             cell = {name: {**_prf(r), "cpu_ms_per_segment": round(1e3 * t_cpu[name] / len(r), 1)} for name, r in rows.items()}
             res[cond.name][str(k)] = cell
             fmt = lambda c: f"{c['precision']:.2f} / {c['recall']:.2f} / {c['f1']:.2f}"  # noqa: E731
             held = "" if cond.name != TUNE else " (tuning)"
-            table.add_row(cond.name + held, str(k), fmt(cell["map"]), fmt(cell["srp-phat"]), fmt(cell["music"]),
-                          str(cell["map"]["segments"]))
+            table.add_row(cond.name + held, str(k), fmt(cell["map"]), fmt(cell["map_default"]), fmt(cell["srp-phat"]),
+                          fmt(cell["music"]), str(cell["map"]["segments"]))
         table.add_section()
     console.print(table)
     out["results"] = res

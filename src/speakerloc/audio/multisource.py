@@ -48,8 +48,10 @@ __all__ = [
     "localise_sources",
 ]
 
-#: Relative-height threshold of a detection, calibrated by ``benchmarks/multi.py`` on the ARI
-#: NH898 head (one-talker segments, 10 % of segments with a false peak); held-out heads there.
+#: Relative-height threshold of a detection: the best F1 of a sweep on MIT KEMAR mixtures of 1-3
+#: talkers (0.5 s, 10 dB). ``benchmarks/multi.py`` also calibrates one to a false-alarm rate
+#: (:func:`calibrate_threshold`, 10 % of one-talker NH898 segments with a false peak: about 0.8,
+#: fewer false peaks, lower recall) and reports both on held-out heads and rooms.
 DEFAULT_THRESHOLD = 0.45
 #: Analysis frame (ms): short, so that one talker dominates a band-frame.
 MULTI_FRAME_MS = 20.0
