@@ -45,6 +45,7 @@ from .io import validate_audio
 
 __all__ = [
     "Peak", "SourceFrame", "MultiSourceMap", "find_sources", "calibrate_threshold", "DEFAULT_THRESHOLD",
+    "TRACKING_THRESHOLD",
     "localise_sources",
 ]
 
@@ -53,6 +54,10 @@ __all__ = [
 #: (:func:`calibrate_threshold`, 10 % of one-talker NH898 segments with a false peak: about 0.8,
 #: fewer false peaks, lower recall) and reports both on held-out heads and rooms.
 DEFAULT_THRESHOLD = 0.45
+#: The threshold calibrated by ``benchmarks/multi.py`` to a 10 % false-alarm rate on one-talker
+#: NH898 segments (0.5 s, 10 dB): what the tracker takes (a false detection costs it a false
+#: track; a missed frame only a coasting step).
+TRACKING_THRESHOLD = 0.79
 #: Analysis frame (ms): short, so that one talker dominates a band-frame.
 MULTI_FRAME_MS = 20.0
 #: Default exponent of the normalised salience.

@@ -160,19 +160,22 @@ def track_audio(y, sr: int, pan_at, *, head_model=None, method: str = "multi", n
         Detections from the mixture map's peaks, or the Bayesian map's single maximum.
     step_s : float
         The tracker is updated every ``step_s`` seconds with the detections of that instant.
+    threshold : float, optional
+        Peak threshold of the mixture map; default
+        :data:`~speakerloc.audio.multisource.TRACKING_THRESHOLD` (the false-alarm-calibrated one).
     keep_map : bool
         Keep the map at every update (for figures).
     progress : callable, optional
         ``progress(done, total)`` in frames.
     """
     from ..audio.attention import BayesianAzimuthMap
-    from ..audio.multisource import DEFAULT_THRESHOLD, MultiSourceMap
+    from ..audio.multisource import TRACKING_THRESHOLD, MultiSourceMap
 
     tr = tracker if tracker is not None else TalkerTracker()
     tr.reset()
     if method == "multi":
         ms = MultiSourceMap(sr, head_model=head_model, n_bands=n_bands, window_s=0.3,
-                            threshold=DEFAULT_THRESHOLD if threshold is None else threshold)
+                            threshold=TRACKING_THRESHOLD if threshold is None else threshold)
     elif method == "single-max":
         ms = BayesianAzimuthMap(sr, head_model=head_model, n_bands=n_bands)
     else:
