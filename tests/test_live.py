@@ -480,7 +480,7 @@ def test_face_detector_factory_and_bad_images():
 
 
 def test_make_controller_rejects_unknown_policies(tmp_path):
-    with pytest.raises(InputError, match="expected 'default', 'scripted', 'random' or the path"):
+    with pytest.raises(InputError, match="expected 'default', 'scripted', 'random', 'tracks' or the path"):
         make_controller(str(tmp_path / "nothing-here"))
     assert make_controller("scripted")[0].name == "scripted"
 
