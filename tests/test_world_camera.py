@@ -111,9 +111,12 @@ def test_mouth_areas_are_the_real_track_at_the_right_clip_time():
     same = np.isclose(area[during], expected, equal_nan=True)
     assert same.mean() > 0.95
     assert np.std(area[during]) > 0  # a real, moving mouth
-    # silent stretches show the clip's real closed-mouth frames, smaller than while talking
+    # silent stretches show the listener track: the clip's real quiet frames (or a blend of two
+    # of them), smaller than while talking
     silent = ~during
-    assert np.all(np.isin(area[silent], tal.idle_area))
+    assert np.allclose(area[silent], tal.idle_at(t[silent]))
+    lo, hi = np.nanmin(tal.idle_area), np.nanmax(tal.idle_area)
+    assert np.all((area[silent] >= lo - 1e-9) & (area[silent] <= hi + 1e-9))
     assert np.nanmean(area[silent]) < np.nanmean(area[during])
 
 

@@ -384,19 +384,20 @@ class Scene:
 
     def mouth_area(self, i: int, t) -> np.ndarray:
         """Mouth area of person ``i``'s face at time(s) ``t``: the real track while speaking,
-        the clip's real silent frames otherwise. NaN where the real face was missed."""
+        the clip's listener track (its quiet stretches, :func:`~speakerloc.world.voices.listener_track`)
+        otherwise. NaN where the real face was missed."""
         p = self.people[i]
         if not p.has_face:
             raise InputError(f"person {p.name!r} has no face")
         speaking, idx = self._mouth_frames(i, t)
         tal = p.talker
         out = np.where(speaking, tal.mouth_area[np.where(speaking, idx, 0)],
-                       tal.idle_area[np.where(speaking, 0, idx)])
+                       tal.listen_area[np.where(speaking, 0, idx)])
         return out if np.ndim(t) else out.reshape(())
 
     def _mouth_frames(self, i: int, t) -> tuple[np.ndarray, np.ndarray]:
         """For each time: whether the face shows its speaking track, and the frame index
-        (into the talker's speaking frames, or into its silent frames)."""
+        (into the talker's speaking frames, or into its listener track)."""
         p = self.people[i]
         if not p.has_face:
             raise InputError(f"person {p.name!r} has no face")
@@ -422,7 +423,7 @@ class Scene:
         if tal is None or tal.landmarks is None:
             return None
         speaking, idx = self._mouth_frames(i, float(t))
-        return tal.landmarks[idx[0]] if speaking[0] else tal.idle_landmarks[idx[0]]
+        return tal.landmarks[idx[0]] if speaking[0] else tal.listen_landmarks[idx[0]]
 
     def noise_stream(self, k: int, n0: int, n1: int) -> np.ndarray:
         """Independent noise stream ``k`` (0 or 1) over ``[n0, n1)``: the scene's drawn recording,

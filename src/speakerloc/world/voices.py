@@ -5,8 +5,12 @@ mouth-area track of its face, extracted once by :mod:`speakerloc.vision` (dlib 6
 and cached on disk. The simulator plays the clip's voiced stretch in a loop during the person's
 turns and shows, at the same clip time, the mouth area that was measured on the real face, so the
 speech–mouth correlation seen by the robot has the statistics of real recordings.
-While the person is silent the camera shows mouth areas taken from the clip's own silent frames
-(real closed-mouth samples), never a synthetic signal.
+While the person is silent the camera shows a *listener*: the clip's own quiet stretches (the
+longest runs of frames whose audio is far below the voice), kept in time order and played forward
+and back (ping-pong) at a slowly drifting speed with still holds, moving from one stretch to
+another through a short crossfade at the nearest mouth shape (:func:`listener_track`). So a
+silent face's mouth is mostly still and moves slowly, as a real listener's does, with no loop of a
+few frames (whose period the robot would see as a spike train) and no jump between distant frames.
 
 A *voice* is a real speech recording (``/work/shared/data/speech``) without a face: a hidden
 talker or a radio. Real noise recordings (``/work/shared/data/noise``) feed the diffuse background.
@@ -17,6 +21,7 @@ to :data:`LEVEL_RMS` over its voiced stretch so that scenes mix at known levels.
 
 from __future__ import annotations
 
+import zlib
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -32,6 +37,31 @@ LEVEL_RMS = 0.03
 SILENCE_DB = 30.0
 #: Margin (s) kept around the voiced stretch when a clip is trimmed.
 TRIM_MARGIN_S = 0.08
+#: Quiet-stretch thresholds (dB below the clip's loudest frame) tried in turn, strictest first,
+#: until the quiet runs add up to :data:`LISTEN_NEED_S`; clips of continuous speech fall through to
+#: their quietest quarter.
+QUIET_DB = (30.0, 25.0, 20.0, 15.0)
+#: Quiet runs shorter than this (frames) are not used for the listener.
+LISTEN_MIN_RUN = 6
+#: Total length (s) of quiet runs wanted for the listener.
+LISTEN_NEED_S = 0.8
+#: A listener's mouth is near closed: quiet frames whose mouth area is above this percentile of the
+#: clip's own areas are not used (the mouth opening in anticipation of the first word, a gasp).
+LISTEN_AREA_PCT = 40.0
+#: A quiet run is cut to its longest part whose mouth areas span at most this much (a listener's
+#: mouth is still; a run may hold the mouth closing after the last word).
+LISTEN_RANGE = 0.02
+#: Frames dropped at a quiet run's edge next to speech: the mouth opens before the voice starts
+#: and closes after it stops (anticipation and release, about 80 ms).
+LISTEN_ERODE = 2
+#: Length (s) of the listener track before it plays backwards (it then ping-pongs for ever).
+LISTEN_CYCLE_S = 60.0
+#: Crossfade (frames) from one quiet run to another.
+LISTEN_SEAM = 8
+#: A listener moves on to another quiet run only where the two mouths differ by at most this much
+#: (mouth area units: about two frames of a speaker's typical change), so it never swings slowly
+#: between a closed mouth and an open one.
+LISTEN_SEAM_AREA = 0.01
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,11 +81,16 @@ class Talker:
     mouth_area : ndarray, shape (frames,) or None
         Normalised inner-lip area measured on the real face (NaN where the face was missed).
     idle_area : ndarray, shape (k,) or None
-        Mouth areas of the clip's silent frames (shown while the person does not speak).
+        Mouth areas of the clip's quiet frames (the runs the listener track is made of).
     landmarks, idle_landmarks : ndarray, shape (frames, 68, 2) / (k, 68, 2), or None
         The real 68 landmarks of the same frames, in face-box units: centred on the box centre
         and divided by the box width (a similarity transform, so the mouth area computed from
         them is unchanged). NaN where the face was missed.
+    listen_area : ndarray, shape (m,) or None
+        The listener track shown while the person is silent, one value per frame at ``fps``
+        (:func:`listener_track`); it plays forward, then backward, and so on.
+    listen_landmarks : ndarray, shape (m, 68, 2) or None
+        Its landmarks (face-box units); ``mouth_area`` of them equals ``listen_area``.
     fps : float
         Camera rate of the clip (frames/s).
     source : str
@@ -72,6 +107,8 @@ class Talker:
     idle_landmarks: np.ndarray | None = None
     fps: float = 25.0
     source: str = ""
+    listen_area: np.ndarray | None = None
+    listen_landmarks: np.ndarray | None = None
 
     @property
     def has_face(self) -> bool:
@@ -101,18 +138,25 @@ class Talker:
         return np.where(np.abs(u - left) <= np.abs(self.mouth_t[i] - u), i - 1, i)
 
     def idle_index(self, t) -> np.ndarray:
-        """Index into the silent frames for scene time(s) ``t`` (s): they play in a loop."""
+        """Index into the listener track for scene time(s) ``t`` (s).
+
+        The track plays forward, then backward (ping-pong), so the mouth never jumps from the
+        track's last frame back to its first."""
         self._need_face()
         k = np.floor(np.asarray(t, dtype=np.float64) * self.fps + 1e-9).astype(np.int64)
-        return np.mod(k, self.idle_area.size)
+        m = self.listen_area.size
+        if m == 1:
+            return np.zeros_like(k)
+        k = np.mod(k, 2 * m - 2)
+        return np.where(k < m, k, 2 * m - 2 - k)
 
     def mouth_at(self, loop_t) -> np.ndarray:
         """Mouth area at loop time(s) ``loop_t`` (s) while speaking (nearest measured frame)."""
         return self.mouth_area[self.mouth_index(loop_t)]
 
     def idle_at(self, t) -> np.ndarray:
-        """Mouth area at scene time(s) ``t`` (s) while silent: the clip's silent frames in a loop."""
-        return self.idle_area[self.idle_index(t)]
+        """Mouth area at scene time(s) ``t`` (s) while silent: the listener track."""
+        return self.listen_area[self.idle_index(t)]
 
 
 def _frame_energy_db(y: np.ndarray, sr: int, frame_s: float = 0.02) -> tuple[np.ndarray, int]:
@@ -140,6 +184,187 @@ def voiced_span(y: np.ndarray, sr: int, *, silence_db: float = SILENCE_DB,
     a = max(0, on[0] * n - int(margin_s * sr))
     b = min(y.size, (on[-1] + 1) * n + int(margin_s * sr))
     return a, b
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """``[a, b)`` index ranges where ``mask`` is true."""
+    m = np.r_[False, np.asarray(mask, bool), False]
+    d = np.diff(m.astype(np.int8))
+    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(), strict=True))
+
+
+def _stillest(area: np.ndarray, a: int, b: int) -> tuple[int, int]:
+    """The longest part ``[a', b')`` of ``[a, b)`` whose mouth areas span at most :data:`LISTEN_RANGE`
+    (the first such part on ties): a quiet stretch can hold a mouth closing after the last word."""
+    best = (a, a + 1)
+    for i in range(a, b):
+        lo = hi = area[i]
+        for j in range(i + 1, b):
+            lo, hi = min(lo, area[j]), max(hi, area[j])
+            if hi - lo > LISTEN_RANGE:
+                break
+            if j + 1 - i > best[1] - best[0]:
+                best = (i, j + 1)
+    return best
+
+
+def quiet_runs(level_db: np.ndarray, area: np.ndarray, fps: float) -> list[tuple[int, int]]:
+    """The clip's listener material: frame ranges ``[a, b)`` whose audio is far below the voice
+    and whose mouth is near closed.
+
+    Parameters
+    ----------
+    level_db : ndarray, shape (frames,)
+        Audio level around each video frame (dB relative to the clip's loudest frame, <= 0).
+    area : ndarray, shape (frames,)
+        Mouth area per frame (NaN where the face was missed; never used).
+    fps : float
+        Frame rate (frames/s).
+
+    Returns
+    -------
+    list of (int, int)
+        Runs of at least :data:`LISTEN_MIN_RUN` frames (a shorter one only when the clip has no
+        longer quiet stretch), longest first. Mouth areas below the clip's :data:`LISTEN_AREA_PCT`
+        percentile (then 60 %, then any, only when no run is long enough); audio levels below each
+        of :data:`QUIET_DB` in turn, then the clip's quietest quarter, until the runs add up to
+        :data:`LISTEN_NEED_S` (else the level with the most). Runs lose
+        :data:`LISTEN_ERODE` frames on each side that borders speech, then are cut to their longest
+        part whose areas span at most :data:`LISTEN_RANGE`.
+    """
+    level_db = np.asarray(level_db, dtype=np.float64)
+    area = np.asarray(area, dtype=np.float64)
+    finite = np.isfinite(area)
+    n = level_db.size
+    if not finite.any():
+        raise InputError("no frame with a measured mouth: no listener material")
+    need = LISTEN_NEED_S * fps
+    thresholds = [-t for t in QUIET_DB] + [float(np.percentile(level_db[finite], 25))]
+    best: list[tuple[int, int]] = []
+    shortest: list[tuple[int, int]] = []
+    for pct in (LISTEN_AREA_PCT, 60.0, 100.0):
+        # a more open mouth only when the clip has no long enough quiet run of near-closed ones
+        closed = finite & (area <= np.percentile(area[finite], pct))
+        best_total = 0
+        for thr in thresholds:
+            runs = []
+            for a, b in _runs((level_db <= thr) & closed):
+                a2 = a + (LISTEN_ERODE if a > 0 else 0)  # a clip's first/last frame borders no speech
+                b2 = b - (LISTEN_ERODE if b < n else 0)
+                if b2 - a2 >= 1:
+                    runs.append(_stillest(area, a2, b2))
+            long = [r for r in runs if r[1] - r[0] >= LISTEN_MIN_RUN]
+            total = sum(b - a for a, b in long)
+            if total > best_total:
+                best, best_total = long, total
+            if pct == LISTEN_AREA_PCT:  # fallback: the longest quiet closed run, uneroded
+                for r in (_stillest(area, a, b) for a, b in _runs((level_db <= thr) & closed)):
+                    if not shortest or r[1] - r[0] > shortest[0][1] - shortest[0][0]:
+                        shortest = [r]
+            if total >= need:
+                break
+        if best:
+            return sorted(best, key=lambda r: (r[0] - r[1], r[0]))
+    if not best:  # only short quiet runs: the longest one of near-closed mouths
+        best = shortest
+    if not best:  # no quiet frame at all: the single quietest frame, held
+        k = int(np.flatnonzero(finite)[np.argmin(level_db[finite])])
+        best = [(k, k + 1)]
+    return sorted(best, key=lambda r: (r[0] - r[1], r[0]))
+
+
+def listener_track(area: np.ndarray, landmarks: np.ndarray | None, runs: list[tuple[int, int]], *,
+                   fps: float, seed: int, seconds: float = LISTEN_CYCLE_S):
+    """A silent listener's mouth, built from the clip's own quiet stretches in time order.
+
+    A read head moves through one quiet run at a speed that drifts slowly between 0.15 and 0.6
+    source frame per frame (a listener's slow moves: a smile, a swallow), now and then holds still for
+    0.5–2.5 s, turns back at the run's ends (ping-pong), and sometimes moves on to another run
+    through a :data:`LISTEN_SEAM`-frame crossfade, entering it at an end whose mouth area is within
+    :data:`LISTEN_SEAM_AREA` of the current one. Between source frames the landmarks are interpolated linearly.
+
+    Parameters
+    ----------
+    area : ndarray, shape (frames,)
+        The clip's mouth-area track.
+    landmarks : ndarray, shape (frames, 68, 2) or None
+        Its landmarks (any units); interpolated with the same weights.
+    runs : list of (int, int)
+        Quiet runs from :func:`quiet_runs`.
+    fps : float
+        Frame rate of the track (the clip's, frames/s).
+    seed : int
+        Seeds the read head's drift, holds and jumps (a clip always gives the same listener).
+    seconds : float
+        Length of the returned track (s).
+
+    Returns
+    -------
+    listen_area : ndarray, shape (m,)
+    listen_landmarks : ndarray, shape (m, 68, 2) or None
+        ``mouth_area`` of these landmarks equals ``listen_area`` where the landmarks are given.
+    """
+    from ..vision.mouth import mouth_area as lm_area
+
+    if not runs:
+        raise InputError("a listener track needs at least one quiet run of the clip")
+    rng = np.random.default_rng(seed)
+    m = max(2, int(round(seconds * fps)))
+    i0 = np.empty(m, np.int64)
+    i1 = np.empty(m, np.int64)
+    w = np.empty(m)
+    r = 0  # the longest run first
+    a, b = runs[r]
+    pos = float(rng.uniform(a, b - 1)) if b - a > 1 else float(a)
+    d = 1.0 if rng.random() < 0.5 else -1.0
+    speed = float(rng.uniform(0.15, 0.6))
+    hold = 0
+    k = 0
+
+    def emit(p):
+        nonlocal k
+        f = int(np.floor(p))
+        i0[k], i1[k], w[k] = f, min(f + 1, runs[r][1] - 1), p - f
+        k += 1
+
+    while k < m:
+        a, b = runs[r]
+        if hold > 0:
+            hold -= 1
+            emit(pos)
+            continue
+        if rng.random() < 1.0 / (3.0 * fps):  # about every 3 s, a still moment
+            hold = int(rng.uniform(0.5, 2.5) * fps)
+        speed = float(np.clip(speed + rng.normal(0.0, 0.05), 0.15, 0.6))
+        new = pos + d * speed
+        lo, hi = float(a), float(b - 1)
+        if new < lo or new > hi:
+            cur = int(round(pos))
+            # runs entered at an end whose mouth is within LISTEN_SEAM_AREA of this one
+            near = [(q, e) for q in range(len(runs)) if q != r for e in (runs[q][0], runs[q][1] - 1)
+                    if abs(area[e] - area[cur]) <= LISTEN_SEAM_AREA]
+            if near and rng.random() < 0.5:
+                # move on to another run through a crossfade from here to its end
+                q, e = near[int(rng.integers(len(near)))]
+                qa = runs[q][0]
+                for s in range(1, LISTEN_SEAM + 1):
+                    if k >= m:
+                        break
+                    i0[k], i1[k], w[k] = cur, e, s / (LISTEN_SEAM + 1)
+                    k += 1
+                r, pos = q, float(e)
+                d = 1.0 if e == qa else -1.0
+                continue
+            d = -d
+            new = min(max(2 * lo - new, lo), hi) if new < lo else max(min(2 * hi - new, hi), lo)
+        pos = new
+        emit(pos)
+    ww = w[:, None, None]
+    if landmarks is not None:
+        lm = ((1.0 - ww) * landmarks[i0].astype(np.float64) + ww * landmarks[i1]).astype(np.float32)
+        out = np.where(w > 0, lm_area(lm), area[i0])
+        return out, lm
+    return (1.0 - w) * area[i0] + w * area[i1], None
 
 
 def _normalise(y: np.ndarray, name: str) -> np.ndarray:
@@ -233,16 +458,14 @@ def load_talker(path, *, sr: int = SR, cache_dir=None) -> Talker:
     inside = (u >= 0) & (u < loop_dur)
     if inside.sum() < 10:
         raise InputError(f"{path.name}: the face track does not cover the clip's voiced stretch")
-    # silent frames: the audio around the frame time is far below the voice's peak
-    db, n = _frame_energy_db(y, sr, frame_s=0.04)
-    fi = np.clip(((t - t0) * sr / n).astype(np.int64), 0, db.size - 1)
-    silent = (db[fi] < db.max() - SILENCE_DB) & np.isfinite(area)
-    if silent.sum() >= 5:
-        idle_i = np.flatnonzero(silent)
-    else:
-        # no silent frame in the clip (continuous TV speech): its most closed real mouths, in time order
-        ok = np.flatnonzero(np.isfinite(area))
-        idle_i = np.sort(ok[np.argsort(area[ok])[: max(5, ok.size // 4)]])
+    # quiet frames: the loudest 20 ms of audio within 40 ms of the frame is far below the voice's peak
+    db, n = _frame_energy_db(y, sr, frame_s=0.02)
+    fi = np.clip(np.round((t - t0) * sr / n).astype(np.int64), 0, db.size - 1)
+    near = np.stack([db[np.clip(fi + j, 0, db.size - 1)] for j in range(-2, 3)])
+    level = near.max(axis=0) - db.max()
+    fps = float(getattr(tracks, "fps", 25.0) or 25.0)
+    runs = quiet_runs(level, area, fps)
+    idle_i = np.concatenate([np.arange(a_, b_) for a_, b_ in sorted(runs)])
     # landmarks in face-box units (centre, / width): a similarity, mouth area unchanged
     boxes = np.asarray(getattr(track, "boxes", np.full((t.size, 4), np.nan)), dtype=np.float64)
     lms = getattr(track, "landmarks", None)
@@ -250,7 +473,7 @@ def load_talker(path, *, sr: int = SR, cache_dir=None) -> Talker:
     if lms is not None and np.shape(lms) == (t.size, 68, 2):
         centre = boxes[:, None, :2] + boxes[:, None, 2:] / 2
         lm_norm = ((np.asarray(lms, dtype=np.float64) - centre) / boxes[:, None, 2:3]).astype(np.float32)
-    fps = float(getattr(tracks, "fps", 25.0) or 25.0)
+    listen_area, listen_lm = listener_track(area, lm_norm, runs, fps=fps, seed=zlib.crc32(path.stem.encode()))
     return Talker(
         name=path.stem,
         audio=_normalise(y[a:b], path.name),
@@ -262,6 +485,8 @@ def load_talker(path, *, sr: int = SR, cache_dir=None) -> Talker:
         idle_landmarks=None if lm_norm is None else lm_norm[idle_i],
         fps=fps,
         source=str(path),
+        listen_area=listen_area,
+        listen_landmarks=listen_lm,
     )
 
 
