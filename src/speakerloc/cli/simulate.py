@@ -69,7 +69,9 @@ def plot_scene(path: Path, truth_rows: list[dict], people: list[dict], head_rows
         ax.axhline(az, color=c, lw=0.8, ls=":" if not p["has_face"] else "-", alpha=0.6)
         for d in turns:
             if d["person"] == p["person"]:
-                ax.plot([d["start"], d["end"]], [az, az], color=c, lw=6, solid_capstyle="butt")
+                heard = d.get("heard", True)
+                ax.plot([d["start"], d["end"]], [az, az], color=c, lw=6 if heard else 2,
+                        ls="-" if heard else "--", solid_capstyle="butt")
         kind = "face" if p["has_face"] else "no face"
         ax.text(0.0, az + 2, f"{p['name']} ({p['mode']}, {kind})", color=c, fontsize=8)
     t = [r["t"] for r in head_rows]
@@ -103,7 +105,12 @@ def simulate(
     pan_track: str = typer.Option("", "--pan-track", help="Head commands 'T:PAN[:TILT],...' e.g. '0:0,3:30,8:-30'."),
     hidden: int = typer.Option(0, "--hidden", help="Extra talkers without a face (real speech files)."),
     radios: int = typer.Option(0, "--radios", help="Faceless sources that never stop (a radio)."),
-    silent_faces: int = typer.Option(0, "--silent-faces", help="Faces that never speak."),
+    silent_faces: int = typer.Option(0, "--silent-faces", help="Faces that never speak (listeners)."),
+    muted: int = typer.Option(0, "--muted", help="Faces on a muted screen: talking mouths, no sound (not heard)."),
+    whisperers: int = typer.Option(0, "--whisperers",
+                                   help="Faces whispering to a neighbour: talking mouths in bursts, voice far "
+                                        "below the room (not heard)."),
+    whisper_db: float = typer.Option(-30.0, "--whisper-db", help="Whisperers' level (dB re a normal voice)."),
     noise_sources: int = typer.Option(0, "--noise-sources", help="Point sources of real noise, never stopping."),
     room: str = typer.Option("6,5,3", "--room", help="Room size Lx,Ly,Lz (m)."),
     chunk: float = typer.Option(0.5, "--chunk", help="Read size (s) of the simulated robot."),
@@ -114,6 +121,8 @@ def simulate(
     Writes binaural.wav (48 kHz, channel 0 = left), faces.csv (face boxes and mouth areas per
     camera frame), head.csv, truth.csv / truth.json (who speaks when, every person's world and
     ego direction, head pose) and scene.png (directions and speaking turns over time).
+    In truth.csv ``speaking`` is heard speech and ``talking`` a mouth moving with speech: muted
+    screens and whisperers talk without speaking (their turns carry ``"heard": false``).
     """
     from rich.progress import Progress
 
@@ -135,6 +144,7 @@ def simulate(
     commands = parse_pan_track(pan_track)
     scene = make_scene(people, duration_s=seconds, seed=seed, rt60_s=rt60, room_size_m=size,
                        n_hidden=hidden, n_radios=radios, n_silent_faces=silent_faces,
+                       n_muted=muted, n_whisperers=whisperers, whisper_db=whisper_db,
                        n_noise_sources=noise_sources, snr_db=None if no_noise else snr)
     sim = SimRobot(scene, head=head)
     out.mkdir(parents=True, exist_ok=True)
@@ -168,6 +178,7 @@ def simulate(
                 st = gt.at(f.t)
                 for i, ps in enumerate(st.people):
                     truth_rows.append({"t": round(f.t, 4), "person": i, "name": ps.name, "speaking": int(ps.speaking),
+                                       "talking": int(ps.talking),
                                        "azimuth_world": round(ps.azimuth_world, 3),
                                        "elevation_world": round(ps.elevation_world, 3),
                                        "azimuth_ego": round(ps.azimuth_ego, 3), "elevation_ego": round(ps.elevation_ego, 3),
@@ -182,6 +193,7 @@ def simulate(
     _write_text(out / "truth.csv", _csv(truth_rows, list(truth_rows[0]) if truth_rows else ["t"]))
     summary = {
         "scene": {"people": people, "hidden": hidden, "radios": radios, "silent_faces": silent_faces,
+                  "muted": muted, "whisperers": whisperers, "whisper_db": whisper_db,
                   "noise_sources": noise_sources,
                   "seconds": seconds, "seed": seed, "rt60_s": rt60, "snr_db": None if no_noise else snr,
                   "room_m": list(size), "head": head, "pan_track": commands, "sr": scene.sr,

@@ -51,8 +51,13 @@ class GroundTruth:
         return self._scene.state(float(t), pan, tilt)
 
     def speaking(self, t) -> np.ndarray:
-        """Bool array (people,) or (n, people): who speaks at time(s) ``t``."""
+        """Bool array (people,) or (n, people): who speaks, heard, at time(s) ``t``."""
         return self._scene.speaking(t)
+
+    def talking(self, t) -> np.ndarray:
+        """Bool array (people,) or (n, people): whose mouth moves with speech at time(s) ``t``,
+        heard or not (muted screens and whisperers too: talking and not speaking = not heard)."""
+        return self._scene.talking(t)
 
     def voice_level(self, t0: float, t1: float) -> np.ndarray:
         """RMS (full scale, before distance and head) of each person's dry voice over ``[t0, t1)`` s.
@@ -71,15 +76,20 @@ class GroundTruth:
         ])
 
     def turns(self) -> list[dict]:
-        """The schedule: one dict per turn (person, name, start, end in s), in time order."""
+        """The schedule: one dict per turn (person, name, start, end in s, heard), in time order.
+
+        ``heard`` is False for the talkers nobody hears (a whisperer's bursts, a muted screen's
+        whole scene): their mouths move with speech, but they are not who is talking."""
+        ppl = self._scene.people
         out = [
-            {"person": tr.person, "name": self._scene.people[tr.person].name,
-             "start": float(tr.start), "end": float(tr.end)}
+            {"person": tr.person, "name": ppl[tr.person].name,
+             "start": float(tr.start), "end": float(tr.end), "heard": ppl[tr.person].speaks}
             for tr in sorted(self._scene.turns, key=lambda x: x.start)
         ]
-        for i, p in enumerate(self._scene.people):
-            if p.mode == "continuous":
-                out.append({"person": i, "name": p.name, "start": 0.0, "end": float(self._scene.duration_s)})
+        for i, p in enumerate(ppl):
+            if p.mode in ("continuous", "muted"):
+                out.append({"person": i, "name": p.name, "start": 0.0, "end": float(self._scene.duration_s),
+                            "heard": p.speaks})
         return sorted(out, key=lambda d: d["start"])
 
     def people(self) -> list[dict]:
@@ -87,7 +97,8 @@ class GroundTruth:
         return [
             {"person": i, "name": p.name, "mode": p.mode, "has_face": p.has_face,
              "azimuth_world": float(p.azimuth_deg), "elevation_world": float(p.elevation_deg),
-             "distance_m": float(p.distance_m), "voice": p.talker.source if p.talker else None}
+             "distance_m": float(p.distance_m), "voice": p.talker.source if p.talker else None,
+             "heard": p.speaks, "level_db": float(p.level_db)}
             for i, p in enumerate(self._scene.people)
         ]
 

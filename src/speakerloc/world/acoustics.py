@@ -743,7 +743,7 @@ class SceneAudio:
         """
         sc, H = self.scene, self.hop
         out = np.zeros((2, n1 - n0))
-        if not sc.people[i].speaks or n1 <= n0:
+        if not sc.people[i].sounds or n1 <= n0:
             return out
         j0, j1 = n0 // H, -(-n1 // H)
         times = np.arange(j0 - 1, j1) * H / sc.sr

@@ -5,11 +5,20 @@ Geometry: the room is a shoebox ``[0, Lx] × [0, Ly] × [0, Lz]`` (m). The head'
 person's position is given from the head centre: ``azimuth_world`` (deg, + left, in the room's
 frame = ego azimuth at pan 0), ``elevation_world`` (deg, + up) and ``distance_m``.
 
-People are of four kinds (``Person.mode``):
+People are of five kinds (``Person.mode``):
 
 ``"turns"``       takes part in the conversation (face and real voice, or a voice without face).
 ``"continuous"``  speaks all the time (a radio: concatenated real speech).
-``"silent"``      a face that never speaks (its real closed-mouth frames are shown).
+``"silent"``      a face that never speaks: a listener (the clip's own quiet stretches, in time
+                  order, :func:`speakerloc.world.voices.listener_track`).
+``"muted"``       a face on a muted screen: its mouth talks all the time (the clip's real talking
+                  track), its voice is never rendered.
+``"whisper"``     someone whispering to a neighbour: a talking mouth in bursts of its own (not part of
+                  the conversation) with the real voice far below the room level
+                  (``Person.level_db``, :data:`WHISPER_DB` by default).
+
+The last two are *talkers nobody hears*: :meth:`Scene.speaking` (the truth of who is talking, for
+labels and rewards) leaves them out, :meth:`Scene.talking` (whose mouth moves with speech) has them.
 
 The turn schedule is drawn once from the scene's seed: turns of ``turn_s`` seconds, separated by
 pauses, and with probability ``p_overlap`` the next talker starts before the current one ends.
@@ -32,6 +41,11 @@ from .voices import Talker
 
 #: Fade (s) at the start and end of every turn, so a voice never starts or stops with a click.
 TURN_FADE_S = 0.01
+#: Level (dB re a normal voice, before distance) of a whisperer: with the default 20 dB SNR it is
+#: 10 dB below the room's noise, heard by nobody across the room.
+WHISPER_DB = -30.0
+#: Kinds of people (see the module docstring).
+MODES = ("turns", "continuous", "silent", "muted", "whisper")
 
 
 @dataclass(frozen=True)
@@ -66,7 +80,10 @@ class Person:
     has_face : bool
         Whether the camera can see a face (a talker without mouth track cannot have one).
     mode : str
-        ``"turns"``, ``"continuous"`` or ``"silent"``.
+        One of :data:`MODES`: ``"turns"``, ``"continuous"``, ``"silent"``, ``"muted"`` or ``"whisper"``.
+    level_db : float
+        Voice level (dB) relative to a normal voice (:data:`~speakerloc.world.voices.LEVEL_RMS`);
+        ``None`` means 0 dB, or :data:`WHISPER_DB` for a whisperer.
     """
 
     name: str
@@ -76,6 +93,7 @@ class Person:
     talker: Talker | None = None
     has_face: bool = True
     mode: str = "turns"
+    level_db: float | None = None
 
     def __post_init__(self):
         for k in ("azimuth_deg", "elevation_deg", "distance_m"):
@@ -85,8 +103,15 @@ class Person:
             raise InputError(f"person {self.name!r}: distance_m must be > 0.3 m, got {self.distance_m}")
         if not -90.0 <= self.elevation_deg <= 90.0:
             raise InputError(f"person {self.name!r}: elevation_deg must be in [-90, 90], got {self.elevation_deg}")
-        if self.mode not in ("turns", "continuous", "silent"):
-            raise InputError(f"person {self.name!r}: mode must be 'turns', 'continuous' or 'silent', got {self.mode!r}")
+        if self.mode not in MODES:
+            raise InputError(f"person {self.name!r}: mode must be one of {', '.join(MODES)}; got {self.mode!r}")
+        if self.level_db is None:
+            object.__setattr__(self, "level_db", WHISPER_DB if self.mode == "whisper" else 0.0)
+        if not (math.isfinite(float(self.level_db)) and float(self.level_db) <= 20.0):
+            raise InputError(f"person {self.name!r}: level_db must be finite and <= 20 dB, got {self.level_db}")
+        if self.mode in ("muted", "whisper") and not self.has_face:
+            raise InputError(f"person {self.name!r}: a {self.mode} talker is a face (nobody hears it); "
+                             "give it a talking-face clip and has_face=True")
         if self.mode != "silent" and self.talker is None:
             raise InputError(f"person {self.name!r} speaks (mode {self.mode!r}) but has no talker (voice)")
         if self.has_face and self.talker is not None and not self.talker.has_face:
@@ -101,7 +126,18 @@ class Person:
 
     @property
     def speaks(self) -> bool:
-        return self.mode != "silent"
+        """Heard talking: takes turns in the conversation or speaks all the time."""
+        return self.mode in ("turns", "continuous")
+
+    @property
+    def sounds(self) -> bool:
+        """Makes sound at all (a whisperer does, at its low level; a muted screen does not)."""
+        return self.mode in ("turns", "continuous", "whisper")
+
+    @property
+    def gain(self) -> float:
+        """Linear gain of the voice (from :attr:`level_db`)."""
+        return float(10.0 ** (float(self.level_db) / 20.0))
 
 
 @dataclass(frozen=True)
@@ -116,7 +152,12 @@ class Turn:
 
 @dataclass(frozen=True)
 class PersonState:
-    """Where one person is and whether they speak, at one instant and head pose."""
+    """Where one person is and whether they speak, at one instant and head pose.
+
+    ``speaking`` is heard speech (the truth of who is talking); ``talking`` is a mouth moving with
+    speech, heard or not (a muted screen, a whisperer): talking and not speaking is a talker
+    nobody hears.
+    """
 
     name: str
     speaking: bool
@@ -126,6 +167,8 @@ class PersonState:
     azimuth_ego: float
     elevation_ego: float
     distance_m: float
+    talking: bool = False
+    mode: str = "turns"
 
 
 @dataclass(frozen=True)
@@ -311,11 +354,22 @@ class Scene:
         return self._by_person.get(i, [])
 
     def speaking(self, t) -> np.ndarray:
-        """Who speaks at time(s) ``t`` (s): bool array (people,) or (n, people)."""
+        """Who speaks, heard, at time(s) ``t`` (s): bool array (people,) or (n, people).
+
+        Muted screens and whisperers are not speaking (nobody hears them); see :meth:`talking`."""
+        return self._talk(t, heard_only=True)
+
+    def talking(self, t) -> np.ndarray:
+        """Whose mouth moves with speech at time(s) ``t`` (s), heard or not: (people,) or (n, people)."""
+        return self._talk(t, heard_only=False)
+
+    def _talk(self, t, *, heard_only: bool) -> np.ndarray:
         tt = np.asarray(t, dtype=np.float64)
         out = np.zeros(tt.shape + (len(self.people),), dtype=bool)
         for i, p in enumerate(self.people):
-            if p.mode == "continuous":
+            if p.mode == "silent" or (heard_only and not p.speaks):
+                continue
+            if p.mode in ("continuous", "muted"):
                 out[..., i] = (tt >= 0) & (tt < self.duration_s)
             else:
                 out[..., i] = self._turn_index(i, tt) >= 0
@@ -333,13 +387,14 @@ class Scene:
     def state(self, t: float, pan_deg: float = 0.0, tilt_deg: float = 0.0) -> SceneState:
         """Who speaks and where everyone is at time ``t`` for the given head pose. No audio."""
         sp = self.speaking(float(t))
+        tk = self.talking(float(t))
         people = []
         for i, p in enumerate(self.people):
             az_e, el_e, r = self.ego_direction(i, pan_deg, tilt_deg)
             people.append(PersonState(
                 name=p.name, speaking=bool(sp[i]), has_face=p.has_face,
                 azimuth_world=float(wrap_deg(p.azimuth_deg)), elevation_world=float(p.elevation_deg),
-                azimuth_ego=az_e, elevation_ego=el_e, distance_m=r,
+                azimuth_ego=az_e, elevation_ego=el_e, distance_m=r, talking=bool(tk[i]), mode=p.mode,
             ))
         return SceneState(t=float(t), pan_deg=float(pan_deg), tilt_deg=float(tilt_deg), people=tuple(people))
 
@@ -348,6 +403,8 @@ class Scene:
         """Sample ranges ``[a, b)`` during which person ``i`` makes sound."""
         p = self.people[i]
         n_end = int(round(self.duration_s * self.sr))
+        if not p.sounds:
+            return []
         if p.mode == "continuous":
             return [(0, n_end)]
         return [(int(round(tr.start * self.sr)), int(round(tr.end * self.sr))) for tr in self.person_turns(i)]
@@ -360,7 +417,7 @@ class Scene:
         """
         out = np.zeros(max(0, n1 - n0))
         p = self.people[i]
-        if not p.speaks or n1 <= n0:
+        if not p.sounds or n1 <= n0:
             return out
         tal = p.talker
         fade = max(1, int(TURN_FADE_S * self.sr))
@@ -374,11 +431,11 @@ class Scene:
             k = np.arange(lo, hi)
             ramp = np.minimum(1.0, np.minimum((k - a + 0.5) / fade, (b - k - 0.5) / fade))
             out[lo - n0 : hi - n0] += seg * np.clip(ramp, 0.0, 1.0)
-        return out
+        return out if p.level_db == 0 else out * p.gain
 
     def is_silent(self, i: int, n0: int, n1: int) -> bool:
         """True when person ``i`` makes no sound over ``[n0, n1)``."""
-        if not self.people[i].speaks:
+        if not self.people[i].sounds:
             return True
         return all(b <= n0 or a >= n1 for a, b in self.active_span(i))
 
@@ -403,11 +460,11 @@ class Scene:
             raise InputError(f"person {p.name!r} has no face")
         tt = np.atleast_1d(np.asarray(t, dtype=np.float64))
         tal = p.talker
-        if p.mode == "continuous":
+        if p.mode in ("continuous", "muted"):
             return np.ones(tt.shape, bool), tal.mouth_index(tt)
         idx = tal.idle_index(tt)
         speaking = np.zeros(tt.shape, bool)
-        if p.mode == "turns":
+        if p.mode in ("turns", "whisper"):
             k = self._turn_index(i, tt)
             speaking = k >= 0
             if speaking.any():
@@ -471,6 +528,9 @@ def make_scene(
     n_hidden: int = 0,
     n_radios: int = 0,
     n_silent_faces: int = 0,
+    n_muted: int = 0,
+    n_whisperers: int = 0,
+    whisper_db: float = WHISPER_DB,
     n_noise_sources: int = 0,
     snr_db: float | None = 20.0,
     n_noise_directions: int = 8,
@@ -505,7 +565,14 @@ def make_scene(
     n_radios : int
         Faceless sources that speak all the time (real speech files concatenated).
     n_silent_faces : int
-        Faces that never speak (real clips' silent frames).
+        Faces that never speak: listeners (real clips' quiet stretches, in time order).
+    n_muted : int
+        Faces on a muted screen: the real talking mouth all the time, no sound. Talkers nobody hears.
+    n_whisperers : int
+        Faces whispering to a neighbour: real talking mouths in bursts of their own (1–3 s, pauses
+        of 1–4 s) with the real voice at ``whisper_db``. Talkers nobody hears.
+    whisper_db : float
+        Whisperers' voice level (dB re a normal voice, before distance).
     n_noise_sources : int
         Point sources of real noise (dishes, a bike...) that never stop, without a face.
     snr_db : float or None
@@ -517,10 +584,13 @@ def make_scene(
     from .voices import available_clips, load_noise, load_talker, load_voice
 
     for name, v in (("n_people", n_people), ("n_hidden", n_hidden), ("n_radios", n_radios),
-                    ("n_silent_faces", n_silent_faces), ("n_noise_sources", n_noise_sources)):
+                    ("n_silent_faces", n_silent_faces), ("n_muted", n_muted), ("n_whisperers", n_whisperers),
+                    ("n_noise_sources", n_noise_sources)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
             raise InputError(f"{name} must be a non-negative integer, got {v!r}")
-    if n_people + n_hidden + n_radios + n_silent_faces + n_noise_sources == 0:
+    if not (isinstance(whisper_db, (int, float)) and math.isfinite(whisper_db) and whisper_db <= 0):
+        raise InputError(f"whisper_db must be a level <= 0 dB re a normal voice, got {whisper_db!r}")
+    if n_people + n_hidden + n_radios + n_silent_faces + n_muted + n_whisperers + n_noise_sources == 0:
         raise InputError("a scene needs at least one person or source")
     if not (isinstance(duration_s, (int, float)) and math.isfinite(duration_s) and duration_s > 0):
         raise InputError(f"duration_s must be > 0 s, got {duration_s!r}")
@@ -529,7 +599,7 @@ def make_scene(
     if head_position is None:
         head_position = (0.4 * room.size_m[0], 0.5 * room.size_m[1], min(1.2, 0.5 * room.size_m[2]))
     pool = list(clips) if clips is not None else available_clips()
-    n_faces = n_people + n_silent_faces
+    n_faces = n_people + n_silent_faces + n_muted + n_whisperers
     if n_faces > len(pool):
         raise InputError(f"{n_faces} faces asked for but only {len(pool)} real clips are available")
     chosen = [pool[k] for k in rng.permutation(len(pool))[:n_faces]]
@@ -553,8 +623,10 @@ def make_scene(
     people: list[Person] = []
     for k in range(n_faces):
         tal = load_talker(chosen[k], sr=sr, cache_dir=cache_dir)
-        mode = "turns" if k < n_people else "silent"
-        people.append(Person(f"{tal.name}", az[k], el[k], dist[k], tal, True, mode))
+        mode = ("turns" if k < n_people else "silent" if k < n_people + n_silent_faces
+                else "muted" if k < n_people + n_silent_faces + n_muted else "whisper")
+        people.append(Person(f"{tal.name}", az[k], el[k], dist[k], tal, True, mode,
+                             float(whisper_db) if mode == "whisper" else 0.0))
     speech = speech_files()
     if n_hidden + n_radios:
         picks = rng.permutation(len(speech))
@@ -581,10 +653,18 @@ def make_scene(
         i = takers[who]
         turns.append(Turn(i, a, b, offset[i]))
         offset[i] += b - a
+    # whisperers: bursts of their own beside the conversation, which goes on as if they were not there
+    for i in (i for i, p in enumerate(people) if p.mode == "whisper"):
+        off = 0.0
+        for _, a, b in draw_turns(1, duration_s, rng, turn_s=(1.0, 3.0), pause_s=(1.0, 4.0), p_overlap=0.0,
+                                  start_s=float(rng.uniform(0.0, 2.0))):
+            turns.append(Turn(i, a, b, off))
+            off += b - a
     noise, offsets = (), ()
     if snr_db is not None:
         noise = tuple(load_noise(p, sr=sr) for p in noise_files())
         r = int(rng.integers(0, len(noise)))  # one recording: two uncorrelated excerpts of it
         offsets = ((r, int(rng.integers(0, noise[r].size))),)
+    turns.sort(key=lambda tr: tr.start)
     return Scene(room, tuple(float(v) for v in head_position), tuple(people), tuple(turns),
                  float(duration_s), int(seed), int(sr), snr_db, noise, offsets)
