@@ -5,6 +5,8 @@
 - :mod:`~speakerloc.world.acoustics`: binaural rendering for a moving head (:func:`make_renderer`).
 - :mod:`~speakerloc.world.head`: neck limits and speed (:class:`HeadKinematics`).
 - :mod:`~speakerloc.world.camera`: pinhole projection of faces (:class:`Camera`).
+- :mod:`~speakerloc.world.avtest`: the robot-ears evaluation set: real clips side by side heard
+  binaurally (:func:`~speakerloc.world.avtest.render_composite`).
 
 The robot body built on it is :class:`speakerloc.robot.sim.SimRobot`.
 """

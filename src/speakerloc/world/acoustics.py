@@ -636,6 +636,13 @@ class SceneAudio:
         y2 = self._valid_conv(x2, f[2:3], "noise-2")[0]
         return np.stack([y1[0], y1[1] + y2])
 
+    def noise_field(self, n0: int, n1: int) -> np.ndarray:
+        """The unit diffuse noise field at the ears (2, n1 - n0) over samples ``[n0, n1)``, before
+        any SNR gain (for callers that mix at an SNR of their own definition)."""
+        if self.scene.snr_db is None or not self.scene.noise:
+            raise InputError("the scene has no noise recordings (snr_db None); no noise field to render")
+        return self._noise(int(n0), int(n1))
+
     @property
     def noise_gain(self) -> float:
         """Gain applied to the unit noise field so that the talker-to-noise ratio is ``snr_db``."""
