@@ -138,7 +138,7 @@ def _check_turns(turns, n_faces: int, duration_s: float) -> list[tuple[float, fl
             raise InputError(f"turn {item!r}: face {k} but there are {n_faces} faces")
         out.append((a, b, k))
     out.sort()
-    for (a0, b0, _), (a1, _, _) in zip(out[:-1], out[1:], strict=True):
+    for (_, b0, _), (a1, _, _) in zip(out[:-1], out[1:], strict=True):
         if a1 < b0:
             raise InputError(f"turns overlap at {a1:.2f} s: one talker at a time (turn ending {b0:.2f} s)")
     return out
