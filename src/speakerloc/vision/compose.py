@@ -1,11 +1,13 @@
-"""Two-speaker scenes composed from real single-speaker clips, with the truth known by construction.
+"""Two- and three-speaker scenes composed from real single-speaker clips, with the truth known by construction.
 
-Two clips play side by side in one frame (each letterboxed to the same height, then
-concatenated horizontally). Both faces keep moving their lips all the time, each in sync with
-its own recording; the soundtrack takes turns: during side ``k``'s turn it is side ``k``'s own
-audio at the same instant, the other side's audio is muted. So in every turn one face matches
-the audio and the other is a real talking face that does not, which is exactly the
-"who is talking" question.
+Two or three clips play side by side in one frame (each letterboxed to the same height, then
+concatenated horizontally: :func:`side_by_side` for two, :func:`compose_row` for two or three).
+Every face keeps moving its lips all the time, each in sync with its own recording; the
+soundtrack takes turns: during side ``k``'s turn it is side ``k``'s own audio at the same
+instant, the other sides' audio is muted. So in every turn one face matches the audio and the
+others are real talking faces that do not, which is exactly the "who is talking" question.
+(The same clips heard through the robot's ears, binaurally in a room, are
+:func:`speakerloc.world.avtest.render_composite`.)
 
 Clips shorter than the scene are looped (video and audio together, so each side stays in sync
 with itself); a list of clips of the same person is played one after another. Turn edges get
@@ -36,7 +38,7 @@ class _Side:
 
 @dataclass(frozen=True, eq=False)
 class Scene:
-    """A composed two-speaker scene.
+    """A composed scene of two or three speakers side by side.
 
     Attributes
     ----------
@@ -46,13 +48,15 @@ class Scene:
         Mono soundtrack (first sample at t = 0).
     sr : int
     turns : tuple of (t0, t1, side)
-        Who talks when: side 0 (left half) or 1 (right half), ``[t0, t1)`` in s.
+        Who talks when: side 0 (leftmost), 1, (2), ``[t0, t1)`` in s.
     split_x : int
         First pixel column of side 1.
     frame_size : (int, int)
         ``(width, height)`` px.
-    names : (str, str)
-        Clip names of the two sides.
+    names : tuple of str
+        Clip names of the sides, left to right.
+    splits : tuple of int
+        First pixel column of sides 1, 2, ... (``splits[0] == split_x``).
     """
 
     times: np.ndarray
@@ -61,16 +65,21 @@ class Scene:
     turns: tuple[tuple[float, float, int], ...]
     split_x: int
     frame_size: tuple[int, int]
-    names: tuple[str, str]
-    _sides: tuple[_Side, _Side]
-    _index: np.ndarray  # (2, n) source frame index of each side per scene frame
+    names: tuple[str, ...]
+    _sides: tuple[_Side, ...]
+    _index: np.ndarray  # (sides, n) source frame index of each side per scene frame
+    splits: tuple[int, ...] = ()
 
     @property
     def duration(self) -> float:
         return self.audio.shape[1] / self.sr
 
+    @property
+    def n_sides(self) -> int:
+        return len(self._sides)
+
     def talker_at(self, t) -> np.ndarray:
-        """Side talking at each time (0 or 1), ``-1`` outside the scene."""
+        """Side talking at each time (0, 1, ...), ``-1`` outside the scene."""
         t = np.asarray(t, dtype=np.float64)
         out = np.full(t.shape, -1, dtype=np.int64)
         for a, b, s in self.turns:
@@ -79,9 +88,8 @@ class Scene:
 
     def frame(self, k: int) -> np.ndarray:
         """Scene frame ``k``: (H, W, 3) uint8 RGB, C-contiguous."""
-        a = self._sides[0].frames[self._index[0, k]]
-        b = self._sides[1].frames[self._index[1, k]]
-        return np.ascontiguousarray(np.concatenate([a, b], axis=1))
+        parts = [s.frames[self._index[j, k]] for j, s in enumerate(self._sides)]
+        return np.ascontiguousarray(np.concatenate(parts, axis=1))
 
     def iter_frames(self) -> Iterator[tuple[float, np.ndarray]]:
         """``(t, rgb)`` for every frame, built on the fly (a scene may not fit in memory)."""
@@ -91,7 +99,7 @@ class Scene:
     def side_of(self, box) -> int:
         """Which side a face box ``(x, y, w, h)`` is on (by its centre)."""
         x, _, w, _ = box
-        return int(x + w / 2 >= self.split_x)
+        return int(np.searchsorted(np.asarray(self.splits or (self.split_x,)), x + w / 2, side="right"))
 
 
 def _load_side(clips, *, height: int, sr: int) -> _Side:
@@ -173,19 +181,67 @@ def side_by_side(
         ``scene.iter_frames()``, ``scene.audio``/``scene.sr`` (mono, t0 = 0), ``scene.turns``
         and ``scene.talker_at(t)`` for the truth.
     """
+    return compose_row([clip_a, clip_b], turn_s=turn_s, n_turns=n_turns, height=height, fps=fps, sr=sr,
+                       first=first, phase=phase)
+
+
+def compose_row(
+    clips: Sequence,
+    *,
+    turn_s: float | Sequence[float] = 5.0,
+    n_turns: int = 4,
+    height: int = 288,
+    fps: float = 25.0,
+    sr: int = 16_000,
+    first: int = 0,
+    phase: Sequence[float] | None = None,
+    seed: int | None = None,
+) -> Scene:
+    """Compose two or three real clips side by side, the soundtrack taking turns between them.
+
+    Parameters
+    ----------
+    clips : sequence of (path or list of paths)
+        The people, left to right (2 or 3). A list plays its clips one after another.
+    turn_s, n_turns, height, fps, sr
+        As in :func:`side_by_side`.
+    first : int
+        Side that talks first.
+    phase : sequence of float, optional
+        Where (s) in each side's looped clip the scene starts. Default: side ``k`` at ``k / n``
+        of its loop, so that short clips do not open and close their mouths in lockstep.
+    seed : int, optional
+        Without it the turns go round the sides in order from ``first``; with it the next
+        talker is drawn among the others (never the same side twice in a row).
+
+    Returns
+    -------
+    Scene
+
+    Raises
+    ------
+    InputError
+        Not 2 or 3 sides, bad turns, ``first`` or ``phase``.
+    """
+    clips = list(clips)
+    n_sides = len(clips)
+    if n_sides not in (2, 3):
+        raise InputError(f"a composed scene has 2 or 3 sides, got {n_sides}")
     turns = [float(turn_s)] * int(n_turns) if np.isscalar(turn_s) else [float(x) for x in turn_s]
     if not turns or min(turns) <= 0:
         raise InputError(f"turns must be positive durations, got {turns}")
-    if first not in (0, 1):
-        raise InputError(f"first must be 0 or 1, got {first}")
-    sides = (_load_side(clip_a, height=height, sr=sr), _load_side(clip_b, height=height, sr=sr))
+    if first not in range(n_sides):
+        raise InputError(f"first must be a side 0..{n_sides - 1}, got {first}")
+    sides = tuple(_load_side(c, height=height, sr=sr) for c in clips)
     total = float(sum(turns))
     n = int(np.floor(total * fps + 1e-9))
     times = np.arange(n) / fps
-    index = np.empty((2, n), dtype=np.int64)
+    index = np.empty((n_sides, n), dtype=np.int64)
     if phase is None:
-        phase = (0.0, 0.5 * sides[1].duration)
+        phase = [k / n_sides * s.duration for k, s in enumerate(sides)]
     phase = tuple(float(p) for p in phase)
+    if len(phase) != n_sides:
+        raise InputError(f"phase has {len(phase)} values for {n_sides} sides")
     for k, s in enumerate(sides):
         tau = np.mod(times + phase[k], s.duration)
         j = np.clip(np.searchsorted(s.times, tau), 1, len(s.times) - 1)
@@ -194,22 +250,29 @@ def side_by_side(
     n_a = int(round(total * sr))
     ta = np.arange(n_a)
     tracks = [s.audio[np.mod(ta + int(round(phase[k] * sr)), len(s.audio))] for k, s in enumerate(sides)]
-    gain = np.zeros(n_a)
-    edges, who, t = [], [], 0.0
+    rng = np.random.default_rng(seed) if seed is not None else None
+    who = np.zeros(n_a, dtype=np.int64)
+    edges, t, side = [], 0.0, int(first)
     for i, d in enumerate(turns):
-        side = (first + i) % 2
+        if i > 0:
+            if rng is None:
+                side = (side + 1) % n_sides
+            else:
+                others = [k for k in range(n_sides) if k != side]
+                side = others[int(rng.integers(len(others)))]
         edges.append((t, t + d, side))
-        a, b = int(round(t * sr)), int(round((t + d) * sr))
-        gain[a:b] = side
-        who.append(side)
+        who[int(round(t * sr)) : int(round((t + d) * sr))] = side
         t += d
-    # 10 ms cross-fades at the turn edges
+    # 10 ms cross-fades at the turn edges: each side's 0/1 gain smoothed; side 0 takes the rest,
+    # so the gains always sum to one
     ramp = max(1, int(0.01 * sr))
     kern = np.ones(ramp) / ramp
-    gain = np.convolve(gain, kern, mode="same")
-    mix = tracks[0] * (1 - gain) + tracks[1] * gain
-    w0 = sides[0].frames.shape[2]
-    size = (w0 + sides[1].frames.shape[2], height)
-    return Scene(times, mix[None, :], int(sr), tuple(edges), int(w0), size,
-                 (sides[0].name, sides[1].name), sides, index)
-
+    gains = [np.convolve((who == k).astype(np.float64), kern, mode="same") for k in range(1, n_sides)]
+    mix = tracks[0] * (1.0 - np.sum(gains, axis=0))
+    for k in range(1, n_sides):
+        mix += tracks[k] * gains[k - 1]
+    widths = [s.frames.shape[2] for s in sides]
+    splits = tuple(int(v) for v in np.cumsum(widths)[:-1])
+    size = (int(sum(widths)), height)
+    return Scene(times, mix[None, :], int(sr), tuple(edges), splits[0], size,
+                 tuple(s.name for s in sides), sides, index, splits)
