@@ -131,3 +131,17 @@ def test_bad_composites_are_refused():
         render_composite(CLIPS[:2], turns=[(0.5, 3.0, 0), (2.0, 4.0, 1)], duration_s=5.0)
     with pytest.raises(InputError, match="face 2"):
         render_composite(CLIPS[:2], turns=[(0.5, 3.0, 2)], duration_s=5.0)
+
+
+def test_evaluation_set_holds_out_a_family_and_crosses_conditions():
+    from speakerloc.world.avtest import evaluation_set
+
+    out = list(evaluation_set(("lrs2", "voxceleb2"), n_faces=3, rt60s=(0.0, 0.3), snrs=(10.0, 0.0),
+                              per_condition=1, duration_s=3.0, seed=5))
+    assert [(m["rt60_s"], m["snr_db"]) for m, _ in out] == [(0.0, 10.0), (0.0, 0.0), (0.3, 10.0), (0.3, 0.0)]
+    assert all(set(m["families"]) <= {"lrs2", "voxceleb2"} and len(set(m["clips"])) == 3 for m, _ in out)
+    # every condition sees the same faces and turns
+    assert len({(tuple(m["clips"]), c.turns) for m, c in out}) == 1
+    assert [round(c.snr_db, 6) for _, c in out] == [10.0, 0.0, 10.0, 0.0]
+    with pytest.raises(InputError, match="unknown clip families"):
+        next(evaluation_set(("tv",)))

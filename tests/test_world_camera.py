@@ -14,7 +14,7 @@ from speakerloc.vision.grid import centre_cells
 from speakerloc.vision.tracks import cached_face_tracks
 from speakerloc.vision.video import read_audio
 from speakerloc.world.camera import Camera
-from speakerloc.world.scene import Person, Room, Scene, Turn
+from speakerloc.world.scene import EDGE_S, Person, Room, Scene, Turn
 from speakerloc.world.voices import available_clips, load_talker, voiced_span
 
 GRID = [p for p in available_clips() if p.parent.name == "grid"]
@@ -112,11 +112,12 @@ def test_mouth_areas_are_the_real_track_at_the_right_clip_time():
     assert same.mean() > 0.95
     assert np.std(area[during]) > 0  # a real, moving mouth
     # silent stretches show the listener track: the clip's real quiet frames (or a blend of two
-    # of them), smaller than while talking
+    # of them), smaller than while talking; next to the turn the face settles into it over EDGE_S
     silent = ~during
-    assert np.allclose(area[silent], tal.idle_at(t[silent]))
+    away = silent & (np.minimum(np.abs(t - 0.5), np.abs(t - 2.5)) > EDGE_S + 1e-9)
+    assert np.allclose(area[away], tal.idle_at(t[away]))
     lo, hi = np.nanmin(tal.idle_area), np.nanmax(tal.idle_area)
-    assert np.all((area[silent] >= lo - 1e-9) & (area[silent] <= hi + 1e-9))
+    assert np.all((area[away] >= lo - 1e-9) & (area[away] <= hi + 1e-9))
     assert np.nanmean(area[silent]) < np.nanmean(area[during])
 
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from speakerloc.world.scene import Person, Room, Scene
+from speakerloc.world.scene import Person, Room, Scene, Turn
 from speakerloc.world.voices import available_clips, load_talker, quiet_runs
 
 CLIPS = available_clips()
@@ -48,6 +48,26 @@ def test_silent_face_has_no_jumps_and_no_loop_period(clip):
     if tal.idle_area.size >= 3:
         looped = np.resize(tal.idle_area, a.size)
         assert _acf(np.abs(np.diff(looped)), tal.idle_area.size) > 0.9
+
+
+@pytest.mark.parametrize("clip", [CLIPS[k] for k in (0, 12, 17, 21)], ids=lambda p: p.stem)
+def test_a_talker_settles_into_listening_without_a_jump(clip):
+    # turns of the conversation: at each turn's end the face leaves its last spoken frame for the
+    # listener over EDGE_S, and prepares the first spoken frame before the next turn
+    tal = load_talker(clip)
+    turns = tuple(Turn(0, a, a + 2.0, 2.0 * k) for k, a in enumerate(np.arange(0.5, 18.0, 3.3)))
+    sc = Scene(Room(), (2.4, 2.5, 1.2), (Person("p", 10.0, 0.0, 1.5, tal),), turns, 20.0)
+    t = np.arange(0, 20.0, 0.04)
+    a = sc.mouth_area(0, t)
+    sp = sc.speaking(t)[:, 0]
+    d = np.abs(np.diff(a))
+    edges = sp[1:] != sp[:-1]
+    assert edges.sum() >= 10
+    spk = np.abs(np.diff(tal.mouth_area[np.isfinite(tal.mouth_area)]))
+    # the step across a turn's edge is one a speaking mouth makes (it is one, the blend starts
+    # from the edge's spoken frame), and the settling steps after it are small
+    assert np.nanmax(d[edges]) <= spk.max()
+    assert np.nanmax(d[~sp[1:] & ~sp[:-1]]) <= np.percentile(spk, 90)
 
 
 def test_listener_material_is_quiet_and_near_closed():

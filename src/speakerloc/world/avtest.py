@@ -291,3 +291,73 @@ def render_composite(
         rt60_s=float(rt60_s), snr_db=float(achieved), seed=int(seed),
         head=head if isinstance(head, str) else str(head),
     )
+
+
+#: The clip families of ``shared/data/av`` (folder names).
+FAMILIES = ("grid", "lrs2", "retalking", "voxceleb2")
+
+
+def evaluation_set(
+    families=FAMILIES,
+    *,
+    n_faces: int = 2,
+    rt60s=(0.3, 0.6),
+    snrs=(10.0, 0.0),
+    per_condition: int = 4,
+    seed: int = 0,
+    duration_s: float = 20.0,
+    sr: int = 16_000,
+    **kwargs,
+):
+    """The robot-ears evaluation set: composites of clips from ``families`` in every room and SNR.
+
+    Tune on one family and test on the others: ``evaluation_set(("lrs2", "retalking",
+    "voxceleb2"))`` holds no GRID face. Faces of one composite are different clips, drawn from the
+    pooled families (seeded); every condition sees the same draws, so conditions compare on the
+    same faces and turns.
+
+    Parameters
+    ----------
+    families : sequence of str
+        Clip families (folders of ``shared/data/av``: :data:`FAMILIES`).
+    n_faces : int
+        2 or 3 faces per composite.
+    rt60s, snrs : sequence of float
+        Rooms (RT60, s) and talker-to-noise ratios (dB) crossed.
+    per_condition : int
+        Composites per (RT60, SNR).
+    seed : int
+    duration_s, sr
+        Length (s) and audio rate (Hz) of each composite.
+    **kwargs
+        Passed to :func:`render_composite` (``head``, ``distance_m``, ``turn_s``...).
+
+    Yields
+    ------
+    (dict, Composite)
+        ``{"rt60_s", "snr_db", "index", "families", "clips"}`` and the composite.
+
+    Raises
+    ------
+    InputError
+        Unknown family, or fewer clips than faces.
+    """
+    from ..data import av_clips
+
+    fams = [str(f) for f in families]
+    bad = [f for f in fams if f not in FAMILIES]
+    if bad:
+        raise InputError(f"unknown clip families {bad}; expected some of {', '.join(FAMILIES)}")
+    pool = sorted(p for p in av_clips() if p.parent.name in fams)
+    if len(pool) < n_faces:
+        raise InputError(f"families {fams} hold {len(pool)} clips, fewer than {n_faces} faces")
+    rng = np.random.default_rng(seed)
+    draws = [(int(rng.integers(2**31)), [pool[k] for k in rng.choice(len(pool), n_faces, replace=False)])
+             for _ in range(int(per_condition))]
+    for rt in rt60s:
+        for snr in snrs:
+            for j, (s, clips) in enumerate(draws):
+                comp = render_composite(clips, seed=s, rt60_s=float(rt), snr_db=snr, duration_s=duration_s,
+                                        sr=sr, **kwargs)
+                yield ({"rt60_s": float(rt), "snr_db": snr, "index": j,
+                        "families": [c.parent.name for c in clips], "clips": [c.name for c in clips]}, comp)

@@ -44,6 +44,10 @@ TURN_FADE_S = 0.01
 #: Level (dB re a normal voice, before distance) of a whisperer: with the default 20 dB SNR it is
 #: 10 dB below the room's noise, heard by nobody across the room.
 WHISPER_DB = -30.0
+#: A face settles from its last spoken frame into the listener over this long (s) after a turn, and
+#: leaves it for its first spoken frame over this long before the next one (the mouth closes after
+#: the last word and prepares the first), instead of jumping there in one frame.
+EDGE_S = 0.2
 #: Kinds of people (see the module docstring).
 MODES = ("turns", "continuous", "silent", "muted", "whisper")
 
@@ -442,14 +446,23 @@ class Scene:
     def mouth_area(self, i: int, t) -> np.ndarray:
         """Mouth area of person ``i``'s face at time(s) ``t``: the real track while speaking,
         the clip's listener track (its quiet stretches, :func:`~speakerloc.world.voices.listener_track`)
-        otherwise. NaN where the real face was missed."""
+        otherwise, blended over :data:`EDGE_S` next to a turn. NaN where the real face was missed."""
         p = self.people[i]
         if not p.has_face:
             raise InputError(f"person {p.name!r} has no face")
-        speaking, idx = self._mouth_frames(i, t)
         tal = p.talker
+        blend = self._mouth_blend(i, t)
+        speaking, idx, w, edge = blend
         out = np.where(speaking, tal.mouth_area[np.where(speaking, idx, 0)],
                        tal.listen_area[np.where(speaking, 0, idx)])
+        if np.any(w > 0):
+            if tal.landmarks is not None:
+                # from the blended landmarks, so that the camera's landmarks give this area back
+                from ..vision.mouth import mouth_area as lm_area
+
+                out = np.where(w > 0, lm_area(self._landmarks(i, t, blend)), out)
+            else:
+                out = np.where(w > 0, w * tal.mouth_area[edge] + (1 - w) * out, out)
         return out if np.ndim(t) else out.reshape(())
 
     def _mouth_frames(self, i: int, t) -> tuple[np.ndarray, np.ndarray]:
@@ -473,14 +486,53 @@ class Scene:
                 idx[speaking] = tal.mouth_index(offs[k[speaking]] + tt[speaking] - starts[k[speaking]])
         return speaking, idx
 
+    def _mouth_blend(self, i: int, t):
+        """:meth:`_mouth_frames` plus, outside turns, the weight ``w`` (0..1) of the nearest turn's
+        edge frame (its last spoken frame after it, its first before it) within :data:`EDGE_S`."""
+        speaking, idx = self._mouth_frames(i, t)
+        tt = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        w = np.zeros(tt.shape)
+        edge = np.zeros(tt.shape, dtype=np.int64)
+        p = self.people[i]
+        starts, ends, offs = self._turn_arrays.get(i, (np.zeros(0),) * 3)
+        if p.mode not in ("turns", "whisper") or starts.size == 0:
+            return speaking, idx, w, edge
+        tal = p.talker
+        out = ~speaking
+        kp = np.searchsorted(ends, tt, side="right") - 1  # the last turn ended at or before t
+        kn = np.searchsorted(starts, tt, side="right")  # the next turn starts after t
+        dt_after = np.where(kp >= 0, tt - ends[np.maximum(kp, 0)], np.inf)
+        dt_before = np.where(kn < starts.size, starts[np.minimum(kn, starts.size - 1)] - tt, np.inf)
+        w_after = np.clip(1.0 - dt_after / EDGE_S, 0.0, 1.0)
+        w_before = np.clip(1.0 - dt_before / EDGE_S, 0.0, 1.0)
+        after = w_after >= w_before
+        w = np.where(out, np.maximum(w_after, w_before), 0.0)
+        kpc, knc = np.maximum(kp, 0), np.minimum(kn, starts.size - 1)
+        last = tal.mouth_index(offs[kpc] + np.maximum(ends[kpc] - starts[kpc] - 1e-6, 0.0))
+        first = tal.mouth_index(offs[knc])
+        edge = np.where(after, last, first)
+        # a missed face at the edge frame: no blend (the listener alone)
+        w = np.where(np.isfinite(tal.mouth_area[edge]), w, 0.0)
+        return speaking, idx, w, edge
+
+    def _landmarks(self, i: int, t, blend=None) -> np.ndarray:
+        """Landmarks (n, 68, 2) of person ``i`` at times ``t``, blended like :meth:`mouth_area`."""
+        tal = self.people[i].talker
+        speaking, idx, w, edge = blend if blend is not None else self._mouth_blend(i, t)
+        lm = np.where(speaking[:, None, None], tal.landmarks[np.where(speaking, idx, 0)],
+                      tal.listen_landmarks[np.where(speaking, 0, idx)])
+        if np.any(w > 0):
+            ww = w[:, None, None]
+            lm = np.where(ww > 0, ww * tal.landmarks[edge] + (1 - ww) * lm, lm).astype(np.float32)
+        return lm
+
     def mouth_landmarks(self, i: int, t: float) -> np.ndarray | None:
         """The real 68 landmarks (68, 2) of person ``i``'s face at time ``t``, in face-box units
         (centred, divided by the box width); ``None`` when the clip has no landmarks."""
         tal = self.people[i].talker
         if tal is None or tal.landmarks is None:
             return None
-        speaking, idx = self._mouth_frames(i, float(t))
-        return tal.landmarks[idx[0]] if speaking[0] else tal.listen_landmarks[idx[0]]
+        return self._landmarks(i, float(t))[0]
 
     def noise_stream(self, k: int, n0: int, n1: int) -> np.ndarray:
         """Independent noise stream ``k`` (0 or 1) over ``[n0, n1)``: the scene's drawn recording,
