@@ -2,8 +2,8 @@
 
 1. Every shared clip (GRID, LRS2, retalking, VoxCeleb2): a silent face's mouth-area track over
    60 s at 25 frames/s, the listener (:func:`speakerloc.world.voices.listener_track`) against the
-   loop of the clip's silent frames the world played before (reconstructed: its quiet frames in
-   a loop). Columns: largest frame-to-frame change, and how many changes per minute exceed the
+   loop the world played before (reconstructed here as it was: the frames whose 40 ms of audio is
+   30 dB below the clip's peak, or the clip's most closed quarter when fewer than 5, in a loop). Columns: largest frame-to-frame change, and how many changes per minute exceed the
    90th percentile of the same clip's speaking mouth ("spikes"); the largest autocorrelation of
    the changes at lags 0.08-4 s (a loop scores about 1 at its period); spread (std) relative to
    the speaking mouth's.
@@ -60,6 +60,27 @@ def _measure(a: np.ndarray, speaking: np.ndarray) -> dict:
             "acf_max": _acf_max(d), "std_vs_speaking": float(np.std(a) / np.nanstd(speaking))}
 
 
+def _old_loop(clip, n: int) -> np.ndarray:
+    """The silent face the world showed before the listener: the clip's silent frames in a loop."""
+    from speakerloc.vision.tracks import cached_face_tracks
+    from speakerloc.vision.video import read_audio
+    from speakerloc.world.voices import _best_track, _frame_energy_db
+
+    y, sr, t0 = read_audio(clip, sr=16_000)
+    y = y.mean(axis=0)
+    tr, _ = _best_track(cached_face_tracks(clip))
+    t, area = np.asarray(tr.t), np.asarray(tr.mouth_area)
+    db, m = _frame_energy_db(y, sr, frame_s=0.04)
+    fi = np.clip(((t - t0) * sr / m).astype(np.int64), 0, db.size - 1)
+    silent = (db[fi] < db.max() - 30.0) & np.isfinite(area)
+    if silent.sum() >= 5:
+        idle = np.flatnonzero(silent)
+    else:
+        ok = np.flatnonzero(np.isfinite(area))
+        idle = np.sort(ok[np.argsort(area[ok])[: max(5, ok.size // 4)]])
+    return np.resize(area[idle], n)
+
+
 def listeners() -> list[dict]:
     rows = []
     t = np.arange(0, 60.0, 1 / FPS)
@@ -67,7 +88,7 @@ def listeners() -> list[dict]:
         tal = load_talker(clip)
         sc = Scene(Room(), (2.4, 2.5, 1.2), (Person("l", 0.0, 0.0, 1.5, tal, True, "silent"),), (), 60.0)
         new = sc.mouth_area(0, t)
-        old = np.resize(tal.idle_area, t.size)  # the loop the world played before
+        old = _old_loop(clip, t.size)
         rows.append({"clip": f"{clip.parent.name}/{clip.stem}", "new": _measure(new, tal.mouth_area),
                      "old_loop": _measure(old, tal.mouth_area), "quiet_frames": int(tal.idle_area.size)})
     return rows
@@ -128,7 +149,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="one composite per condition, 12 s")
     args = ap.parse_args()
-    console = Console()
+    console = Console(width=170)
     res = {"listeners": listeners(), "demo": demo_scene(), "robot_ears": robot_ears(args.quick)}
     t = Table(title="silent face over 60 s: listener (new) vs loop of quiet frames (old)")
     for c in ("clip", "max step new/old", "speaker p90", "spikes/min new/old", "acf max new/old", "std/speaking new"):
