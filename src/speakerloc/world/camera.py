@@ -106,13 +106,14 @@ class Camera:
             box = self.project_face(az, el, r)
             if box is None:
                 continue
-            lm = scene.mouth_landmarks(i, t)
+            area, lms = scene.mouth_sample(i, float(t))
+            lm = None if lms is None else lms[0]
             if lm is not None:
                 # the real landmarks, scaled uniformly to the projected face (the mouth area
                 # computed from them equals mouth_area); the unclipped box sets the scale
                 u, v, depth = self.project_point(az, el, r)
                 lm = (np.array([u, v]) + lm.astype(np.float64) * (self.fx * self.face_size_m[0] / depth))
-            faces.append(Face(track_id=i, box=box, mouth_area=float(scene.mouth_area(i, t)), landmarks=lm))
+            faces.append(Face(track_id=i, box=box, mouth_area=float(area[0]), landmarks=lm))
         return CameraFrame(t=float(t), faces=tuple(faces))
 
     def grid(self, frame: CameraFrame, grid: tuple[int, int] = GRID) -> np.ndarray:

@@ -447,6 +447,12 @@ class Scene:
         """Mouth area of person ``i``'s face at time(s) ``t``: the real track while speaking,
         the clip's listener track (its quiet stretches, :func:`~speakerloc.world.voices.listener_track`)
         otherwise, blended over :data:`EDGE_S` next to a turn. NaN where the real face was missed."""
+        out, _ = self.mouth_sample(i, t, landmarks=False)
+        return out if np.ndim(t) else out.reshape(())
+
+    def mouth_sample(self, i: int, t, *, landmarks: bool = True):
+        """Mouth area (n,) and landmarks (n, 68, 2) (face-box units, ``None`` without them or when
+        ``landmarks`` is False) of person ``i`` at time(s) ``t``, from one lookup (the camera's)."""
         p = self.people[i]
         if not p.has_face:
             raise InputError(f"person {p.name!r} has no face")
@@ -455,15 +461,17 @@ class Scene:
         speaking, idx, w, edge = blend
         out = np.where(speaking, tal.mouth_area[np.where(speaking, idx, 0)],
                        tal.listen_area[np.where(speaking, 0, idx)])
+        has_lm = tal.landmarks is not None
+        lm = self._landmarks(i, t, blend) if has_lm and (landmarks or np.any(w > 0)) else None
         if np.any(w > 0):
-            if tal.landmarks is not None:
+            if lm is not None:
                 # from the blended landmarks, so that the camera's landmarks give this area back
                 from ..vision.mouth import mouth_area as lm_area
 
-                out = np.where(w > 0, lm_area(self._landmarks(i, t, blend)), out)
+                out = np.where(w > 0, lm_area(lm), out)
             else:
                 out = np.where(w > 0, w * tal.mouth_area[edge] + (1 - w) * out, out)
-        return out if np.ndim(t) else out.reshape(())
+        return out, (lm if landmarks else None)
 
     def _mouth_frames(self, i: int, t) -> tuple[np.ndarray, np.ndarray]:
         """For each time: whether the face shows its speaking track, and the frame index
@@ -507,6 +515,8 @@ class Scene:
         w_before = np.clip(1.0 - dt_before / EDGE_S, 0.0, 1.0)
         after = w_after >= w_before
         w = np.where(out, np.maximum(w_after, w_before), 0.0)
+        if not np.any(w > 0):  # the common case: away from every turn's edge
+            return speaking, idx, w, edge
         kpc, knc = np.maximum(kp, 0), np.minimum(kn, starts.size - 1)
         last = tal.mouth_index(offs[kpc] + np.maximum(ends[kpc] - starts[kpc] - 1e-6, 0.0))
         first = tal.mouth_index(offs[knc])
