@@ -40,7 +40,7 @@ def test_ears_hear_each_talker_from_its_direction(hard):
         itd = _itd(c.speech[:, who == k], c.sr)
         assert itd == pytest.approx(float(HEAD.itd(c.azimuth_ego[k])), abs=25e-6), (k, itd)
     # and at 10 dB in the 0.3 s room, from the ears' mixture (noise included), at 48 kHz
-    easy = render_composite(THREE[:2], seed=4, rt60_s=0.3, snr_db=10.0, duration_s=10.0)
+    easy = render_composite(THREE[:2], seed=4, rt60_s=0.3, snr_db=10.0, duration_s=6.0)
     who = easy.talker_at(easy.audio_t)
     for k in range(2):
         itd = _itd(easy.audio[:, who == k], easy.sr)
@@ -118,6 +118,20 @@ def test_mouth_tracks_are_the_clips_own_and_keep_playing(hard):
     who = c.talker_at(c.frame_t)
     for f in range(3):
         assert np.nanstd(c.mouth_area[f][(who != f) & (who >= 0)]) > 0.005
+
+
+def test_a_measured_head_gives_its_own_itds():
+    from speakerloc.data import data_path
+
+    sofa = str(data_path("brir", "UniS_Anechoic_BRIR_48k.sofa"))
+    c = render_composite(FAM["grid"][1:3], seed=2, rt60_s=0.0, snr_db=10.0, head=sofa, duration_s=4.0)
+    assert c.head == sofa and c.head_model is not None
+    who = c.talker_at(c.audio_t)
+    for k in range(2):
+        lags, cc = gcc_phat(c.speech[:, who == k], c.sr, max_lag_s=1e-3, beta=0.7, frame=1024)
+        want = float(c.head_model.itd(c.azimuth_ego[k]))
+        assert float(lags[np.argmax(cc)]) == pytest.approx(want, abs=25e-6), k
+    assert render_composite(FAM["grid"][1:3], duration_s=3.0).head_model.max_itd == pytest.approx(HEAD.max_itd)
 
 
 def test_bad_composites_are_refused():

@@ -75,6 +75,10 @@ class Composite:
     seed : int
     head : str
         The ears: ``"icub"`` or the SOFA path.
+    head_model : HeadModel
+        ITD ↔ azimuth of those ears (:class:`~speakerloc.audio.headmodel.FreeFieldHead` for the
+        iCub pair, the measured set's own ITDs for a SOFA head), e.g. to steer a binaural beam
+        at a face's direction.
     """
 
     audio: np.ndarray
@@ -96,6 +100,7 @@ class Composite:
     snr_db: float
     seed: int
     head: str
+    head_model: object = None
 
     @property
     def duration(self) -> float:
@@ -289,7 +294,7 @@ def render_composite(
         azimuth_ego=np.array([d[0] for d in dirs]), elevation_ego=np.array([d[1] for d in dirs]),
         distance_m=np.array([d[2] for d in dirs]), turns=tuple(turns), phase_s=phase,
         rt60_s=float(rt60_s), snr_db=float(achieved), seed=int(seed),
-        head=head if isinstance(head, str) else str(head),
+        head=head if isinstance(head, str) else str(head), head_model=renderer.head_model(),
     )
 
 
