@@ -56,6 +56,10 @@ LISTEN_RANGE = 0.02
 LISTEN_ERODE = 2
 #: Length (s) of the listener track before it plays backwards (it then ping-pongs for ever).
 LISTEN_CYCLE_S = 60.0
+#: A listener is mostly still: still spells of this long (s), then slow moves of this long (s),
+#: about 70 % of the time still.
+LISTEN_STILL_S = (1.5, 4.0)
+LISTEN_MOVE_S = (0.5, 2.0)
 #: Crossfade (frames) from one quiet run to another.
 LISTEN_SEAM = 8
 #: A listener moves on to another quiet run only where the two mouths differ by at most this much
@@ -277,9 +281,10 @@ def listener_track(area: np.ndarray, landmarks: np.ndarray | None, runs: list[tu
                    fps: float, seed: int, seconds: float = LISTEN_CYCLE_S):
     """A silent listener's mouth, built from the clip's own quiet stretches in time order.
 
-    A read head moves through one quiet run at a speed that drifts slowly between 0.15 and 0.6
-    source frame per frame (a listener's slow moves: a smile, a swallow), now and then holds still for
-    0.5–2.5 s, turns back at the run's ends (ping-pong), and sometimes moves on to another run
+    The listener is mostly still: still spells of :data:`LISTEN_STILL_S` alternate with slow moves
+    of :data:`LISTEN_MOVE_S` (a smile, a swallow), in which a read head moves through one quiet run
+    at a speed that drifts between 0.15 and 0.6 source frame per frame, turns back at the run's
+    ends (ping-pong), and sometimes moves on to another run
     through a :data:`LISTEN_SEAM`-frame crossfade, entering it at an end whose mouth area is within
     :data:`LISTEN_SEAM_AREA` of the current one. Between source frames the landmarks are interpolated linearly.
 
@@ -318,7 +323,8 @@ def listener_track(area: np.ndarray, landmarks: np.ndarray | None, runs: list[tu
     pos = float(rng.uniform(a, b - 1)) if b - a > 1 else float(a)
     d = 1.0 if rng.random() < 0.5 else -1.0
     speed = float(rng.uniform(0.15, 0.6))
-    hold = 0
+    hold = int(rng.uniform(0.0, 1.0) * rng.uniform(*LISTEN_STILL_S) * fps)
+    moving = 0
     k = 0
 
     def emit(p):
@@ -332,9 +338,12 @@ def listener_track(area: np.ndarray, landmarks: np.ndarray | None, runs: list[tu
         if hold > 0:
             hold -= 1
             emit(pos)
+            if hold == 0:
+                moving = max(1, int(rng.uniform(*LISTEN_MOVE_S) * fps))
             continue
-        if rng.random() < 1.0 / (3.0 * fps):  # about every 3 s, a still moment
-            hold = int(rng.uniform(0.5, 2.5) * fps)
+        moving -= 1
+        if moving <= 0:  # a slow move is over: still again
+            hold = max(1, int(rng.uniform(*LISTEN_STILL_S) * fps))
         speed = float(np.clip(speed + rng.normal(0.0, 0.05), 0.15, 0.6))
         new = pos + d * speed
         lo, hi = float(a), float(b - 1)
