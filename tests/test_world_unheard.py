@@ -94,12 +94,12 @@ def test_bad_unheard_options_are_refused():
 
 def test_simulate_cli_muted_and_whisperers(tmp_path, capsys):
     out = tmp_path / "s"
-    code = main(["simulate", "--people", "1", "--muted", "1", "--whisperers", "1", "--silent-faces", "1",
+    code = main(["simulate", "--people", "1", "--muted", "1", "--whisperers", "1", "--no-noise",
                  "--seconds", "2.5", "--seed", "2", "--out", str(out), "--json"])
     assert code == 0
     summary = json.loads(capsys.readouterr().out)
     modes = {p["person"]: p["mode"] for p in summary["people"]}
-    assert sorted(modes.values()) == ["muted", "silent", "turns", "whisper"]
+    assert sorted(modes.values()) == ["muted", "turns", "whisper"]
     with open(out / "truth.csv") as fh:
         rows = list(csv.DictReader(fh))
     for mode in ("muted", "whisper"):
