@@ -61,8 +61,8 @@ def best_time(fn, repeats: int) -> tuple[float, float]:
 
 def stage_times(att, y) -> dict:
     """CPU seconds per stage over the frames of ``y``, through the same per-frame path as ``run``:
-    gammatone (``fft`` = the FFTs alone inside the beams, timed again on the same buffers)."""
-    from speakerloc.audio import beams as bm
+    gammatone, beams (the direct cross-correlation kernel and the energies) and map (Lanczos
+    interpolation, log-likelihood, window, softmax, peak)."""
     from speakerloc.audio.attention import BAND_GROUP
 
     att.reset()
@@ -86,17 +86,6 @@ def stage_times(att, y) -> dict:
         c0 = clock()
         att._step(power, energy, 0.0, (j + 0.5) * n / att.sr)
         t["map"] += clock() - c0
-    # The FFTs alone (2 per sub-block, 1 inverse per band and frame), on the beams' own buffers.
-    s_len, n_sub, nfft = bm._sub_blocks(n, 2 * att.beams._L)
-    w = bm._workspace(min(BAND_GROUP, nb), n_sub, nfft)
-    reps = (y.shape[1] // n) * (-(-nb // BAND_GROUP))
-    c0 = clock()
-    for _ in range(reps):
-        np.fft.rfft(w["lb"], axis=-1, out=w["lf"])
-        np.fft.rfft(w["rb"], axis=-1, out=w["rf"])
-        np.fft.irfft(w["cross"], nfft, axis=-1, out=w["xc"])
-    t["fft"] = clock() - c0
-    t["fft_len"] = nfft
     return t
 
 
@@ -158,7 +147,7 @@ def main() -> None:
         rows.append({
             "method": f"attention {n_bands} bands (batch)", "bands": n_bands, "seconds": t_batch[0],
             "cpu_s": t_batch[1], "rtf": seconds / t_batch[0], "rtf_cpu": seconds / t_batch[1],
-            **{f"{k}_s": v for k, v in st.items() if k != "fft_len"}, "fft_len": st["fft_len"],
+            **{f"{k}_s": v for k, v in st.items()},
         })
         rows.append({"method": f"attention {n_bands} bands (stream)", "bands": n_bands, "seconds": t_stream[0],
                      "cpu_s": t_stream[1], "rtf": seconds / t_stream[0], "rtf_cpu": seconds / t_stream[1]})
@@ -189,28 +178,30 @@ def main() -> None:
         errs["SRP-PHAT"].append(abs(float(mirror_to_front(np.rad2deg(doa.azimuth_recon[0]))) - az))
     mae = {k: float(np.mean(v)) for k, v in errs.items()}
 
+    srp_rtf = rows[-1]["rtf_cpu"]
+    for r in rows:
+        r["x_srp_cpu"] = r["rtf_cpu"] / srp_rtf
     table = Table(title=f"audio attention, {seconds:g} s of 48 kHz stereo, one core")
     for c in ("method", "wall (s)", "x real time", "CPU (s)", "x real time (CPU)",
-              "gammatone CPU (s)", "beams CPU (s)", "of which FFTs", "map CPU (s)"):
+              "x SRP-PHAT (CPU)", "gammatone CPU (s)", "beams CPU (s)", "map CPU (s)"):
         table.add_column(c, justify="right")
     for r in rows:
         table.add_row(
             r["method"], f"{r['seconds']:.3f}", f"{r['rtf']:.1f}", f"{r['cpu_s']:.3f}", f"{r['rtf_cpu']:.1f}",
-            *(f"{r[k]:.3f}" if k in r else "" for k in ("gammatone_s", "beams_s", "fft_s", "map_s")),
+            f"{r['rtf_cpu'] / srp_rtf:.2f}",
+            *(f"{r[k]:.3f}" if k in r else "" for k in ("gammatone_s", "beams_s", "map_s")),
         )
     console.print(table)
     limits = []
     for r in rows:
         if "beams_s" in r:
             stages = {k: r[f"{k}_s"] for k in ("gammatone", "beams", "map")}
-            top = max(stages, key=stages.get)
+            stages["python"] = max(r["cpu_s"] - sum(stages.values()), 0.0)
             total = sum(stages.values())
-            limits.append(
-                f"{r['bands']} bands: {top} {100 * stages[top] / total:.0f}% of the CPU time "
-                f"(gammatone {100 * stages['gammatone'] / total:.0f}%, beams {100 * stages['beams'] / total:.0f}% "
-                f"of which FFTs {100 * r['fft_s'] / total:.0f}% [{int(r['fft_len'])}-point, 2 per sub-block + 1 per band and frame], "
-                f"map {100 * stages['map'] / total:.0f}%)"
-            )
+            top = max(stages, key=stages.get)
+            # What each stage alone would allow: the real-time factor if everything else were free.
+            ceil = ", ".join(f"{k} {100 * v / total:.0f}% (alone {seconds / v:.0f}x)" for k, v in stages.items() if v > 0)
+            limits.append(f"{r['bands']} bands: {top} limits ({ceil})")
     for line in limits:
         console.print("limit: " + line)
     acc = Table(title=f"front-hemifield MAE, Surrey BRIR, 0.5 s, 10 dB diffuse noise, {n_trials} trials")
@@ -223,6 +214,7 @@ def main() -> None:
     out = {
         "audio_seconds": seconds, "sr": SR, "threads": 1, "quick": args.quick, "speed": rows,
         "mae_deg": mae, "trials": n_trials, "limits": limits,
+        "targets": {"64 bands >= 50x": rows[0]["rtf_cpu"] >= 50, "128 bands >= 25x": rows[2]["rtf_cpu"] >= 25},
         "note": "best of repeats; wall clock and CPU (process) time; the machine is shared, so wall numbers are noisy",
     }
     res_dir = Path(__file__).resolve().parent / "results"

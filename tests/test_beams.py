@@ -80,3 +80,22 @@ def test_bad_inputs(bands_left60):
         BeamBank(SR, head_model="free-field")
     with pytest.raises(InputError, match="grid_deg must divide 180"):
         BeamBank(SR, grid_deg=7)
+
+
+@pytest.mark.parametrize("head", ["free", "kemar"])
+def test_streamed_frames_equal_the_definition_and_the_dense_lanczos_product(bands_left60, kemar48, head):
+    """The compiled kernels (direct cross-correlation in lag blocks, the sparse Lanczos taps) give
+    the delay-and-sum definition to 1e-9 of the frame's largest power, frame after frame of a
+    stream, for a head whose lag count is not a multiple of the lag block."""
+    bb = BeamBank(SR, head_model=FreeFieldHead() if head == "free" else MeasuredHead.from_hrir(kemar48))
+    n, L = 4000, bb.history_length // 2
+    power = bb.batch_power(bands_left60, n)  # (frames, bands, 2L+1)
+    padded = np.concatenate([np.zeros((2, bands_left60.shape[1], 2 * L)), bands_left60], axis=-1)
+    for f in range(power.shape[0]):
+        # The frame analysed is delayed by L samples (see the module's docstring).
+        left = padded[0, :, L + f * n : L + (f + 1) * n]
+        ref = np.stack([np.mean((left + padded[1, :, L + f * n + k : L + (f + 1) * n + k]) ** 2, axis=-1)
+                        for k in range(-L, L + 1)], axis=-1)
+        assert np.max(np.abs(power[f] - ref)) <= 1e-9 * ref.max()
+    dense = np.maximum(power @ bb._interp, 0.0)
+    assert np.max(np.abs(bb.on_grid(power) - dense)) <= 1e-9 * dense.max()

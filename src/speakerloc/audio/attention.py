@@ -19,9 +19,11 @@ salience is interpolated between lags (integer lags are ~2.4° apart near ±90°
 in the log domain, and a speech-activity / onset signal is produced per frame.
 
 Speed: each frame runs gammatone and beams band group by group (:data:`BAND_GROUP` bands), so
-that a group's band signals are still in cache when the beams read them; the recursion and the
-small loops are compiled (numba), the FFTs are numpy's. On one core this runs ~23x real time at
-64 bands, 48 kHz (``benchmarks/attention.py``), limited by the beams' FFTs.
+that a group's band signals are still in cache when the beams read them; the recursion, the
+direct cross-correlation, the sparse Lanczos interpolation and the small map loops are compiled
+(numba), and nothing goes through BLAS (whose threads cost more than small products on a shared
+machine). ``benchmarks/attention.py`` measures it beside pyroomacoustics SRP-PHAT and says which
+stage limits it.
 
 A one-frame, still-head estimate (:func:`estimate_azimuth`) sums the bands' log-likelihoods over
 the whole segment instead of averaging their normalised maps: on real HRIRs this measured more
