@@ -65,6 +65,10 @@ def collect_cmd(
     gate: str = typer.Option("itd", "--gate", help="Consistency gate with the chunk's GCC-PHAT: itd (sines) | "
                              "azimuth (angles) | off."),
     max_scenes: int = typer.Option(None, "--max-scenes", help="Stop after this many scenes in this session."),
+    workers: int = typer.Option(1, "--workers", min=1, help="Sim: scenes run at once on Ray workers (the "
+                                "dataset is the serial one for the same seed)."),
+    address: str = typer.Option(None, "--address", help="With --workers: the Ray cluster to join (ray start "
+                                "--head prints it) [default: a local Ray]."),
     as_json: bool = typer.Option(False, "--json", help="Print the counts and the label quality as JSON."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
@@ -78,6 +82,8 @@ def collect_cmd(
 
     if robot not in ("sim", "yarp"):
         raise InputError(f"--robot {robot!r}: expected sim or yarp")
+    if robot != "sim" and (workers > 1 or address is not None):
+        raise InputError("--workers and --address spread simulated scenes; a body (--robot yarp) collects serially")
     host, port = parse_server(server)
     if seconds is not None and not seconds > 0:
         raise InputError(f"--seconds must be positive, got {seconds}")
@@ -122,7 +128,13 @@ def collect_cmd(
     if bar is not None:
         bar.start()
     try:
-        if robot == "sim":
+        if robot == "sim" and (workers > 1 or address is not None):
+            from ..parallel import collect_parallel
+
+            res = collect_parallel(out, workers=workers, address=address, samples=samples, head=h, config=cfg,
+                                   policy=policy, seed=seed, resume=resume, overwrite=overwrite,
+                                   max_scenes=max_scenes, progress=progress)
+        elif robot == "sim":
             res = collect(out, samples=samples, head=h, config=cfg, policy=policy, seed=seed, resume=resume,
                           overwrite=overwrite, max_scenes=max_scenes, progress=progress)
         else:

@@ -849,6 +849,50 @@ def _read_log(folder: Path) -> dict:
     return {}
 
 
+def run_scene(k: int, *, seed: int, config: CollectConfig, head, controller, env_config, robot_factory=None,
+              progress=None):
+    """Run collection scene ``k`` of ``seed`` to its end: ``(SceneResult, truth)``.
+
+    The one code path of serial and parallel collection (:func:`collect`, :func:`scene_task`).
+    ``truth`` is the simulator's truth for the labels (quality metadata only).
+    """
+    from ..robot.sim import SimRobot
+    from .quality import attach_truth
+
+    scene, pan0, tilt0 = collection_scene(int(seed) * 100_003 + k, config)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        robot = (robot_factory(scene, str(head), pan0, tilt0, config) if robot_factory
+                 else SimRobot(scene, head=str(head), pan_deg=pan0, tilt_deg=tilt0))
+    try:
+        r = collect_scene(robot, controller, config=config, env_config=env_config,
+                          rng=np.random.default_rng([int(seed), k, 7]), t_offset=k * SCENE_T_STRIDE,
+                          progress=(lambda s: progress({"seconds": s})) if progress else None)
+        truth = attach_truth(robot, r.labelled, sr=config.sr, t_offset=k * SCENE_T_STRIDE)
+    finally:
+        robot.close()
+    return r, truth
+
+
+_WORKER_CONTROLLERS: dict = {}
+
+
+def scene_task(item) -> tuple:
+    """``run_scene`` on a worker from ``(k, spec)``; spec = seed, config dict, policy, head.
+
+    The controller is built once per worker process and reset at every scene (as in the
+    serial run, whose controllers do not carry state across scenes).
+    """
+    k, spec = item
+    key = (spec["policy"], spec["seed"])
+    if key not in _WORKER_CONTROLLERS:
+        _WORKER_CONTROLLERS.clear()
+        _WORKER_CONTROLLERS[key] = make_controller(spec["policy"], seed=spec["seed"])
+    controller, ecfg = _WORKER_CONTROLLERS[key]
+    return run_scene(int(k), seed=spec["seed"], config=CollectConfig.from_dict(spec["config"]), head=spec["head"],
+                     controller=controller, env_config=ecfg)
+
+
 def collect(
     out,
     *,
@@ -871,6 +915,7 @@ def collect(
     face_detector="dlib",
     seconds: float | None = None,
     segment_s: float = 30.0,
+    scene_map=None,
 ) -> dict:
     """Collect ``samples`` self-labelled samples into the dataset ``out`` (simulated scenes or a body).
 
@@ -909,6 +954,11 @@ def collect(
     segment_s : float
         Body only: labels are committed every ``segment_s`` seconds of robot time (a crash or
         Ctrl-C loses at most the segment under way).
+    scene_map : callable(fn, items) -> iterator, optional
+        Simulated scenes only: runs ``fn`` (:func:`scene_task`) over the scenes' items elsewhere
+        and yields the results in the items' order (:func:`speakerloc.parallel.ray_map` spreads
+        them over Ray workers); the dataset is then the serial one for the same seed. Not with
+        ``policy="random"`` (its generator runs across scenes). Default: serial, in this process.
 
     Returns
     -------
@@ -916,9 +966,8 @@ def collect(
         Counts (onsets, kept, labelled, dropped by reason), label quality
         (:func:`speakerloc.selfsup.quality.label_quality`) and where the dataset is.
     """
-    from ..robot.sim import SimRobot
     from .dataset import Dataset
-    from .quality import attach_truth, label_quality
+    from .quality import label_quality
 
     if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
         raise InputError(f"samples must be a positive integer, got {samples!r}")
@@ -969,23 +1018,27 @@ def collect(
     dropped = dict.fromkeys(DROP_REASONS, 0)
     dropped.update({k: int(v) for k, v in log.get("dropped", {}).items()})
     seconds = float(log.get("seconds", 0.0))
-    controller, ecfg = make_controller(policy, seed=seed)
-    renderer_head = str(head)
     k = next_scene
+    stop = None if max_scenes is None else next_scene + int(max_scenes)
+    if scene_map is not None:
+        if policy == "random":
+            raise InputError("the random policy's generator runs across scenes, so its scenes cannot run "
+                             "apart; collect with it serially (one worker)")
+        if robot_factory is not None:
+            raise InputError("a robot_factory runs in this process only; collect with it serially")
+        # Scenes run ahead wherever scene_map sends them and come back in scene order; each is
+        # committed here as one shard, so the dataset is the serial one and a lost worker loses
+        # only its uncommitted scene.
+        spec = {"seed": int(seed), "config": config.to_dict(), "policy": str(policy), "head": str(head)}
+        scenes = scene_map(scene_task, ((j, spec) for j in range(k, stop if stop is not None else 1 << 62)))
+    else:
+        controller, ecfg = make_controller(policy, seed=seed)
+        scenes = (run_scene(j, seed=seed, config=config, head=head, controller=controller, env_config=ecfg,
+                            robot_factory=robot_factory, progress=progress)
+                  for j in range(k, stop if stop is not None else 1 << 62))
     try:
-        while len(ds) < samples and (max_scenes is None or k - next_scene < max_scenes):
-            scene, pan0, tilt0 = collection_scene(int(seed) * 100_003 + k, config)
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                robot = (robot_factory(scene, renderer_head, pan0, tilt0, config) if robot_factory
-                         else SimRobot(scene, head=renderer_head, pan_deg=pan0, tilt_deg=tilt0))
-            try:
-                r = collect_scene(robot, controller, config=config, env_config=ecfg,
-                                  rng=np.random.default_rng([int(seed), k, 7]), t_offset=k * SCENE_T_STRIDE,
-                                  progress=(lambda s: progress({"seconds": s})) if progress else None)
-                truth = attach_truth(robot, r.labelled, sr=config.sr, t_offset=k * SCENE_T_STRIDE)
-            finally:
-                robot.close()
+        while len(ds) < samples and (stop is None or k < stop):
+            r, truth = next(scenes)
             if r.labelled:
                 ds.extend(np.stack([e.x for e in r.labelled]), [e.azimuth_deg for e in r.labelled],
                           [e.elevation_deg for e in r.labelled], pan_deg=[e.pan_deg for e in r.labelled],
@@ -1004,6 +1057,7 @@ def collect(
             if progress is not None:
                 progress({"scene": k, "n": len(ds)})
     finally:
+        scenes.close()
         ds.close()
     q = label_quality(out)
     return {"dataset": str(out), "head": hname, "sr": config.sr, "samples": len(Dataset.open(out, "r")),

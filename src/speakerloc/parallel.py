@@ -1,0 +1,211 @@
+"""Parallel runs on Ray: collection scenes and evaluation episodes spread over cores and machines.
+
+Both jobs are sequences of independent units (a collection scene is drawn from ``(seed, k)``,
+an evaluation episode from its number) whose results are combined in a fixed order, so a
+parallel run gives the serial run's results for the same seeds:
+
+- :func:`collect_parallel`: scenes run on Ray workers a few ahead of the dataset, and come back
+  through :func:`ray_map` in scene order; the collector commits each as one shard, exactly as the
+  serial collector does. A worker lost mid-scene (killed, its machine gone) loses only that
+  uncommitted scene: Ray runs the task again (``retries`` times), and if it cannot, the run
+  stops with a :class:`ParallelError` leaving every scene committed before it (``--resume``
+  continues).
+- :func:`evaluate_parallel`: one task per episode, merged by episode number
+  (:func:`speakerloc.rl.evaluate.merge`).
+
+Ray is imported only when a parallel run starts (the CLI starts without it). ``address=None``
+starts a local Ray with ``workers`` CPUs; an address (``ray start --head`` prints one, or
+``"auto"``) joins that cluster, whose nodes must see the same speakerloc code and data (start
+them with the same ``PYTHONPATH`` / install and ``SPEAKERLOC_DATA``).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
+
+from .errors import InputError, SpeakerlocError
+
+
+class ParallelError(SpeakerlocError):
+    """A parallel unit (scene, episode) failed on its worker, or Ray could not start or connect."""
+
+
+#: Object store of a local Ray (bytes): results are a scene's labels, a few MB at most.
+LOCAL_OBJECT_STORE_BYTES = 256 << 20
+
+
+def _check_workers(workers) -> int:
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise InputError(f"workers must be a positive integer, got {workers!r}")
+    return workers
+
+
+def _ray(workers: int, address: str | None):
+    """Ray, initialised (local with ``workers`` CPUs, or joined to ``address``); and whether we started it."""
+    try:
+        import ray
+    except ImportError as exc:  # pragma: no cover - ray is a dependency
+        raise ParallelError("parallel runs need ray (pip install ray)") from exc
+    if ray.is_initialized():
+        return ray, False
+    kw = {"include_dashboard": False, "log_to_driver": False, "configure_logging": True,
+          "logging_level": "error"}
+    try:
+        if address:
+            ray.init(address=address, **kw)
+        else:
+            ray.init(num_cpus=workers, object_store_memory=LOCAL_OBJECT_STORE_BYTES, **kw)
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        where = f"the Ray cluster at {address}" if address else "a local Ray"
+        raise ParallelError(f"could not start or join {where}: {exc}") from None
+    return ray, True
+
+
+def ray_map(fn: Callable, items: Iterable, *, workers: int, address: str | None = None,
+            retries: int = 2) -> Iterator:
+    """``fn(item)`` for each item on Ray workers, yielded in the items' order.
+
+    At most ``workers`` items are in flight; the next one is submitted as soon as the oldest is
+    taken, so a consumer that stops early (closes the generator) wastes at most ``workers - 1``
+    units, which are cancelled.
+
+    Parameters
+    ----------
+    fn : callable
+        A module-level function (pickled by reference: the workers import its module).
+    items : iterable
+        Picklable arguments, possibly endless (consumed lazily).
+    workers : int
+        Units at once (the local Ray's CPUs when ``address`` is None).
+    address : str, optional
+        Ray cluster to join; default a local Ray, shut down when the generator ends.
+    retries : int
+        Times a unit is run again after its worker process died (an exception raised *by*
+        ``fn`` is not retried: it is a bug or bad input, and raised here).
+
+    Raises
+    ------
+    ParallelError
+        A unit whose worker died more than ``retries`` times, or Ray not reachable.
+    Exception
+        What ``fn`` raised on the worker (its own type when it is a SpeakerlocError).
+    """
+    workers = _check_workers(workers)
+    ray, started = _ray(workers, address)
+    task = ray.remote(num_cpus=1, max_retries=int(retries), retry_exceptions=False)(fn)
+    it = iter(items)
+    pending: deque = deque()
+
+    def submit() -> None:
+        for item in it:
+            pending.append(task.remote(item))
+            return
+
+    try:
+        for _ in range(workers):
+            submit()
+        while pending:
+            ref = pending.popleft()
+            try:
+                res = ray.get(ref)
+            except ray.exceptions.RayTaskError as exc:
+                cause = getattr(exc, "cause", None)
+                if isinstance(cause, SpeakerlocError):
+                    raise cause from None
+                raise ParallelError(f"a parallel unit failed on its worker: {cause!r}") from None
+            except ray.exceptions.RayError as exc:
+                raise ParallelError(
+                    f"a parallel unit was lost ({type(exc).__name__}) after {retries} retries; what was "
+                    "committed before it is kept"
+                ) from None
+            submit()
+            yield res
+    finally:
+        for ref in pending:
+            try:
+                ray.cancel(ref, force=True)
+            except Exception:  # noqa: BLE001 - best effort: the unit may have finished meanwhile
+                pass
+        if started:
+            ray.shutdown()
+
+
+def collect_parallel(out, *, workers: int, address: str | None = None, retries: int = 2, **kw) -> dict:
+    """:func:`speakerloc.selfsup.collect.collect` with its scenes on ``workers`` Ray workers.
+
+    Same arguments and result as ``collect`` (simulated scenes only); the dataset is the one
+    ``collect`` writes serially for the same seed. ``retries``: runs of a scene after its worker
+    died (see :func:`ray_map`).
+    """
+    from .selfsup.collect import collect
+
+    _check_workers(workers)
+    if kw.get("robot", "sim") != "sim":
+        raise InputError("parallel collection runs simulated scenes; a body (--robot yarp) collects serially")
+
+    def scene_map(fn, items):
+        return ray_map(fn, items, workers=workers, address=address, retries=retries)
+
+    return collect(out, scene_map=scene_map, **kw)
+
+
+def _episode_task(item) -> dict:
+    """Evaluate the controllers of ``spec`` on one episode (records kept, for :func:`merge`)."""
+    episode, spec = item
+    from .rl.evaluate import evaluate
+
+    controllers, env_config = build_controllers(spec)
+    return evaluate(controllers, episodes=1, seed=int(episode), fidelity=spec["fidelity"],
+                    scenario=spec["scenario"], env_config=env_config, keep_records=True)
+
+
+def build_controllers(spec: dict) -> tuple[dict, object]:
+    """Controllers ``{name: controller}`` and the policy's env config from a picklable spec:
+    ``names`` (policy, scripted, bypass), ``model`` (policy path or None), ``bypass`` (model spec)."""
+    from .rl.baselines import ScriptedController
+    from .rl.policy import PolicyController
+
+    pc = PolicyController(spec.get("model"))
+    out: dict = {}
+    for n in spec["names"]:
+        if n == "policy":
+            out[n] = pc
+        elif n == "scripted":
+            out[n] = ScriptedController()
+        elif n == "bypass":
+            from .rl.bypass import BypassController
+
+            out[n] = BypassController(spec["bypass"], pan_step_deg=pc.env_config.pan_step_deg)
+        else:
+            raise InputError(f"controller {n!r} cannot be evaluated in parallel (expected policy, scripted, bypass)")
+    return out, pc.env_config
+
+
+def evaluate_parallel(spec: dict, *, episodes: int, seed: int, workers: int, address: str | None = None,
+                      progress=None) -> dict:
+    """:func:`speakerloc.rl.evaluate.evaluate` with one Ray task per episode, merged by episode.
+
+    ``spec``: ``names``, ``model``, ``bypass``, ``fidelity``, ``scenario`` (see
+    :func:`build_controllers`). The random baseline is refused: its generator runs across
+    episodes, so its episodes cannot run apart and still match the serial run.
+
+    Returns the merged ``{name: metrics}`` with every controller's per-episode ``records``.
+    """
+    from .rl.evaluate import merge
+
+    if "random" in spec["names"]:
+        raise InputError("the random controller's generator runs across episodes; evaluate it serially "
+                         "(--workers 1) or leave it out of --controllers")
+    details = []
+    items = ((int(seed) + k, spec) for k in range(int(episodes)))
+    for i, d in enumerate(ray_map(_episode_task, items, workers=workers, address=address)):
+        details.append(d)
+        if progress is not None:
+            progress(i + 1, int(episodes))
+    res = merge(details)
+    for name in res:
+        res[name]["records"] = sorted((r for d in details for r in d[name]["records"]), key=lambda r: r["episode"])
+        res[name]["wall_s"] = round(sum(d[name]["wall_s"] for d in details), 1)
+    return res
+

@@ -1,0 +1,93 @@
+"""Parallel collection on Ray: the serial dataset for the same seed, and a killed worker loses
+only its uncommitted scene (the run stops, ``resume`` on more workers completes it identically)."""
+
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from speakerloc.errors import InputError
+from speakerloc.selfsup import collect as C
+from speakerloc.selfsup.dataset import Dataset
+
+ray = pytest.importorskip("ray")
+
+from speakerloc.parallel import ParallelError, collect_parallel  # noqa: E402
+
+CFG = C.CollectConfig(scene_s=8.0, n_talkers=(2, 2), turn_s=(3.0, 5.0), consistency_deg=None)  # seed 3: 5, 0, 5 labels
+
+
+def _busy_scene_workers() -> list[int]:
+    """PIDs of Ray worker processes running a collection scene right now (Ray titles them)."""
+    pids = []
+    for p in Path("/proc").iterdir():
+        if p.name.isdigit():
+            try:
+                if (p / "cmdline").read_bytes().startswith(b"ray::scene_task"):
+                    pids.append(int(p.name))
+            except OSError:
+                pass
+    return pids
+
+
+def _kill_second_scene(out: Path, done: threading.Event, killed: list) -> None:
+    """Once scene 0 is committed, SIGKILL the worker running scene 1 (one worker: the only busy one)."""
+    while not done.is_set():
+        log = C._read_log(out) if out.exists() else {}
+        if log.get("next_scene", 0) >= 1:
+            pids = _busy_scene_workers()
+            if pids:
+                os.kill(pids[0], signal.SIGKILL)
+                killed.append(pids[0])
+                return
+        time.sleep(0.05)
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, object_store_memory=128 << 20)
+    yield
+    ray.shutdown()
+
+
+@pytest.mark.slow
+def test_parallel_collection_is_the_serial_one_and_a_killed_worker_loses_only_its_scene(tmp_path, local_ray):
+    serial = tmp_path / "serial"
+    r_serial = C.collect(serial, samples=10_000, head="icub", config=CFG, seed=3, max_scenes=3)
+
+    out = tmp_path / "parallel"
+    done, killed = threading.Event(), []
+    watcher = threading.Thread(target=_kill_second_scene, args=(out, done, killed), daemon=True)
+    watcher.start()
+    try:
+        with pytest.raises(ParallelError, match="lost"):
+            collect_parallel(out, workers=1, retries=0, samples=10_000, head="icub", config=CFG, seed=3,
+                             max_scenes=3)
+    finally:
+        done.set()
+        watcher.join()
+    assert killed, "no worker was seen running scene 1"
+    # Only the killed scene is missing: the dataset holds exactly the serial run's scene 0.
+    ser = Dataset.open(serial, "r").arrays(fields=("t", "x", "azimuth_deg"))
+    part = Dataset.open(out, "r").arrays(fields=("t", "x", "azimuth_deg"))
+    n0 = int(np.sum(ser["t"] < C.SCENE_T_STRIDE))
+    assert part["t"].size == n0 > 0
+    np.testing.assert_array_equal(part["x"], ser["x"][:n0])
+    assert C._read_log(out)["next_scene"] == 1
+
+    # Resumed on two workers: scenes 1 and 2 run at once, and the dataset is the serial one.
+    r = collect_parallel(out, workers=2, samples=10_000, head="icub", seed=3, resume=True, max_scenes=2)
+    assert Dataset.open(out, "r").content_hash() == Dataset.open(serial, "r").content_hash()
+    for k in ("samples", "onsets", "kept", "labelled", "dropped", "scenes"):
+        assert r[k] == r_serial[k], k
+
+
+def test_parallel_collection_refuses_what_cannot_match_the_serial_run(tmp_path):
+    with pytest.raises(InputError, match="random"):
+        collect_parallel(tmp_path / "r", workers=2, samples=10, head="icub", config=CFG, policy="random")
+    with pytest.raises(InputError, match="workers"):
+        collect_parallel(tmp_path / "w", workers=0, samples=10, head="icub", config=CFG)
