@@ -150,12 +150,21 @@ def collect_parallel(out, *, workers: int, address: str | None = None, retries: 
     return collect(out, scene_map=scene_map, **kw)
 
 
+_WORKER_CONTROLLERS: dict = {}
+
+
 def _episode_task(item) -> dict:
     """Evaluate the controllers of ``spec`` on one episode (records kept, for :func:`merge`)."""
     episode, spec = item
     from .rl.evaluate import evaluate
 
-    controllers, env_config = build_controllers(spec)
+    key = repr(sorted((k, v) for k, v in spec.items() if k in ("names", "model", "bypass")))
+    if key not in _WORKER_CONTROLLERS:
+        # built once per worker process (loading a policy costs more than a fast episode);
+        # every controller is reset at each episode, as in the serial run
+        _WORKER_CONTROLLERS.clear()
+        _WORKER_CONTROLLERS[key] = build_controllers(spec)
+    controllers, env_config = _WORKER_CONTROLLERS[key]
     return evaluate(controllers, episodes=1, seed=int(episode), fidelity=spec["fidelity"],
                     scenario=spec["scenario"], env_config=env_config, keep_records=True)
 

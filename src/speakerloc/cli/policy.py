@@ -37,6 +37,8 @@ def train_policy_cmd(
     algo: str = typer.Option("ppo", "--algo", help="ppo | dqn."),
     seed: int = typer.Option(0, "--seed", help="Training seed."),
     n_envs: int = typer.Option(8, "--n-envs", help="Parallel fast environments."),
+    subproc: bool = typer.Option(False, "--subproc", help="Step the --n-envs environments in their own "
+                                 "processes (one core each; the same rollouts and policy)."),
     bc_steps: int = typer.Option(60_000, "--bc-steps", help="Scripted-rule steps cloned before RL (0 = none)."),
     error_model: Path | None = typer.Option(
         None, "--error-model", help="Attention error model JSON (default: the shipped measured one)."),
@@ -83,7 +85,8 @@ def train_policy_cmd(
         raise InputError(f"--bc-steps must be >= 0, got {bc_steps}")
     cfg = TrainConfig(algo=algo, total_steps=steps, seed=seed, n_envs=n_envs, bc_steps=bc_steps)
     em = ErrorModel.load(error_model) if error_model is not None else None
-    info = train(out, cfg, error_model=em, resume=not fresh, progress=not as_json and sys.stderr.isatty())
+    info = train(out, cfg, error_model=em, resume=not fresh, progress=not as_json and sys.stderr.isatty(),
+                 subproc=subproc)
     _print_info(info, out, as_json)
 
 
@@ -167,6 +170,10 @@ def evaluate_policy_cmd(
     bypass: str | None = typer.Option(
         None, "--bypass", help="Also evaluate the localiser bypass (head turns straight to this deep "
         "localiser's estimate): model:icub, model:cortex or a model file."),
+    workers: int = typer.Option(1, "--workers", min=1, help="Episodes run at once on Ray workers (the metrics "
+                                "are the serial ones; not with the random controller)."),
+    address: str = typer.Option(None, "--address", help="With --workers: the Ray cluster to join [default: a "
+                                "local Ray]."),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON."),
 ) -> None:
     """Evaluate the policy and the scripted and random baselines on the same episodes; metrics
@@ -198,11 +205,26 @@ def evaluate_policy_cmd(
         from ..rl.bypass import BypassController
 
         chosen["bypass"] = BypassController(bypass, pan_step_deg=pc.env_config.pan_step_deg)
-    prog, cb = _progress(episodes * len(chosen), f"evaluate ({fidelity})")
-    with prog:
-        res = evaluate(chosen, episodes=episodes, seed=seed, fidelity=fidelity, scenario=scenario,
-                       env_config=pc.env_config, progress=cb, keep_records=details is not None,
-                       trace_first=plot is not None)
+    if workers > 1 or address is not None:
+        from ..parallel import evaluate_parallel
+
+        if plot is not None:
+            raise InputError("--plot draws the first episode's trajectory in this process; leave out --workers")
+        spec = {"names": list(chosen), "model": None if model is None else str(model), "bypass": bypass,
+                "fidelity": fidelity, "scenario": scenario}
+        prog, cb = _progress(episodes, f"evaluate ({fidelity}, {workers} workers)")
+        with prog:
+            res = evaluate_parallel(spec, episodes=episodes, seed=seed, workers=workers, address=address,
+                                    progress=cb)
+        if details is None:
+            for v in res.values():
+                v.pop("records", None)
+    else:
+        prog, cb = _progress(episodes * len(chosen), f"evaluate ({fidelity})")
+        with prog:
+            res = evaluate(chosen, episodes=episodes, seed=seed, fidelity=fidelity, scenario=scenario,
+                           env_config=pc.env_config, progress=cb, keep_records=details is not None,
+                           trace_first=plot is not None)
     if plot is not None:
         from ..report.policy import plot_trajectory
 

@@ -153,6 +153,7 @@ def train(
     resume: bool = True,
     progress: bool = False,
     verbose: int = 0,
+    subproc: bool = False,
 ) -> dict:
     """Train a policy in the fast world; write the run folder (see the module docstring).
 
@@ -167,6 +168,11 @@ def train(
         Continue from the latest checkpoint in ``out_dir/checkpoints`` when there is one.
     progress : bool
         Show SB3's rich progress bar.
+    subproc : bool
+        Step the ``n_envs`` environments in their own processes (SB3 ``SubprocVecEnv``, one core
+        each) instead of in this one: the same seeded environments, so the same rollouts and
+        the same policy; worth it when an environment step costs more than the inter-process
+        round trip.
 
     Returns
     -------
@@ -204,7 +210,12 @@ def train(
         (lambda r=r: make_fast_env(cfg, error_model=em, monitor=str(mon_dir / f"p{part}_e{r}"), rank=r + 100 * part))
         for r in range(cfg.n_envs)
     ]
-    venv = DummyVecEnv(fns)
+    if subproc and cfg.n_envs > 1:
+        from stable_baselines3.common.vec_env import SubprocVecEnv
+
+        venv = SubprocVecEnv(fns, start_method="forkserver")
+    else:
+        venv = DummyVecEnv(fns)
     venv.seed(cfg.seed + 7919 * part)
     policy_kwargs = {"net_arch": list(cfg.net_arch)}
     algo = PPO if cfg.algo == "ppo" else DQN
