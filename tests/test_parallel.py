@@ -91,3 +91,21 @@ def test_parallel_collection_refuses_what_cannot_match_the_serial_run(tmp_path):
         collect_parallel(tmp_path / "r", workers=2, samples=10, head="icub", config=CFG, policy="random")
     with pytest.raises(InputError, match="workers"):
         collect_parallel(tmp_path / "w", workers=0, samples=10, head="icub", config=CFG)
+
+
+@pytest.mark.slow
+def test_parallel_evaluation_gives_the_serial_metrics(local_ray):
+    from speakerloc.parallel import build_controllers, evaluate_parallel
+    from speakerloc.rl.evaluate import evaluate
+
+    spec = {"names": ["policy", "scripted"], "model": None, "bypass": None, "fidelity": "fast",
+            "scenario": "eval"}
+    ctl, ecfg = build_controllers(spec)
+    serial = evaluate(ctl, episodes=2, seed=500, fidelity="fast", env_config=ecfg, keep_records=True)
+    par = evaluate_parallel(spec, episodes=2, seed=500, workers=2)
+    for name in ("policy", "scripted"):
+        assert par[name]["records"] == serial[name]["records"]
+        for k in ("success_rate", "median_time_to_fixation_s", "frac_time_speaker_in_view"):
+            assert par[name][k] == serial[name][k], (name, k)
+    with pytest.raises(InputError, match="random"):
+        evaluate_parallel({**spec, "names": ["random"]}, episodes=1, seed=0, workers=2)
