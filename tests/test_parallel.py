@@ -109,3 +109,54 @@ def test_parallel_evaluation_gives_the_serial_metrics(local_ray):
             assert par[name][k] == serial[name][k], (name, k)
     with pytest.raises(InputError, match="random"):
         evaluate_parallel({**spec, "names": ["random"]}, episodes=1, seed=0, workers=2)
+
+
+def _pids_with(marker: str) -> list[int]:
+    out = []
+    for p in Path("/proc").iterdir():
+        if p.name.isdigit():
+            try:
+                if marker.encode() in (p / "cmdline").read_bytes():
+                    out.append(int(p.name))
+            except OSError:
+                pass
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(os.environ.get("SPEAKERLOC_TEST_RAY_CLUSTER") != "1",
+                    reason="opt-in (about a minute): SPEAKERLOC_TEST_RAY_CLUSTER=1 starts a two-node local Ray cluster")
+def test_collect_on_a_two_node_local_cluster_is_the_serial_one(tmp_path):
+    """``ray start --head`` plus a second ``ray start --address`` node on this machine (loopback),
+    then ``speakerloc collect --workers 2 --address``: the dataset is the serial one."""
+    import subprocess
+    import sys
+
+    ray_bin = str(Path(sys.executable).with_name("ray"))
+    tmp = tmp_path / "raytmp"
+    tmp.mkdir()
+    port = 6300 + os.getpid() % 500
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p.endswith("src"))
+           or os.environ.get("PYTHONPATH", "")}
+    try:
+        subprocess.run([ray_bin, "start", "--head", "--port", str(port), "--node-ip-address", "127.0.0.1",
+                        "--num-cpus", "1", "--include-dashboard", "false", "--disable-usage-stats",
+                        "--temp-dir", str(tmp)], check=True, env=env, capture_output=True, timeout=120)
+        subprocess.run([ray_bin, "start", "--address", f"127.0.0.1:{port}", "--node-ip-address", "127.0.0.1",
+                        "--num-cpus", "1", "--disable-usage-stats"], check=True, env=env, capture_output=True,
+                       timeout=120)
+        out = tmp_path / "cluster"
+        subprocess.run([sys.executable, "-m", "speakerloc", "collect", "--out", str(out), "--scene-seconds", "8",
+                        "--talkers", "2,2", "--max-scenes", "3", "-n", "100000", "--seed", "3", "--json",
+                        "--workers", "2", "--address", f"127.0.0.1:{port}"], check=True, env=env,
+                       capture_output=True, timeout=300)
+    finally:
+        for pid in _pids_with(str(tmp)):
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except OSError:
+                pass
+    serial = tmp_path / "serial"
+    C.collect(serial, samples=100_000, head="icub", config=C.CollectConfig(scene_s=8.0, n_talkers=(2, 2)), seed=3,
+              max_scenes=3)
+    assert Dataset.open(out, "r").content_hash() == Dataset.open(serial, "r").content_hash()

@@ -55,7 +55,8 @@ def _ray(workers: int, address: str | None):
         if address:
             ray.init(address=address, **kw)
         else:
-            ray.init(num_cpus=workers, object_store_memory=LOCAL_OBJECT_STORE_BYTES, **kw)
+            # "local": a fresh Ray of our own, never a cluster someone started on this machine
+            ray.init(address="local", num_cpus=workers, object_store_memory=LOCAL_OBJECT_STORE_BYTES, **kw)
     except (ConnectionError, RuntimeError, ValueError) as exc:
         where = f"the Ray cluster at {address}" if address else "a local Ray"
         raise ParallelError(f"could not start or join {where}: {exc}") from None

@@ -96,13 +96,20 @@ class DemoConfig:
     policy_steps: int = 250_000
     policy_episodes: int = 10
     policy_seed: int = 10_000
-    # collection
-    collect_samples: int = 400
-    collect_max_scenes: int = 60
-    collect_scene_s: float = 30.0
-    # localiser
+    # collection: enough labels, with glances near the neck limits for lateral ones, on two Ray
+    # workers (the dataset is the serial one for the same seed; see speakerloc.parallel)
+    collect_samples: int = 2000
+    collect_max_scenes: int = 400
+    collect_scene_s: float = 40.0
+    collect_explore: str = "edges"
+    collect_workers: int = 2
+    # localiser: trained on the labels and their left-right mirror images (the iCub pair is
+    # symmetric), as the shipped model:icub was
     localiser_epochs: int = 30
-    localiser_time_limit_s: float | None = 120.0
+    localiser_time_limit_s: float | None = 240.0
+    localiser_mirror: bool = True
+    localiser_augment_copies: int = 3
+    localiser_sigma_az_deg: float = 2.0
     eval_azimuth_step_deg: float = 10.0
     eval_segments_per_file: int = 2
     eval_voices: int | None = None  # held-out speech recordings used (None: all of them)
@@ -121,7 +128,8 @@ class DemoConfig:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InputError(f"{k} must be a number > 0, got {v!r}")
         for k in ("n_people", "policy_steps", "policy_episodes", "collect_samples", "collect_max_scenes",
-                  "localiser_epochs", "eval_segments_per_file", "bypass_episodes"):
+                  "collect_workers", "localiser_epochs", "eval_segments_per_file", "bypass_episodes",
+                  "localiser_augment_copies"):
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise InputError(f"{k} must be a positive integer, got {v!r}")
@@ -140,6 +148,8 @@ class DemoConfig:
         """A few-minute run (``speakerloc demo --quick``): every stage, tiny sizes."""
         base = dict(name="demo-quick", preset="quick", n_people=2, scene_s=8.0, policy_steps=20_000,
                     policy_episodes=2, collect_samples=16, collect_max_scenes=12, collect_scene_s=20.0,
+                    collect_explore="away", collect_workers=1, localiser_mirror=False,
+                    localiser_augment_copies=2, localiser_sigma_az_deg=4.0,
                     localiser_epochs=8, localiser_time_limit_s=20.0, eval_azimuth_step_deg=30.0,
                     eval_segments_per_file=1, eval_voices=2, compare_shipped=True, bypass_episodes=1)
         return cls(**{**base, **kw})
@@ -742,7 +752,7 @@ def stage_collect(cfg: DemoConfig, out: Path, ctx: RunContext) -> StageResult:
     from .rl.policy import default_model_dir
 
     policy = "default" if Path(model_dir) == default_model_dir() else str(model_dir)
-    ccfg = CollectConfig(scene_s=cfg.collect_scene_s)
+    ccfg = CollectConfig(scene_s=cfg.collect_scene_s, explore_mode=cfg.collect_explore)
     upd = ctx.bars.task("collect: self-labelled samples", cfg.collect_samples)
 
     def progress(ev):
@@ -751,8 +761,14 @@ def stage_collect(cfg: DemoConfig, out: Path, ctx: RunContext) -> StageResult:
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        r = collect(out / "dataset", samples=cfg.collect_samples, head="icub", config=ccfg, policy=policy,
-                    seed=cfg.seed, overwrite=True, max_scenes=cfg.collect_max_scenes, progress=progress)
+        kw = dict(samples=cfg.collect_samples, head="icub", config=ccfg, policy=policy, seed=cfg.seed,
+                  overwrite=True, max_scenes=cfg.collect_max_scenes, progress=progress)
+        if cfg.collect_workers > 1:
+            from .parallel import collect_parallel
+
+            r = collect_parallel(out / "dataset", workers=cfg.collect_workers, **kw)
+        else:
+            r = collect(out / "dataset", **kw)
     ds = Dataset.open(out / "dataset", "r")
     a = ds.arrays(fields=("azimuth_deg", "truth"))
     q = r["quality"]
@@ -836,8 +852,15 @@ def stage_localiser(cfg: DemoConfig, out: Path, ctx: RunContext) -> StageResult:
         raise InputError(f"no dataset at {ds}: run the collect stage first")
     upd = ctx.bars.task("localiser: training", 1)
     model_path = out / "localiser.pt"
-    tr = train(TrainConfig(dataset=str(ds), out=str(model_path), epochs=cfg.localiser_epochs, seed=cfg.seed,
+    train_ds = ds
+    if cfg.localiser_mirror:
+        from .selfsup.defaults import merge_datasets
+
+        train_ds = out / "dataset-mirrored"
+        merge_datasets([ds], train_ds, mirror=True, overwrite=True)
+    tr = train(TrainConfig(dataset=str(train_ds), out=str(model_path), epochs=cfg.localiser_epochs, seed=cfg.seed,
                            time_limit_s=cfg.localiser_time_limit_s, progress=False,
+                           augment_copies=cfg.localiser_augment_copies, sigma_az_deg=cfg.localiser_sigma_az_deg,
                            command=f"speakerloc demo ({cfg.preset} preset)"))
     upd(1)
     loc = Localiser.load(model_path)
