@@ -21,13 +21,26 @@ from speakerloc.parallel import ParallelError, collect_parallel  # noqa: E402
 CFG = C.CollectConfig(scene_s=8.0, n_talkers=(2, 2), turn_s=(3.0, 5.0), consistency_deg=None)  # seed 3: 5, 0, 5 labels
 
 
+def _descends_from_us(pid: int) -> bool:
+    """Whether ``pid`` is a descendant of this process (the local Ray this test started)."""
+    me = os.getpid()
+    try:
+        while pid > 1:
+            pid = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+            if pid == me:
+                return True
+    except (OSError, ValueError, IndexError):
+        pass
+    return False
+
+
 def _busy_scene_workers() -> list[int]:
-    """PIDs of Ray worker processes running a collection scene right now (Ray titles them)."""
+    """PIDs of our Ray's worker processes running a collection scene right now (Ray titles them)."""
     pids = []
     for p in Path("/proc").iterdir():
         if p.name.isdigit():
             try:
-                if (p / "cmdline").read_bytes().startswith(b"ray::scene_task"):
+                if (p / "cmdline").read_bytes().startswith(b"ray::scene_task") and _descends_from_us(int(p.name)):
                     pids.append(int(p.name))
             except OSError:
                 pass
@@ -133,8 +146,10 @@ def test_collect_on_a_two_node_local_cluster_is_the_serial_one(tmp_path):
     import sys
 
     ray_bin = str(Path(sys.executable).with_name("ray"))
-    tmp = tmp_path / "raytmp"
-    tmp.mkdir()
+    import shutil
+    import tempfile
+
+    tmp = Path(tempfile.mkdtemp(prefix="rt", dir="/tmp"))  # short: Ray's socket paths must fit 107 bytes
     port = 6300 + os.getpid() % 500
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p.endswith("src"))
            or os.environ.get("PYTHONPATH", "")}
@@ -156,6 +171,7 @@ def test_collect_on_a_two_node_local_cluster_is_the_serial_one(tmp_path):
                 os.kill(pid, signal.SIGKILL)
             except OSError:
                 pass
+        shutil.rmtree(tmp, ignore_errors=True)
     serial = tmp_path / "serial"
     C.collect(serial, samples=100_000, head="icub", config=C.CollectConfig(scene_s=8.0, n_talkers=(2, 2)), seed=3,
               max_scenes=3)

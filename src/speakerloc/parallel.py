@@ -21,7 +21,6 @@ them with the same ``PYTHONPATH`` / install and ``SPEAKERLOC_DATA``).
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 
 from .errors import InputError, SpeakerlocError
@@ -64,12 +63,13 @@ def _ray(workers: int, address: str | None):
 
 
 def ray_map(fn: Callable, items: Iterable, *, workers: int, address: str | None = None,
-            retries: int = 2) -> Iterator:
+            retries: int = 2, ahead: int = 4) -> Iterator:
     """``fn(item)`` for each item on Ray workers, yielded in the items' order.
 
-    At most ``workers`` items are in flight; the next one is submitted as soon as the oldest is
-    taken, so a consumer that stops early (closes the generator) wastes at most ``workers - 1``
-    units, which are cancelled.
+    ``workers`` units run at once; a worker that finishes takes the next item at once, even
+    when an older unit is still running (its result waits, at most ``ahead * workers`` items
+    beyond the oldest unfinished one), so one slow unit does not idle the others. A consumer
+    that stops early (closes the generator) has the units in flight cancelled.
 
     Parameters
     ----------
@@ -80,50 +80,68 @@ def ray_map(fn: Callable, items: Iterable, *, workers: int, address: str | None 
     workers : int
         Units at once (the local Ray's CPUs when ``address`` is None).
     address : str, optional
-        Ray cluster to join; default a local Ray, shut down when the generator ends.
+        Ray cluster to join; default a local Ray of its own, shut down when the generator ends.
     retries : int
         Times a unit is run again after its worker process died (an exception raised *by*
         ``fn`` is not retried: it is a bug or bad input, and raised here).
+    ahead : int
+        Results kept waiting for an older unit, in multiples of ``workers``.
 
     Raises
     ------
     ParallelError
-        A unit whose worker died more than ``retries`` times, or Ray not reachable.
+        When the consumer reaches a unit whose worker died more than ``retries`` times (every
+        older result has been yielded first), or Ray is not reachable.
     Exception
-        What ``fn`` raised on the worker (its own type when it is a SpeakerlocError).
+        What ``fn`` raised on the worker (its own type when it is a SpeakerlocError), at that
+        unit's turn.
     """
     workers = _check_workers(workers)
     ray, started = _ray(workers, address)
     task = ray.remote(num_cpus=1, max_retries=int(retries), retry_exceptions=False)(fn)
     it = iter(items)
-    pending: deque = deque()
+    running: dict = {}  # ObjectRef -> index
+    done: dict = {}  # index -> (ok, value)
+    n_in, n_out, exhausted = 0, 0, False
+    limit = max(1, int(ahead)) * workers
 
-    def submit() -> None:
-        for item in it:
-            pending.append(task.remote(item))
-            return
+    def fetch(ref):
+        try:
+            return True, ray.get(ref)
+        except ray.exceptions.RayTaskError as exc:
+            cause = getattr(exc, "cause", None)
+            if isinstance(cause, SpeakerlocError):
+                return False, cause
+            return False, ParallelError(f"a parallel unit failed on its worker: {cause!r}")
+        except ray.exceptions.RayError as exc:
+            return False, ParallelError(
+                f"a parallel unit was lost ({type(exc).__name__}) after {retries} retries; what was "
+                "committed before it is kept")
 
     try:
-        for _ in range(workers):
-            submit()
-        while pending:
-            ref = pending.popleft()
-            try:
-                res = ray.get(ref)
-            except ray.exceptions.RayTaskError as exc:
-                cause = getattr(exc, "cause", None)
-                if isinstance(cause, SpeakerlocError):
-                    raise cause from None
-                raise ParallelError(f"a parallel unit failed on its worker: {cause!r}") from None
-            except ray.exceptions.RayError as exc:
-                raise ParallelError(
-                    f"a parallel unit was lost ({type(exc).__name__}) after {retries} retries; what was "
-                    "committed before it is kept"
-                ) from None
-            submit()
-            yield res
+        while True:
+            while not exhausted and len(running) < workers and n_in - n_out < limit:
+                try:
+                    item = next(it)
+                except StopIteration:
+                    exhausted = True
+                    break
+                running[task.remote(item)] = n_in
+                n_in += 1
+            if n_out in done:
+                ok, value = done.pop(n_out)
+                n_out += 1
+                if not ok:
+                    raise value
+                yield value
+                continue
+            if not running:
+                return
+            ready, _ = ray.wait(list(running), num_returns=1)
+            for ref in ready:
+                done[running.pop(ref)] = fetch(ref)
     finally:
-        for ref in pending:
+        for ref in running:
             try:
                 ray.cancel(ref, force=True)
             except Exception:  # noqa: BLE001 - best effort: the unit may have finished meanwhile
