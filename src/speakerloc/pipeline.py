@@ -133,6 +133,10 @@ class DemoConfig:
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise InputError(f"{k} must be a positive integer, got {v!r}")
+        if self.collect_explore not in ("away", "random", "edges"):
+            raise InputError(f"collect_explore must be away, random or edges, got {self.collect_explore!r}")
+        if not (isinstance(self.localiser_sigma_az_deg, (int, float)) and self.localiser_sigma_az_deg > 0):
+            raise InputError(f"localiser_sigma_az_deg must be a number > 0, got {self.localiser_sigma_az_deg!r}")
         if not 2 <= self.n_people <= 3:
             raise InputError(f"n_people must be 2 or 3 (the demo scene), got {self.n_people}")
         if self.scene_s < 6:
