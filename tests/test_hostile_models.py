@@ -171,11 +171,14 @@ def _resave(src: Path, dst: Path, edit) -> Path:
     return dst
 
 
-def _bomb(dst: Path) -> Path:
-    """A zip of ~40 KB that unpacks to 40 MB (deflated zeros) with torch's member names."""
-    with zipfile.ZipFile(dst, "w", compression=zipfile.ZIP_DEFLATED) as z:
-        z.writestr("archive/data.pkl", b"\x80\x02}q\x00.")
-        z.writestr("archive/data/0", bytes(40 << 20))
+def _bomb(dst: Path, mb: int = 40) -> Path:
+    """A real torch file of ``mb`` MB of zeros, re-zipped with deflate: ~40 kB on disk, and
+    torch itself (miniz) would unpack every byte on load."""
+    buf = io.BytesIO()
+    torch.save({"info_json": "{}", "state_dict": {"w": torch.zeros(mb << 18)}}, buf)
+    with zipfile.ZipFile(buf) as zi, zipfile.ZipFile(dst, "w", compression=zipfile.ZIP_DEFLATED) as zo:
+        for n in zi.namelist():
+            zo.writestr(n, zi.read(n))
     return dst
 
 
