@@ -227,9 +227,9 @@ def main() -> None:
     }
     res_dir = Path(__file__).resolve().parent / "results"
     res_dir.mkdir(parents=True, exist_ok=True)
-    tmp = res_dir / "attention.json.part"
-    tmp.write_text(json.dumps(out, indent=1))
-    os.replace(tmp, res_dir / "attention.json")
+    from speakerloc.atomic import write_text
+
+    write_text(res_dir / "attention.json", json.dumps(out, indent=1))
     console.print(f"written {res_dir / 'attention.json'}")
 
 

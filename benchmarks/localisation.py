@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
-import os
 import sys
 import time
 import warnings
@@ -116,9 +115,9 @@ def main() -> int:
         "results": results,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_name(args.out.name + ".part")
-    tmp.write_text(json.dumps(out, indent=2) + "\n")
-    os.replace(tmp, args.out)
+    from speakerloc.atomic import write_text
+
+    write_text(args.out, json.dumps(out, indent=2) + "\n")
     console.print(f"wrote {args.out}")
     return 0
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 import warnings
@@ -28,6 +27,7 @@ import torch
 from rich.console import Console
 from rich.table import Table
 
+from speakerloc.atomic import write_text
 from speakerloc.audio.hrir import load_sofa
 from speakerloc.audio.io import load_audio
 from speakerloc.data import data_path, noise_files, speech_files
@@ -65,8 +65,7 @@ def _dataset(path: Path, hr, files, noise, *, seconds, directions, seed, console
     cfg = json.loads(meta["config"])
     cfg["bench_recipe"] = recipe
     meta["config"] = json.dumps(cfg, sort_keys=True)
-    (path / "meta.json.part").write_text(json.dumps(meta, indent=2))
-    os.replace(path / "meta.json.part", path / "meta.json")
+    write_text(path / "meta.json", json.dumps(meta, indent=2))
     console.print(f"rendered {path}: {len(ds)} samples in {time.perf_counter() - t:.0f} s")
     return Dataset.open(path)
 
@@ -171,9 +170,7 @@ def main() -> int:
                          "units": {"mae_deg": "deg, full-circle azimuth error", "*_ms": "median ms per segment"}},
               "runs": runs}
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    part = args.out.with_name(args.out.name + ".part")
-    part.write_text(json.dumps(result, indent=2) + "\n")
-    os.replace(part, args.out)
+    write_text(args.out, json.dumps(result, indent=2) + "\n")
     console.print(f"wrote {args.out}")
     return 0
 

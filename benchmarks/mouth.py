@@ -29,6 +29,7 @@ import numpy as np  # noqa: E402
 from rich.console import Console  # noqa: E402
 from rich.table import Table  # noqa: E402
 
+from speakerloc.atomic import write_text
 from speakerloc.audio.envelope import hilbert_envelope  # noqa: E402
 from speakerloc.data import av_clips, data_path  # noqa: E402
 from speakerloc.sync import active_speaker, correlate_windows, estimate_lag, r_corr_env  # noqa: E402
@@ -200,9 +201,7 @@ def main() -> None:
                scenes_acc_5s=w5, scenes_acc_2s=w2, quick=args.quick)
     path = Path(__file__).resolve().parent / "results" / "mouth.json"
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_text(json.dumps(out, indent=1))
-    os.replace(tmp, path)
+    write_text(path, json.dumps(out, indent=1))
     console.print(f"wrote {path}")
 
 

@@ -36,6 +36,8 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+from speakerloc.atomic import write_text  # noqa: E402
+
 
 def fast_env_speed(steps: int) -> dict:
     from speakerloc.rl.baselines import ScriptedController
@@ -121,17 +123,13 @@ def full_eval(episodes: int, shard: int, part: str) -> dict:
         t0 = time.time()
         res = evaluate(ctl, episodes=m, seed=s0, fidelity="full", scenario="eval", env_config=pc.env_config,
                        keep_records=True)
-        tmp = f.with_name(f.name + ".part")
-        tmp.write_text(json.dumps(res, default=float))
-        os.replace(tmp, f)
+        write_text(f, json.dumps(res, default=float))
         print(f"shard {s0}: {m} episodes in {time.time() - t0:.0f} s", flush=True)
     done = [json.loads(p.read_text()) for p in sorted(d.glob("shard_*.json"))]
     merged = merge(done) if done else {}
     out = d.parent / "policy_full.json"
-    tmp = out.with_name(out.name + ".part")
-    tmp.write_text(json.dumps({"scenario": "eval", "seeds_from": FULL_SEED, "episodes_planned": episodes,
-                               "results": merged}, indent=1))
-    os.replace(tmp, out)
+    write_text(out, json.dumps({"scenario": "eval", "seeds_from": FULL_SEED, "episodes_planned": episodes,
+                                "results": merged}, indent=1))
     return merged
 
 
@@ -176,9 +174,7 @@ def main() -> None:
     c.print(a)
     out = Path(__file__).resolve().parent / "results" / "policy.json"
     out.parent.mkdir(exist_ok=True)
-    tmp = out.with_name(out.name + ".part")
-    tmp.write_text(json.dumps(res, indent=1))
-    os.replace(tmp, out)
+    write_text(out, json.dumps(res, indent=1))
     c.print(f"wrote {out}")
 
 

@@ -182,9 +182,9 @@ def main(argv=None) -> int:
                       f"{s['ms_per_segment']:.1f}", str(s["n"]))
         con.print(t)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    tmp = RESULTS.with_suffix(".json.part")
-    tmp.write_text(json.dumps(results, indent=1))
-    tmp.replace(RESULTS)
+    from speakerloc.atomic import write_text
+
+    write_text(RESULTS, json.dumps(results, indent=1))
     con.print(f"wrote {RESULTS}")
     return 0
 

@@ -31,6 +31,7 @@ import numpy as np  # noqa: E402
 from rich.console import Console  # noqa: E402
 from rich.table import Table  # noqa: E402
 
+from speakerloc.atomic import write_text
 from speakerloc.audio.doa import GccPhat  # noqa: E402
 from speakerloc.robot.sim import SimRobot  # noqa: E402
 from speakerloc.world.scene import make_scene  # noqa: E402
@@ -134,9 +135,7 @@ def main() -> None:
         "omp_num_threads": os.environ.get("OMP_NUM_THREADS"), "timer": "process_time", "machine": platform.processor() or platform.machine(),
         "rows": rows, "target_10x_met": ok,
     }
-    tmp = out.with_name(out.name + ".part")
-    tmp.write_text(json.dumps(payload, indent=2))
-    os.replace(tmp, out)
+    write_text(out, json.dumps(payload, indent=2))
     console.print(f"wrote {out}")
 
 

@@ -300,3 +300,16 @@ def test_cli_turns_typed_errors_and_oserrors_into_one_line(monkeypatch, tmp_path
     assert one_line(capsys) == "error: first line; second line"
     with pytest.raises(StorageError):
         raise atomic.storage_error(OSError(28, "No space left on device"), tmp_path / "y")
+
+
+def test_a_run_folder_with_only_pickled_sb3_checkpoints_is_refused(tmp_path, capsys):
+    from speakerloc.rl.train import TrainConfig
+
+    cfg = TrainConfig(total_steps=2048, n_envs=2, bc_steps=0)
+    out = tmp_path / "run"
+    atomic.write_json(out / "config.json", {"train": cfg.to_dict()})
+    (out / "checkpoints").mkdir()
+    (out / "checkpoints" / "model_1024_steps.zip").write_bytes(b"PK\x05\x06" + bytes(18))
+    assert main(["train-policy", "--steps", "2048", "--n-envs", "2", "--bc-steps", "0", "--out", str(out)]) == 2
+    line = one_line(capsys)
+    assert "Stable-Baselines3 checkpoints" in line and "--fresh" in line
