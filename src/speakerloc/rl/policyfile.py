@@ -28,7 +28,7 @@ POLICY_FORMAT = "speakerloc-policy"
 POLICY_VERSION = 1
 MODEL_NAME = "model.pt"
 WHAT = "speakerloc policy file"
-MAX_BYTES = 64 << 20  # the shipped MLP 128-128 with its Adam state is ~0.5 MB
+MAX_BYTES = 64 << 20  # the shipped MLP 128-128 with its Adam state is ~1.5 MB
 
 
 def save_policy(model, path, config) -> Path:
