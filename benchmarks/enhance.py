@@ -34,7 +34,6 @@ Prints tables and writes ``benchmarks/results/enhance.json``.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -45,6 +44,7 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from speakerloc.atomic import write_json
 from speakerloc.audio.headmodel import FreeFieldHead, MeasuredHead
 from speakerloc.audio.hrir import load_sofa
 from speakerloc.config import MIC_DISTANCE_M, SPEED_OF_SOUND
@@ -295,9 +295,7 @@ def main() -> int:
         "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]},
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".json.part")
-    tmp.write_text(json.dumps(doc, indent=1, default=float))
-    os.replace(tmp, args.out)
+    write_json(args.out, doc, indent=1, default=float)
     print(f"wrote {args.out} ({total:.0f} s CPU)")
     return 0
 

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 import warnings
@@ -40,6 +39,7 @@ from rich.console import Console
 from rich.table import Table
 from scipy import signal
 
+from speakerloc.atomic import write_json
 from speakerloc.audio.doa import SPECTRUM_GRID_DEG, make_localiser
 from speakerloc.audio.headmodel import FreeFieldHead, MeasuredHead
 from speakerloc.audio.hrir import load_sofa
@@ -410,9 +410,7 @@ def main() -> int:
     out["wall_s_last_run"] = round(time.perf_counter() - t0, 1)
     out["quick"] = args.quick
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_name(args.out.name + ".part")
-    tmp.write_text(json.dumps(out, indent=2) + "\n")
-    os.replace(tmp, args.out)
+    write_json(args.out, out, indent=2)
     console.print(f"wrote {args.out}")
     return 0
 

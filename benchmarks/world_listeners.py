@@ -26,7 +26,6 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -34,6 +33,7 @@ import numpy as np  # noqa: E402
 from rich.console import Console  # noqa: E402
 from rich.table import Table  # noqa: E402
 
+from speakerloc.atomic import write_json
 from speakerloc.audio.doa import gcc_phat  # noqa: E402
 from speakerloc.audio.headmodel import FreeFieldHead  # noqa: E402
 from speakerloc.world.avtest import evaluation_set  # noqa: E402
@@ -176,9 +176,7 @@ def main() -> None:
                   f"{r['cpu_s']:.1f}")
     console.print(t)
     out = Path(__file__).parent / "results" / "world_listeners.json"
-    tmp = out.with_name(out.name + ".part")
-    tmp.write_text(json.dumps(res, indent=1))
-    os.replace(tmp, out)
+    write_json(out, res, indent=1)
     console.print(f"wrote {out}")
 
 

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import soundfile as sf
 
+from speakerloc.atomic import TMP_GLOB
 from speakerloc.cli import main
 from speakerloc.data import data_path
 from speakerloc.enhance import EnhanceConfig, Enhancer, enhance
@@ -188,7 +189,7 @@ def test_live_writer_at_48k_equals_offline_enhancement_of_the_decimated_ears(tmp
     info = voice.close()
     assert info["sr"] == 16_000 and info["seconds"] == 2.0 and set(info["steered_from"]) == {"map", "none"}
     y, sr = sf.read(tmp_path / "attended.wav")
-    assert sr == 16_000 and not list(tmp_path.glob("*.part"))
+    assert sr == 16_000 and not list(tmp_path.glob(TMP_GLOB))
     dec = _Decimator(3)
     x16 = signal.lfilter(dec.b, 1.0, mx.mix, axis=-1)[:, ::3]
     ref = enhance(x16, 16_000, azimuth_ego=AZ_T)

@@ -17,19 +17,19 @@ comes from is a parameter (``source``):
 Between detections the last direction holds. The ears are low-passed and decimated to 16 kHz
 first when their rate is a multiple of it (speech needs no more, and it costs a ninth), by a
 stateful FIR so that chunk edges leave no trace. ``attended.wav`` is written to
-``attended.wav.part`` and renamed when the run closes cleanly (removed otherwise), beside
+a temporary beside it (:func:`speakerloc.atomic.atomic_path`) and renamed when the run
+closes cleanly (removed otherwise), beside
 ``attended_steering.json`` (the direction used over time, readable by ``speakerloc enhance --track``).
 """
 
 from __future__ import annotations
 
-import json
-import os
 from pathlib import Path
 
 import numpy as np
 from scipy import signal
 
+from ..atomic import atomic_path, write_json
 from ..audio.headmodel import wrap_deg
 from ..errors import InputError
 from .core import EnhanceConfig, Enhancer
@@ -119,10 +119,6 @@ class AttendedVoice:
         self._skip = 0
         self.sr_in: int | None = None
 
-    @property
-    def part(self) -> Path:
-        return self.path.with_name(self.path.name + ".part")
-
     def _open(self, sr: int) -> None:
         import soundfile as sf
 
@@ -133,8 +129,10 @@ class AttendedVoice:
         # the file keeps the ears' clock: its sample k is ear sample k enhanced (the filter's
         # latency is dropped from its start, and flushed at the end)
         self._skip = self._enh.latency_samples
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = sf.SoundFile(str(self.part), "w", samplerate=self._enh.sr, channels=1,
+        # the one atomic-write helper, held open for the whole run (entered here, left in close)
+        self._atomic = atomic_path(self.path)
+        tmp = self._atomic.__enter__()
+        self._file = sf.SoundFile(str(tmp), "w", samplerate=self._enh.sr, channels=1,
                                   subtype="PCM_24", format="WAV")
 
     def feed(self, samples, sr: int, percept=None, *, t: float | None = None) -> None:
@@ -173,15 +171,13 @@ class AttendedVoice:
         self._file.close()
         self._file = None
         if not ok:
-            self.part.unlink(missing_ok=True)
+            # leaving the context with an exception removes the temporary and keeps any old file
+            self._atomic.__exit__(InterruptedError, InterruptedError("the run did not close cleanly"), None)
             return {}
-        os.replace(self.part, self.path)
+        self._atomic.__exit__(None, None, None)
         steer = self.path.with_name(self.path.stem + "_steering.json")
-        rows = [{"t": t, "azimuth_ego": a, "from": w} for t, a, w in self._steer]
-        tmp = steer.with_name(steer.name + ".part")
-        tmp.write_text(json.dumps({"t": [r["t"] for r in rows], "azimuth_ego": [r["azimuth_ego"] for r in rows],
-                                   "from": [r["from"] for r in rows]}))
-        os.replace(tmp, steer)
+        write_json(steer, {"t": [t for t, _, _ in self._steer], "azimuth_ego": [a for _, a, _ in self._steer],
+                           "from": [w for _, _, w in self._steer]}, indent=None)
         froms = [w for _, _, w in self._steer]
         return {
             "attended": str(self.path), "attended_steering": str(steer), "sr": self._enh.sr,
