@@ -160,7 +160,9 @@ def evaluate_policy_cmd(
     seed: int = typer.Option(10_000, "--seed", help="Seed of the first episode."),
     fidelity: str = typer.Option("full", "--fidelity", help="full (binaural rendering + real perception) | fast."),
     scenario: str = typer.Option("eval", "--scenario", help="eval (2-3 people taking turns) | train | hard."),
-    controllers: str = typer.Option("policy,scripted,random", "--controllers", help="Comma list."),
+    controllers: str = typer.Option("policy,scripted,random", "--controllers",
+                                    help="Comma list of policy, scripted, random, tracks (turn to the newest "
+                                         "talker track; full fidelity)."),
     details: Path | None = typer.Option(None, "--details", help="Also write per-episode records (JSON)."),
     plot: Path | None = typer.Option(
         None, "--plot", help="Folder for the first episode's head trajectory, one PNG per controller."),
@@ -181,9 +183,11 @@ def evaluate_policy_cmd(
     if fidelity not in ("full", "fast"):
         raise InputError(f"--fidelity must be 'full' or 'fast', got {fidelity!r}")
     names = [c.strip() for c in controllers.split(",") if c.strip()]
-    unknown = set(names) - {"policy", "scripted", "random"}
+    unknown = set(names) - {"policy", "scripted", "random", "tracks"}
     if not names or unknown:
-        raise InputError(f"--controllers {controllers!r}: expected a comma list of policy, scripted, random")
+        raise InputError(f"--controllers {controllers!r}: expected a comma list of policy, scripted, random, tracks")
+    if "tracks" in names and fidelity != "full":
+        raise InputError("--controllers tracks needs --fidelity full (the tracker listens to rendered audio)")
     if details is not None and not details.parent.exists():
         raise InputError(f"--details {details}: folder {details.parent} does not exist")
     if plot is not None and plot.exists() and not plot.is_dir():
@@ -191,6 +195,10 @@ def evaluate_policy_cmd(
     check_episodes_drawable(seed, episodes, scenario)
     pc = PolicyController(model)
     ctl = {"policy": pc, "scripted": ScriptedController(), "random": RandomController(seed)}
+    if "tracks" in names:
+        from ..rl.tracks import TrackController
+
+        ctl["tracks"] = TrackController(pan_step_deg=pc.env_config.pan_step_deg)
     chosen = {n: ctl[n] for n in names}
     if bypass is not None:
         if fidelity != "full":
