@@ -338,8 +338,8 @@ def make_controller(policy: str | os.PathLike | None = "default", *, localiser=N
     from .rl.policy import PolicyController
 
     if name not in ("default", "policy") and not Path(name).exists():
-        raise InputError(f"policy {name!r}: expected 'default', 'scripted', 'random', 'tracks' or the path of a "
-                         "trained policy (run folder or model.zip)")
+        raise InputError(f"policy {name!r}: expected 'default', 'scripted', 'random' or the path of a "
+                         "trained policy (run folder or model.zip), or 'tracks'")
     ctl = PolicyController(None if name in ("default", "policy") else name)
     return ctl, ctl.env_config
 
