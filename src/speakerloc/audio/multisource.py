@@ -51,12 +51,13 @@ __all__ = [
 
 #: Relative-height threshold of a detection: the best F1 of a sweep on MIT KEMAR mixtures of 1-3
 #: talkers (0.5 s, 10 dB). ``benchmarks/multi.py`` also calibrates one to a false-alarm rate
-#: (:func:`calibrate_threshold`, 10 % of one-talker NH898 segments with a false peak: about 0.8,
-#: fewer false peaks, lower recall) and reports both on held-out heads and rooms.
+#: (:func:`calibrate_threshold`, 10 % of one-talker NH898 segments with a false peak: 0.65 on 60
+#: segments, 0.79 on the quick run's 16; fewer false peaks, lower recall) and reports both on
+#: held-out heads and rooms.
 DEFAULT_THRESHOLD = 0.45
-#: The threshold calibrated by ``benchmarks/multi.py`` to a 10 % false-alarm rate on one-talker
-#: NH898 segments (0.5 s, 10 dB): what the tracker takes (a false detection costs it a false
-#: track; a missed frame only a coasting step).
+#: The threshold the tracker takes: ``benchmarks/multi.py --quick``'s calibration to a 10 %
+#: false-alarm rate on 16 one-talker NH898 segments (0.5 s, 10 dB); a false detection costs the
+#: tracker a false track, a missed frame only a coasting step, so it sits above the F1 optimum.
 TRACKING_THRESHOLD = 0.79
 #: Analysis frame (ms): short, so that one talker dominates a band-frame.
 MULTI_FRAME_MS = 20.0
