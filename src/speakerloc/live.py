@@ -308,7 +308,7 @@ def make_controller(policy: str | os.PathLike | None = "default", *, localiser=N
     ----------
     policy : str or path
         ``"default"`` (the shipped policy), ``"scripted"``, ``"random"``, ``"tracks"`` (turn to the
-        newest talker track, :class:`~speakerloc.rl.tracks.TrackController`), or a trained
+        talker track heard most now, :class:`~speakerloc.rl.tracks.TrackController`), or a trained
         policy's run folder / ``model.zip``.
     localiser : str, optional
         A deep localiser (``"model:icub"``, ``"model:cortex"`` or a model file): the head then

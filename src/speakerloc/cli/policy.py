@@ -161,8 +161,8 @@ def evaluate_policy_cmd(
     fidelity: str = typer.Option("full", "--fidelity", help="full (binaural rendering + real perception) | fast."),
     scenario: str = typer.Option("eval", "--scenario", help="eval (2-3 people taking turns) | train | hard."),
     controllers: str = typer.Option("policy,scripted,random", "--controllers",
-                                    help="Comma list of policy, scripted, random, tracks (turn to the newest "
-                                         "talker track; full fidelity)."),
+                                    help="Comma list of policy, scripted, random, tracks (turn to the talker track "
+                                         "heard most now; full fidelity)."),
     details: Path | None = typer.Option(None, "--details", help="Also write per-episode records (JSON)."),
     plot: Path | None = typer.Option(
         None, "--plot", help="Folder for the first episode's head trajectory, one PNG per controller."),

@@ -28,8 +28,8 @@ def run_cmd(
     robot: str = typer.Option("sim", "--robot", help="Body: sim (a simulated scene) | yarp (the iCub)."),
     prefix: str = typer.Option("/icub", "--prefix", help="YARP robot port prefix: /icub or /icubSim."),
     policy: str = typer.Option("default", "--policy",
-                               help="default (the shipped policy) | scripted | random | tracks (turn to the newest "
-                                    "talker track) | PATH of a trained policy."),
+                               help="default (the shipped policy) | scripted | random | tracks (turn to the talker track "
+                                    "heard most now) | PATH of a trained policy."),
     localiser: str = typer.Option(None, "--localiser",
                                   help="Bypass the policy: turn to this deep localiser's estimates "
                                        "(model:icub, model:cortex or a model file)."),

@@ -11,8 +11,9 @@ turning head does not blur it; it removes the front/back mirror).
 
 Rule, per step:
 
-- the *target* is the track that most recently became active (a new talker, or the same one after
-  a pause), among the confirmed active tracks; a face track joined to it is preferred;
+- the *target* is, among the confirmed active tracks, the one with the most detections over the
+  last steps (a leaky count: a new talker overtakes the last one within a few steps of their
+  first words); the current target is kept while it is heard at least 70 % as much (hysteresis);
 - while the target is more than half a step away, turn toward it at full neck speed (one
   ``pan_step_deg`` action per step: the iCub's 30°/s at 0.2 s steps); a target beyond the neck's
   range is clamped to it;
@@ -54,7 +55,7 @@ def face_azimuth_ego(box, camera) -> tuple[float, float]:
 
 
 class TrackController:
-    """Turn straight to the newest active talker track, then centre its face.
+    """Turn straight to the active talker track heard most now, then centre its face.
 
     Parameters
     ----------
