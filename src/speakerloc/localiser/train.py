@@ -154,7 +154,7 @@ def check_config(cfg: TrainConfig) -> None:
     for name in ("val_fraction",):
         v = getattr(cfg, name)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and 0 < v < 1):
-            bad(name, v, "a number in (0, 1)")
+            bad(name, v, "in (0, 1)")
     if cfg.time_limit_s is not None and not (isinstance(cfg.time_limit_s, (int, float))
                                              and math.isfinite(cfg.time_limit_s) and cfg.time_limit_s > 0):
         bad("time_limit_s", cfg.time_limit_s, "a finite number of seconds > 0 (or None)")
@@ -163,7 +163,7 @@ def check_config(cfg: TrainConfig) -> None:
         bad("max_samples", cfg.max_samples, "an integer >= 1 (or None)")
     if cfg.clean_deg is not None and not (isinstance(cfg.clean_deg, (int, float)) and math.isfinite(cfg.clean_deg)
                                           and cfg.clean_deg > 0):
-        bad("clean_deg", cfg.clean_deg, "a finite angle > 0 degrees (or None: no cleaning)")
+        bad("clean_deg", cfg.clean_deg, "> 0 degrees, finite (or None: no cleaning)")
     for name in ("aug_snr_db", "aug_gain_db"):
         v = getattr(cfg, name)
         if len(v) != 2 or not all(isinstance(x, (int, float)) and math.isfinite(x) for x in v) or v[0] > v[1]:
