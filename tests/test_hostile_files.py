@@ -251,23 +251,28 @@ def test_truncated_face_track_cache_is_a_miss_with_a_warning(tmp_path, monkeypat
 
 @pytest.mark.parametrize("lr", ["nan", "-1", "1e8", "inf"])
 def test_train_localiser_refuses_bad_learning_rates_up_front(lr, tmp_path, capsys):
-    d = _fake_dataset(tmp_path / "ds", shards=1, per=2)
-    t0 = time.process_time()
+    # the dataset does not even exist: the option is refused before anything is read
+    d = tmp_path / "no-such-dataset"
     assert main(["train-localiser", str(d), "--out", str(tmp_path / "m.pt"), "--lr", lr, "-q"]) == 2
     assert "lr must be a finite number in (0, 1]" in one_line(capsys)
-    assert time.process_time() - t0 < 2.0 and not (tmp_path / "m.pt").exists()
+    assert not (tmp_path / "m.pt").exists()
+    assert main(["train-localiser", str(d), "--out", str(tmp_path / "m.pt"), "--lr", "1e-3", "-q"]) == 2
+    assert "no-such-dataset" in one_line(capsys)  # a good lr gets as far as the dataset
 
 
-def test_unwritable_outputs_are_refused_before_the_work(tmp_path, capsys):
+def test_unwritable_outputs_are_refused_before_the_work(tmp_path, capsys, monkeypatch):
     blocker = tmp_path / "file"
     blocker.write_text("x")
     wav = tmp_path / "x.wav"
     import soundfile as sf
 
     sf.write(wav, np.zeros((4800, 2), np.float32), 48000)
-    t0 = time.process_time()
+    import speakerloc.cli.attend as A
+
+    calls = []
+    monkeypatch.setattr(A, "analyse", lambda *a, **k: calls.append(1) or (_ for _ in ()).throw(AssertionError))
     assert main(["attend", str(wav), "--plot", str(blocker / "map.png"), "--json"]) == 2
-    assert "--plot" in one_line(capsys) and time.process_time() - t0 < 2.0
+    assert "--plot" in one_line(capsys) and not calls  # refused before the analysis ran
     assert main(["train-localiser", str(tmp_path), "--out", str(blocker / "m.pt")]) == 2
     assert "--out" in one_line(capsys)
 
