@@ -286,6 +286,17 @@ def test_demo_refuses_a_bad_config_in_one_line(content, tmp_path, capsys):
     assert str(c) in one_line(capsys)
 
 
+@pytest.mark.parametrize("extra", [["--seed", "3"], ["--quick"], ["--train"]])
+def test_demo_config_with_a_preset_or_seed_is_refused_not_ignored(extra, tmp_path, capsys):
+    """--config reproduces a run: a --seed/--quick/--train beside it used to be dropped silently."""
+    c = tmp_path / "config.json"
+    c.write_text('{"demo": {"seed": 0}}')
+    assert main(["demo", "--config", str(c), *extra, "--root", str(tmp_path / "runs")]) == 2
+    line = one_line(capsys)
+    assert extra[0] in line and "reproduces" in line
+    assert not (tmp_path / "runs").exists()
+
+
 # ------------------------------------------------------------------------------- the CLI guarantee
 def test_cli_turns_typed_errors_and_oserrors_into_one_line(monkeypatch, tmp_path, capsys):
     import speakerloc.audio.io as io_mod

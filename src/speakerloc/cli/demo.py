@@ -14,6 +14,7 @@ from ._app import app
 
 @app.command("demo")
 def demo_cmd(
+    ctx: typer.Context,
     quick: bool = typer.Option(False, "--quick", help="Every stage at toy sizes (about a minute; at most 3)."),
     train: bool = typer.Option(False, "--train", help="Train the head policy instead of loading the shipped one."),
     name: str | None = typer.Option(None, "--name", help="Run folder name under --root (default: demo, or demo-quick)."),
@@ -35,6 +36,14 @@ def demo_cmd(
     from ..pipeline import DemoConfig, run_demo, screenshot_report
 
     if config is not None:
+        # a reproduced run is the file's configuration: a preset or seed beside it would be
+        # silently dropped, so say so instead (only --name may rename the run folder)
+        # by name: typer ships its own copy of click, whose ParameterSource is another enum
+        given = [f"--{p}" for p in ("quick", "train", "seed")
+                 if getattr(ctx.get_parameter_source(p), "name", "") == "COMMANDLINE"]
+        if given:
+            raise InputError(f"--config {config} reproduces that run's configuration; {', '.join(given)} "
+                             "cannot change it (edit the file, or drop --config)")
         if not config.is_file():
             raise InputError(f"--config {config}: no such file")
         try:
