@@ -297,7 +297,7 @@ def make_perception(sr: int, *, robot=None, env_config=None):
     hm = robot.head_model() if robot is not None and hasattr(robot, "head_model") else None
     camera = robot.camera if robot is not None else None
     return Perception(int(sr), head_model=hm, camera=camera, grid=cfg.grid, window_s=cfg.corr_window_s,
-                      attention_sr=attention_rate(sr))
+                      attention_sr=attention_rate(sr), sync=getattr(cfg, "sync", "lagged"))
 
 
 def make_controller(policy: str | os.PathLike | None = "default", *, localiser=None, seed: int = 0,

@@ -40,6 +40,9 @@ from .robot.base import Observation
 from .sync import TRACK_MAX_LAG_S, LagTracker, lag_curve
 from .vision.grid import GRID, centre_cells, face_grid
 
+#: Who-is-talking measures of :class:`Perception` (``sync=``); the first is the default.
+SYNC_METHODS = ("lagged", "cca", "paper")
+
 #: Rate (Hz) and gammatone bands of the attention inside the RL loop. The full iCub setting
 #: (48 kHz, 64 bands) runs at about real time on one core; decimated to 16 kHz with 32 bands
 #: (still 380-7800 Hz, 15 ITD beams with sub-lag interpolation) it runs about 6x faster, which
@@ -99,6 +102,10 @@ class Percept:
         Speech started during the step (none in the previous step).
     faces : tuple
         ``(track_id, (x, y, w, h))`` of the faces in the last frame.
+    speaker : Decision or None
+        With ``sync="cca"``: the sequential decision of who is talking
+        (:class:`~speakerloc.sync.decision.Decision`: the face named at the calibrated
+        confidence or None, the posterior of every face and of "nobody"); None with ``"paper"``.
     """
 
     t: float
@@ -114,6 +121,7 @@ class Percept:
     speech_active: bool = False
     speech_onset: bool = False
     faces: tuple = ()
+    speaker: object = None
 
     @property
     def label(self) -> str | None:
@@ -187,18 +195,20 @@ def front_if_ambiguous(post: np.ndarray, azimuth_world: float, azimuth_ego: floa
 class _MouthBuffer:
     """Timestamps and mouth areas of one face track over the last seconds."""
 
-    __slots__ = ("t", "a", "last_seen")
+    __slots__ = ("t", "a", "lm", "last_seen")
 
     def __init__(self):
         self.t: deque = deque()
         self.a: deque = deque()
+        self.lm: deque = deque()
         self.last_seen = -math.inf
 
-    def add(self, t: float, area: float):
+    def add(self, t: float, area: float, landmarks=None):
         if self.t and t <= self.t[-1]:
             return
         self.t.append(t)
         self.a.append(area)
+        self.lm.append(None if landmarks is None else np.asarray(landmarks, dtype=np.float64))
         self.last_seen = t
 
     def trim(self, t_min: float):
@@ -207,6 +217,7 @@ class _MouthBuffer:
         while self.t and self.t[0] < t_min:
             self.t.popleft()
             self.a.popleft()
+            self.lm.popleft()
 
 
 class Perception:
@@ -233,6 +244,17 @@ class Perception:
         and R_corr is read at that lag. Real recordings and a robot's camera and microphones
         carry offsets of about 100 ms, at which the lag-0 correlation of a talking face is
         negative. 0 = the paper's R_corr at the fixed ``lag_s``.
+    sync : {"lagged", "cca", "paper"}
+        Who-is-talking measure. ``"lagged"`` (default): the paper's R_corr (mouth area vs. the
+        broadband envelope, min-p ear) at each face's tracked lag. ``"paper"``: the same at the
+        fixed ``lag_s`` (the paper's R_corr; ``max_lag_s`` is ignored). ``"cca"``: the canonical correlation of eight mouth
+        features (from the landmarks; the mouth area alone when a body sends none) with band
+        envelopes of a beam steered at each face (:mod:`speakerloc.sync.model`), at each face's
+        tracked lag (estimated on earlier windows, so the p stays calibrated), then the
+        sequential decision :class:`~speakerloc.sync.decision.SpeakerHMM` (``Percept.speaker``);
+        R_corr is the synchrony r.
+    sync_model : SyncModel, optional
+        The projections for ``"cca"`` (default: the shipped one, :func:`speakerloc.sync.model.default_model`).
     attention_sr : int
         Rate (Hz) the audio is decimated to for the attention and the envelope; must divide ``sr``.
     n_bands : int
@@ -249,7 +271,7 @@ class Perception:
 
     def __init__(self, sr: int, *, head_model=None, camera: CameraConfig | None = None,
                  grid: tuple[int, int] = GRID, window_s: float = CORR_WINDOW_S, lag_s: float = 0.0,
-                 max_lag_s: float = TRACK_MAX_LAG_S, attention_sr: int = ATTENTION_SR, n_bands: int = ATTENTION_BANDS, attention=None):
+                 max_lag_s: float = TRACK_MAX_LAG_S, sync: str = "lagged", sync_model=None, attention_sr: int = ATTENTION_SR, n_bands: int = ATTENTION_BANDS, attention=None):
         if not (isinstance(sr, (int, np.integer)) and sr > 0):
             raise InputError(f"sr must be a positive integer (Hz), got {sr!r}")
         if not (math.isfinite(window_s) and 0.4 <= window_s <= 20.0):
@@ -262,6 +284,16 @@ class Perception:
         if not (math.isfinite(max_lag_s) and 0.0 <= max_lag_s <= 1.0):
             raise InputError(f"max_lag_s must be in [0, 1] s, got {max_lag_s!r}")
         self.max_lag_s = float(max_lag_s)
+        if sync not in SYNC_METHODS:
+            raise InputError(f"sync must be one of {SYNC_METHODS}, got {sync!r}")
+        self.sync = sync
+        if sync == "paper":
+            self.max_lag_s = 0.0
+        self._sync_model = sync_model
+        if sync == "cca" and sync_model is None:
+            from .sync.model import default_model
+
+            self._sync_model = default_model()
         self._head_model = head_model
         if self.sr % int(attention_sr):
             raise InputError(f"attention_sr {attention_sr} Hz must divide the audio rate {self.sr} Hz")
@@ -281,6 +313,11 @@ class Perception:
         self._audio_t_end = None
         self._mouths: dict[int, _MouthBuffer] = {}
         self._lags: dict[int, LagTracker] = {}
+        self._hmm = None
+        if self.sync == "cca":
+            from .sync.decision import SpeakerHMM
+
+            self._hmm = SpeakerHMM(window_s=self.window_s)
         self._was_active = False
         self._last = None
 
@@ -350,7 +387,8 @@ class Perception:
         self._push_audio(samples, float(chunk.t0))
         for fr in obs.frames:
             for f in fr.faces:
-                self._mouths.setdefault(int(f.track_id), _MouthBuffer()).add(float(fr.t), float(f.mouth_area))
+                self._mouths.setdefault(int(f.track_id), _MouthBuffer()).add(
+                    float(fr.t), float(f.mouth_area), getattr(f, "landmarks", None))
         t_min = t_end - self.window_s
         for tid in list(self._mouths):
             buf = self._mouths[tid]
@@ -362,6 +400,16 @@ class Perception:
         faces = tuple((int(f.track_id), tuple(float(v) for v in f.box)) for f in last.faces) if last else ()
         m = face_grid([b for _, b in faces], image_size=(camera.width, camera.height), grid=self.grid)
         centre, centred = nearest_centre_face(faces, camera, self.grid)
+
+        if self.sync == "cca":
+            rc, speaker = self._cca(faces, camera, t_end, obs)
+            p = Percept(
+                t=t_end, map=att["map"], azimuth_world=az_w, azimuth_ego=az_e, location=loc,
+                face_grid=m, head=(pan, tilt), r_corr=rc, centre_face=centre, centred=centred,
+                speech_active=active, speech_onset=onset, faces=faces, speaker=speaker,
+            )
+            self._last = p
+            return p
 
         # R_corr of every face in the last frame, one envelope for all
         rc: dict[int, tuple[float, bool]] = {}
@@ -388,6 +436,56 @@ class Perception:
         )
         self._last = p
         return p
+
+    def _cca(self, faces, camera, t_end: float, obs):
+        """Synchrony r of every face (beam at its direction, tracked lag) and the decision."""
+        from .sync.decision import z_score
+        from .sync.features import area_features, band_envelopes_multi, mouth_features
+        from .sync.model import sync_lag_curve, sync_window
+
+        rc: dict[int, tuple[float, bool]] = {}
+        z: dict[int, float | None] = {}
+        y = np.concatenate(list(self._audio), axis=1) if self._audio else np.zeros((2, 0))
+        ok_audio = y.shape[1] >= int(0.25 * self._env_sr) and bool(np.any(y))
+        envs = None
+        if faces and ok_audio:
+            y_t0 = self._audio_t_end - y.shape[1] / self._env_sr
+            fx = (camera.width / 2) / math.tan(math.radians(camera.hfov_deg) / 2)
+            itds = []
+            for _, (x, _, w, _) in faces:
+                az = math.degrees(math.atan(((camera.width / 2) - (x + w / 2)) / fx))
+                itds.append(float(self._itd_model().itd(az)))
+            envs, rate, e0 = band_envelopes_multi(y, self._env_sr, y_t0, itds=itds)
+        for k, (tid, _) in enumerate(faces):
+            buf = self._mouths.get(tid)
+            if envs is None or buf is None or len(buf.t) < 10:
+                rc[tid] = (0.0, False)
+                z[tid] = None
+                continue
+            bt = np.fromiter(buf.t, float)
+            if all(lm is not None and lm.shape == (68, 2) for lm in buf.lm):
+                feats = mouth_features(bt, np.stack(list(buf.lm)))
+            else:
+                feats = area_features(bt, np.fromiter(buf.a, float))
+            tr = self._lags.get(tid)
+            if tr is None:
+                tr = self._lags[tid] = LagTracker(max_lag_s=self.max_lag_s, prior_lag_s=self.lag_s,
+                                                  holdout_s=self.window_s)
+            lag = self.lag_s
+            if self.max_lag_s > 0:
+                lag = tr.update(t_end, *sync_lag_curve(self._sync_model, bt, feats, envs[k], rate, e0, tr.lags))
+            res = sync_window(self._sync_model, bt, feats, envs[k], rate, e0, lag_s=lag)
+            rc[tid] = (float(res.r), bool(res.defined))
+            z[tid] = z_score(res.r, res.n_eff) if res.defined else None
+        speaker = self._hmm.update(z, dt=None if self._last is None else max(1e-3, t_end - self._last.t))
+        return rc, speaker
+
+    def _itd_model(self):
+        if self._head_model is None:
+            from .audio.headmodel import make_head_model
+
+            self._head_model = make_head_model()
+        return self._head_model
 
     @property
     def last(self) -> Percept | None:

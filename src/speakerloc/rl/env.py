@@ -95,6 +95,9 @@ class EnvConfig:
         R_corr from which a centred face counts as a perceived talker (``info["is_success"]``).
     observe_corr : bool
         Append the centred face's R_corr to O_t (see the module docstring).
+    sync : str
+        Who-is-talking measure of the perception (:class:`~speakerloc.perception.Perception`'s
+        ``sync``: ``"lagged"``, ``"paper"`` or ``"cca"``).
     """
 
     step_s: float = 0.2
@@ -109,6 +112,7 @@ class EnvConfig:
     corr_window_s: float = 1.6
     success_r: float = 0.2
     observe_corr: bool = True
+    sync: str = "lagged"
 
     def __post_init__(self):
         if not (math.isfinite(self.step_s) and 0.04 <= self.step_s <= 2.0):

@@ -80,7 +80,8 @@ class FullWorld:
                                       pan_deg=spec.pan0_deg, tilt_deg=spec.tilt0_deg)
         if self.perception is None:
             self.perception = Perception(scene.sr, head_model=renderer.head_model(), camera=self.camera,
-                                         grid=self.config.grid, window_s=self.config.corr_window_s)
+                                         grid=self.config.grid, window_s=self.config.corr_window_s,
+                                         sync=self.config.sync)
         else:
             self.perception.reset()
         return self.perception.update(self.robot.read(self.config.step_s))

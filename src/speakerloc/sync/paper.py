@@ -1,4 +1,4 @@
-"""Who is talking: correlation of a face's mouth area with the speech envelope (the paper's R_corr).
+"""The paper's R_corr: correlation of a face's mouth area with the speech envelope.
 
 For a window of mouth samples (timestamps ``mouth_t``, values ``mouth_area``) and the audio
 around it, :func:`r_corr` returns Pearson's r between the mouth area and the Hilbert envelope of
@@ -50,8 +50,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-from .audio.envelope import CUTOFF_HZ, ENV_RATE, hilbert_envelope, resample_envelope
-from .errors import InputError
+from ..audio.envelope import CUTOFF_HZ, ENV_RATE, hilbert_envelope, resample_envelope
+from ..errors import InputError
 
 #: High-pass (Hz) applied to both signals before correlating (see module docstring).
 DETREND_HZ = 1.5
@@ -574,10 +574,19 @@ class LagTracker:
         Lag (s) returned until some evidence has been accumulated.
     min_weight : float
         Accumulated weight (effective samples) before the curve's peak is trusted.
+    holdout_s : float
+        A window's curve joins the sum only once it is this old (s), so the lag returned for
+        a window was estimated on *earlier* data. With ``holdout_s`` >= the window length, the
+        r read at that lag is not the maximum over lags of the same samples, and its null
+        distribution is that of a single fixed lag: on non-matching pairs of the shared clips
+        the in-window peak over ±300 ms raised z by 0.85 and the calibrated test fired in 20 %
+        of the windows; held out, 4 %. 0 = use every curve at once (the lag of a talking face
+        is found a window sooner, but its r is biased upward).
     """
 
     def __init__(self, *, max_lag_s: float = TRACK_MAX_LAG_S, step_s: float = TRACK_LAG_STEP_S,
-                 tau_s: float = TRACK_TAU_S, prior_lag_s: float = 0.0, min_weight: float = 30.0):
+                 tau_s: float = TRACK_TAU_S, prior_lag_s: float = 0.0, min_weight: float = 30.0,
+                 holdout_s: float = 0.0):
         if not (max_lag_s >= 0 and step_s > 0 and tau_s > 0):
             raise InputError(f"max_lag_s >= 0, step_s > 0 and tau_s > 0 expected, got {max_lag_s}, {step_s}, {tau_s}")
         n_half = int(np.floor(max_lag_s / step_s + 1e-9))
@@ -585,21 +594,26 @@ class LagTracker:
         self.tau_s = float(tau_s)
         self.prior_lag_s = float(prior_lag_s)
         self.min_weight = float(min_weight)
+        self.holdout_s = float(holdout_s)
         self._z = np.zeros(self.lags.size)
         self._w = 0.0
         self._t = None
+        self._pending: list = []
 
     def update(self, t: float, r: np.ndarray, n: int) -> float:
         """Add one window's curve ``r`` (shape of :attr:`lags`, NaN = undefined) of ``n`` samples, ending at ``t`` (s)."""
         r = np.asarray(r, dtype=np.float64)
-        if self._t is not None and t > self._t:
-            decay = math.exp(-(t - self._t) / self.tau_s)
-            self._z *= decay
-            self._w *= decay
-        self._t = float(t) if self._t is None else max(self._t, float(t))
         if n > 0 and np.all(np.isfinite(r)):
-            self._z += n * np.arctanh(np.clip(r, -0.999, 0.999))
-            self._w += n
+            self._pending.append((float(t), n * np.arctanh(np.clip(r, -0.999, 0.999)), float(n)))
+        while self._pending and float(t) - self._pending[0][0] >= self.holdout_s - 1e-9:
+            tc, z, w = self._pending.pop(0)
+            if self._t is not None and tc > self._t:
+                decay = math.exp(-(tc - self._t) / self.tau_s)
+                self._z *= decay
+                self._w *= decay
+            self._t = tc if self._t is None else max(self._t, tc)
+            self._z += z
+            self._w += w
         return self.lag_s
 
     @property

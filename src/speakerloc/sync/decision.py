@@ -1,0 +1,153 @@
+"""Evidence over time: who is talking, per step, as a hidden Markov model over {nobody, face_1..face_n}.
+
+Each step brings, per visible face, the synchrony of its mouth with the sound over the last
+window as a z-score, ``z = atanh(r) * sqrt(n_eff - 3)`` (about N(0, 1) when the face does not go
+with the sound: :func:`~speakerloc.sync.model.sync_window` computes ``n_eff`` for autocorrelated
+signals). Under "face k talks", its z is about N(``mu``, 1); the others' stay N(0, 1). The
+per-face log-likelihood ratio against "nobody" is therefore ``mu z - mu²/2``. Successive windows
+overlap (a 2 s window moved by 0.2 s shares 90 % of its samples), so each step's ratio is
+tempered by ``hop / window`` (the fraction of new samples) rather than counted as new evidence.
+
+The hidden state changes at turn changes: with a mean turn of ``turn_s`` seconds the state is
+kept with probability ``exp(-hop / turn_s)`` per step and otherwise moves to any other state. The
+forward recursion gives a posterior over the states after every step: its maximum is the
+answer and its value the confidence. "Nobody" wins when no face's z stands out (silence, or a
+voice no visible face goes with).
+
+Faces come and go (track ids): a new face enters with the probability a switch would give it,
+a face that leaves hands its probability to "nobody".
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+
+#: Mean z of a talking face in a window, the mean turn length (s), the confidence to name a
+#: face, and the evidence gain (tempering ``gain * hop / window``). Chosen on 2- and 3-face
+#: composites of clips of the held-out families with a model fitted on GRID (``benchmarks/mouth.py``):
+#: gain 2 doubles the named-right rate of gain 1 at < 1 % wrong faces; gain 4 names more but
+#: wrong faces reach 1-4 %.
+MU = 1.5
+TURN_S = 4.0
+CONFIDENCE = 0.9
+GAIN = 2.0
+
+
+@dataclass(frozen=True)
+class Decision:
+    """The answer after one step.
+
+    Attributes
+    ----------
+    who : int or None
+        Track id of the face talking (posterior >= ``confidence``), or None (nobody, or not sure).
+    best : int or None
+        The face with the largest posterior, whatever its value (None when no face is visible).
+    confidence : float
+        Posterior of ``who`` (or of "nobody" / the best state when ``who`` is None).
+    nobody : float
+        Posterior of "nobody is talking".
+    posterior : dict
+        ``track_id -> posterior`` of every visible face.
+    """
+
+    who: int | None
+    best: int | None
+    confidence: float
+    nobody: float
+    posterior: dict
+
+
+class SpeakerHMM:
+    """Streaming forward filter over {nobody, faces}; :meth:`update` once per step.
+
+    Parameters
+    ----------
+    hop_s, window_s : float
+        Step and synchrony window (s); their ratio tempers the overlapping windows' evidence.
+    mu : float
+        Mean z of a talking face.
+    turn_s : float
+        Mean length of a turn (s): the switching prior.
+    confidence : float
+        Posterior needed to name a face.
+    gain : float
+        Multiplies the tempering ``hop / window`` (1 = count each window's samples once).
+    """
+
+    def __init__(self, *, hop_s: float = 0.2, window_s: float = 2.0, mu: float = MU, turn_s: float = TURN_S,
+                 confidence: float = CONFIDENCE, gain: float = GAIN):
+        for k, v in (("hop_s", hop_s), ("window_s", window_s), ("mu", mu), ("turn_s", turn_s)):
+            if not (math.isfinite(v) and v > 0):
+                raise InputError(f"{k} must be a positive number, got {v!r}")
+        if not 0.5 <= confidence < 1.0:
+            raise InputError(f"confidence must be in [0.5, 1), got {confidence!r}")
+        self.hop_s, self.window_s, self.mu, self.turn_s = float(hop_s), float(window_s), float(mu), float(turn_s)
+        self.confidence = float(confidence)
+        self.gain = float(gain)
+        self.reset()
+
+    def reset(self) -> None:
+        self._p: dict = {None: 1.0}  # None = nobody
+
+    def update(self, z: dict, *, dt: float | None = None) -> Decision:
+        """Advance one step with each visible face's z-score.
+
+        Parameters
+        ----------
+        z : dict
+            ``track_id -> z`` (float; NaN or None = no evidence this step, e.g. undefined).
+        dt : float, optional
+            Time since the last update (s); default ``hop_s``.
+        """
+        dt = self.hop_s if dt is None else float(dt)
+        ids = [k for k in z]
+        states = [None, *ids]
+        # faces gone: their mass to nobody; new faces: the mass a switch would give them
+        p_old = dict(self._p)
+        gone = sum(v for k, v in p_old.items() if k is not None and k not in z)
+        prior = {None: p_old.get(None, 0.0) + gone}
+        for k in ids:
+            prior[k] = p_old.get(k, 0.0)
+        s = len(states)
+        stay = math.exp(-dt / self.turn_s)
+        tot = sum(prior.values())
+        prior = {k: v / tot for k, v in prior.items()} if tot > 0 else {k: 1.0 / s for k in states}
+        if s > 1:
+            pred = {k: stay * v + (1 - stay) * (1 - v) / (s - 1) for k, v in prior.items()}
+        else:
+            pred = prior
+        kappa = min(1.0, self.gain * dt / self.window_s)
+        loglik = {None: 0.0}
+        for k in ids:
+            zk = z[k]
+            if zk is None or not math.isfinite(float(zk)):
+                # undefined (still mouth, silent audio): no sign of synchrony, as z = 0
+                zk = 0.0
+            zk = float(np.clip(zk, -8.0, 8.0))
+            loglik[k] = kappa * (self.mu * zk - 0.5 * self.mu * self.mu)
+        m = max(loglik.values())
+        post = {k: pred[k] * math.exp(loglik[k] - m) for k in states}
+        tot = sum(post.values())
+        post = {k: v / tot for k, v in post.items()}
+        # a floor keeps every state reachable (no state's probability underflows to 0)
+        post = {k: max(v, 1e-6) for k, v in post.items()}
+        tot = sum(post.values())
+        self._p = {k: v / tot for k, v in post.items()}
+        faces = {k: v for k, v in self._p.items() if k is not None}
+        best = max(faces, key=faces.get) if faces else None
+        if best is not None and faces[best] >= self.confidence:
+            return Decision(best, best, faces[best], self._p[None], faces)
+        top = max(self._p.values())
+        return Decision(None, best, top if best is None or self._p[None] >= top else faces[best],
+                        self._p[None], faces)
+
+
+def z_score(r: float, n_eff: float) -> float:
+    """Fisher z of ``r`` scaled to N(0, 1) under no correlation: ``atanh(r) * sqrt(n_eff - 3)``."""
+    return float(np.arctanh(np.clip(r, -0.999, 0.999)) * math.sqrt(max(n_eff - 3.0, 1.0)))

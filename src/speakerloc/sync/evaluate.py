@@ -1,0 +1,404 @@
+"""Who-is-talking scenes with the truth known by construction, and the scores of each teacher on them.
+
+A scene puts 2 or 3 real clips side by side (:func:`composite`): every face keeps moving its
+lips all the time, each in sync with its own recording (the faces that are not heard are real
+talking faces, the hardest listener), and the soundtrack takes turns, with silent gaps where
+nobody talks. This is :func:`speakerloc.vision.compose.side_by_side` done on the measured mouth
+tracks instead of on pixels (the same face tracks the world uses), for any number of faces, and
+heard either directly (mono) or through the robot's ears (:func:`binaural`: the world's room
+acoustics, head model and diffuse noise at a given RT60 and SNR, each face at its own azimuth).
+
+:func:`run_teacher` replays a scene step by step (0.2 s, as the RL loop) through
+
+- ``"paper"``: the paper's R_corr, lag 0, independent windows (:func:`~speakerloc.sync.r_corr_env`),
+  named = largest r with calibrated p < 0.05;
+- ``"sync"``: the canonical-correlation synchrony (:mod:`~speakerloc.sync.model`) at each face's
+  tracked lag (:class:`~speakerloc.sync.LagTracker`), on the beam steered at the face when the
+  audio is binaural, then the :class:`~speakerloc.sync.decision.SpeakerHMM`;
+
+and :func:`score` reads the answers at the end of 2 s windows tiling each turn: right face
+named, wrong face named, right face ranked first, "nobody" in the gaps, and the delay from a turn
+change to the first right answer.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..audio.envelope import hilbert_envelope
+from ..errors import InputError
+from .decision import SpeakerHMM, z_score
+from .features import band_envelopes, mouth_features
+from .model import SyncModel, fit_sync_model, sync_lag_curve, sync_window
+from .paper import LagTracker, estimate_lag, r_corr_env
+
+SR = 16_000
+FPS = 25.0
+
+
+@dataclass(frozen=True, eq=False)
+class Clip:
+    """One real talking-face clip: its voiced loop and the mouth of every frame.
+
+    ``t`` (n,) frame times on the loop clock (s), ``feats`` (n, 8) mouth features, ``area``
+    (n,) mouth area, ``audio`` (samples,) mono at ``sr``; ``family`` is the data folder.
+    """
+
+    name: str
+    family: str
+    t: np.ndarray
+    feats: np.ndarray
+    area: np.ndarray
+    audio: np.ndarray
+    sr: int
+    talker: object = None
+
+    @property
+    def duration(self) -> float:
+        return self.audio.size / self.sr
+
+    def index(self, loop_t) -> np.ndarray:
+        """Nearest frame index of loop time(s) ``loop_t`` (s), the loop wrapping."""
+        return self.talker.mouth_index(loop_t)
+
+
+def load_clip(path, *, sr: int = SR, cache_dir=None) -> Clip:
+    """A clip of ``shared/data/av`` via :func:`speakerloc.world.voices.load_talker` (cached tracks)."""
+    from pathlib import Path
+
+    from ..world.voices import load_talker
+
+    path = Path(path)
+    tal = load_talker(path, sr=sr, cache_dir=cache_dir)
+    if tal.landmarks is None:
+        raise InputError(f"{path.name}: the face track has no landmarks")
+    feats = mouth_features(tal.mouth_t, tal.landmarks)
+    return Clip(path.stem, path.parent.name, np.asarray(tal.mouth_t), feats, np.asarray(tal.mouth_area),
+                np.asarray(tal.audio), int(sr), tal)
+
+
+def clip_lag(clip: Clip, *, max_lag_s: float = 0.3) -> float:
+    """The clip's own audio-video lag (s), by the paper's lag search over the whole clip."""
+    env, rate, off = hilbert_envelope(clip.audio[None], clip.sr)
+    lag, _, _ = estimate_lag(clip.t, clip.area, env, rate, off, max_lag_s=max_lag_s, lag_step_s=0.02,
+                             window_s=4.0, hop_s=1.0)
+    return float(lag)
+
+
+def fit_on(clips, *, fitted_on=()) -> SyncModel:
+    """Fit a :class:`~speakerloc.sync.model.SyncModel` on clips' own audio, each at its own lag.
+
+    The lag of each clip is first found with the paper's measure, then refined with the model
+    fitted at those lags (one round); no label other than "this audio goes with this face".
+    """
+    from .features import sample_at
+
+    def pairs(lags):
+        out = []
+        for c, lg in zip(clips, lags, strict=True):
+            env, rate, t0 = band_envelopes(c.audio[None], c.sr)
+            out.append((c.t, c.feats, sample_at(c.t + lg, env, rate, t0)))
+        return out
+
+    lags = [clip_lag(c) for c in clips]
+    model = fit_sync_model(pairs(lags), fitted_on=fitted_on)
+    grid = np.arange(-15, 16) * 0.02
+    new = []
+    for c, lg in zip(clips, lags, strict=True):
+        env, rate, t0 = band_envelopes(c.audio[None], c.sr)
+        r, _ = sync_lag_curve(model, c.t, c.feats, env, rate, t0, grid)
+        new.append(float(grid[int(np.nanargmax(r))]) if np.any(np.isfinite(r)) else lg)
+    return fit_sync_model(pairs(new), fitted_on=fitted_on)
+
+
+@dataclass(frozen=True, eq=False)
+class AVScene:
+    """A composed scene: ``times`` (n,) frame times, ``feats[k]`` (n, 8) / ``area[k]`` (n,) of each
+    face, ``audio`` (channels, samples) from t = 0 at ``sr``, ``turns`` ((t0, t1, face or -1)),
+    ``azimuths`` (deg, + left) of the faces, ``names``."""
+
+    times: np.ndarray
+    feats: list
+    area: list
+    audio: np.ndarray
+    sr: int
+    turns: tuple
+    azimuths: tuple
+    names: tuple
+    binaural: bool = False
+    meta: dict = field(default_factory=dict)
+
+    def truth(self, t: float) -> int:
+        for a, b, k in self.turns:
+            if a <= t < b:
+                return int(k)
+        return -1
+
+
+def make_turns(n_faces: int, *, n_turns: int, turn_s: tuple[float, float], gap_s: float, rng) -> list:
+    """Random turns: each turn a random face other than the last, lengths uniform in ``turn_s``;
+    one silent gap of ``gap_s`` (face -1) after the middle turn."""
+    out, t, last = [], 0.0, -1
+    for i in range(n_turns):
+        k = int(rng.choice([j for j in range(n_faces) if j != last]))
+        d = float(rng.uniform(*turn_s))
+        out.append((t, t + d, k))
+        t += d
+        last = k
+        if gap_s > 0 and i == n_turns // 2 - 1:
+            out.append((t, t + gap_s, -1))
+            t += gap_s
+    return out
+
+
+def composite(clips, turns, *, sr: int = SR, fps: float = FPS, rng=None, azimuths=None) -> AVScene:
+    """Faces side by side, all moving, the soundtrack taking ``turns`` (mono).
+
+    Each face plays its clip in a loop from a random phase (so that short clips do not open and
+    close their mouths in lockstep); during face k's turn the audio is clip k's own audio at the
+    same loop instant, so that face is in sync with what is heard and the others are not.
+    """
+    rng = np.random.default_rng(0) if rng is None else rng
+    duration = max(b for _, b, _ in turns)
+    times = np.arange(int(math.floor(duration * fps))) / fps
+    phases = [float(rng.uniform(0, c.duration)) for c in clips]
+    feats, area = [], []
+    for c, ph in zip(clips, phases, strict=True):
+        j = c.index(times + ph)
+        feats.append(c.feats[j])
+        area.append(c.area[j])
+    n = int(round(duration * sr))
+    audio = np.zeros(n)
+    ramp = max(1, int(0.01 * sr))
+    for a, b, k in turns:
+        if k < 0:
+            continue
+        i0, i1 = int(round(a * sr)), int(round(b * sr))
+        idx = (np.arange(i0, i1) + int(round(phases[k] * sr))) % clips[k].audio.size
+        seg = clips[k].audio[idx].copy()
+        w = np.minimum(1.0, np.minimum(np.arange(seg.size) + 0.5, seg.size - np.arange(seg.size) - 0.5) / ramp)
+        audio[i0:i1] += seg * w
+    az = tuple(azimuths) if azimuths is not None else tuple(np.linspace(20, -20, len(clips)) if len(clips) > 1
+                                                            else (0.0,))
+    return AVScene(times, feats, area, audio[None], int(sr), tuple(turns), az, tuple(c.name for c in clips),
+                   meta={"phases": phases, "clips": clips})
+
+
+def binaural(scene: AVScene, *, rt60_s: float, snr_db: float | None, distance_m: float = 1.5, seed: int = 0,
+             head="icub") -> AVScene:
+    """The same scene heard through the robot's ears (the world's renderer, head still at pan 0).
+
+    Each face becomes a :class:`~speakerloc.world.scene.Person` at its azimuth talking in its
+    turns (its loop started where the composite's is, so lips and voice stay in sync), in a
+    6 x 5 x 3 m room of ``rt60_s``, with the real diffuse noise at ``snr_db``; the ears' signals
+    are decimated to the scene's rate.
+    """
+    from scipy import signal
+
+    from ..config import SR as WORLD_SR
+    from ..data import noise_files
+    from ..world.acoustics import SceneAudio, make_renderer
+    from ..world.scene import Person, Room, Scene, Turn
+    from ..world.voices import load_noise
+
+    clips, phases = scene.meta["clips"], scene.meta["phases"]
+    people = []
+    for k, c in enumerate(clips):
+        tal = c.talker
+        if tal.sr != WORLD_SR:
+            from ..world.voices import load_talker
+
+            tal = load_talker(tal.source, sr=WORLD_SR)
+        people.append(Person(f"{c.name}#{k}", float(scene.azimuths[k]), 0.0, distance_m, tal, True, "turns"))
+    turns = tuple(Turn(int(k), float(a), float(b), float(phases[k] + a)) for a, b, k in scene.turns if k >= 0)
+    duration = float(scene.audio.shape[1] / scene.sr)
+    rng = np.random.default_rng(seed)
+    noise, offs = (), ()
+    if snr_db is not None:
+        noise = tuple(load_noise(p) for p in noise_files())
+        offs = tuple((int(r), int(rng.integers(0, noise[int(r)].size))) for r in rng.integers(0, len(noise), size=8))
+    sc = Scene(Room((6.0, 5.0, 3.0), float(rt60_s)), (2.4, 2.5, 1.2), tuple(people), turns, duration, int(seed),
+               snr_db=snr_db, noise=noise, noise_offsets=offs)
+    sa = SceneAudio(sc, make_renderer(sc, head))
+    y = sa.render(0, int(round(duration * sc.sr)), lambda t: np.zeros((np.size(t), 2)))
+    y = signal.resample_poly(y, scene.sr, sc.sr, axis=-1)
+    return AVScene(scene.times, scene.feats, scene.area, y, scene.sr, scene.turns, scene.azimuths, scene.names,
+                   binaural=True, meta={**scene.meta, "rt60_s": rt60_s, "snr_db": snr_db,
+                                        "head_model": sa.renderer.head_model()})
+
+
+@dataclass
+class Trace:
+    """Per step of a replay: ``t`` (s), ``who`` (face or None), ``best`` (ranked first), ``conf``."""
+
+    t: list = field(default_factory=list)
+    who: list = field(default_factory=list)
+    best: list = field(default_factory=list)
+    conf: list = field(default_factory=list)
+
+
+def run_teacher(scene: AVScene, method: str, *, model: SyncModel | None = None, window_s: float = 2.0,
+                hop_s: float = 0.2, alpha: float = 0.05, beam: bool = True, hmm: SpeakerHMM | None = None,
+                track_lag: bool = True, mu: float | None = None) -> Trace:
+    """Replay ``scene`` in steps of ``hop_s`` and record each step's answer (module docstring)."""
+    if method not in ("paper", "sync"):
+        raise InputError(f"method must be 'paper' or 'sync', got {method!r}")
+    tr = Trace()
+    K = len(scene.feats)
+    t_end = scene.audio.shape[1] / scene.sr
+    steps = np.arange(hop_s, t_end + 1e-9, hop_s)
+    if method == "paper":
+        env, rate, off = hilbert_envelope(scene.audio, scene.sr)
+        for te in steps:
+            if te < window_s - 1e-9:
+                continue
+            sel = (scene.times >= te - window_s - 1e-9) & (scene.times < te - 1e-9)
+            rs = [r_corr_env(scene.times[sel], scene.area[k][sel], env, rate, off) for k in range(K)]
+            best = max(range(K), key=lambda k: rs[k].r if rs[k].defined else -np.inf)
+            named = best if rs[best].defined and rs[best].r > 0 and rs[best].p_calibrated < alpha else None
+            tr.t.append(float(te))
+            tr.who.append(named)
+            tr.best.append(best if rs[best].defined else None)
+            tr.conf.append(1.0 - rs[best].p_calibrated)
+        return tr
+    if model is None:
+        raise InputError("method 'sync' needs a SyncModel")
+    steps_z = sync_evidence(scene, model, window_s=window_s, hop_s=hop_s, beam=beam, track_lag=track_lag)
+    hmm = hmm if hmm is not None else SpeakerHMM(hop_s=hop_s, window_s=window_s, **({"mu": mu} if mu else {}))
+    return decide(steps_z, hmm, window_s=window_s)
+
+
+def sync_evidence(scene: AVScene, model: SyncModel, *, window_s: float = 2.0, hop_s: float = 0.2,
+                  beam: bool = True, track_lag: bool = True) -> list:
+    """``[(t, {face: z or None}), ...]``: each step's synchrony z of every face (tracked lag, beam)."""
+    K = len(scene.feats)
+    t_end = scene.audio.shape[1] / scene.sr
+    envs = []
+    for k in range(K):
+        itd = None
+        if beam and scene.binaural:
+            itd = float(scene.meta["head_model"].itd(scene.azimuths[k]))
+        envs.append(band_envelopes(scene.audio, scene.sr, itd_s=itd))
+    trackers = [LagTracker(holdout_s=window_s) for _ in range(K)]
+    out = []
+    for te in np.arange(hop_s, t_end + 1e-9, hop_s):
+        sel = (scene.times >= te - window_s - 1e-9) & (scene.times < te - 1e-9)
+        if sel.sum() < 10:
+            continue
+        z = {}
+        for k in range(K):
+            e, rate, e0 = envs[k]
+            lag = 0.0
+            if track_lag:
+                lag = trackers[k].update(te, *sync_lag_curve(model, scene.times[sel], scene.feats[k][sel], e, rate,
+                                                             e0, trackers[k].lags))
+            res = sync_window(model, scene.times[sel], scene.feats[k][sel], e, rate, e0, lag_s=lag)
+            z[k] = z_score(res.r, res.n_eff) if res.defined else None
+        out.append((float(te), z))
+    return out
+
+
+def decide(steps_z: list, hmm: SpeakerHMM, *, window_s: float = 2.0) -> Trace:
+    """Run the decision over :func:`sync_evidence`'s steps (from a reset)."""
+    hmm.reset()
+    tr = Trace()
+    for te, z in steps_z:
+        d = hmm.update(z)
+        if te < window_s - 1e-9:
+            continue
+        tr.t.append(float(te))
+        tr.who.append(d.who)
+        tr.best.append(d.best)
+        tr.conf.append(d.confidence)
+    return tr
+
+
+def score(scene: AVScene, trace: Trace, *, eval_s: float = 2.0) -> dict:
+    """Rates over the 2 s windows tiling each turn (answer at each window's end) and turn delays.
+
+    Returns
+    -------
+    dict
+        ``named_right``, ``named_wrong``, ``undecided``, ``ranked_right`` (fractions of the talk
+        windows), ``nobody_right`` (fraction of gap windows answered "nobody"), ``delays`` (s,
+        from each turn change to the first step naming the right face; the turn's length when it
+        never did), ``n_talk``, ``n_gap``.
+    """
+    t = np.asarray(trace.t)
+    out = {"right": 0, "wrong": 0, "undecided": 0, "ranked": 0, "n_talk": 0, "gap_right": 0, "n_gap": 0,
+           "delays": []}
+    for a, b, k in scene.turns:
+        n_win = int(math.floor((b - a) / eval_s + 1e-9))
+        for w in range(n_win):
+            e = a + (w + 1) * eval_s
+            i = int(np.argmin(np.abs(t - e))) if t.size else -1
+            if i < 0 or abs(t[i] - e) > 0.11:
+                continue
+            who, best = trace.who[i], trace.best[i]
+            if k < 0:
+                out["n_gap"] += 1
+                out["gap_right"] += who is None
+                continue
+            out["n_talk"] += 1
+            out["right"] += who == k
+            out["wrong"] += who is not None and who != k
+            out["undecided"] += who is None
+            out["ranked"] += best == k
+        if k >= 0 and a > 0:
+            sel = np.flatnonzero((t >= a) & (t < b))
+            hit = [t[i] - a for i in sel if trace.who[i] == k]
+            out["delays"].append(float(hit[0]) if hit else float(b - a))
+    nt = max(out["n_talk"], 1)
+    return {"named_right": out["right"] / nt, "named_wrong": out["wrong"] / nt, "undecided": out["undecided"] / nt,
+            "ranked_right": out["ranked"] / nt, "nobody_right": out["gap_right"] / max(out["n_gap"], 1),
+            "delays": out["delays"], "n_talk": out["n_talk"], "n_gap": out["n_gap"]}
+
+
+def pool(scores: list[dict]) -> dict:
+    """Window-weighted totals of several :func:`score` results (median delay over all turns)."""
+    nt = sum(s["n_talk"] for s in scores)
+    ng = sum(s["n_gap"] for s in scores)
+    out = {k: sum(s[k] * s["n_talk"] for s in scores) / max(nt, 1)
+           for k in ("named_right", "named_wrong", "undecided", "ranked_right")}
+    out["nobody_right"] = sum(s["nobody_right"] * s["n_gap"] for s in scores) / max(ng, 1)
+    d = [x for s in scores for x in s["delays"]]
+    out["median_delay_s"] = float(np.median(d)) if d else float("nan")
+    out["n_talk"], out["n_gap"], out["n_turns"] = nt, ng, len(d)
+    return out
+
+
+def mismatched_fpr(clips, model: SyncModel, *, window_s: float = 2.0, hop_s: float = 1.0, alpha: float = 0.05,
+                   track_lag: bool = True) -> dict:
+    """Fraction of windows where a face is declared in sync (p < alpha, r > 0) with another clip's audio.
+
+    Every ordered pair (face of clip i, audio of clip j != i), both looped to a common 10 s, at
+    the lag each face's tracker settles on over the pair (the honest case: the tracker searches
+    ±300 ms on the wrong audio as well). Returns ``{"sync": fpr, "paper": fpr, "n": windows}``.
+    """
+    dur = 10.0
+    times = np.arange(int(dur * FPS)) / FPS
+    hits = {"sync": 0, "paper": 0}
+    n = 0
+    for i, ci in enumerate(clips):
+        fi = ci.feats[ci.index(times)]
+        ai = ci.area[ci.index(times)]
+        for j, cj in enumerate(clips):
+            if i == j:
+                continue
+            y = cj.audio[np.arange(int(dur * cj.sr)) % cj.audio.size][None]
+            e, rate, e0 = band_envelopes(y, cj.sr)
+            env, er, eo = hilbert_envelope(y, cj.sr)
+            tracker = LagTracker(holdout_s=window_s)
+            for te in np.arange(window_s, dur + 1e-9, hop_s):
+                sel = (times >= te - window_s - 1e-9) & (times < te - 1e-9)
+                lag = tracker.update(te, *sync_lag_curve(model, times[sel], fi[sel], e, rate, e0, tracker.lags)) \
+                    if track_lag else 0.0
+                res = sync_window(model, times[sel], fi[sel], e, rate, e0, lag_s=lag)
+                pr = r_corr_env(times[sel], ai[sel], env, er, eo)
+                n += 1
+                hits["sync"] += res.significant(alpha)
+                hits["paper"] += pr.significant(alpha)
+    return {"sync": hits["sync"] / max(n, 1), "paper": hits["paper"] / max(n, 1), "n": n}
