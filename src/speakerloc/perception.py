@@ -424,6 +424,10 @@ class Perception:
             if self.max_lag_s > 0:
                 tr = self._lags.get(tid)
                 if tr is None:
+                    # no holdout: R_corr as a reward wants the lag as soon as one window shows
+                    # it (in a 4 s scene a held-out lag arrives after 3 s); the price is an r of
+                    # non-matching faces biased upward by the peak search (the "cca" mode, whose p
+                    # gates decisions, holds the current window out)
                     tr = self._lags[tid] = LagTracker(max_lag_s=self.max_lag_s, prior_lag_s=self.lag_s)
                 lag = tr.update(t_end, *lag_curve(bt, ba, env[0], env[1], env[2], tr.lags))
             res = r_corr_env(bt, ba, env[0], env[1], env[2], lag_s=lag)

@@ -167,6 +167,9 @@ def evaluate_policy_cmd(
     bypass: str | None = typer.Option(
         None, "--bypass", help="Also evaluate the localiser bypass (head turns straight to this deep "
         "localiser's estimate): model:icub, model:cortex or a model file."),
+    sync: str = typer.Option("lagged", "--sync", help="Who-is-talking measure: lagged (the paper's R_corr at each "
+                             "face's tracked audio-video lag) | paper (the paper's R_corr, lag 0) | cca "
+                             "(mouth features vs. beamed band envelopes + sequential decision)."),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON."),
 ) -> None:
     """Evaluate the policy and the scripted and random baselines on the same episodes; metrics
@@ -190,6 +193,9 @@ def evaluate_policy_cmd(
         raise InputError(f"--plot {plot} exists and is not a folder")
     check_episodes_drawable(seed, episodes, scenario)
     pc = PolicyController(model)
+    from ..rl.env import with_sync
+
+    env_config = with_sync(pc.env_config, sync)
     ctl = {"policy": pc, "scripted": ScriptedController(), "random": RandomController(seed)}
     chosen = {n: ctl[n] for n in names}
     if bypass is not None:
@@ -201,7 +207,7 @@ def evaluate_policy_cmd(
     prog, cb = _progress(episodes * len(chosen), f"evaluate ({fidelity})")
     with prog:
         res = evaluate(chosen, episodes=episodes, seed=seed, fidelity=fidelity, scenario=scenario,
-                       env_config=pc.env_config, progress=cb, keep_records=details is not None,
+                       env_config=env_config, progress=cb, keep_records=details is not None,
                        trace_first=plot is not None)
     if plot is not None:
         from ..report.policy import plot_trajectory

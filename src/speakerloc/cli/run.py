@@ -49,6 +49,9 @@ def run_cmd(
     camera_port: str = typer.Option(None, "--camera-port", help="YARP image port [<prefix>/cam/left]."),
     timeout: float = typer.Option(2.0, "--timeout", min=0.1, help="YARP: seconds for each network operation."),
     status: str = typer.Option("auto", "--status", help="Status line: auto | live | lines | none."),
+    sync: str = typer.Option("lagged", "--sync", help="Who-is-talking measure: lagged (the paper's R_corr at each "
+                             "face's tracked audio-video lag) | paper (the paper's R_corr, lag 0) | cca "
+                             "(mouth features vs. beamed band envelopes + sequential decision)."),
     as_json: bool = typer.Option(False, "--json", help="Print the run summary as JSON."),
 ) -> None:
     """Run the head's live loop: read the senses, perceive (attention map and fuzzy L, faces and
@@ -56,6 +59,7 @@ def run_cmd(
     (config.json, steps.jsonl, summary.json, trajectory.png, map.png, map.npz). Ctrl-C stops the
     head and closes the run folder."""
     from ..live import ROBOTS, make_controller, make_robot, run_live
+    from ..rl.env import with_sync
 
     if robot not in ROBOTS:
         raise InputError(f"--robot {robot!r}: expected one of {', '.join(ROBOTS)}")
@@ -69,6 +73,7 @@ def run_cmd(
         seconds = 20.0
     host, port = parse_server(server)
     controller, env_config = make_controller(policy, localiser=localiser, seed=seed)
+    env_config = with_sync(env_config, sync)
     name = name or f"run-{robot}-{time.strftime('%Y%m%d-%H%M%S')}"
     if "/" in name or name in ("", ".", ".."):
         raise InputError(f"--name {name!r}: expected a plain folder name")

@@ -138,6 +138,23 @@ class EnvConfig:
         return cls(**d)
 
 
+def with_sync(cfg: EnvConfig, sync: str) -> EnvConfig:
+    """``cfg`` with the perception's who-is-talking measure ``sync`` (see :class:`EnvConfig`).
+
+    Raises
+    ------
+    InputError
+        ``sync`` is not one of :data:`speakerloc.perception.SYNC_METHODS`.
+    """
+    from dataclasses import replace
+
+    from ..perception import SYNC_METHODS
+
+    if sync not in SYNC_METHODS:
+        raise InputError(f"--sync {sync!r}: expected one of {', '.join(SYNC_METHODS)}")
+    return replace(cfg, sync=sync)
+
+
 def action_delta(action: int, cfg: EnvConfig) -> tuple[float, float]:
     """Head command (d_pan, d_tilt) in degrees of an action index."""
     a = int(action)

@@ -220,7 +220,9 @@ def binaural(scene: AVScene, *, rt60_s: float, snr_db: float | None, distance_m:
     if snr_db is not None:
         noise = tuple(load_noise(p) for p in noise_files())
         offs = tuple((int(r), int(rng.integers(0, noise[int(r)].size))) for r in rng.integers(0, len(noise), size=8))
-    sc = Scene(Room((6.0, 5.0, 3.0), float(rt60_s)), (2.4, 2.5, 1.2), tuple(people), turns, duration, int(seed),
+    # the world's image-source model caps the reflection order: a long RT60 needs a larger room
+    size, head_pos = ((6.0, 5.0, 3.0), (2.4, 2.5, 1.2)) if rt60_s <= 0.4 else ((10.0, 8.0, 4.0), (4.0, 4.0, 1.2))
+    sc = Scene(Room(size, float(rt60_s)), head_pos, tuple(people), turns, duration, int(seed),
                snr_db=snr_db, noise=noise, noise_offsets=offs)
     sa = SceneAudio(sc, make_renderer(sc, head))
     y = sa.render(0, int(round(duration * sc.sr)), lambda t: np.zeros((np.size(t), 2)))
@@ -232,7 +234,8 @@ def binaural(scene: AVScene, *, rt60_s: float, snr_db: float | None, distance_m:
 
 @dataclass
 class Trace:
-    """Per step of a replay: ``t`` (s), ``who`` (face or None), ``best`` (ranked first), ``conf``."""
+    """Per step of a replay: ``t`` (s), ``who`` (face named or None), ``best`` (the face ranked first
+    by this window's synchrony), ``conf`` (the decision's confidence)."""
 
     t: list = field(default_factory=list)
     who: list = field(default_factory=list)
@@ -311,7 +314,10 @@ def decide(steps_z: list, hmm: SpeakerHMM, *, window_s: float = 2.0) -> Trace:
             continue
         tr.t.append(float(te))
         tr.who.append(d.who)
-        tr.best.append(d.best)
+        # ranked first: the face whose mouth goes best with the sound in this window (the
+        # posterior's maximum follows a turn change only as fast as evidence accumulates)
+        zz = {k: v for k, v in z.items() if v is not None}
+        tr.best.append(max(zz, key=zz.get) if zz else None)
         tr.conf.append(d.confidence)
     return tr
 
