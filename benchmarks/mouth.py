@@ -12,6 +12,19 @@ Measures (one core):
    tile the turns exactly, so each window has one talker. The argmax-r face is scored; the
    "+signif" columns also require calibrated p < 0.05 (else "nobody" = wrong).
 Writes benchmarks/results/mouth.json.
+
+    python benchmarks/mouth.py --teacher [--quick]
+
+The who-is-talking teacher of issue 12 (``speakerloc.sync``: CCA synchrony at the tracked lag,
+beam at the face, HMM decision) against the paper's R_corr (2 s and 10 s windows, lag 0), on
+scenes made of the shared clips' measured mouth tracks (:mod:`speakerloc.sync.evaluate`):
+6. cross-family: fitted on one family, 2- and 3-face composites of the other families (every face
+   moving, audio taking turns of 4-8 s, one 3 s silence); answers read at the end of 2 s windows
+   tiling each turn;
+7. the same held-out scenes through the robot's ears (world renderer, RT60 0.3/0.6 s, SNR 10/0 dB),
+   model fitted on GRID (the shipped one), with and without the beam;
+8. calibration: mismatched (face, other clip's audio) pairs of each held-out family, nominal 5 %.
+Writes benchmarks/results/mouth_teacher.json.
 """
 
 from __future__ import annotations
@@ -55,11 +68,113 @@ def speed(clips, console):
     return rows
 
 
+def _row(d: dict) -> list[str]:
+    return [f"{d['named_right']:.2f}", f"{d['named_wrong']:.3f}", f"{d['undecided']:.2f}", f"{d['ranked_right']:.2f}",
+            f"{d['nobody_right']:.2f}", f"{d['median_delay_s']:.1f}", str(d["n_talk"])]
+
+
+_COLS = ("named right", "named wrong", "undecided", "ranked right", "nobody in gaps", "median delay (s)", "windows")
+
+
+def teacher(args, console) -> None:
+    """Sections 6-8 of the module docstring."""
+    import warnings
+
+    from speakerloc.sync.evaluate import (
+        binaural,
+        composite,
+        fit_on,
+        load_clip,
+        make_turns,
+        mismatched_fpr,
+        pool,
+        run_teacher,
+        score,
+    )
+    from speakerloc.sync.model import default_model
+
+    warnings.simplefilter("ignore")
+    t_cpu = time.process_time()
+    clips = [load_clip(p) for p in av_clips()]
+    fams = sorted({c.family for c in clips})
+    n_sc = 2 if args.quick else 3
+    out = {"cross_family": {}, "binaural": {}, "calibration": {}}
+    methods = (("sync", {}), ("paper 2 s", {"window_s": 2.0}), ("paper 10 s", {"window_s": 10.0}))
+
+    def scenes_of(test, k_faces, rng):
+        res = []
+        for _ in range(n_sc):
+            cs = [test[i] for i in rng.choice(len(test), k_faces, replace=False)]
+            res.append(composite(cs, make_turns(k_faces, n_turns=6, turn_s=(4, 8), gap_s=3.0, rng=rng), rng=rng))
+        return res
+
+    for tune in fams:
+        model = fit_on([c for c in clips if c.family == tune], fitted_on=(tune,))
+        test = [c for c in clips if c.family != tune]
+        rng = np.random.default_rng(12)
+        for k in (2, 3):
+            scs = scenes_of(test, k, rng)
+            for name, kw in methods:
+                meth = "sync" if name == "sync" else "paper"
+                res = [score(sc, run_teacher(sc, meth, model=model, **kw)) for sc in scs]
+                out["cross_family"][f"{tune}|{k}|{name}"] = pool(res)
+            console.print(f"  tuned on {tune}, {k} faces: {out['cross_family'][f'{tune}|{k}|sync']}")
+    model = default_model()
+    rng = np.random.default_rng(13)
+    test = [c for c in clips if c.family != "grid"]
+    mono = scenes_of(test, 2, rng)
+    for rt60 in (0.3, 0.6):
+        for snr in (10.0, 0.0):
+            bs = [binaural(sc, rt60_s=rt60, snr_db=snr, seed=i) for i, sc in enumerate(mono)]
+            for name, kw in (("sync + beam", {"beam": True}), ("sync, ear mix", {"beam": False}),
+                             ("paper 2 s", {"window_s": 2.0}), ("paper 10 s", {"window_s": 10.0})):
+                meth = "sync" if name.startswith("sync") else "paper"
+                res = [score(b, run_teacher(b, meth, model=model, **kw)) for b in bs]
+                out["binaural"][f"{rt60}|{snr}|{name}"] = pool(res)
+            console.print(f"  binaural RT60 {rt60} SNR {snr}: {out['binaural'][f'{rt60}|{snr}|sync + beam']}")
+    for fam in fams:
+        if fam == "grid":
+            continue
+        out["calibration"][fam] = mismatched_fpr([c for c in clips if c.family == fam], model, hop_s=1.0)
+    out["cpu_s"] = time.process_time() - t_cpu
+
+    t = Table(title="who is talking, cross-family (fitted on one family, scenes of the others), 2 s windows")
+    for c in ("fitted on", "faces", "teacher", *_COLS):
+        t.add_column(c, justify="right")
+    for key, d in out["cross_family"].items():
+        tune, k, name = key.split("|")
+        t.add_row(tune, k, name, *_row(d))
+    console.print(t)
+    t = Table(title="held-out 2-face scenes through the robot's ears (model fitted on GRID), 2 s windows")
+    for c in ("RT60 (s)", "SNR (dB)", "teacher", *_COLS):
+        t.add_column(c, justify="right")
+    for key, d in out["binaural"].items():
+        rt, snr, name = key.split("|")
+        t.add_row(rt, snr, name, *_row(d))
+    console.print(t)
+    t = Table(title="calibration: face vs. another clip's audio, held-out families, nominal 5 %, 2 s windows")
+    for c in ("family", "windows", "FPR sync (tracked lag, held out)", "FPR paper (lag 0)"):
+        t.add_column(c, justify="right")
+    for fam, d in out["calibration"].items():
+        t.add_row(fam, str(d["n"]), f"{d['sync']:.3f}", f"{d['paper']:.3f}")
+    console.print(t)
+    path = Path(__file__).resolve().parent / "results" / "mouth_teacher.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".part")
+    tmp.write_text(json.dumps(out, indent=1, default=float))
+    os.replace(tmp, path)
+    console.print(f"wrote {path} ({out['cpu_s']:.0f} s CPU)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer clips and scenes")
+    ap.add_argument("--teacher", action="store_true", help="only the who-is-talking teacher tables (6-8)")
     args = ap.parse_args()
     console = Console()
+    if args.teacher:
+        teacher(args, console)
+        return
     clips = av_clips()
     grid = [p for p in clips if p.parent.name == "grid"]
     longer = [p for p in clips if p.parent.name != "grid"]

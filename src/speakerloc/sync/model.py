@@ -47,6 +47,13 @@ from .paper import (
 #: can learn that the lips open a little before the sound; on the held-out families that lowered
 #: the window AUC (0.84 -> 0.80 fitted on GRID), so it is off.
 CONTEXT = 0
+#: Mouth features the landmark projection uses (indices into MOUTH_FEATURES): the shapes only.
+#: The three velocity features (lip speed, d/dt of height and area) add little on real footage
+#: (window AUC on the held-out families 0.837 with, 0.826 without, fitted on GRID) but make the
+#: projection jump with every discontinuity of a mouth track, such as the simulator's silent
+#: faces that cycle through a clip's non-consecutive silent frames (r 0.4-0.5 against another
+#: person's voice in the perception test scene).
+USE_FEATURES = (0, 1, 2, 3, 4)
 #: Ridge added to the standardised covariances in the CCA fit (fraction of the identity).
 RIDGE = 0.05
 #: The shipped model (fitted by ``benchmarks/mouth.py --fit``; see :func:`default_model`).
@@ -175,7 +182,7 @@ def _cca(X, Y, ridge):
 
 
 def fit_sync_model(pairs, *, ridge: float = RIDGE, detrend_hz: float | None = DETREND_HZ,
-                   chunk_s: float = 8.0, fitted_on=()) -> SyncModel:
+                   chunk_s: float = 8.0, fitted_on=(), use=USE_FEATURES) -> SyncModel:
     """Fit the CCA projections on aligned (own-audio) clips.
 
     Parameters
@@ -188,15 +195,19 @@ def fit_sync_model(pairs, *, ridge: float = RIDGE, detrend_hz: float | None = DE
     chunk_s : float
         Clips are detrended and standardised in chunks of this length (s) so that every clip
         weighs by its duration and the scale matches a run-time window's.
+    use : tuple of int
+        Mouth features given a weight (the others get 0; default :data:`USE_FEATURES`).
 
     Returns
     -------
     SyncModel
     """
     xs, ys = [], []
+    mask = np.zeros(len(MOUTH_FEATURES))
+    mask[list(use)] = 1.0
     for t, X, Y in pairs:
         t = np.asarray(t, float)
-        X = np.asarray(X, float)
+        X = np.asarray(X, float) * mask
         Y = np.asarray(Y, float)
         X = np.concatenate([context(X), context(X[:, list(AREA_ONLY)])], axis=1)
         ok = np.all(np.isfinite(X), axis=1) & np.all(np.isfinite(Y), axis=1)
