@@ -182,7 +182,7 @@ def _episode_task(item) -> dict:
     episode, spec = item
     from .rl.evaluate import evaluate
 
-    key = repr(sorted((k, v) for k, v in spec.items() if k in ("names", "model", "bypass")))
+    key = repr(sorted((k, v) for k, v in spec.items() if k in ("names", "model", "bypass", "sync")))
     if key not in _WORKER_CONTROLLERS:
         # built once per worker process (loading a policy costs more than a fast episode);
         # every controller is reset at each episode, as in the serial run
@@ -195,7 +195,8 @@ def _episode_task(item) -> dict:
 
 def build_controllers(spec: dict) -> tuple[dict, object]:
     """Controllers ``{name: controller}`` and the policy's env config from a picklable spec:
-    ``names`` (policy, scripted, bypass), ``model`` (policy path or None), ``bypass`` (model spec)."""
+    ``names`` (policy, scripted, bypass), ``model`` (policy path or None), ``bypass`` (model spec),
+    ``sync`` (the perception's who-is-talking measure; default the policy's own)."""
     from .rl.baselines import ScriptedController
     from .rl.policy import PolicyController
 
@@ -212,7 +213,11 @@ def build_controllers(spec: dict) -> tuple[dict, object]:
             out[n] = BypassController(spec["bypass"], pan_step_deg=pc.env_config.pan_step_deg)
         else:
             raise InputError(f"controller {n!r} cannot be evaluated in parallel (expected policy, scripted, bypass)")
-    return out, pc.env_config
+    if spec.get("sync") is None:
+        return out, pc.env_config
+    from .rl.env import with_sync
+
+    return out, with_sync(pc.env_config, spec["sync"])
 
 
 def evaluate_parallel(spec: dict, *, episodes: int, seed: int, workers: int, address: str | None = None,

@@ -178,6 +178,9 @@ def evaluate_policy_cmd(
                                 "are the serial ones; not with the random controller)."),
     address: str = typer.Option(None, "--address", help="With --workers: the Ray cluster to join [default: a "
                                 "local Ray]."),
+    sync: str = typer.Option("lagged", "--sync", help="Who-is-talking measure: lagged (the paper's R_corr at each "
+                             "face's tracked audio-video lag) | paper (the paper's R_corr, lag 0) | cca "
+                             "(mouth features vs. beamed band envelopes + sequential decision)."),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON."),
 ) -> None:
     """Evaluate the policy and the scripted and random baselines on the same episodes; metrics
@@ -208,6 +211,9 @@ def evaluate_policy_cmd(
             check_writable(p, what, folder=is_dir)
     check_episodes_drawable(seed, episodes, scenario)
     pc = PolicyController(model)
+    from ..rl.env import with_sync
+
+    env_config = with_sync(pc.env_config, sync)
     ctl = {"policy": pc, "scripted": ScriptedController(), "random": RandomController(seed)}
     if "tracks" in names:
         from ..rl.tracks import TrackController
@@ -226,7 +232,7 @@ def evaluate_policy_cmd(
         if plot is not None:
             raise InputError("--plot draws the first episode's trajectory in this process; leave out --workers")
         spec = {"names": list(chosen), "model": None if model is None else str(model), "bypass": bypass,
-                "fidelity": fidelity, "scenario": scenario}
+                "fidelity": fidelity, "scenario": scenario, "sync": sync}
         prog, cb = _progress(episodes, f"evaluate ({fidelity}, {workers} workers)")
         with prog:
             res = evaluate_parallel(spec, episodes=episodes, seed=seed, workers=workers, address=address,
@@ -238,7 +244,7 @@ def evaluate_policy_cmd(
         prog, cb = _progress(episodes * len(chosen), f"evaluate ({fidelity})")
         with prog:
             res = evaluate(chosen, episodes=episodes, seed=seed, fidelity=fidelity, scenario=scenario,
-                           env_config=pc.env_config, progress=cb, keep_records=details is not None,
+                           env_config=env_config, progress=cb, keep_records=details is not None,
                            trace_first=plot is not None)
     if plot is not None:
         from ..report.policy import plot_trajectory
