@@ -79,8 +79,10 @@ class ScriptedTransport(Transport):
         self.streams[port] = s
         return s
 
-    def rpc(self, port, bottle, *, local):
+    def rpc(self, port, bottle, *, local, assume_version=None):
         self.commands.append(bottle)
+        if bottle[:2] == [Vocab("get"), Vocab("axes")]:      # the protocol probe (3.x vocab)
+            return [Vocab("is"), Vocab("axes"), 6, [1, 100.0], Vocab("ok")]
         return self.replies.get(str(bottle[1]), [Vocab("ok")])
 
     def exists(self, port):
@@ -442,8 +444,13 @@ class RawICub:
             info = _recv(c, 10)
             lens = struct.unpack(f"<{info[0] + info[1]}i", _recv(c, 4 * (info[0] + info[1])))
             m = carrier.split_message(_recv(c, sum(lens)))
-            self.rpc_seen.append(decode(m.payload))
-            c.sendall(encode([Vocab("ok")]) + carrier.ack())
+            cmd = decode(m.payload)
+            self.rpc_seen.append(cmd)
+            if cmd[:2] == [Vocab("get"), Vocab("axes")]:      # as RPCMessagesParser answers
+                c.sendall(encode([Vocab("is"), Vocab("axes"), 6, [1, 100.0], Vocab("ok")])
+                          + carrier.ack())
+            else:
+                c.sendall(encode([Vocab("ok")]) + carrier.ack())
 
     def close(self):
         for s in self.socks:

@@ -37,6 +37,10 @@ def collect_cmd(
                                "$YARP_NAMESERVER or 127.0.0.1:10000]."),
     transport: str = typer.Option("auto", "--transport", help="YARP client: auto | bindings | pure."),
     timeout: float = typer.Option(2.0, "--timeout", min=0.1, help="YARP: seconds for each network operation."),
+    rpc_port: str = typer.Option(None, "--rpc-port", help="YARP control-board RPC port [detected: "
+                                 "<prefix>/head/nws/rpc:i (4.x) or <prefix>/head/rpc:i (3.x)]."),
+    command_port: str = typer.Option(None, "--command-port", help="YARP control-board streaming port "
+                                     "[<prefix>/head/command:i]."),
     faces: str = typer.Option("dlib", "--faces", help="YARP: face detector on the camera images: dlib | none."),
     seconds: float = typer.Option(None, "--seconds", help="YARP: stop after this much robot time (s) "
                                   "[default: at --samples or Ctrl-C]."),
@@ -129,7 +133,8 @@ def collect_cmd(
             res = collect(out, samples=samples, config=cfg, policy=policy, seed=seed, resume=resume,
                           overwrite=overwrite, progress=progress, robot="yarp", prefix=prefix, host=host,
                           port=port, transport=transport, timeout=timeout, face_detector=faces,
-                          seconds=seconds, segment_s=segment)
+                          seconds=seconds, segment_s=segment,
+                          yarp_options={"rpc_port": rpc_port, "command_port": command_port})
     finally:
         if bar is not None:
             bar.stop()

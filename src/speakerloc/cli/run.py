@@ -47,6 +47,10 @@ def run_cmd(
     faces: str = typer.Option("dlib", "--faces", help="YARP: face detector on the camera images: dlib | none."),
     audio_port: str = typer.Option(None, "--audio-port", help="YARP sound port [<prefix>/microphone/audio:o]."),
     camera_port: str = typer.Option(None, "--camera-port", help="YARP image port [<prefix>/cam/left]."),
+    rpc_port: str = typer.Option(None, "--rpc-port", help="YARP control-board RPC port [detected: "
+                                 "<prefix>/head/nws/rpc:i (4.x) or <prefix>/head/rpc:i (3.x)]."),
+    command_port: str = typer.Option(None, "--command-port", help="YARP control-board streaming port "
+                                     "[<prefix>/head/command:i]."),
     timeout: float = typer.Option(2.0, "--timeout", min=0.1, help="YARP: seconds for each network operation."),
     status: str = typer.Option("auto", "--status", help="Status line: auto | live | lines | none."),
     as_json: bool = typer.Option(False, "--json", help="Print the run summary as JSON."),
@@ -88,9 +92,12 @@ def run_cmd(
                          "people": truth.people()}
     else:
         body = make_robot("yarp", prefix=prefix, transport=transport, host=host, port=port, timeout=timeout,
-                          face_detector=faces, audio_port=audio_port, camera_port=camera_port)
+                          face_detector=faces, audio_port=audio_port, camera_port=camera_port,
+                          rpc_port=rpc_port, command_port=command_port)
         config["yarp"] = {"prefix": prefix, "server": server, "transport": body.transport.describe(),
-                          "faces": faces, "audio_port": body.ports.audio, "camera_port": body.ports.camera}
+                          "faces": faces, "audio_port": body.ports.audio, "camera_port": body.ports.camera,
+                          "rpc_port": body.ports.head_rpc, "board_protocol": body.board.protocol,
+                          "sound_layout": body.transport.sound_layout}
     res = run_live(body, controller, env_config=env_config, seconds=seconds, run_dir=runs / name, config=config,
                    overwrite=overwrite, status=status, realtime=realtime, truth=truth)
     res.pop("records", None)

@@ -871,6 +871,7 @@ def collect(
     face_detector="dlib",
     seconds: float | None = None,
     segment_s: float = 30.0,
+    yarp_options: dict | None = None,
 ) -> dict:
     """Collect ``samples`` self-labelled samples into the dataset ``out`` (simulated scenes or a body).
 
@@ -926,7 +927,7 @@ def collect(
         return _collect_body(out, samples=samples, body=robot, config=config, policy=policy, seed=seed,
                              resume=resume, overwrite=overwrite, progress=progress, prefix=prefix, host=host,
                              port=port, transport=transport, timeout=timeout, face_detector=face_detector,
-                             seconds=seconds, segment_s=segment_s)
+                             seconds=seconds, segment_s=segment_s, yarp_options=yarp_options)
     out = Path(out)
     hname = head_name(head)
     mic = MIC_DISTANCE_M if hname == "icub-free-field" else 0.15
@@ -1027,7 +1028,8 @@ def body_head_name(body, prefix: str = "/icub") -> str:
 
 def _collect_body(out, *, samples: int, body, config: CollectConfig, policy: str, seed: int, resume: bool,
                   overwrite: bool, progress, prefix: str, host, port, transport: str, timeout: float,
-                  face_detector, seconds: float | None, segment_s: float) -> dict:
+                  face_detector, seconds: float | None, segment_s: float,
+                  yarp_options: dict | None = None) -> dict:
     """:func:`collect` on a body (``"yarp"`` or a Robot object): self-labelling without truth.
 
     :func:`collect_scene` runs in segments of ``segment_s`` seconds of robot time; each
@@ -1073,7 +1075,7 @@ def _collect_body(out, *, samples: int, body, config: CollectConfig, policy: str
         from ..live import make_robot
 
         robot = make_robot("yarp", prefix=prefix, host=host, port=port, transport=transport, timeout=timeout,
-                           face_detector=face_detector)
+                           face_detector=face_detector, **(yarp_options or {}))
     else:
         robot = body
     ds = None

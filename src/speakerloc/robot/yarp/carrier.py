@@ -36,7 +36,7 @@ import time
 from dataclasses import dataclass
 
 from .bottle import ByteReader, TagTable, TruncatedError, encode, read_bottle, tag_table
-from .errors import PeerGoneError, YarpConnectionError, YarpProtocolError
+from .errors import PeerGoneError, YarpConnectionError, YarpNoReplyError, YarpProtocolError
 
 #: ``createStandardHeader`` adds this to the carrier's specifier code.
 SPECIFIER_BASE = 7777
@@ -265,6 +265,13 @@ class Connection:
         need = 8
         while True:
             self._fill(need, timeout=timeout)
+            if need == 8 and self.ack and bytes(self._buf[:8]) == ack():
+                # the port's owner wrote no reply, only the carrier's acknowledgement: the
+                # command was not understood (a 4.x thrift board given a 3.x vocab Bottle)
+                del self._buf[:8]
+                raise YarpNoReplyError(
+                    f"{self.target} acknowledged the command but sent no reply: it does not "
+                    "speak the protocol the command was written in")
             r = ByteReader(bytes(self._buf), what=f"reply from {self.target}")
             try:
                 out = read_bottle(r, tags=tags)

@@ -31,3 +31,12 @@ class YarpRateError(YarpError, AudioInputError):
 
 class YarpCommandError(YarpError):
     """The control board refused a command (it answered ``[fail]``)."""
+
+
+class YarpNoReplyError(YarpProtocolError):
+    """An RPC port acknowledged a command but sent no reply: it does not speak the protocol
+    the command was written in (e.g. a YARP 3.x vocab Bottle sent to a 4.x thrift board)."""
+
+
+class ControlBoardProtocolError(YarpProtocolError):
+    """No control board answered in either RPC protocol (vocab for YARP 3.x, thrift for 4.x)."""

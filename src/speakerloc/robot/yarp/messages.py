@@ -34,7 +34,10 @@ import numpy as np
 
 from ...errors import InputError
 from .bottle import ByteReader, TruncatedError, tag_table, vocab32, vocab_to_str
-from .errors import YarpProtocolError
+from .errors import YarpProtocolError, YarpRateError
+
+#: Largest sound we accept (samples x channels): 10 minutes of stereo at 48 kHz.
+MAX_SOUND_SAMPLES = 2 * 48000 * 600
 
 VOCAB_MAT = vocab32("mat")
 PIXEL_CODES = {
@@ -169,22 +172,37 @@ def encode_image(rgb: np.ndarray, *, quantum: int = 8) -> bytes:
 # sound
 
 
-def decode_sound(payload: bytes, *, version: int = 3) -> tuple[np.ndarray, int]:
-    """Decode a ``yarp::sig::Sound`` message.
+#: The wire layouts of ``yarp::sig::Sound``, by the YARP releases that write them.
+SOUND_LAYOUTS = {
+    "pair": "YARP <= 3.8: PortablePair (FlexImage mono16, Bottle with the rate)",
+    "flat4": "YARP 3.9: list of 4 (samples, channels, bytes/sample, rate), raw int16",
+    "flat5": "YARP 3.10-3.12: list of 5 (samples, channels, bytes/sample, rate, int16 list)",
+    "flat6": "YARP 4.x: list of 6 (samples, channels, bytes/sample, rate, int16 list, markers)",
+}
+_LAYOUT_BY_LEN = {2: "pair", 4: "flat4", 5: "flat5", 6: "flat6"}
+#: ``SoundHeader`` of ``Sound.cpp`` (3.9 and later): outer list, then four tagged int32s.
+_SOUND_HEADER = struct.Struct("<10i")
+_TAG_INT32, _TAG_LIST, _TAG_INT16 = 1, 256, 64  # the same in 3.x and 4.x (Bottle.h)
 
-    Returns
-    -------
-    samples : ndarray, shape (channels, n), int16
-        One row per channel, as YARP stores it.
-    sr : int
-        The sample rate (Hz) carried by the message.
+
+def sound_layout(payload: bytes) -> str:
+    """Which Sound wire layout a message uses, from its header shape (never a version guess).
+
+    Returns one of :data:`SOUND_LAYOUTS`: ``"pair"`` (``LIST 2``: YARP up to 3.8),
+    ``"flat4"`` (3.9), ``"flat5"`` (3.10-3.12), ``"flat6"`` (4.x).
     """
-    r = ByteReader(payload, what="sound")
-    tag, n = r.int32(), r.int32()
-    if (tag, n) != (256, 2):
+    if len(payload) < 8:
+        raise YarpProtocolError(f"malformed sound: {len(payload)} bytes, shorter than a header")
+    tag, n = struct.unpack_from("<ii", payload)
+    layout = _LAYOUT_BY_LEN.get(n) if tag == _TAG_LIST else None
+    if layout is None:
         raise YarpProtocolError(
-            f"malformed sound: expected a PortablePair header (256, 2), got ({tag}, {n})"
-        )
+            f"malformed sound: header (tag {tag}, length {n}); expected tag 256 with 2 (YARP "
+            "<= 3.8 PortablePair), 4 (3.9), 5 (3.10-3.12) or 6 (4.x) fields")
+    return layout
+
+
+def _decode_sound_pair(r: ByteReader, version: int) -> tuple[np.ndarray, int]:
     img = _read_image(r, what="sound")
     if img.pixel != "mo16" or img.pixels.shape[2] != 2:
         raise YarpProtocolError(f"malformed sound: sample block has pixel code {img.pixel!r}, "
@@ -207,17 +225,93 @@ def decode_sound(payload: bytes, *, version: int = 3) -> tuple[np.ndarray, int]:
     return np.ascontiguousarray(samples), int(sr)
 
 
-def encode_sound(samples: np.ndarray, sr: int, *, version: int = 3) -> bytes:
-    """Encode ``(channels, n)`` int16 samples as YARP sends a ``yarp::sig::Sound``."""
+def _decode_sound_flat(r: ByteReader, layout: str) -> tuple[np.ndarray, int]:
+    try:
+        h = _SOUND_HEADER.unpack(r.take(_SOUND_HEADER.size))
+    except TruncatedError as exc:
+        raise TruncatedError("truncated sound: shorter than its 40-byte header") from exc
+    _, _, t_n, n, t_ch, ch, t_b, bps, t_sr, sr = h
+    # YARP 3.9 writes the samples' tag as 0 (Sound.cpp sets samplesSize twice): not checked
+    tags_ok = (t_ch, t_b, t_sr) == (_TAG_INT32,) * 3 and (layout == "flat4" or t_n == _TAG_INT32)
+    if not tags_ok:
+        raise YarpProtocolError(
+            f"malformed sound ({SOUND_LAYOUTS[layout]}): field tags {(t_n, t_ch, t_b, t_sr)}, "
+            "expected int32 (1)")
+    if bps != 2:
+        raise YarpRateError(f"sound has {bps} byte(s) per sample: 16-bit samples expected")
+    if n < 0 or ch < 0 or n * ch > MAX_SOUND_SAMPLES:
+        raise YarpProtocolError(f"malformed sound: {ch} channels x {n} samples")
+    if layout != "flat4":
+        tag, size = r.int32(), r.int32()
+        if tag != _TAG_LIST + _TAG_INT16 or size != n * ch:
+            raise YarpProtocolError(
+                f"malformed sound: sample list (tag {tag}, {size} values), expected tag 320 "
+                f"with channels x samples = {n * ch} values")
+    try:
+        data = r.take(2 * n * ch)
+    except TruncatedError as exc:
+        raise TruncatedError(f"truncated sound: {ch} x {n} samples announced, "
+                             f"{r.remaining} bytes left") from exc
+    # channel-major (Sound.cpp: sample t of channel c at t + c * samples)
+    x = np.frombuffer(data, "<i2").reshape(ch, n)
+    if layout == "flat6":
+        tag, n_markers = r.int32(), r.int32()
+        if tag != _TAG_LIST or n_markers < 0:
+            raise YarpProtocolError(f"malformed sound: markers list (tag {tag}, {n_markers})")
+        r.take(r.remaining)  # markers (key, label, channel, sample) are not used here
+    return np.ascontiguousarray(x.astype(np.int16)), int(sr)
+
+
+def decode_sound(payload: bytes, *, version: int = 3) -> tuple[np.ndarray, int]:
+    """Decode a ``yarp::sig::Sound`` message in any of its wire layouts (:func:`sound_layout`).
+
+    The layout is read from the message's own header, so one reader takes every YARP
+    release; ``version`` only matters for the rate Bottle of the oldest layout.
+
+    Returns
+    -------
+    samples : ndarray, shape (channels, n), int16
+        One row per channel, as YARP stores it.
+    sr : int
+        The sample rate (Hz) carried by the message.
+    """
+    layout = sound_layout(payload)
+    r = ByteReader(payload, what="sound")
+    if layout == "pair":
+        r.take(8)
+        return _decode_sound_pair(r, version)
+    return _decode_sound_flat(r, layout)
+
+
+def encode_sound(samples: np.ndarray, sr: int, *, version: int = 3,
+                 layout: str = "pair") -> bytes:
+    """Encode ``(channels, n)`` int16 samples as YARP sends a ``yarp::sig::Sound``.
+
+    ``layout`` is one of :data:`SOUND_LAYOUTS` (``"pair"`` for YARP <= 3.8, ``"flat4"`` 3.9,
+    ``"flat5"`` 3.10-3.12, ``"flat6"`` 4.x, with an empty markers list).
+    """
     x = np.asarray(samples)
     if x.ndim != 2 or x.dtype != np.int16:
         raise InputError(f"samples must be (channels, n) int16, got {x.shape} {x.dtype}")
+    if layout not in SOUND_LAYOUTS:
+        raise InputError(f"layout must be one of {sorted(SOUND_LAYOUTS)}, got {layout!r}")
     ch, n = x.shape
-    tags = tag_table(version)
     body = x.astype("<i2").tobytes()
-    head = image_header(pixel="mo16", width=n, height=ch, img_size=len(body), quantum=2)
-    rate = struct.pack("<iii", tags.list + tags.int32, 1, int(sr))
-    return struct.pack("<ii", 256, 2) + head + body + rate
+    if layout == "pair":
+        tags = tag_table(version)
+        head = image_header(pixel="mo16", width=n, height=ch, img_size=len(body), quantum=2)
+        rate = struct.pack("<iii", tags.list + tags.int32, 1, int(sr))
+        return struct.pack("<ii", 256, 2) + head + body + rate
+    fields = {"flat4": 4, "flat5": 5, "flat6": 6}[layout]
+    t_n = 0 if layout == "flat4" else _TAG_INT32  # what YARP 3.9 really writes
+    out = _SOUND_HEADER.pack(_TAG_LIST, fields, t_n, n, _TAG_INT32, ch, _TAG_INT32, 2,
+                             _TAG_INT32, int(sr))
+    if layout != "flat4":
+        out += struct.pack("<ii", _TAG_LIST + _TAG_INT16, n * ch)
+    out += body
+    if layout == "flat6":
+        out += struct.pack("<ii", _TAG_LIST, 0)
+    return out
 
 
 def sound_start_time(stamp_t: float, n: int, sr: int) -> float:

@@ -6,7 +6,8 @@ Ports used (``<prefix>`` is ``/icub`` on the robot, ``/icubSim`` in the simulato
 robot port                                content                          we read/write it as
 ========================================  ===============================  =====================
 ``<prefix>/head/state:o``                 ``yarp::sig::Vector``, 6 joints  ``/speakerloc/head/state:i``
-``<prefix>/head/rpc:i``                   control-board RPC                ``/speakerloc/head/rpc:o``
+``<prefix>/head/rpc:i`` (3.x) or          control-board RPC (vocab, or     ``/speakerloc/head/rpc:o``
+``<prefix>/head/nws/rpc:i`` (4.x)         thrift ControlBoardMsgs)
 ``<prefix>/cam/left``                     ``ImageOf<PixelRgb>``            ``/speakerloc/cam/left:i``
 ``<prefix>/microphone/audio:o``           ``yarp::sig::Sound``             ``/speakerloc/audio:i``
 ========================================  ===============================  =====================
@@ -16,15 +17,16 @@ Head joints (the iCub head control board): 0 neck pitch (+ up), 1 neck roll, 2 n
 and ``tilt`` joint 0. Only the neck pitch and yaw are commanded; the eyes are stopped once at
 start and never commanded, so they stay still.
 
-Control-board commands (``src/devices/RemoteControlBoard/RemoteControlBoard.cpp`` and
-``libYARP_dev/.../ControlBoardVocabs.h``, ``IPositionControl.h``, ``IControlMode.h`` in
-robotology/yarp 3.5.0): reference speeds ``[set] [velg] n (joints) (speeds)``, position moves
-``[set] [posg] n (joints) (angles)``, stops ``[set] [stog] n (joints)``, control mode
-``[set] [icmd] [cmod] j [pos]``; the board answers ``[fail]`` on refusal
-(``ControlBoardHelpers.h``, ``CHECK_FAIL``). The ports are those of ``controlboardwrapper2``
-(YARP 3.x) and of its 4.x successor ``controlBoard_nws_yarp`` (same names, see
-icub-tech-iit/documentation ``docs/robot_sensors/yarp_nws_convention.md``); the camera port
-is ``/<prefix>/cam/<side>`` from ``frameGrabber_nws_yarp`` (same document).
+Control-board commands: the board's protocol is detected from what it answers
+(:func:`.controlboard.detect_board`): YARP 3.x boards (``controlboardwrapper2``, the 3.x
+``controlBoard_nws_yarp``) speak vocab RPC on ``<prefix>/head/rpc:i`` (reference speeds
+``[set] [velg] n (joints) (speeds)``, moves ``[set] [posg] ...``, stops ``[set] [stog] ...``,
+control mode ``[set] [icmd] [cmod] j [pos]``); the YARP 4.x ``controlBoard_nws_yarp`` speaks
+the thrift ``ControlBoardMsgs`` service on ``<prefix>/head/nws/rpc:i``
+(``setTrajSpeedGroupRPC``, ``positionMoveGroupRPC``, ``stopGroupRPC``,
+``setControlModeGroupRPC``). Both get the same clamping, reference speed, watchdog and stop.
+The camera port is ``/<prefix>/cam/<side>`` from ``frameGrabber_nws_yarp``
+(icub-tech-iit/documentation ``docs/robot_sensors/yarp_nws_convention.md``).
 
 Audio, video and head poses are aligned by their envelope timestamps (the sender's clock),
 not by arrival; a stream without envelopes falls back to arrival time with a warning.
@@ -47,7 +49,8 @@ import numpy as np
 from ...config import FMAX_HZ, CameraConfig, HeadConfig
 from ...errors import InputError
 from ..base import AudioChunk, CameraFrame, Face, HeadPose, Observation
-from .bottle import Vocab, to_text
+from .bottle import Vocab
+from .controlboard import ControlBoard, detect_board, rpc_port_candidates
 from .errors import (
     PortNotFoundError,
     YarpCommandError,
@@ -67,23 +70,43 @@ EYES = (3, 4, 5)
 MIN_SR = int(math.ceil(2 * FMAX_HZ / 1000.0)) * 1000
 
 
+def _check_port_name(what: str, name: str | None) -> None:
+    if name is not None and (not isinstance(name, str) or not name.startswith("/")):
+        raise InputError(f"{what} must be a YARP port name starting with '/', got {name!r}")
+
+
 @dataclass(frozen=True)
 class YarpPorts:
-    """Names of the robot's ports."""
+    """Names of the robot's ports.
+
+    ``head_rpc`` is the control-board RPC port: the one named with ``rpc=``, else the first
+    of :attr:`rpc_candidates` (``<prefix>/head/nws/rpc:i`` for 4.x, ``<prefix>/head/rpc:i``
+    for 3.x) until :class:`YarpRobot` has found which one answers. ``head_command`` is the
+    board's streaming command port (``<prefix>/head/command:i``); it is reported, never
+    written: every command goes over RPC, where the board answers it.
+    """
 
     head_state: str
     head_rpc: str
     camera: str
     audio: str
+    head_command: str = ""
+    rpc_candidates: tuple[str, ...] = ()
 
     @classmethod
     def for_prefix(cls, prefix: str = "/icub", *, audio: str | None = None,
-                   camera: str | None = None, part: str = "head") -> YarpPorts:
+                   camera: str | None = None, part: str = "head", rpc: str | None = None,
+                   command: str | None = None) -> YarpPorts:
         if not prefix.startswith("/") or prefix.endswith("/"):
             raise InputError(f"prefix must look like '/icub' or '/icubSim', got {prefix!r}")
-        return cls(head_state=f"{prefix}/{part}/state:o", head_rpc=f"{prefix}/{part}/rpc:i",
+        for what, name in (("audio_port", audio), ("camera_port", camera),
+                           ("rpc_port", rpc), ("command_port", command)):
+            _check_port_name(what, name)
+        cands = (rpc,) if rpc else tuple(rpc_port_candidates(prefix, part))
+        return cls(head_state=f"{prefix}/{part}/state:o", head_rpc=cands[0],
                    camera=camera or f"{prefix}/cam/left",
-                   audio=audio or f"{prefix}/microphone/audio:o")
+                   audio=audio or f"{prefix}/microphone/audio:o",
+                   head_command=command or f"{prefix}/{part}/command:i", rpc_candidates=cands)
 
 
 def clamp_head(pan_deg: float, tilt_deg: float, limits: HeadConfig) -> tuple[float, float, bool]:
@@ -157,6 +180,13 @@ class YarpRobot:
         the image and no faces.
     audio_port, camera_port : str, optional
         Override the sound and image port names (see :class:`YarpPorts`).
+    rpc_port : str, optional
+        The control board's RPC port; default: whichever of ``<prefix>/head/nws/rpc:i``
+        (YARP 4.x) and ``<prefix>/head/rpc:i`` (3.x) answers.
+    command_port : str, optional
+        The board's streaming command port (reported by :meth:`describe`, not written).
+    board_protocol : {"vocab", "thrift"}, optional
+        Force the control-board protocol instead of detecting it.
     speed_dps : float, optional
         Reference speed of head moves (deg/s), clamped to ``limits.speed_dps``.
     watchdog_s : float
@@ -176,6 +206,8 @@ class YarpRobot:
                  limits: HeadConfig | None = None, camera: CameraConfig | None = None,
                  face_detector: Callable[[np.ndarray], tuple[Face, ...]] | None = None,
                  audio_port: str | None = None, camera_port: str | None = None,
+                 rpc_port: str | None = None, command_port: str | None = None,
+                 board_protocol: str | None = None,
                  speed_dps: float | None = None, watchdog_s: float = 1.0,
                  min_sr: int = MIN_SR, keep_images: bool = True, wait_first: bool = True):
         if timeout <= 0 or not math.isfinite(timeout):
@@ -183,7 +215,10 @@ class YarpRobot:
         if face_detector is not None and not callable(face_detector):
             raise InputError("face_detector must be a callable image -> tuple[Face, ...]")
         self.prefix = prefix
-        self.ports = YarpPorts.for_prefix(prefix, audio=audio_port, camera=camera_port)
+        self.ports = YarpPorts.for_prefix(prefix, audio=audio_port, camera=camera_port,
+                                          rpc=rpc_port, command=command_port)
+        self.board_protocol = board_protocol
+        self.board: ControlBoard | None = None
         self.local_prefix = local_prefix.rstrip("/")
         self.limits = limits or HeadConfig()
         self.camera = camera or CameraConfig()
@@ -193,8 +228,6 @@ class YarpRobot:
         self.min_sr = int(min_sr)
         self.keep_images = keep_images
         self.timeout = float(timeout)
-        #: The last commands sent to the control board (Python Bottles), newest last.
-        self.sent: collections.deque[list] = collections.deque(maxlen=256)
         self._lock = threading.RLock()
         self._closed = False
         self._moving = False
@@ -219,12 +252,14 @@ class YarpRobot:
     # -- set-up ----------------------------------------------------------------------------
     def _open(self, wait_first: bool) -> None:
         t, p = self.transport, self.ports
-        missing = [n for n in (p.head_state, p.head_rpc, p.audio, p.camera) if not t.exists(n)]
+        missing = [n for n in (p.head_state, p.audio, p.camera) if not t.exists(n)]
+        if not any(t.exists(n) for n in p.rpc_candidates):
+            missing.append(" or ".join(p.rpc_candidates))
         if missing:
             raise PortNotFoundError(
                 "missing YARP port(s): " + ", ".join(missing) + f" (prefix {self.prefix}; is the "
                 "robot/simulator running and are the microphone and camera devices started? "
-                "override with audio_port=/camera_port=)")
+                "override with audio_port=/camera_port=/rpc_port=)")
         lp = self.local_prefix
         self._state = t.open_stream(p.head_state, "vector", local=f"{lp}/head/state:i")
         self._audio = t.open_stream(p.audio, "sound", local=f"{lp}/audio:i")
@@ -236,13 +271,23 @@ class YarpRobot:
                     f"no head state from {p.head_state} within {self.timeout:g} s")
             self._pose = self._to_pose(item)
             self._poses.append(self._pose)
-        log.info("YarpRobot %s: %s", self.prefix, t.describe())
-        for j in NECK + EYES:
-            reply = self._rpc(position_mode_bottle(j))
-            if _failed(reply):
-                log.warning("control board refused position mode on joint %d: %s", j,
-                            to_text(reply))
-        self._rpc(stop_bottle(EYES))  # the eyes stay where they are, never commanded again
+        self.board = detect_board(t, p.rpc_candidates, local=f"{lp}/head/rpc:o",
+                                  protocol=self.board_protocol)
+        self.ports = dataclasses.replace(p, head_rpc=self.board.port)
+        if self.board.n_axes is not None and self.board.n_axes < 3:
+            raise YarpProtocolError(
+                f"control board {self.board.port} has {self.board.n_axes} axes: a head with "
+                "at least neck pitch, roll and yaw (3) is needed")
+        log.info("YarpRobot %s: %s; head board: %s", self.prefix, t.describe(),
+                 self.board.describe())
+        joints = [j for j in NECK + EYES if j < (self.board.n_axes or 6)]
+        try:
+            self.board.set_position_mode(joints)
+        except YarpCommandError as exc:
+            log.warning("control board refused position mode: %s", exc)
+        eyes = [j for j in EYES if j in joints]
+        if eyes:
+            self.board.stop(eyes)  # the eyes stay where they are, never commanded again
         self._watchdog = threading.Thread(target=self._watch, name="yarp-head-watchdog",
                                           daemon=True)
         self._watchdog.start()
@@ -286,12 +331,8 @@ class YarpRobot:
             self._last_cmd = time.monotonic()
             self._moving = True
             try:
-                for b in head_move_bottles(pan, tilt, self.speed_dps):
-                    reply = self._rpc(b)
-                    if _failed(reply):
-                        raise YarpCommandError(
-                            f"control board {self.ports.head_rpc} refused {to_text(b)}: "
-                            f"{to_text(reply)}")
+                self.board.set_ref_speeds([PITCH, YAW], [self.speed_dps, self.speed_dps])
+                self.board.position_move([PITCH, YAW], [tilt, pan])
             except BaseException:
                 self._safe_stop("head command failed")
                 raise
@@ -323,14 +364,16 @@ class YarpRobot:
         """Stop the neck now."""
         with self._lock:
             self._moving = False
-            self._rpc(stop_bottle(NECK))
+            if self.board is None:
+                raise YarpConnectionError("no control board: the robot did not finish opening")
+            self.board.stop(list(NECK))
 
     def close(self) -> None:
         """Stop the head and release every connection (safe to call twice)."""
         if self._closed:
             return
         self._closed = True
-        if hasattr(self, "_watchdog"):
+        if self.board is not None:
             self._safe_stop("closing")
         if self._own_transport and getattr(self, "transport", None) is not None:
             self.transport.close()
@@ -349,14 +392,20 @@ class YarpRobot:
         return f"YarpRobot({self.prefix!r}, {self.transport.describe()})"
 
     # -- internals ------------------------------------------------------------------------
+    @property
+    def sent(self) -> list[list]:
+        """The last commands sent to the control board (Python Bottles), newest last."""
+        return self.board.sent if self.board is not None else []
+
+    def describe(self) -> str:
+        """Transport, wire format, control-board protocol and ports, in one line."""
+        board = self.board.describe() if self.board is not None else "no board yet"
+        layout = getattr(self.transport, "sound_layout", None) or "not seen yet"
+        return f"{self.transport.describe()}; head board: {board}; sound layout: {layout}"
+
     def _check_open(self) -> None:
         if self._closed:
             raise YarpConnectionError("this YarpRobot is closed")
-
-    def _rpc(self, bottle: list) -> list:
-        self.sent.append(bottle)
-        return self.transport.rpc(self.ports.head_rpc, bottle,
-                                  local=f"{self.local_prefix}/head/rpc:o")
 
     def _safe_stop(self, why: str) -> None:
         try:

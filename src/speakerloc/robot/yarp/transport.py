@@ -27,13 +27,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...errors import InputError
-from .bottle import Float32, Vocab
+from .bottle import Float32, Vocab, to_text
 from .carrier import Connection
 from .errors import (
     PeerGoneError,
     PortNotFoundError,
     YarpConnectionError,
     YarpError,
+    YarpNoReplyError,
     YarpProtocolError,
 )
 from .messages import (
@@ -43,6 +44,7 @@ from .messages import (
     decode_vector,
     guess_version_from_vector,
     parse_envelope,
+    sound_layout,
 )
 from .nameserver import NameServer, major_version
 
@@ -128,9 +130,23 @@ class Transport(ABC):
     def open_stream(self, port: str, kind: str, *, local: str) -> StreamReader:
         """Start reading output port ``port`` (``kind`` in vector, sound, image)."""
 
+    #: The Sound wire layout seen on the first sound message (:data:`.messages.SOUND_LAYOUTS`).
+    sound_layout: str | None = None
+
     @abstractmethod
-    def rpc(self, port: str, bottle: list, *, local: str) -> list:
-        """Send a command Bottle to an RPC port and return the reply Bottle."""
+    def rpc(self, port: str, bottle: list, *, local: str,
+            assume_version: int | None = None) -> list:
+        """Send a command Bottle to an RPC port and return the reply Bottle.
+
+        ``assume_version`` is the YARP major version implied by the protocol of the command
+        (thrift ControlBoardMsgs: 4, vocab control-board RPC: 3); the pure client uses it for
+        the Bottle float tags only while the peer's own version is still unknown. A port that
+        acknowledges without replying, or stays silent past the timeout, raises
+        :class:`~.errors.YarpNoReplyError`.
+        """
+
+    def forget(self, port: str) -> None:  # noqa: B027 - nothing cached by default
+        """Drop the cached RPC connection to ``port`` (after a failed protocol probe)."""
 
     @abstractmethod
     def exists(self, port: str) -> bool:
@@ -193,6 +209,8 @@ class _PureStream(StreamReader):
                     continue  # a port command (e.g. "q" on shutdown) is not data
                 if self.kind == "vector" and self.t.wire_version is None:
                     self.t.detect_from_vector(msg.payload)
+                if self.kind == "sound" and self.t.sound_layout is None:
+                    self.t.sound_layout = sound_layout(msg.payload)
                 value = _decode(self.kind, msg.payload, self.t.wire_version or 3)
                 self._push(StreamItem(value, parse_envelope(msg.envelope), time.time()))
             except YarpProtocolError as exc:
@@ -283,27 +301,56 @@ class PureTransport(Transport):
         self._streams.append(s)
         return s
 
-    def rpc(self, port: str, bottle: list, *, local: str) -> list:
+    def note_version(self, version: int, source: str) -> None:
+        """Set the wire version from another observation (when it was not known yet)."""
+        if self.wire_version is None:
+            self.wire_version, self.version_source = int(version), source
+            log.info("peer speaks the YARP %d.x wire format (from the %s)", version, source)
+
+    def rpc(self, port: str, bottle: list, *, local: str,
+            assume_version: int | None = None) -> list:
+        version = self.wire_version
+        if version is None:
+            if assume_version is None and _has_float(bottle):
+                raise YarpProtocolError(
+                    f"cannot send {to_text(bottle)[:60]} to {port}: it holds floating-point "
+                    "values and the peer's YARP version (hence its Bottle float tags) is not "
+                    "known yet; read a head-state vector first or pass version=3/4")
+            # without floats the bytes are the same in 3.x and 4.x
+            version = assume_version or 3
         with self._lock:
             for attempt in (0, 1):
                 conn = self._rpc.get(port)
+                if conn is None:
+                    c = self.ns.query(port)
+                    conn = Connection(c.host, c.port, name=local, timeout=self.timeout,
+                                      target=port)
+                    self._rpc[port] = conn
                 try:
-                    if conn is None:
-                        c = self.ns.query(port)
-                        conn = Connection(c.host, c.port, name=local, timeout=self.timeout,
-                                          target=port)
-                        self._rpc[port] = conn
-                    if self.wire_version is None:
-                        log.warning("RPC before the YARP version is known: assuming 3.x")
-                    return conn.rpc(bottle, version=self.wire_version or 3)
+                    reply = conn.rpc(bottle, version=version)
+                except YarpNoReplyError:
+                    raise
                 except PeerGoneError:
-                    if conn is not None:
-                        conn.close()
-                    self._rpc.pop(port, None)
+                    self.forget(port)
                     if attempt:
                         raise
                     log.warning("RPC connection to %s dropped; reconnecting once", port)
+                    continue
+                except YarpConnectionError as exc:
+                    # a timeout: the connection may hold half a reply, never reuse it
+                    self.forget(port)
+                    raise YarpNoReplyError(
+                        f"{port} sent no reply to {to_text(bottle)[:60]} within "
+                        f"{self.timeout:g} s ({exc})") from exc
+                if self.wire_version is None and assume_version is not None:
+                    self.note_version(assume_version, "control-board protocol")
+                return reply
         raise AssertionError("unreachable")  # pragma: no cover
+
+    def forget(self, port: str) -> None:
+        conn = self._rpc.pop(port, None)
+        if conn is not None:
+            conn.close()
 
     def exists(self, port: str) -> bool:
         try:
@@ -322,8 +369,42 @@ class PureTransport(Transport):
             self._rpc.clear()
 
 
+def _has_float(values) -> bool:
+    for v in values:
+        if isinstance(v, (list, tuple)):
+            if _has_float(v):
+                return True
+        elif isinstance(v, (float, np.floating)):
+            return True
+    return False
+
+
 # ---------------------------------------------------------------------------------------------
 # official bindings
+
+
+def with_deadline(fn, timeout: float, what: str):
+    """Run the blocking call ``fn()`` in a worker thread; its result, or a typed error after
+    ``timeout`` s (the bindings' ``write``/``connect`` have no timeout of their own and block
+    for ever on a peer that acknowledges without replying). The worker is left behind as a
+    daemon thread; the caller must discard whatever object it was using."""
+    box: dict = {}
+    done = threading.Event()
+
+    def run():
+        try:
+            box["value"] = fn()
+        except BaseException as exc:  # noqa: BLE001 - handed to the caller
+            box["error"] = exc
+        finally:
+            done.set()
+
+    threading.Thread(target=run, name=f"yarp-deadline {what}", daemon=True).start()
+    if not done.wait(timeout):
+        raise YarpNoReplyError(f"{what}: no answer within {timeout:g} s")
+    if "error" in box:
+        raise box["error"]
+    return box.get("value")
 
 
 def bindings_available() -> bool:
@@ -393,7 +474,13 @@ class _BindingsStream(StreamReader):
         self.p = cls()
         if not self.p.open(local):
             raise YarpConnectionError(f"could not open local port {local}")
-        if not y.Network.connect(port, local, "tcp"):
+        try:
+            ok = with_deadline(lambda: y.Network.connect(port, local, "tcp"), t.timeout,
+                               f"connecting {port} -> {local}")
+        except YarpNoReplyError as exc:
+            self.p.close()
+            raise YarpConnectionError(str(exc)) from exc
+        if not ok:
             self.p.close()
             raise PortNotFoundError(f"could not connect {port} -> {local} (is {port} running?)")
         self._thread = threading.Thread(target=self._run, name=f"yarp-bind{port}", daemon=True)
@@ -428,11 +515,22 @@ class _BindingsStream(StreamReader):
             if msg is None:
                 if time.monotonic() - last_check > 0.5:
                     last_check = time.monotonic()
-                    if not y.Network.isConnected(self.port, self.local):
-                        log.warning("lost %s; reconnecting", self.port)
-                        if not y.Network.connect(self.port, self.local, "tcp"):
-                            self._fail(PeerGoneError(f"lost {self.port} and could not reconnect"))
-                            break
+                    try:
+                        connected = with_deadline(
+                            lambda: y.Network.isConnected(self.port, self.local),
+                            self.t.timeout, f"checking {self.port}")
+                        if not connected:
+                            log.warning("lost %s; reconnecting", self.port)
+                            connected = with_deadline(
+                                lambda: y.Network.connect(self.port, self.local, "tcp"),
+                                self.t.timeout, f"reconnecting {self.port}")
+                    except YarpNoReplyError:
+                        connected = False
+                    if not connected:
+                        self._fail(PeerGoneError(
+                            f"lost {self.port} and could not reconnect within "
+                            f"{self.t.timeout:g} s"))
+                        break
                 self._closed.wait(0.002)
                 continue
             st = y.Stamp()
@@ -481,6 +579,7 @@ class BindingsTransport(Transport):
             self.own_version or self.peer_version)
         self._streams: list[_BindingsStream] = []
         self._rpc: dict[str, object] = {}
+        self._opened = 0
         self._lock = threading.Lock()
 
     def open_stream(self, port: str, kind: str, *, local: str) -> StreamReader:
@@ -490,22 +589,60 @@ class BindingsTransport(Transport):
         self._streams.append(s)
         return s
 
-    def rpc(self, port: str, bottle: list, *, local: str) -> list:
+    def rpc(self, port: str, bottle: list, *, local: str,
+            assume_version: int | None = None) -> list:
         y = self.yarp
         with self._lock:
             client = self._rpc.get(port)
             if client is None:
+                # a client abandoned after a timeout may still hold its name: number the next
+                name = local if self._opened == 0 else f"{local}{self._opened}"
+                self._opened += 1
                 client = y.RpcClient()
-                if not client.open(local):
-                    raise YarpConnectionError(f"could not open local port {local}")
-                if not y.Network.connect(local, port, "tcp"):
+                if not client.open(name):
+                    raise YarpConnectionError(f"could not open local port {name}")
+                try:
+                    ok = with_deadline(lambda: y.Network.connect(name, port, "tcp"),
+                                       self.timeout, f"connecting {name} -> {port}")
+                except YarpNoReplyError as exc:
+                    self._abandon(client)
+                    raise YarpConnectionError(str(exc)) from exc
+                if not ok:
                     client.close()
-                    raise PortNotFoundError(f"could not connect {local} -> {port}")
+                    raise PortNotFoundError(f"could not connect {name} -> {port}")
                 self._rpc[port] = client
             reply = y.Bottle()
-            if not client.write(to_yarp_bottle(y, bottle), reply):
-                raise PeerGoneError(f"RPC to {port} got no reply")
+            cmd = to_yarp_bottle(y, bottle)
+            try:
+                ok = with_deadline(lambda: client.write(cmd, reply), self.timeout,
+                                   f"RPC {to_text(bottle)[:60]} to {port}")
+            except YarpNoReplyError as exc:
+                self._rpc.pop(port, None)
+                self._abandon(client)
+                raise YarpNoReplyError(
+                    f"{exc}: {port} acknowledged but did not reply (it does not speak the "
+                    "protocol of that command) or is stuck") from None
+            if not ok:
+                self._rpc.pop(port, None)
+                self._abandon(client)
+                raise PeerGoneError(f"RPC to {port} got no reply (connection lost)")
             return from_yarp_bottle(reply)
+
+    def _abandon(self, client) -> None:
+        # interrupt/close may themselves wait on the stuck write: never in the caller's thread
+        def close():
+            try:
+                client.interrupt()
+                client.close()
+            except Exception:  # noqa: BLE001 - best effort
+                pass
+        threading.Thread(target=close, name="yarp-abandon-rpc", daemon=True).start()
+
+    def forget(self, port: str) -> None:
+        with self._lock:
+            client = self._rpc.pop(port, None)
+        if client is not None:
+            self._abandon(client)
 
     def exists(self, port: str) -> bool:
         return bool(self.yarp.Network.exists(port, True))
