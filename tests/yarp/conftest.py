@@ -57,16 +57,41 @@ def peer_missing_reason() -> str | None:
     return None
 
 
+def device_peers_missing_reason() -> str | None:
+    """Why the device-peer tests (test_devices.py) cannot run, or None."""
+    ifaces = non_loopback_interfaces()
+    if ifaces and os.environ.get("SPEAKERLOC_YARP_ALLOW_HOST_NET") != "1":
+        return (f"network interfaces {ifaces} present: run the real-peer tests in a private "
+                "network namespace (tools/yarp/run_isolated.sh)")
+    from devices import peer_trees
+
+    trees = peer_trees()
+    if not trees:
+        return ("no device peer: set SPEAKERLOC_YARP_PEERS to YARP build/install trees "
+                "(bin/yarpserver, bin/yarpdev, the fake device plugins)")
+    for t in trees:
+        why = t.missing()
+        if why:
+            return why
+    return None
+
+
+DEVICE_TESTS = {"test_devices.py"}
+
+
 def pytest_collection_modifyitems(config, items):
     here = [it for it in items if Path(str(it.fspath)).resolve().is_relative_to(HERE)]
     if not here:
         return
     asked = "yarp" in (config.getoption("-m") or "") or os.environ.get("SPEAKERLOC_TEST_YARP") == "1"
-    reason = None if asked else "real-peer YARP tests are opt-in: make test-yarp (pytest -m yarp)"
-    reason = reason or peer_missing_reason()
-    if reason:
-        for it in here:
-            it.add_marker(pytest.mark.skip(reason=reason))
+    optin = None if asked else "real-peer YARP tests are opt-in: make test-yarp (pytest -m yarp)"
+    devices = [it for it in here if Path(str(it.fspath)).name in DEVICE_TESTS]
+    others = [it for it in here if it not in devices]
+    for group, why in ((devices, device_peers_missing_reason), (others, peer_missing_reason)):
+        reason = optin or (why() if group else None)
+        if reason:
+            for it in group:
+                it.add_marker(pytest.mark.skip(reason=reason))
 
 
 def stop_group(proc: subprocess.Popen) -> None:
@@ -212,3 +237,67 @@ def peer_starter(yarp_env, peer_data):
     yield start
     for p in procs:
         stop_group(p)
+
+
+def start_yarpserver(binary: str, conf: Path, env: dict):
+    """A yarpserver on 127.0.0.1 with its own config dir; returns (proc, port, log)."""
+    port = free_port()
+    (conf / "yarp").mkdir(parents=True, exist_ok=True)
+    for d in (conf, conf / "yarp"):
+        (d / "yarp.conf").write_text(f"127.0.0.1 {port} yarp\n")
+    log = open(conf / "yarpserver.log", "w")
+    proc = subprocess.Popen([binary, "--ip", "127.0.0.1", "--socket", str(port), "--read"], env=env,
+                            stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    from speakerloc.robot.yarp.errors import YarpError
+    from speakerloc.robot.yarp.nameserver import NameServer
+
+    ns = NameServer("127.0.0.1", port, timeout=1.0)
+    deadline = time.monotonic() + 30
+    while True:
+        try:
+            ns.request("list")
+            return proc, port, log, ns
+        except YarpError:
+            if proc.poll() is not None or time.monotonic() > deadline:
+                stop_group(proc)
+                raise RuntimeError(f"yarpserver did not start: {(conf / 'yarpserver.log').read_text()}"
+                                   ) from None
+            time.sleep(0.2)
+
+
+def _device_params():
+    from devices import peer_trees
+
+    trees = peer_trees()
+    return trees or [None], [t.root.name if t else "none" for t in trees] or ["none"]
+
+
+_PARAMS, _IDS = _device_params()
+
+
+@pytest.fixture(scope="session", params=_PARAMS, ids=_IDS)
+def device_peer(request, tmp_path_factory):
+    """A real YARP peer (one tree of SPEAKERLOC_YARP_PEERS): its yarpserver and its yarpdev fake
+    devices of an iCub head, left camera and microphone under /icubSim."""
+    from devices import start_icub
+
+    tree = request.param
+    if tree is None:
+        pytest.skip("no SPEAKERLOC_YARP_PEERS")
+    conf = tmp_path_factory.mktemp(f"peer-{tree.root.name}")
+    env = dict(os.environ, YARP_CONF=str(conf), XDG_CONFIG_HOME=str(conf), XDG_DATA_HOME=str(conf),
+               XDG_CACHE_HOME=str(conf))
+    env.pop("YARP_CLOCK", None)
+    env = tree.env(env)
+    proc, port, log, ns = start_yarpserver(str(tree.bin / "yarpserver"), conf, env)
+    devs = None
+    try:
+        devs = start_icub(tree, env, conf, prefix="/icubSim", ns=ns, stop_group=stop_group)
+        yield {"tree": tree, "version": tree.version(), "host": "127.0.0.1", "port": port,
+               "env": env, "conf": conf, "ns": ns, "devices": devs}
+    finally:
+        if devs is not None:
+            for pr in devs.procs.values():
+                stop_group(pr)
+        stop_group(proc)
+        log.close()

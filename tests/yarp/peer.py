@@ -86,6 +86,20 @@ def main() -> None:
                         vals = cmd.get(4).asList()
                         v = [vals.get(i).asFloat64() for i in range(vals.size())]
                         (target if words[1] == "posg" else speed)[idx] = v
+            if len(words) > 1 and words[0] == "get" and words[1] in ("axes", "encs"):
+                # as RPCMessagesParser (3.x) answers: [is] [what] value (stamp) [ok]
+                reply.addVocab32("is")
+                reply.addVocab32(words[1])
+                if words[1] == "axes":
+                    reply.addInt32(6)
+                else:
+                    enc = reply.addList()
+                    with lock:
+                        for v in joints:
+                            enc.addFloat64(float(v))
+                st = reply.addList()
+                st.addInt32(0)
+                st.addFloat64(yarp.now())
             reply.addVocab32("ok")
             rpc.reply(reply)
 

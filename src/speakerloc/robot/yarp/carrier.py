@@ -254,7 +254,9 @@ class Connection:
     def rpc(self, bottle, *, version: int = 3, timeout: float | None = None) -> list:
         """Send a Bottle as data and read the Bottle the port's owner replies."""
         tags = tag_table(version)
-        self.send_message([port_command("d"), encode(bottle, version=version)])
+        #: the request's Bottle bytes as sent (for captures and diagnostics)
+        self.last_request = encode(bottle, version=version)
+        self.send_message([port_command("d"), self.last_request])
         reply = self._read_bottle_stream(tags, timeout=timeout)
         if self.ack:
             self.expect_ack()
@@ -280,6 +282,8 @@ class Connection:
                 if need > MAX_MESSAGE_BYTES:
                     raise
                 continue
+            #: the reply's bytes as they came (for captures and diagnostics)
+            self.last_reply = bytes(self._buf[: r.pos])
             del self._buf[: r.pos]
             return out
 

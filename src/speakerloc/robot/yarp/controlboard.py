@@ -31,6 +31,7 @@ whatever Bottle float tags the peer uses.
 
 from __future__ import annotations
 
+import inspect
 import logging
 from collections.abc import Sequence
 
@@ -98,8 +99,10 @@ class ControlBoard:
         """Send one command Bottle and return the reply (raises on no reply / timeout)."""
         self.sent.append(bottle)
         del self.sent[:-256]
-        return self.transport.rpc(self.port, bottle, local=self.local,
-                                  assume_version=self.library_major)
+        if _takes_assume_version(self.transport):
+            return self.transport.rpc(self.port, bottle, local=self.local,
+                                      assume_version=self.library_major)
+        return self.transport.rpc(self.port, bottle, local=self.local)
 
     # the interface YarpRobot uses; every method raises YarpCommandError on a refusal
     def axes(self) -> int:
@@ -119,6 +122,16 @@ class ControlBoard:
 
     def set_position_mode(self, joints: Sequence[int]) -> None:
         raise NotImplementedError
+
+
+def _takes_assume_version(transport) -> bool:
+    # Transports written before the 4.x support have rpc(port, bottle, *, local)
+    try:
+        params = inspect.signature(transport.rpc).parameters
+    except (TypeError, ValueError):  # pragma: no cover - builtins
+        return False
+    return "assume_version" in params or any(
+        p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
 
 
 # ---------------------------------------------------------------------------------------------
@@ -141,9 +154,10 @@ class VocabBoard(ControlBoard):
             raise YarpCommandError(
                 f"control board {self.port} refused {to_text(bottle)}: {to_text(reply)}")
 
-    def _get(self, what: str) -> object:
+    def _get(self, what: str, reply: list | None = None) -> object:
         bottle = [Vocab("get"), Vocab(what)]
-        reply = self.call(bottle)
+        if reply is None:
+            reply = self.call(bottle)
         if (len(reply) >= 3 and _is_vocab(reply[0], "is") and _is_vocab(reply[1], what)
                 and not _is_vocab(reply[-1], "fail")):
             return reply[2]
@@ -153,8 +167,16 @@ class VocabBoard(ControlBoard):
             f"{self.port} answered {to_text(bottle)} with {to_text(reply)[:120]!r}, not "
             f"'[is] [{what}] ...': not a YARP 3.x vocab control board")
 
-    def axes(self) -> int:
-        n = self._get("axes")
+    def axes(self) -> int | None:
+        reply = self.call([Vocab("get"), Vocab("axes")])
+        if len(reply) == 1 and _is_vocab(reply[0], "ok"):
+            # a minimal board that acknowledges every vocab command with [ok]: it takes vocab
+            # Bottles, but does not say how many joints it has
+            log.warning("control board %s answers [get] [axes] with [ok] alone: vocab RPC, "
+                        "joint count unknown", self.port)
+            self.n_axes = None
+            return None
+        n = self._get("axes", reply)
         if isinstance(n, bool) or not isinstance(n, int) or n <= 0:
             raise YarpProtocolError(f"{self.port}: [get] [axes] gave {n!r}, not a joint count")
         self.n_axes = n
@@ -261,8 +283,9 @@ def detect_board(transport, ports: Sequence[str], *, local: str,
     """Find which of ``ports`` is a control board and which protocol it answers.
 
     Each registered port is asked for its number of axes, in the protocol its name suggests
-    first (``.../nws/rpc:i`` is the 4.x thrift port) and then in the other one, unless
-    ``protocol`` forces one. Nothing is assumed: the board's own answer decides.
+    first (``.../nws/rpc:i`` is the 4.x thrift port, ``.../rpc:i`` the 3.x vocab one) and then
+    in the other one, unless ``protocol`` forces one. Nothing is assumed: the board's own
+    answer decides.
 
     Raises
     ------
@@ -278,21 +301,30 @@ def detect_board(transport, ports: Sequence[str], *, local: str,
         raise PortNotFoundError(
             "no control-board RPC port: none of " + ", ".join(ports) + " is registered (is the "
             "robot/simulator running? name the port with --rpc-port)")
+    def natural(port: str) -> str:
+        return "thrift" if port.endswith("/nws/rpc:i") else "vocab"
+
+    other = {"thrift": "vocab", "vocab": "thrift"}
+    if protocol:
+        attempts = [(port, protocol) for port in present]
+    else:
+        # each port in the protocol its name suggests (3.x rpc:i first: a peer with both
+        # names is more likely a 3.x board plus a remapper), then the other protocol
+        first = sorted(present, key=lambda q: natural(q) == "thrift")
+        attempts = [(q, natural(q)) for q in first] + [(q, other[natural(q)]) for q in first]
     tried = []
-    for port in present:
-        order = ["thrift", "vocab"] if port.endswith("/nws/rpc:i") else ["vocab", "thrift"]
-        for name in ([protocol] if protocol else order):
-            board = BOARDS[name](transport, port, local=local)
-            try:
-                board.axes()
-            except (YarpNoReplyError, YarpCommandError, YarpProtocolError,
-                    YarpConnectionError) as exc:
-                tried.append(f"{port} as {name}: {exc}")
-                log.info("control board %s does not answer %s RPC: %s", port, name, exc)
-                transport.forget(port)
-                continue
-            log.info("control board %s speaks %s RPC (%d axes)", port, name, board.n_axes)
-            return board
+    for port, name in attempts:
+        board = BOARDS[name](transport, port, local=local)
+        try:
+            board.axes()
+        except (YarpNoReplyError, YarpCommandError, YarpProtocolError,
+                YarpConnectionError) as exc:
+            tried.append(f"{port} as {name}: {exc}")
+            log.info("control board %s does not answer %s RPC: %s", port, name, exc)
+            transport.forget(port)
+            continue
+        log.info("control board %s speaks %s RPC (%s axes)", port, name, board.n_axes)
+        return board
     raise ControlBoardProtocolError(
         "no control board answered: " + "; ".join(tried) + ". A YARP 3.x board speaks vocab "
         "RPC on <prefix>/head/rpc:i, a 4.x board thrift ControlBoardMsgs on "

@@ -1,0 +1,133 @@
+"""YarpRobot on REAL YARP peers driving their own ``yarpdev`` fake devices (no emulation).
+
+Opt-in (marker ``yarp``), in a private network namespace (tools/yarp/run_isolated.sh), with
+``SPEAKERLOC_YARP_PEERS`` naming YARP trees (built under /tmp from robotology/yarp, e.g.
+4.0.0 and 3.12.3; see tests/yarp/devices.py). For each peer and each transport (the pure
+client in this process; the peer's own Python bindings in a subprocess):
+
+- the board's protocol is detected (thrift ``ControlBoardMsgs`` on ``head/nws/rpc:i`` for 4.x,
+  vocab on ``head/rpc:i`` for 3.x), the head moves to a commanded pose and both the state
+  stream and the board's encoders read it back;
+- ``read(0.5)`` gives (2, 24000) samples at 48 kHz and the camera's frames in that span;
+- the watchdog stops the head when commands stop;
+- a device that disappears gives a typed error within the timeout.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from devices import start_icub
+
+pytestmark = pytest.mark.yarp
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parents[1]
+
+
+def run_scenario(peer, transport: str, prefix: str = "/icubSim", kill_pgid: int | None = None) -> dict:
+    if transport == "pure":
+        from scenario import run
+
+        return run("pure", peer["host"], peer["port"], prefix, kill_pgid=kill_pgid)
+    tree = peer["tree"]
+    if tree.bindings is None:
+        pytest.skip(f"{tree.root} has no Python bindings")
+    env = dict(peer["env"], PYTHONPATH=f"{tree.bindings}:{ROOT / 'src'}")
+    cmd = [sys.executable, str(HERE / "scenario.py"), "--transport", "bindings", "--port",
+           str(peer["port"]), "--prefix", prefix]
+    if kill_pgid is not None:
+        cmd += ["--kill-pgid", str(kill_pgid)]
+    out = subprocess.run(cmd, env=env, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    lines = [ln for ln in out.stdout.splitlines() if ln.startswith("RESULT ")]
+    if out.returncode != 0 or not lines:
+        raise AssertionError(f"bindings scenario failed ({out.returncode}):\n{out.stdout[-3000:]}\n"
+                             f"{out.stderr[-3000:]}")
+    return json.loads(lines[-1][len("RESULT "):])
+
+
+@pytest.mark.parametrize("transport", ["pure", "bindings"])
+def test_head_senses_and_watchdog_on_real_devices(device_peer, transport):
+    res = run_scenario(device_peer, transport)
+    major = int(device_peer["version"].split(".")[0])
+    # the protocol the board really answered
+    assert res["protocol"] == ("thrift" if major >= 4 else "vocab")
+    assert res["rpc_port"].endswith("/head/nws/rpc:i" if major >= 4 else "/head/rpc:i")
+    assert res["axes"] == 6
+    # commanded (pan 20, tilt -10): joint 2 (yaw) and joint 0 (pitch) of the fake board
+    assert abs(res["pose"][0] - 20.0) < 0.1 and abs(res["pose"][1] + 10.0) < 0.1, res
+    assert abs(res["encoders"][2] - 20.0) < 0.1 and abs(res["encoders"][0] + 10.0) < 0.1
+    # half a second of the fake microphone and the fake camera's frames of that span
+    assert res["audio_shape"] == [2, 24000] and res["sr"] == 48000
+    assert res["frames"] >= 5 and res["frame_shape"] == [240, 320, 3]
+    if transport == "pure":
+        assert res["sound_layout"] == ("flat6" if major >= 4 else "flat5")
+        assert res["wire_version"] == (4 if major >= 4 else 3)
+    # the watchdog sent a stop of the neck, which the board accepted, and nothing else
+    stop = "stopGroupRPC (0 1 2)" if major >= 4 else "[set] [stog] 3 (0 1 2)"
+    assert res["watchdog_commands"] == [stop] and res["moving_after_watchdog"] is False
+
+
+@pytest.mark.parametrize("transport", ["pure", "bindings"])
+def test_a_device_that_disappears_is_a_typed_error_within_the_timeout(device_peer, transport,
+                                                                      tmp_path):
+    from conftest import stop_group
+
+    prefix = f"/gone{transport}"
+    devs = start_icub(device_peer["tree"], device_peer["env"], tmp_path, prefix=prefix,
+                      ns=device_peer["ns"], stop_group=stop_group)
+    try:
+        mic = devs.procs["microphone"]
+        res = run_scenario(device_peer, transport, prefix=prefix, kill_pgid=mic.pid)
+    finally:
+        for pr in devs.procs.values():
+            stop_group(pr)
+    assert res["gone_error"] in ("PeerGoneError", "YarpConnectionError"), res
+    # read(0.5) with timeout 2 s: the error comes within seconds + timeout (+ reconnect tries)
+    assert res["gone_s"] < 0.5 + 2.0 + 2.0, res
+
+
+def test_yarp_probe_reports_version_protocol_ports_and_layout(device_peer):
+    from typer.testing import CliRunner
+
+    from speakerloc.cli import app
+
+    res = CliRunner().invoke(app, ["yarp-probe", "--prefix", "/icubSim", "--server",
+                                   f"127.0.0.1:{device_peer['port']}", "--json"])
+    assert res.exit_code == 0, res.output
+    rep = json.loads(res.output)
+    major = int(device_peer["version"].split(".")[0])
+    assert rep["control_board"]["protocol"] == ("thrift" if major >= 4 else "vocab")
+    assert rep["sound_layout"]["layout"] == ("flat6" if major >= 4 else "flat5")
+    assert rep["wire_version"] == (4 if major >= 4 else 3)
+    assert "/icubSim/head/command:i" in rep["registered"]
+    assert rep["ports"]["/icubSim/microphone/audio:o"]["data"]["sr"] == 48000
+
+
+def test_speakerloc_run_and_collect_end_to_end(device_peer, tmp_path):
+    """``speakerloc run --robot yarp --prefix /icubSim --seconds 20`` and ``speakerloc collect
+    --robot yarp`` on the real devices (a sine from the fake microphone, no faces)."""
+    if int(device_peer["version"].split(".")[0]) < 4:
+        pytest.skip("run end to end on the 4.x peer (the one labs are moving to)")
+    env = dict(device_peer["env"], PYTHONPATH=str(ROOT / "src"))
+    t0 = time.monotonic()
+    run = subprocess.run(
+        [sys.executable, "-m", "speakerloc", "run", "--robot", "yarp", "--prefix", "/icubSim",
+         "--seconds", "20", "--transport", "pure", "--faces", "none", "--server",
+         f"127.0.0.1:{device_peer['port']}", "--runs", str(tmp_path / "runs"), "--name", "r",
+         "--status", "none", "--json"], env=env, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-3000:]
+    summary = json.loads(run.stdout)
+    assert summary["steps"] > 0
+    assert time.monotonic() - t0 >= 20.0
+    col = subprocess.run(
+        [sys.executable, "-m", "speakerloc", "collect", "--robot", "yarp", "--prefix", "/icubSim",
+         "--seconds", "8", "--segment-seconds", "4", "--transport", "pure", "--faces", "none",
+         "--server", f"127.0.0.1:{device_peer['port']}", "--out", str(tmp_path / "ds"), "--json"],
+        env=env, capture_output=True, text=True, timeout=300)
+    assert col.returncode == 0, col.stdout[-2000:] + col.stderr[-3000:]
+    assert (tmp_path / "ds").exists()
