@@ -21,12 +21,12 @@ What was taken from where (robotology/yarp):
   top-level Bottle is ``tag, count, items``; nested lists are ``count, items`` after their
   tag; ``(tag & GROUP_MASK)`` marks a (typed) list or a dict; a dict's body is a whole
   Property bottle of ``(key value)`` lists.
-- YARP 4.x float tags (``FLOAT32 = 10``, ``FLOAT64 = 20``, ``VOCAB64 = 18``): from the issue
-  text (speakerloc issue 8), which states the 4.x table; the stored copies of ``Bottle.h``
-  that could be searched all predate the change, so this table is the one part of the module
-  not checked against YARP's own source. A 3.x float64 (tag 10) and a 4.x float32 (tag 10)
-  share a tag: the wire version must be known before a float can be read, which is why the
-  transports detect the peer's version (see :mod:`.nameserver`).
+- YARP 4.x float tags (``FLOAT32 = 2 + 8 = 10``, ``FLOAT64 = 4 + 16 = 20``,
+  ``VOCAB64 = 2 + 16 = 18``): ``src/libYARP_os/src/yarp/os/Bottle.h`` of 4.0.0 (3.12.3 still
+  has the 3.x table). A 3.x float64 (tag 10) and a 4.x float32 (tag 10) share a tag: the wire
+  version must be known before a float can be read, which is why the transports detect the
+  peer's version (the name server, the first Vector's tag, or the control board's protocol)
+  and never send a float before they know it.
 """
 
 from __future__ import annotations

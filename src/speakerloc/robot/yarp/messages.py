@@ -1,7 +1,7 @@
 """Payloads of the iCub's streams: ``yarp::sig::Sound``, ``ImageOf<PixelRgb>``, ``Vector``, and
 the envelope ``Stamp``.
 
-What was taken from where (robotology/yarp, 3.5.0):
+What was taken from where (robotology/yarp, 3.5.0 unless said otherwise):
 
 - ``src/libYARP_sig/src/yarp/sig/ImageNetworkHeader.h``: the image header, 16 packed little-endian
   fields: ``LIST(256) 4 VOCAB(9) [mat] VOCAB(9) <pixel code> LIST+INT32(257) 5 depth imgSize
@@ -11,11 +11,23 @@ What was taken from where (robotology/yarp, 3.5.0):
   ``imgSize / height`` bytes long).
 - ``src/libYARP_sig/src/yarp/sig/Image.cpp`` (``Image::read``): ``imgSize`` bytes follow the
   header; a zero width or height is an empty image.
-- ``src/libYARP_sig/src/yarp/sig/Sound.cpp`` and ``libYARP_os/.../PortablePair.cpp``: a Sound is
-  a PortablePair ``LIST(256) 2, <FlexImage>, <Bottle>``; the FlexImage is ``MONO16`` with
-  ``width = samples``, ``height = channels`` (one row per channel, so the block is already
-  ``(channels, samples)``) and quantum 2; the Bottle holds the sample rate as its one int32
-  (``bot.get(0).asInt32()``). The rate is read from every message, never assumed.
+- ``src/libYARP_sig/src/yarp/sig/Sound.cpp``: the Sound wire layout changed three times, and the
+  reader picks it from the message's own header (:func:`sound_layout`), never from a version:
+
+  * up to 3.8 (and ``libYARP_os/.../PortablePair.cpp``): a PortablePair ``LIST(256) 2,
+    <FlexImage>, <Bottle>``; the FlexImage is ``MONO16`` with ``width = samples``,
+    ``height = channels`` (one row per channel) and quantum 2; the Bottle holds the rate as
+    its one int32;
+  * 3.9: ``LIST 4`` then (tag, value) int32 pairs for samples, channels, bytes per sample and
+    rate (the samples' tag is written as 0), then the int16 samples bare;
+  * 3.10 to 3.12: ``LIST 5``, the same four pairs, then ``LIST+INT16 (320), channels*samples``
+    and the samples;
+  * 4.x: ``LIST 6``, the same, then a markers list ``LIST n`` of ``(key label channel
+    sample_id)``.
+
+  In the three newer layouts the samples are channel-major (sample ``t`` of channel ``c`` at
+  ``t + c * samples``), so the block is ``(channels, samples)`` as well. The rate is read from
+  every message, never assumed.
 - ``src/libYARP_sig/src/yarp/sig/Vector.cpp`` (``VectorBase::write``): a Vector of doubles is
   ``LIST + FLOAT64, n, n doubles`` -- a specialised Bottle.
 - ``src/libYARP_os/src/yarp/os/Stamp.cpp`` and ``impl/PortCore.cpp`` (``setEnvelope``): the
