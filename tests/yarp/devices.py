@@ -49,13 +49,20 @@ class YarpTree:
         return e
 
     def version(self) -> str:
+        """The tree's YARP version (its CMake package version file, else ``yarp version``)."""
+        for cfg in [self.root / "YARPConfigVersion.cmake",
+                    *self.root.glob("lib/cmake/YARP/YARPConfigVersion.cmake")]:
+            if cfg.exists():
+                m = re.search(r'PACKAGE_VERSION "(\d+\.\d+\.\d+)', cfg.read_text())
+                if m:
+                    return m.group(1)
         out = subprocess.run([str(self.bin / "yarp"), "version"], capture_output=True, text=True,
                              timeout=30, env=self.env(os.environ))
         m = re.search(r"(\d+\.\d+\.\d+)", out.stdout + out.stderr)
         return m.group(1) if m else "?"
 
     def missing(self) -> str | None:
-        for exe in ("yarpserver", "yarpdev", "yarp"):
+        for exe in ("yarpserver", "yarpdev"):
             if not (self.bin / exe).exists():
                 return f"{self.bin / exe} not found"
         return None
