@@ -87,7 +87,7 @@ def icub_device_commands(prefix: str, *, packet: int = 4800, sr: int = 48000) ->
                        "--start", "true", "--send_sound_on_stop", "false",
                        "--min_samples_over_network", str(packet),
                        "--max_samples_over_network", str(packet),
-                       "--AUDIO_BASE::rate", str(sr), "--AUDIO_BASE::samples", str(packet),
+                       "--AUDIO_BASE::rate", str(sr),
                        "--AUDIO_BASE::channels", "2"],
     }
 

@@ -1,0 +1,144 @@
+"""Wire bytes captured from REAL YARP peers, checked against the layouts read from that
+version's sources (tests/test_yarp_protocols.py builds the same bytes by hand).
+
+Each ``tests/yarp_captures/yarp-<version>.json`` was recorded by
+``tools/yarp/capture_fixtures.py`` from that version's ``yarpserver`` and ``yarpdev`` fake
+devices (``controlBoard_nws_yarp`` + ``fakeMotionControl``, ``audioRecorder_nws_yarp`` +
+``fakeMicrophone`` with 16-sample packets), built from robotology/yarp under /tmp.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from speakerloc.robot.yarp import messages
+from speakerloc.robot.yarp.bottle import Vocab, decode, vocab32
+from speakerloc.robot.yarp.controlboard import ThriftBoard, VocabBoard
+
+CAPTURES = sorted((Path(__file__).parent / "yarp_captures").glob("yarp-*.json"))
+IDS = [p.stem for p in CAPTURES]
+
+
+def i32(*xs: int) -> bytes:
+    return b"".join(struct.pack("<i", x) for x in xs)
+
+
+def load(path: Path) -> dict:
+    return json.loads(path.read_text())
+
+
+def major(cap: dict) -> int:
+    return int(cap["yarp_version"].split(".")[0])
+
+
+def minor(cap: dict) -> tuple[int, int]:
+    a, b = cap["yarp_version"].split(".")[:2]
+    return int(a), int(b)
+
+
+def expected_layout(cap: dict) -> str:
+    v = minor(cap)
+    return "flat6" if v >= (4, 0) else "flat5" if v >= (3, 10) else "flat4" if v >= (3, 9) else "pair"
+
+
+def test_captures_cover_the_versions_labs_run():
+    versions = {load(p)["yarp_version"] for p in CAPTURES}
+    assert any(v.startswith("4.") for v in versions), versions
+
+
+@pytest.mark.parametrize("path", CAPTURES, ids=IDS)
+def test_captured_sound_follows_that_versions_sound_cpp(path):
+    cap = load(path)
+    raw = bytes.fromhex(cap["sound"])
+    layout = messages.sound_layout(raw)
+    assert layout == expected_layout(cap)
+    x, sr = messages.decode_sound(raw)
+    assert x.shape[0] == 2 and x.shape[1] > 0 and sr == 48000
+    assert np.any(x != 0)                           # the fake microphone's tone, not silence
+    # byte for byte what Sound::write of that version produces for these samples
+    assert messages.encode_sound(x, sr, layout=layout) == raw
+    # and the header fields as SoundHeader orders them: samples, channels, bytes, rate
+    n, ch = x.shape[1], x.shape[0]
+    head = i32(256, {"flat6": 6, "flat5": 5, "flat4": 4}[layout], 1, n, 1, ch, 1, 2, 1, 48000)
+    assert raw[:40] == head
+
+
+@pytest.mark.parametrize("path", CAPTURES, ids=IDS)
+def test_captured_head_state_float_tags(path):
+    cap = load(path)
+    raw = bytes.fromhex(cap["state"])
+    assert messages.guess_version_from_vector(raw) == major(cap)
+    v = messages.decode_vector(raw, version=major(cap))
+    assert v.shape == (6,) and np.all(np.isfinite(v))
+    # Vector of doubles: LIST + FLOAT64 (266 in 3.x, 276 in 4.x), 6, then 48 bytes
+    assert raw[:8] == i32(266 if major(cap) < 4 else 276, 6) and len(raw) == 8 + 48
+
+
+class _Replay:
+    """Replays the captured reply bytes to the board classes, checking the request bytes."""
+
+    def __init__(self, calls, version):
+        self.calls = {c["request"]: c for c in calls}
+        self.version = version
+        self.seen = []
+
+    def rpc(self, port, bottle, *, local, assume_version=None):
+        from speakerloc.robot.yarp.bottle import encode
+
+        req = encode(bottle, version=self.version).hex()
+        call = self.calls[req]                        # our request is the one captured
+        self.seen.append(call["text"])
+        if call["reply"] is None:
+            from speakerloc.robot.yarp.errors import YarpNoReplyError
+
+            raise YarpNoReplyError("acknowledged only")
+        return decode(bytes.fromhex(call["reply"]), version=self.version)
+
+
+@pytest.mark.parametrize("path", CAPTURES, ids=IDS)
+def test_captured_control_board_replies(path):
+    cap = load(path)
+    v = major(cap)
+    boards = {k: b for k, b in cap["rpc"].items() if b is not None}
+    assert len(boards) == 1                          # one board port per version
+    (port, board), = boards.items()
+    if v >= 4:
+        assert port.endswith("/head/nws/rpc:i") and board["protocol_sent"] == "thrift"
+        ok = i32(256, 1, 9, vocab32("ok"))            # ReturnValue::write
+        replies = {c["text"]: bytes.fromhex(c["reply"]) for c in board["calls"]}
+        assert replies["getAxesRPC"] == i32(256, 2) + ok + i32(1, 6)
+        for name in ("positionMoveGroupRPC", "stopGroupRPC", "setTrajSpeedGroupRPC",
+                     "setControlModeGroupRPC"):
+            (text,) = [t for t in replies if t.startswith(name)]
+            assert replies[text] == ok, text
+        enc = replies["getEncoderAllRPC"]
+        assert enc[:24] == i32(256, 2) + ok and enc[24:32] == i32(276, 6)
+        b = ThriftBoard(_Replay(board["calls"], 4), port, local="/t")
+    else:
+        assert port.endswith("/head/rpc:i") and board["protocol_sent"] == "vocab"
+        axes = decode(bytes.fromhex(board["calls"][0]["reply"]), version=3)
+        # RPCMessagesParser: [is] [axes] 6, then the stamp (count, time), then [ok]
+        assert axes[:3] == [Vocab("is"), Vocab("axes"), 6] and axes[-1] == Vocab("ok")
+        assert isinstance(axes[3], list) and len(axes[3]) == 2
+        b = VocabBoard(_Replay(board["calls"], 3), port, local="/t")
+    assert b.axes() == 6
+    assert b.encoders().shape == (6,)
+    b.set_ref_speeds([0, 2], [10.0, 10.0])
+    b.position_move([0, 2], [0.0, 0.0])
+    b.stop([0, 1, 2])
+
+
+@pytest.mark.parametrize("path", CAPTURES, ids=IDS)
+def test_captured_protocol_mismatch(path):
+    """The other protocol on the real board: a 4.x board only acknowledges a vocab Bottle
+    (no reply bytes at all), which the transports report as YarpNoReplyError."""
+    cap = load(path)
+    mm = cap["rpc_mismatch"]
+    (call,) = mm["calls"]
+    if major(cap) >= 4:
+        assert call["text"] == "[get] [axes]" and call["reply"] is None
