@@ -18,7 +18,7 @@ import time
 
 
 def run(transport: str, host: str, port: int, prefix: str, *, kill_pgid: int | None = None,
-        watchdog_s: float = 0.5, timeout: float = 2.0) -> dict:
+        watchdog_s: float = 0.5, timeout: float = 2.0, audio_port: str | None = None) -> dict:
     from speakerloc.robot.yarp import YarpRobot
     from speakerloc.robot.yarp.bottle import to_text
     from speakerloc.robot.yarp.errors import YarpError
@@ -26,7 +26,8 @@ def run(transport: str, host: str, port: int, prefix: str, *, kill_pgid: int | N
     out: dict = {"transport": transport}
     t0 = time.monotonic()
     r = YarpRobot(prefix, transport=transport, host=host, port=port, timeout=timeout,
-                  watchdog_s=watchdog_s, local_prefix=f"/speakerloc/{transport}{os.getpid()}")
+                  watchdog_s=watchdog_s, local_prefix=f"/speakerloc/{transport}{os.getpid()}",
+                  audio_port=audio_port)
     try:
         out["open_s"] = time.monotonic() - t0
         out["protocol"], out["rpc_port"] = r.board.protocol, r.board.port
@@ -86,8 +87,9 @@ def main() -> None:
     ap.add_argument("--port", type=int, required=True)
     ap.add_argument("--prefix", default="/icubSim")
     ap.add_argument("--kill-pgid", type=int, default=None)
+    ap.add_argument("--audio-port", default=None)
     a = ap.parse_args()
-    res = run(a.transport, a.host, a.port, a.prefix, kill_pgid=a.kill_pgid)
+    res = run(a.transport, a.host, a.port, a.prefix, kill_pgid=a.kill_pgid, audio_port=a.audio_port)
     sys.stdout.write("RESULT " + json.dumps(res) + "\n")
 
 

@@ -29,11 +29,13 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 
 
-def run_scenario(peer, transport: str, prefix: str = "/icubSim", kill_pgid: int | None = None) -> dict:
+def run_scenario(peer, transport: str, prefix: str = "/icubSim", kill_pgid: int | None = None,
+                 audio_port: str | None = None) -> dict:
     if transport == "pure":
         from scenario import run
 
-        return run("pure", peer["host"], peer["port"], prefix, kill_pgid=kill_pgid)
+        return run("pure", peer["host"], peer["port"], prefix, kill_pgid=kill_pgid,
+                   audio_port=audio_port)
     tree = peer["tree"]
     if tree.bindings is None:
         pytest.skip(f"{tree.root} has no Python bindings")
@@ -42,6 +44,8 @@ def run_scenario(peer, transport: str, prefix: str = "/icubSim", kill_pgid: int 
            str(peer["port"]), "--prefix", prefix]
     if kill_pgid is not None:
         cmd += ["--kill-pgid", str(kill_pgid)]
+    if audio_port is not None:
+        cmd += ["--audio-port", audio_port]
     out = subprocess.run(cmd, env=env, cwd=ROOT, capture_output=True, text=True, timeout=120)
     lines = [ln for ln in out.stdout.splitlines() if ln.startswith("RESULT ")]
     if out.returncode != 0 or not lines:
@@ -77,12 +81,14 @@ def test_a_device_that_disappears_is_a_typed_error_within_the_timeout(device_pee
                                                                       tmp_path):
     from conftest import stop_group
 
+    # a second microphone of our own (the session's devices stay up for the other tests)
     prefix = f"/gone{transport}"
     devs = start_icub(device_peer["tree"], device_peer["env"], tmp_path, prefix=prefix,
-                      ns=device_peer["ns"], stop_group=stop_group)
+                      ns=device_peer["ns"], stop_group=stop_group, which=("microphone",))
     try:
         mic = devs.procs["microphone"]
-        res = run_scenario(device_peer, transport, prefix=prefix, kill_pgid=mic.pid)
+        res = run_scenario(device_peer, transport, kill_pgid=mic.pid,
+                           audio_port=f"{prefix}/microphone/audio:o")
     finally:
         for pr in devs.procs.values():
             stop_group(pr)
