@@ -92,6 +92,7 @@ def test_a_device_that_disappears_is_a_typed_error_within_the_timeout(device_pee
     finally:
         for pr in devs.procs.values():
             stop_group(pr)
+    print("GONE", transport, res["gone_error"], round(res["gone_s"], 3), res["gone_message"])
     assert res["gone_error"] in ("PeerGoneError", "YarpConnectionError"), res
     # read(0.5) with timeout 2 s: the error comes within seconds + timeout (+ reconnect tries)
     assert res["gone_s"] < 0.5 + 2.0 + 2.0, res
