@@ -145,6 +145,9 @@ class AttentionResult:
     sr: int
     frame_length: int
     head_model: str
+    #: Times (s) of the rows of :attr:`posterior` when it is a decimated map (the mean of
+    #: consecutive frames, see :meth:`BayesianAzimuthMap.run_stream`); ``None``: one row per frame.
+    posterior_t: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.t.size)
@@ -444,23 +447,76 @@ class BayesianAzimuthMap:
             (progress bars).
         """
         y = validate_audio(y, self.sr, channels=2, name="audio")
+        return self.run_stream([y], pan_deg, n_samples=y.shape[1], callback=callback)
+
+    def run_stream(self, blocks, pan_deg=0.0, *, n_samples: int, callback=None,
+                   max_map_rows: int | None = None) -> AttentionResult:
+        """:meth:`run` over consecutive blocks of audio, in memory that does not grow with the
+        length when ``max_map_rows`` is given.
+
+        Parameters
+        ----------
+        blocks : iterable of ndarray, shape (2, k)
+            Consecutive audio at ``sr`` (any block sizes), ``n_samples`` samples in all.
+        pan_deg : float or array_like, shape (frames,)
+        n_samples : int
+            Total samples of the blocks (fixes the number of frames up front).
+        max_map_rows : int, optional
+            Keep at most this many rows of the map: each row is the mean of ``ceil(frames /
+            max_map_rows)`` consecutive frames' posteriors (times in ``posterior_t``), and the
+            per-frame ``loglik_front`` is not kept (shape ``(frames, 0)``). ``None`` keeps both in full.
+        """
         n = self.frame_length
-        n_frames = y.shape[1] // n
+        n_frames = int(n_samples) // n
         if n_frames < 1:
             raise AudioInputError(
-                f"audio has {y.shape[1]} samples, shorter than one frame of {n} "
+                f"audio has {n_samples} samples, shorter than one frame of {n} "
                 f"({self.frame_ms:g} ms at {self.sr} Hz)"
             )
         pans = _pan_per_frame(pan_deg, n_frames)
         self.reset()
-        frames: list[MapFrame] = []
-        y = np.ascontiguousarray(y[:, : n_frames * n])
-        for j in range(n_frames):
-            power, energy = self._frame_power(y[:, j * n : (j + 1) * n])
-            frames.append(self._step(power, energy, float(pans[j]), (j + 0.5) * n / self.sr))
-            if callback is not None and ((j + 1) % 8 == 0 or j + 1 == n_frames):
-                callback(j + 1, n_frames)
-        return _collect(frames, self)
+        dec = 1 if max_map_rows is None else max(1, -(-n_frames // int(max_map_rows)))
+        rows = -(-n_frames // dec)
+        scal = {k: np.empty(n_frames) for k in ("t", "pan_deg", "azimuth_world", "azimuth_ego",
+                                                 "confidence", "energy_db")}
+        flags = {k: np.empty(n_frames, bool) for k in ("active", "onset")}
+        post = np.zeros((rows, MAP_AZIMUTH_DEG.size))
+        ll = np.empty((n_frames, self.front_grid_deg.size if max_map_rows is None else 0))
+        j = 0
+        buf = np.zeros((2, 0))
+        for blk in blocks:
+            if j >= n_frames:
+                break
+            blk = validate_audio(blk, self.sr, channels=2, name="audio block")
+            buf = np.concatenate([buf, blk], axis=1) if buf.shape[1] else blk
+            k = 0
+            while j < n_frames and k + n <= buf.shape[1]:
+                power, energy = self._frame_power(np.ascontiguousarray(buf[:, k : k + n]))
+                m = self._step(power, energy, float(pans[j]), (j + 0.5) * n / self.sr)
+                for key, arr in scal.items():
+                    arr[j] = getattr(m, key)
+                for key, arr in flags.items():
+                    arr[j] = getattr(m, key)
+                post[j // dec] += m.posterior
+                if ll.shape[1]:
+                    ll[j] = m.loglik_front
+                j += 1
+                k += n
+                if callback is not None and (j % 8 == 0 or j == n_frames):
+                    callback(j, n_frames)
+            buf = buf[:, k:]
+        if j < n_frames:
+            raise AudioInputError(f"the audio ended after {j} of {n_frames} frames")
+        counts = np.minimum(dec, n_frames - np.arange(rows) * dec)
+        post /= counts[:, None]
+        post_t = None
+        if dec > 1:
+            post_t = ((np.arange(rows) * dec + counts / 2.0) * n / self.sr)
+        return AttentionResult(
+            **scal, **flags, posterior=post, loglik_front=ll,
+            azimuth_grid_deg=MAP_AZIMUTH_DEG.copy(), front_grid_deg=self.front_grid_deg.copy(),
+            sr=self.sr, frame_length=n, head_model=repr(self.head_model), posterior_t=post_t,
+        )
 
 
 def _frame_length(frame_ms, sr: int, beams: BeamBank) -> int:
@@ -489,20 +545,6 @@ def _pan_per_frame(pan_deg, n_frames: int) -> np.ndarray:
     if not np.all(np.isfinite(p)):
         raise InputError("pan_deg contains NaN or inf; expected finite degrees per frame")
     return p
-
-
-def _collect(frames: list[MapFrame], att: BayesianAzimuthMap) -> AttentionResult:
-    def arr(name, dtype=np.float64):
-        return np.array([getattr(f, name) for f in frames], dtype=dtype)
-
-    return AttentionResult(
-        t=arr("t"), pan_deg=arr("pan_deg"), posterior=np.stack([f.posterior for f in frames]),
-        azimuth_world=arr("azimuth_world"), azimuth_ego=arr("azimuth_ego"),
-        confidence=arr("confidence"), active=arr("active", bool), onset=arr("onset", bool),
-        energy_db=arr("energy_db"), loglik_front=np.stack([f.loglik_front for f in frames]),
-        azimuth_grid_deg=MAP_AZIMUTH_DEG.copy(), front_grid_deg=att.front_grid_deg.copy(),
-        sr=att.sr, frame_length=att.frame_length, head_model=repr(att.head_model),
-    )
 
 
 # Alias under the name the issue uses for the component.

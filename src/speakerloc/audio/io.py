@@ -6,6 +6,7 @@ channel 0 is the LEFT ear.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
 
@@ -14,6 +15,7 @@ from scipy import signal
 
 from ..config import SR
 from ..errors import AudioInputError
+from ..inputs import input_file
 
 #: Sample rates (Hz) the pipeline accepts as input; anything else is refused with a clear error.
 MIN_SR = 8_000
@@ -138,9 +140,7 @@ def load_audio(
     """
     import soundfile as sf
 
-    path = Path(path)
-    if not path.exists():
-        raise AudioInputError(f"audio file {path} does not exist")
+    path = input_file(path, what="audio file", expected="a WAV or FLAC file", error=AudioInputError)
     try:
         data, file_sr = sf.read(str(path), dtype="float64", always_2d=True)
     except Exception as exc:  # soundfile raises its own LibsndfileError / RuntimeError
@@ -153,6 +153,130 @@ def load_audio(
         y = resample(y, file_sr, sr)
         file_sr = sr
     return y, int(file_sr)
+
+
+@dataclass(frozen=True)
+class AudioInfo:
+    """What an audio file holds, read from its header (no samples are decoded).
+
+    Attributes
+    ----------
+    path : Path
+    sr : int
+        The file's sample rate (Hz), checked with :func:`validate_sr`.
+    channels : int
+    frames : int
+        Samples per channel.
+    """
+
+    path: Path
+    sr: int
+    channels: int
+    frames: int
+
+    @property
+    def duration_s(self) -> float:
+        return self.frames / self.sr
+
+
+def audio_info(path, *, channels: int | None = None) -> AudioInfo:
+    """Header of an audio file, checked: a regular file, a supported rate, ``channels`` if given.
+
+    Raises
+    ------
+    AudioInputError
+        Missing, a FIFO or directory, unreadable, empty, an unsupported rate or channel count.
+    """
+    import soundfile as sf
+
+    path = input_file(path, what="audio file", expected="a WAV or FLAC file", error=AudioInputError)
+    try:
+        info = sf.info(str(path))
+    except Exception as exc:  # soundfile raises its own LibsndfileError / RuntimeError
+        raise AudioInputError(f"cannot read audio file {path}: {exc}") from exc
+    sr = validate_sr(info.samplerate, name=f"sample rate of {path.name}")
+    if info.frames <= 0:
+        raise AudioInputError(f"audio file {path.name} is empty (0 samples)")
+    if channels is not None and info.channels != channels:
+        raise AudioInputError(f"audio file {path.name} has {info.channels} channel(s), expected {channels}")
+    return AudioInfo(path, sr, int(info.channels), int(info.frames))
+
+
+def resampled_length(frames: int, sr_in: int, sr_out: int) -> int:
+    """Samples :func:`resample` makes of ``frames`` samples at ``sr_in`` when going to ``sr_out``."""
+    if sr_in == sr_out:
+        return int(frames)
+    frac = Fraction(sr_out, sr_in).limit_denominator(10_000)
+    return -(-int(frames) * frac.numerator // frac.denominator)
+
+
+def iter_audio_blocks(path, *, sr: int | None = None, block_s: float = 10.0,
+                      info: AudioInfo | None = None):
+    """Read a long audio file block by block, resampled to ``sr``, in bounded memory.
+
+    The blocks joined are the same samples as :func:`load_audio` (to float rounding): each block
+    is resampled with margins of real neighbouring samples wider than the filter, and cut at
+    input positions where the rate ratio falls on whole output samples.
+
+    Parameters
+    ----------
+    path : str or Path
+    sr : int or None
+        Target rate (Hz); ``None`` keeps the file's.
+    block_s : float
+        Input seconds per block (memory is about ``block_s * sr * channels * 8`` bytes, times 3).
+    info : AudioInfo, optional
+        The file's checked header (read again when not given).
+
+    Yields
+    ------
+    ndarray, shape (channels, samples), float64
+        Consecutive blocks at ``sr``.
+
+    Raises
+    ------
+    AudioInputError
+        Unreadable file, or NaN/inf samples (raised at the block holding them).
+    """
+    import soundfile as sf
+
+    info = audio_info(path) if info is None else info
+    sr_out = info.sr if sr is None else validate_sr(sr)
+    if sr_out == info.sr:
+        up = down = 1
+    else:
+        frac = Fraction(sr_out, info.sr).limit_denominator(10_000)
+        up, down = frac.numerator, frac.denominator
+    # Block starts are multiples of `down` so that each falls on a whole output sample; the
+    # margins (real samples on both sides) are far wider than resample_poly's filter
+    # (10 * max(up, down) taps at the upsampled rate, i.e. ~10 input samples).
+    block = max(down, int(block_s * info.sr) // down * down)
+    margin = 0 if up == down else down * -(-2048 // down)
+    name = info.path.name
+    try:
+        with sf.SoundFile(str(info.path)) as fh:
+            for a in range(0, info.frames, block):
+                lo, hi = max(0, a - margin), min(info.frames, a + block + margin)
+                fh.seek(lo)
+                x = fh.read(hi - lo, dtype="float64", always_2d=True).T
+                if x.shape[1] < hi - lo:  # the header promised more than the file holds
+                    if x.shape[1] <= a - lo:
+                        return
+                    hi = lo + x.shape[1]
+                if not np.all(np.isfinite(x)):
+                    raise AudioInputError(
+                        f"audio file {name} contains NaN or inf sample(s) near {a / info.sr:.2f} s")
+                if up == down:
+                    yield np.ascontiguousarray(x[:, a - lo : min(hi, a + block) - lo])
+                    continue
+                yy = signal.resample_poly(x, up, down, axis=-1, window=("kaiser", 8.0))
+                o0 = (a - lo) * up // down
+                n_out = resampled_length(min(hi, a + block) - a, info.sr, sr_out)
+                yield np.ascontiguousarray(yy[:, o0 : o0 + n_out])
+    except AudioInputError:
+        raise
+    except Exception as exc:  # soundfile raises its own LibsndfileError / RuntimeError
+        raise AudioInputError(f"cannot read audio file {info.path}: {exc}") from exc
 
 
 def save_audio(path, y, sr: int) -> Path:

@@ -59,6 +59,26 @@ def read_pan_track(path) -> tuple[np.ndarray, np.ndarray]:
     return t, p
 
 
+#: Rows of the map kept for ``--plot`` (a longer file's map is the mean of consecutive frames).
+MAX_MAP_ROWS = 4000
+#: Upper limits of the size options (memory and time grow with them; beyond, nothing is gained).
+MAX_BANDS = 256
+MAX_FRAME_MS = 1000.0
+MAX_WINDOW_FRAMES = 200
+
+
+def _check_sizes(*, bands, frame_ms, window_frames) -> None:
+    """Refuse size options beyond their limits before any work (typed InputError)."""
+    from ..errors import InputError
+
+    if not 1 <= int(bands) <= MAX_BANDS:
+        raise InputError(f"--bands {bands}: expected 1..{MAX_BANDS} gammatone bands")
+    if not (np.isfinite(frame_ms) and 0 < frame_ms <= MAX_FRAME_MS):
+        raise InputError(f"--frame-ms {frame_ms}: expected a frame of (0, {MAX_FRAME_MS:g}] ms")
+    if not 1 <= int(window_frames) <= MAX_WINDOW_FRAMES:
+        raise InputError(f"--window {window_frames}: expected 1..{MAX_WINDOW_FRAMES} frames")
+
+
 def analyse(
     file: Path,
     *,
@@ -74,7 +94,7 @@ def analyse(
     """Run the attention on a stereo file; returns ``(result, locations, info)``."""
     from ..audio.attention import BayesianAzimuthMap
     from ..audio.headmodel import make_head_model
-    from ..audio.io import load_audio, resample
+    from ..audio.io import audio_info, iter_audio_blocks, resampled_length
     from ..config import SR
     from ..errors import AudioInputError, HeadModelError, InputError
     from ..fuzzy import location
@@ -85,20 +105,20 @@ def analyse(
         raise HeadModelError("--head-model measured needs --sofa FILE.sofa (the measured HRIR/BRIR set)")
     if sofa is not None and head_model != "measured":
         raise HeadModelError(f"--sofa is only used with --head-model measured (got --head-model {head_model})")
-    y, file_sr = load_audio(file, sr=None)
-    if y.shape[0] != 2:
+    _check_sizes(bands=bands, frame_ms=frame_ms, window_frames=window_frames)
+    ai = audio_info(file)
+    if ai.channels != 2:
         raise AudioInputError(
-            f"{Path(file).name} has {y.shape[0]} channel(s); attend needs a stereo WAV "
+            f"{Path(file).name} has {ai.channels} channel(s); attend needs a stereo WAV "
             "(channel 0 = left ear, channel 1 = right ear)"
         )
-    if file_sr != SR:
-        y = resample(y, file_sr, SR)
+    n_samples = resampled_length(ai.frames, ai.sr, SR)
     hm = make_head_model(head_model, sofa=sofa)
     att = BayesianAzimuthMap(SR, head_model=hm, n_bands=bands, frame_ms=frame_ms, window_frames=window_frames)
-    n_frames = y.shape[1] // att.frame_length
+    n_frames = n_samples // att.frame_length
     if n_frames < 1:
         raise AudioInputError(
-            f"{Path(file).name} lasts {y.shape[1] / SR:.3f} s, shorter than one {att.frame_ms:g} ms frame"
+            f"{Path(file).name} lasts {n_samples / SR:.3f} s, shorter than one {att.frame_ms:g} ms frame"
         )
     t_frames = (np.arange(n_frames) + 0.5) * att.frame_length / SR
     if pan_track is not None:
@@ -106,10 +126,12 @@ def analyse(
         pans = np.interp(t_frames, tt, pp)
     else:
         pans = np.full(n_frames, 0.0 if pan is None else float(pan))
-    res = att.run(y, pans, callback=progress)
+    # Read in blocks and keep a decimated map: memory does not grow with the file's length.
+    blocks = iter_audio_blocks(ai.path, sr=SR, block_s=10.0, info=ai)
+    res = att.run_stream(blocks, pans, n_samples=n_samples, callback=progress, max_map_rows=MAX_MAP_ROWS)
     locs = [location(a) for a in res.azimuth_ego]
     info = {
-        "file": str(file), "sr_in": int(file_sr), "sr": SR, "frame_ms": att.frame_ms,
+        "file": str(file), "sr_in": int(ai.sr), "sr": SR, "frame_ms": att.frame_ms,
         "head_model": repr(hm), "bands": int(bands), "beams": att.n_beams, "window_frames": window_frames,
     }
     return res, locs, info
@@ -160,17 +182,20 @@ def attend_cmd(
         out = dict(info, frames=rows)
         if plot is not None:
             out["plot"] = str(plot)
-        sys.stdout.write(json.dumps(out, indent=1) + os.linesep)
+        sys.stdout.write(json.dumps(out, indent=1, allow_nan=False) + os.linesep)
         return
     console = Console()
-    table = Table(title=f"{Path(file).name}: {info['head_model']}, {info['bands']} bands, {info['beams']} beams")
-    for col in ("t (s)", "pan", "azimuth_world", "azimuth_ego", "location", "confidence", "active"):
-        table.add_column(col, justify="right")
-    for r in rows:
-        table.add_row(
-            f"{r['t']:.3f}", f"{r['pan_deg']:.1f}", f"{r['azimuth_world']:.1f}", f"{r['azimuth_ego']:.1f}",
-            r["location"], f"{r['confidence']:.3f}", "yes" if r["active"] else "",
-        )
-    console.print(table)
+    # A table per 500 rows: rich holds a whole table in memory before it prints it.
+    for lo in range(0, len(rows), 500):
+        title = f"{Path(file).name}: {info['head_model']}, {info['bands']} bands, {info['beams']} beams"
+        table = Table(title=title if lo == 0 else None)
+        for col in ("t (s)", "pan", "azimuth_world", "azimuth_ego", "location", "confidence", "active"):
+            table.add_column(col, justify="right")
+        for r in rows[lo : lo + 500]:
+            table.add_row(
+                f"{r['t']:.3f}", f"{r['pan_deg']:.1f}", f"{r['azimuth_world']:.1f}", f"{r['azimuth_ego']:.1f}",
+                r["location"], f"{r['confidence']:.3f}", "yes" if r["active"] else "",
+            )
+        console.print(table)
     if plot is not None:
         console.print(f"map written to {plot}")

@@ -6,6 +6,7 @@ import json
 import warnings
 from pathlib import Path
 
+import numpy as np
 import typer
 
 from ..errors import InputError
@@ -70,27 +71,34 @@ def localise(
     as_json: bool = typer.Option(False, "--json", help="Print JSON instead of a table."),
 ) -> None:
     """Azimuth and elevation over time from a binaural recording (any sample rate)."""
-    from ..audio.io import load_audio
-    from ..localiser.infer import Localiser
+    from ..localiser.infer import SILENT_REASON, Localiser
 
     loc = Localiser.load(model)
-    y, sr = load_audio(file, sr=None, channels=2)
-    track = loc.localise(y, sr, hop_s=hop, win_s=window)
+    track = loc.localise_file(file, hop_s=hop, win_s=window)
     if as_json:
         typer.echo(json.dumps({"file": str(file), "model": str(model), "sr_model": loc.sr,
                                "head": loc.head, "window_s": window, "hop_s": hop,
-                               **track.to_dict()}, indent=1))
+                               **track.to_dict()}, indent=1, allow_nan=False))
         return
     from rich.console import Console
     from rich.table import Table
 
-    t = Table(title=f"{file.name} · {model.name} ({loc.head}, {loc.sr} Hz)")
-    for col in ("time (s)", "azimuth (°)", "elevation (°)", "confidence", "level (dBFS)"):
-        t.add_column(col, justify="right")
-    for i in range(len(track)):
-        t.add_row(f"{track.times[i]:.2f}", f"{track.azimuth_deg[i]:+.1f}", f"{track.elevation_deg[i]:+.1f}",
-                  f"{track.confidence[i]:.2f}", f"{track.level_db[i]:.1f}")
-    Console().print(t)
+    def fmt(v, spec):
+        return format(v, spec) if np.isfinite(v) else "—"
+
+    console = Console()
+    # A table per 500 rows: rich holds a whole table in memory before it prints it.
+    for lo in range(0, len(track), 500):
+        t = Table(title=f"{file.name} · {model.name} ({loc.head}, {loc.sr} Hz)" if lo == 0 else None)
+        for col in ("time (s)", "azimuth (°)", "elevation (°)", "confidence", "level (dBFS)"):
+            t.add_column(col, justify="right")
+        for i in range(lo, min(lo + 500, len(track))):
+            t.add_row(f"{track.times[i]:.2f}", fmt(track.azimuth_deg[i], "+.1f"),
+                      fmt(track.elevation_deg[i], "+.1f"), fmt(track.confidence[i], ".2f"),
+                      f"{track.level_db[i]:.1f}")
+        console.print(t)
+    if track.n_undefined:
+        console.print(f"{track.n_undefined} of {len(track)} window(s) without an estimate (—): {SILENT_REASON}")
 
 
 @app.command("render-dataset")

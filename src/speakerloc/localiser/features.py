@@ -107,6 +107,9 @@ class Features:
     gcc: np.ndarray
     cues: np.ndarray
     level_db: np.ndarray
+    #: shape (...) bool: False where the chunk is silent in an ear (its gcc and cues are zeros and
+    #: mean nothing); ``None`` when every chunk was defined (``allow_silent=False``).
+    defined: np.ndarray | None = None
 
 
 def erb_space(fmin_hz: float, fmax_hz: float, n: int) -> np.ndarray:
@@ -161,13 +164,23 @@ class FeatureExtractor:
         # float32 halves memory traffic; the features are averages, single precision is plenty.
         return scipy.fft.rfft(frames * self._window, axis=-1, workers=1)[..., self._bins]
 
-    def __call__(self, x, sr: int | None = None) -> Features:
+    def __call__(self, x, sr: int | None = None, *, allow_silent: bool = False,
+                 index_offset: int = 0) -> Features:
         """Features of one chunk ``(2, n)`` or a batch ``(N, 2, n)`` at the config's rate.
+
+        Parameters
+        ----------
+        allow_silent : bool
+            ``True``: a chunk silent in one ear (no interaural cue exists) gets zero features and
+            ``defined=False`` instead of an error.
+        index_offset : int
+            Added to the chunk number in error messages (the batch's first index in the caller's
+            count).
 
         Raises
         ------
         AudioInputError
-            Wrong shape, another sample rate, NaN/inf, or a silent chunk (no interaural cue exists).
+            Wrong shape, another sample rate, NaN/inf, or (unless ``allow_silent``) a silent chunk.
         """
         c = self.config
         if sr is not None and validate_sr(sr) != c.sr:
@@ -190,8 +203,8 @@ class FeatureExtractor:
         cross = lr.sum(1, dtype=np.complex128)                 # (N, F)
         mag = np.abs(lr).sum(1, dtype=np.float64)
         silent = (pl.sum(-1) <= 1e-20) | (pr.sum(-1) <= 1e-20)
-        if np.any(silent):
-            i = int(np.flatnonzero(silent)[0])
+        if np.any(silent) and not allow_silent:
+            i = int(np.flatnonzero(silent)[0]) + int(index_offset)
             raise AudioInputError(
                 f"chunk {i} is silent in one ear in {c.fmin_hz:.0f}-{c.fmax_hz:.0f} Hz; "
                 "no interaural cue can be measured"
@@ -210,9 +223,16 @@ class FeatureExtractor:
         coh = np.hypot(g.real @ w.T, g.imag @ w.T) / ws[None]
         cues = np.stack([ild, lel - mean, ler - mean, coh], axis=1)
         level = 10 * np.log10(np.mean(np.square(xa, dtype=np.float64), axis=(1, 2)) + 1e-20)
-        out = Features(gcc.astype(np.float32), cues.astype(np.float32), level)
+        gcc, cues = gcc.astype(np.float32), cues.astype(np.float32)
+        defined = None
+        if allow_silent:
+            defined = ~silent
+            gcc[silent] = 0.0
+            cues[silent] = 0.0
+        out = Features(gcc, cues, level, defined)
         if single:
-            out = Features(out.gcc[0], out.cues[0], out.level_db[0])
+            out = Features(out.gcc[0], out.cues[0], out.level_db[0],
+                           None if defined is None else defined[0])
         return out
 
     def batched(self, x: np.ndarray, batch_size: int = 64) -> Features:

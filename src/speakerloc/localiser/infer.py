@@ -45,6 +45,10 @@ class Estimate:
                 "confidence": self.confidence}
 
 
+#: Why a window has no estimate (:attr:`Track.defined` False).
+SILENT_REASON = "silent in one ear (digital silence): no interaural cue can be measured"
+
+
 @dataclass(frozen=True)
 class Track:
     """Estimates over time, one per window.
@@ -63,13 +67,28 @@ class Track:
     elevation_deg: np.ndarray
     confidence: np.ndarray
     level_db: np.ndarray
+    #: shape (windows,) bool: False where no estimate exists (the window is silent in an ear);
+    #: there ``azimuth_deg``, ``elevation_deg`` and ``confidence`` are NaN. ``None``: all defined.
+    defined: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.times.size)
 
+    @property
+    def n_undefined(self) -> int:
+        return 0 if self.defined is None else int(np.sum(~self.defined))
+
     def to_dict(self) -> dict:
-        return {k: np.asarray(getattr(self, k)).round(4).tolist()
-                for k in ("times", "azimuth_deg", "elevation_deg", "confidence", "level_db")}
+        """Lists per window; an undefined estimate is ``None`` (JSON ``null``) and ``reason``
+        says why (``None`` where the estimate is defined)."""
+        out = {}
+        for k in ("times", "azimuth_deg", "elevation_deg", "confidence", "level_db"):
+            v = np.asarray(getattr(self, k), dtype=np.float64).round(4)
+            out[k] = [float(a) if np.isfinite(a) else None for a in v]
+        ok = np.ones(len(self), bool) if self.defined is None else np.asarray(self.defined, bool)
+        out["reason"] = [None if d else SILENT_REASON for d in ok]
+        out["n_undefined"] = int(np.sum(~ok))
+        return out
 
 
 class Localiser:
@@ -153,14 +172,23 @@ class Localiser:
             y = resample(y, sr, self.sr)
         return y
 
-    def locate_batch(self, x, sr: int | None = None, *, posterior: bool = False) -> dict:
+    def locate_batch(self, x, sr: int | None = None, *, posterior: bool = False,
+                     allow_silent: bool = False, index_offset: int = 0) -> dict:
         """Estimates for chunks ``(N, 2, n)`` (at ``sr``, default the model's rate).
+
+        Parameters
+        ----------
+        allow_silent : bool
+            ``True``: a chunk silent in one ear gets NaN estimates and ``defined`` False instead
+            of an :class:`AudioInputError`.
+        index_offset : int
+            Number of the first chunk in error messages (the caller's count).
 
         Returns
         -------
         dict of ndarray (N,)
-            ``azimuth_deg``, ``elevation_deg``, ``confidence``, ``level_db``; with ``posterior``
-            also ``posterior`` (N, n_azimuth) over ``self.net.cfg.azimuth_grid``.
+            ``azimuth_deg``, ``elevation_deg``, ``confidence``, ``level_db``, ``defined`` (bool);
+            with ``posterior`` also ``posterior`` (N, n_azimuth) over ``self.net.cfg.azimuth_grid``.
         """
         x = np.asarray(x)
         if x.ndim != 3 or x.shape[1] != 2:
@@ -168,26 +196,33 @@ class Localiser:
         sr = self.sr if sr is None else validate_sr(sr)
         if x.shape[0] == 0:
             z = np.zeros(0)
-            return {"azimuth_deg": z, "elevation_deg": z, "confidence": z, "level_db": z}
+            return {"azimuth_deg": z, "elevation_deg": z, "confidence": z, "level_db": z,
+                    "defined": np.zeros(0, bool)}
         if not np.all(np.isfinite(x)):
             raise AudioInputError(f"chunks contain {int(np.sum(~np.isfinite(x)))} NaN or inf sample(s)")
         if sr != self.sr:
             x = resample(x, sr, self.sr)
-        az, el, conf, lev, post = [], [], [], [], []
+        az, el, conf, lev, post, ok = [], [], [], [], [], []
         for s in range(0, x.shape[0], 256):
-            f = self.features(x[s : s + 256])
+            f = self.features(x[s : s + 256], allow_silent=allow_silent, index_offset=index_offset + s)
             with torch.no_grad():
                 o_az, o_el = self.net(torch.from_numpy(f.gcc), torch.from_numpy(f.cues))
             p = torch.softmax(o_az, 1).numpy()
-            post.append(p)
             a, c = decode_azimuth(p, self.net.cfg)
+            e = decode_elevation(torch.softmax(o_el, 1).numpy(), self.net.cfg)
+            d = np.ones(p.shape[0], bool) if f.defined is None else f.defined
+            if not d.all():  # no cue was measured: the network's answer on zeros means nothing
+                a, c, e = (np.where(d, v, np.nan) for v in (a, c, e))
+                p = np.where(d[:, None], p, np.nan)
+            post.append(p)
             az.append(a)
             conf.append(c)
-            el.append(decode_elevation(torch.softmax(o_el, 1).numpy(), self.net.cfg))
+            el.append(e)
             lev.append(f.level_db)
+            ok.append(d)
         cat = np.concatenate
         out = {"azimuth_deg": cat(az), "elevation_deg": cat(el), "confidence": cat(conf),
-               "level_db": cat(lev)}
+               "level_db": cat(lev), "defined": cat(ok)}
         if posterior:
             out["posterior"] = cat(post)
         return out
@@ -205,12 +240,34 @@ class Localiser:
     def localise(self, y, sr: int, *, hop_s: float = 0.25, win_s: float = 0.5,
                  head: str | None = None) -> Track:
         """Estimates over time for a recording ``y`` (2, n) at ``sr``: one per ``win_s`` window
-        every ``hop_s`` seconds (a recording shorter than one window gives one estimate)."""
+        every ``hop_s`` seconds (a recording shorter than one window gives one estimate).
+
+        A window silent in one ear (a silent lead-in, a noiseless simulation) has no estimate:
+        NaN there and ``Track.defined`` False; the other windows are estimated as usual.
+        """
         self.check_compatible(head=head)
-        if not (win_s > 0 and hop_s > 0):
-            raise InputError(f"win_s and hop_s must be > 0 s, got {win_s}, {hop_s}")
+        _check_window(win_s, hop_s)
         y = self._prepare(y, sr)
-        n = y.shape[1]
+        return self._localise_blocks([y], y.shape[1], hop_s=hop_s, win_s=win_s)
+
+    def localise_file(self, path, *, hop_s: float = 0.25, win_s: float = 0.5, head: str | None = None,
+                      progress=None) -> Track:
+        """:meth:`localise` of an audio file read block by block: memory does not grow with the
+        file's length (beyond the per-window results).
+
+        ``progress``, optional: called as ``progress(samples_done, samples_total)`` at the model's rate.
+        """
+        from ..audio.io import audio_info, iter_audio_blocks, resampled_length
+
+        self.check_compatible(head=head)
+        _check_window(win_s, hop_s)
+        info = audio_info(path, channels=2)
+        n = resampled_length(info.frames, info.sr, self.sr)
+        blocks = iter_audio_blocks(info.path, sr=self.sr, block_s=30.0, info=info)
+        return self._localise_blocks(blocks, n, hop_s=hop_s, win_s=win_s, progress=progress)
+
+    def _localise_blocks(self, blocks, n: int, *, hop_s: float, win_s: float, progress=None) -> Track:
+        """Windows over consecutive blocks (2, k) at the model's rate, ``n`` samples in all."""
         w = max(1, int(round(win_s * self.sr)))
         h = max(1, int(round(hop_s * self.sr)))
         if n <= w:
@@ -219,12 +276,29 @@ class Localiser:
         else:
             starts = np.arange(0, n - w + 1, h)
         parts = []
-        for b in range(0, starts.size, 256):  # bounded memory for hour-long recordings
-            x = np.stack([y[:, a : a + w] for a in starts[b : b + 256]])
-            parts.append(self.locate_batch(x))
-        r = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+        buf = np.zeros((2, 0))
+        buf0 = 0  # sample index of buf[:, 0]
+        k = 0  # next window
+        batch = 64  # windows per batch: bounded memory for hour-long recordings
+        for blk in blocks:
+            buf = np.concatenate([buf, blk], axis=1)
+            end = buf0 + buf.shape[1]
+            while k < starts.size:
+                j = k + int(np.searchsorted(starts[k : k + batch] + w, end, side="right"))
+                if j == k:
+                    break
+                x = np.stack([buf[:, a - buf0 : a - buf0 + w] for a in starts[k:j]])
+                parts.append(self.locate_batch(x, allow_silent=True, index_offset=k))
+                k = j
+            keep = int(starts[k]) if k < starts.size else end
+            buf, buf0 = buf[:, keep - buf0 :], keep
+            if progress is not None:
+                progress(min(end, n), n)
+        if k < starts.size:
+            raise AudioInputError(f"the audio ended after {buf0 + buf.shape[1]} of {n} samples")
+        r = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
         return Track((starts + w / 2) / self.sr, r["azimuth_deg"], r["elevation_deg"], r["confidence"],
-                     r["level_db"])
+                     r["level_db"], r["defined"])
 
     def evaluate(self, dataset, *, use: str = "labels") -> dict:
         """Errors on a dataset (same rate and head as the model, else ModelMismatchError).
@@ -263,6 +337,17 @@ class Localiser:
             el_ref.append(ref_el[ok])
         return direction_errors(np.concatenate(az_est), np.concatenate(az_ref),
                                 np.concatenate(el_est), np.concatenate(el_ref))
+
+
+def _check_window(win_s, hop_s) -> None:
+    if not (np.isfinite(win_s) and np.isfinite(hop_s) and win_s > 0 and hop_s > 0):
+        raise InputError(f"win_s and hop_s must be > 0 s and finite, got {win_s}, {hop_s}")
+    if win_s > MAX_WINDOW_S:
+        raise InputError(f"window {win_s:g} s is longer than the {MAX_WINDOW_S:g} s allowed")
+
+
+#: Longest analysis window (s) :meth:`Localiser.localise` takes (memory: 256 windows per batch).
+MAX_WINDOW_S = 10.0
 
 
 def direction_errors(az_est, az_ref, el_est=None, el_ref=None) -> dict:

@@ -43,22 +43,28 @@ def plot_map(result, path, *, true_azimuth_world=None, title: str | None = None)
     """
     plt = pyplot(force=True)
     t, post = result.t, result.posterior
-    if post.ndim != 2 or post.shape[0] != t.size:
+    # A long recording's map is decimated (mean of consecutive frames, times in posterior_t).
+    tp = t if getattr(result, "posterior_t", None) is None else result.posterior_t
+    if post.ndim != 2 or post.shape[0] != tp.size:
         raise InputError(f"result.posterior must be (frames, 360), got {post.shape}")
-    dt = float(t[1] - t[0]) if t.size > 1 else result.frame_length / result.sr
+    dt = float(tp[1] - tp[0]) if tp.size > 1 else result.frame_length / result.sr
     grid = result.azimuth_grid_deg
     fig, ax = plt.subplots(figsize=(8, 4.2))
     im = ax.imshow(
         post.T, origin="lower", aspect="auto", cmap="viridis",
-        extent=(t[0] - dt / 2, t[-1] + dt / 2, grid[0] - 0.5, grid[-1] + 0.5),
+        extent=(tp[0] - dt / 2, tp[-1] + dt / 2, grid[0] - 0.5, grid[-1] + 0.5),
     )
+    n0, step = t.size, max(1, -(-t.size // 20_000))
+    if step > 1:  # one marker per frame of a long recording is an unreadable blot
+        t = t[::step]
+        result = _Thin(result, step)
     fig.colorbar(im, ax=ax, label="p(θ)")
     ax.plot(t, result.azimuth_world, "o", ms=3, mfc="none", mec="red", label="map maximum")
     ax.plot(t, result.pan_deg, "-", color="white", lw=1, alpha=0.8, label="head (pan)")
     if true_azimuth_world is not None:
         tru = np.asarray(true_azimuth_world, dtype=np.float64)
-        if tru.ndim == 1 and tru.size == t.size and t.size > 1:
-            ax.plot(t, tru, "--", color="orange", lw=1.5, label="true direction")
+        if tru.ndim == 1 and tru.size == n0 and n0 > 1:
+            ax.plot(t, tru[::step], "--", color="orange", lw=1.5, label="true direction")
         else:
             for i, a in enumerate(np.atleast_1d(tru)):
                 ax.axhline(float(a), ls="--", color="orange", lw=1.5, label="true direction" if i == 0 else None)
@@ -73,6 +79,14 @@ def plot_map(result, path, *, true_azimuth_world=None, title: str | None = None)
         return save(fig, path, dpi=120)
     finally:
         plt.close(fig)
+
+
+class _Thin:
+    """Every ``step``-th frame of a result's per-frame tracks (for drawing only)."""
+
+    def __init__(self, result, step: int):
+        self.azimuth_world = result.azimuth_world[::step]
+        self.pan_deg = result.pan_deg[::step]
 
 
 def plot_fuzzy(path, *, azimuth_ego=None, breakpoints=None, title: str | None = None) -> Path:
