@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import csv
-import io
 import json
 import os
 import time
+from array import array
 from pathlib import Path
 
 import numpy as np
@@ -42,15 +42,6 @@ def _write_text(path: Path, text: str) -> None:
     tmp = path.with_name(path.name + ".part")
     tmp.write_text(text)
     os.replace(tmp, path)
-
-
-def _csv(rows: list[dict], fields: list[str]) -> str:
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow(r)
-    return buf.getvalue()
 
 
 def plot_scene(path: Path, truth_rows: list[dict], people: list[dict], head_rows: list[dict],
@@ -115,9 +106,9 @@ def simulate(
     camera frame), head.csv, truth.csv / truth.json (who speaks when, every person's world and
     ego direction, head pose) and scene.png (directions and speaking turns over time).
     """
+    import soundfile as sf
     from rich.progress import Progress
 
-    from ..audio.io import save_audio
     from ..robot.sim import SimRobot
     from ..world.camera import Camera
     from ..world.scene import make_scene
@@ -140,46 +131,73 @@ def simulate(
     out.mkdir(parents=True, exist_ok=True)
     gt = sim.ground_truth
     cam = Camera(sim.camera)
-    audio, face_rows, head_rows, truth_rows = [], [], [], []
     names = [p.name for p in scene.people]
+    face_fields = ["t", "track_id", "name", "x", "y", "w", "h", "mouth_area"]
+    head_fields = ["t", "pan_deg", "tilt_deg", "n_faces", "face_grid"]
+    truth_fields = ["t", "person", "name", "speaking", "azimuth_world", "elevation_world", "azimuth_ego",
+                    "elevation_ego", "distance_m", "has_face", "pan_deg", "tilt_deg"]
+    # Everything is written as it is rendered (into .part files renamed at the end), so memory
+    # does not grow with --seconds; only the head's (t, pan) is kept, for the figure.
+    head_t, head_pan = array("d"), array("d")
+    peak = 0.0
+    parts = {name: out / (name + ".part") for name in ("binaural.wav", "faces.csv", "head.csv", "truth.csv")}
     t_start = time.perf_counter()
-    with Progress(transient=True) as prog:
-        task = prog.add_task("rendering", total=seconds)
-        k = 0
-        while sim.remaining > 1e-9:
-            while k < len(commands) and commands[k][0] <= sim.t + 1e-9:
-                sim.move(commands[k][1], commands[k][2])
-                k += 1
-            step = min(chunk, sim.remaining)
-            if k < len(commands):
-                step = min(step, max(commands[k][0] - sim.t, 1.0 / scene.sr))
-            obs = sim.read(step)
-            audio.append(obs.audio.samples)
-            for f in obs.frames:
-                pan, tilt = (float(v) for v in gt.head_pose(f.t))
-                m = cam.grid(f)
-                head_rows.append({"t": round(f.t, 4), "pan_deg": round(pan, 3), "tilt_deg": round(tilt, 3),
-                                  "n_faces": len(f.faces), "face_grid": "".join(map(str, m.ravel()))})
-                for face in f.faces:
-                    x, y, w, h = face.box
-                    face_rows.append({"t": round(f.t, 4), "track_id": face.track_id, "name": names[face.track_id],
-                                      "x": round(x, 2), "y": round(y, 2), "w": round(w, 2), "h": round(h, 2),
-                                      "mouth_area": "" if not np.isfinite(face.mouth_area) else round(face.mouth_area, 5)})
-                st = gt.at(f.t)
-                for i, ps in enumerate(st.people):
-                    truth_rows.append({"t": round(f.t, 4), "person": i, "name": ps.name, "speaking": int(ps.speaking),
-                                       "azimuth_world": round(ps.azimuth_world, 3),
-                                       "elevation_world": round(ps.elevation_world, 3),
-                                       "azimuth_ego": round(ps.azimuth_ego, 3), "elevation_ego": round(ps.elevation_ego, 3),
-                                       "distance_m": round(ps.distance_m, 3), "has_face": int(ps.has_face),
-                                       "pan_deg": round(pan, 3), "tilt_deg": round(tilt, 3)})
-            prog.update(task, completed=sim.t)
+    try:
+        with sf.SoundFile(str(parts["binaural.wav"]), "w", scene.sr, 2, subtype="PCM_24", format="WAV") as wav, \
+                open(parts["faces.csv"], "w", newline="") as f_faces, \
+                open(parts["head.csv"], "w", newline="") as f_head, \
+                open(parts["truth.csv"], "w", newline="") as f_truth, \
+                Progress(transient=True) as prog:
+            w_faces, w_head, w_truth = (csv.DictWriter(f, fieldnames=fl, lineterminator="\n") for f, fl in
+                                        ((f_faces, face_fields), (f_head, head_fields), (f_truth, truth_fields)))
+            for w in (w_faces, w_head, w_truth):
+                w.writeheader()
+            task = prog.add_task("rendering", total=seconds)
+            k = 0
+            while sim.remaining > 1e-9:
+                while k < len(commands) and commands[k][0] <= sim.t + 1e-9:
+                    sim.move(commands[k][1], commands[k][2])
+                    k += 1
+                step = min(chunk, sim.remaining)
+                if k < len(commands):
+                    step = min(step, max(commands[k][0] - sim.t, 1.0 / scene.sr))
+                obs = sim.read(step)
+                y = obs.audio.samples
+                peak = max(peak, float(np.max(np.abs(y))))
+                wav.write(np.clip(y, -1.0, 1.0).T)
+                for f in obs.frames:
+                    pan, tilt = (float(v) for v in gt.head_pose(f.t))
+                    m = cam.grid(f)
+                    head_t.append(f.t)
+                    head_pan.append(pan)
+                    w_head.writerow({"t": round(f.t, 4), "pan_deg": round(pan, 3), "tilt_deg": round(tilt, 3),
+                                     "n_faces": len(f.faces), "face_grid": "".join(map(str, m.ravel()))})
+                    for face in f.faces:
+                        x, y_, w, h = face.box
+                        w_faces.writerow({"t": round(f.t, 4), "track_id": face.track_id,
+                                          "name": names[face.track_id], "x": round(x, 2), "y": round(y_, 2),
+                                          "w": round(w, 2), "h": round(h, 2),
+                                          "mouth_area": "" if not np.isfinite(face.mouth_area)
+                                          else round(face.mouth_area, 5)})
+                    st = gt.at(f.t)
+                    for i, ps in enumerate(st.people):
+                        w_truth.writerow({"t": round(f.t, 4), "person": i, "name": ps.name,
+                                          "speaking": int(ps.speaking), "azimuth_world": round(ps.azimuth_world, 3),
+                                          "elevation_world": round(ps.elevation_world, 3),
+                                          "azimuth_ego": round(ps.azimuth_ego, 3),
+                                          "elevation_ego": round(ps.elevation_ego, 3),
+                                          "distance_m": round(ps.distance_m, 3), "has_face": int(ps.has_face),
+                                          "pan_deg": round(pan, 3), "tilt_deg": round(tilt, 3)})
+                prog.update(task, completed=sim.t)
+            for fh in (f_faces, f_head, f_truth):
+                fh.flush()
+                os.fsync(fh.fileno())
+        for name, part in parts.items():
+            os.replace(part, out / name)
+    finally:
+        for part in parts.values():
+            part.unlink(missing_ok=True)
     elapsed = time.perf_counter() - t_start
-    y = np.concatenate(audio, axis=1)
-    save_audio(out / "binaural.wav", y, scene.sr)
-    _write_text(out / "faces.csv", _csv(face_rows, ["t", "track_id", "name", "x", "y", "w", "h", "mouth_area"]))
-    _write_text(out / "head.csv", _csv(head_rows, ["t", "pan_deg", "tilt_deg", "n_faces", "face_grid"]))
-    _write_text(out / "truth.csv", _csv(truth_rows, list(truth_rows[0]) if truth_rows else ["t"]))
     summary = {
         "scene": {"people": people, "hidden": hidden, "radios": radios, "silent_faces": silent_faces,
                   "noise_sources": noise_sources,
@@ -190,15 +208,17 @@ def simulate(
         "turns": gt.turns(),
         "render_seconds": elapsed,
         "real_time_factor": seconds / elapsed if elapsed > 0 else None,
-        "peak": float(np.max(np.abs(y))),
+        "peak": peak,
         "files": ["binaural.wav", "faces.csv", "head.csv", "truth.csv", "truth.json", "scene.png"],
     }
-    _write_text(out / "truth.json", json.dumps(summary, indent=2))
-    plot_scene(out / "scene.png", truth_rows, gt.people(), head_rows, gt.turns(),
+    _write_text(out / "truth.json", json.dumps(summary, indent=2, allow_nan=False))
+    step = max(1, -(-len(head_t) // 20_000))  # the figure needs no more points than pixels
+    head_rows = [{"t": a, "pan_deg": b} for a, b in zip(head_t[::step], head_pan[::step], strict=True)]
+    plot_scene(out / "scene.png", [], gt.people(), head_rows, gt.turns(),
                title=f"{people} talkers, RT60 {rt60:g} s, head {Path(head).name}, seed {seed}")
     sim.close()
     if as_json:
-        typer.echo(json.dumps(summary, indent=2))
+        typer.echo(json.dumps(summary, indent=2, allow_nan=False))
     else:
         typer.echo(f"wrote {out}/ ({', '.join(summary['files'])}): {seconds:g} s rendered in "
                    f"{elapsed:.1f} s ({summary['real_time_factor']:.1f}x real time)")

@@ -263,7 +263,7 @@ class Localiser:
         _check_window(win_s, hop_s)
         info = audio_info(path, channels=2)
         n = resampled_length(info.frames, info.sr, self.sr)
-        blocks = iter_audio_blocks(info.path, sr=self.sr, block_s=30.0, info=info)
+        blocks = iter_audio_blocks(info.path, sr=self.sr, block_s=5.0, info=info)
         return self._localise_blocks(blocks, n, hop_s=hop_s, win_s=win_s, progress=progress)
 
     def _localise_blocks(self, blocks, n: int, *, hop_s: float, win_s: float, progress=None) -> Track:
