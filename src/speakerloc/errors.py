@@ -33,3 +33,8 @@ class DataNotFoundError(SpeakerlocError, FileNotFoundError):
 
 class RobotError(SpeakerlocError):
     """A robot body failed: connection, port, protocol or motion fault."""
+
+
+class TruncatedInputWarning(UserWarning):
+    """A file decoded to less than its header promises (e.g. an mp4 cut short): the part that
+    decoded is used, and this says how much is missing."""

@@ -246,7 +246,8 @@ def write_json(path, obj) -> Path:
     path = Path(path)
     tmp = path.with_name(path.name + ".part")
     try:
-        tmp.write_text(json.dumps(obj, indent=1, default=_jsonable) + "\n")
+        # allow_nan=False: NaN/inf are not JSON; a number that is not there is null (see _clean).
+        tmp.write_text(json.dumps(obj, indent=1, default=_jsonable, allow_nan=False) + "\n")
         os.replace(tmp, path)
     finally:
         if tmp.exists():

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import HeadModelError
+from ..inputs import input_file
 from .headmodel import wrap_deg
 from .io import resample, validate_sr
 
@@ -49,6 +50,9 @@ class HRIRSet:
     name: str = ""
     sign_corrected: bool = False
     _kd: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self):
+        check_impulse_responses(self.ir, self.name or "HRIR set")
 
     def __len__(self) -> int:
         return int(self.ir.shape[0])
@@ -124,6 +128,44 @@ def interaural_delays(ir, sr: int, *, fmin: float = 200.0, fmax: float = 7800.0,
     return lags[keep][np.argmax(cc[:, keep], axis=-1)]
 
 
+def check_impulse_responses(ir: np.ndarray, name: str) -> None:
+    """Refuse impulse responses no direction can be measured from: NaN/inf values, or an ear
+    that is all zeros (these made the head model say the azimuth sign or ear order was reversed).
+
+    Raises
+    ------
+    HeadModelError
+    """
+    ir = np.asarray(ir)
+    if ir.ndim != 3 or ir.shape[1] != 2 or ir.shape[0] == 0 or ir.shape[2] == 0:
+        raise HeadModelError(f"{name}: impulse responses have shape {ir.shape}, expected (M >= 1, 2 ears, N >= 1 taps)")
+    bad = ~np.isfinite(ir)
+    if bad.any():
+        m = int(np.flatnonzero(bad.any(axis=(1, 2)))[0])
+        raise HeadModelError(f"{name}: the impulse responses hold {int(bad.sum())} NaN/inf value(s) "
+                             f"(first in measurement {m}); expected finite samples")
+    silent = ~np.any(ir != 0, axis=2)  # (M, 2)
+    if silent.any():
+        m, ear = (int(v) for v in np.argwhere(silent)[0])
+        raise HeadModelError(f"{name}: {int(silent.any(axis=1).sum())} of {ir.shape[0]} measurement(s) have an "
+                             f"all-zero impulse response (first: measurement {m}, "
+                             f"{'left' if ear == 0 else 'right'} ear); expected a response in both ears")
+
+
+#: The 8-byte signature of HDF5 (and so of netCDF-4 and SOFA) files; it sits at offset 0 or at a
+#: power of two from 512 bytes (a user block).
+_HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
+
+
+def _is_hdf5(path: Path) -> bool:
+    with open(path, "rb") as fh:
+        for off in (0, 512, 1024, 2048, 4096):
+            fh.seek(off)
+            if fh.read(8) == _HDF5_MAGIC:
+                return True
+    return False
+
+
 def load_sofa(path, *, check_sign: bool = True) -> HRIRSet:
     """Read a SOFA HRIR/BRIR file (``SimpleFreeFieldHRIR`` or any set with ``Data.IR``).
 
@@ -141,9 +183,15 @@ def load_sofa(path, *, check_sign: bool = True) -> HRIRSet:
     """
     import sofar
 
-    path = Path(path)
-    if not path.exists():
-        raise HeadModelError(f"SOFA file {path} does not exist")
+    path = input_file(path, what="SOFA file", expected="a .sofa HRIR/BRIR set", error=HeadModelError)
+    if not _is_hdf5(path):
+        with open(path, "rb") as fh:
+            head = fh.read(12)
+        kind = " (it is a RIFF/WAVE audio file)" if head[:4] == b"RIFF" and head[8:12] == b"WAVE" else ""
+        raise HeadModelError(f"{path} is not a SOFA file{kind}: no HDF5/netCDF-4 signature; "
+                             "expected a .sofa HRIR/BRIR set")
+    if path.suffix.lower() != ".sofa":  # sofar reads NAME.sofa for any other name
+        raise HeadModelError(f"{path} is not named .sofa; expected a .sofa HRIR/BRIR set")
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -155,8 +203,18 @@ def load_sofa(path, *, check_sign: bool = True) -> HRIRSet:
     ir = np.asarray(sofa.Data_IR, dtype=np.float64)
     if ir.ndim != 3 or ir.shape[1] != 2:
         raise HeadModelError(f"{path.name}: Data.IR has shape {ir.shape}, expected (M, 2 receivers, N)")
-    sr = validate_sr(float(np.ravel(sofa.Data_SamplingRate)[0]), name=f"{path.name} sampling rate")
-    pos = np.atleast_2d(np.asarray(sofa.SourcePosition, dtype=np.float64))
+    check_impulse_responses(ir, path.name)
+    try:
+        sr = float(np.ravel(sofa.Data_SamplingRate)[0])
+        pos = np.atleast_2d(np.asarray(sofa.SourcePosition, dtype=np.float64))
+    except (AttributeError, IndexError, TypeError, ValueError) as exc:
+        raise HeadModelError(f"{path.name}: sampling rate or source positions unreadable ({exc})") from exc
+    if not np.isfinite(sr):
+        raise HeadModelError(f"{path.name}: sampling rate {sr} is not a number of Hz")
+    sr = validate_sr(sr, name=f"{path.name} sampling rate")
+    if pos.ndim != 2 or pos.shape[1] != 3 or pos.shape[0] not in (1, ir.shape[0]) or not np.all(np.isfinite(pos)):
+        raise HeadModelError(f"{path.name}: SourcePosition has shape {pos.shape} or non-finite values; "
+                             f"expected ({ir.shape[0]}, 3) finite coordinates")
     if pos.shape[0] == 1 and ir.shape[0] > 1:
         pos = np.repeat(pos, ir.shape[0], axis=0)
     ptype = str(getattr(sofa, "SourcePosition_Type", "spherical")).lower()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 
+from ..errors import InputError as SpeakerlocInputError
 from ..errors import SpeakerlocError
 from ._app import app
 
@@ -21,11 +22,46 @@ from . import simulate  # noqa: F401,E402
 from . import yarp  # noqa: F401,E402
 
 
+def _refuse_non_finite(callback):
+    """Wrap a command so that a NaN or inf float option is refused before any work is done
+    (``--snr nan`` made noiseless scenes and wrote NaN into JSON); typer still reads the
+    command's own signature through ``__wrapped__``."""
+    import functools
+    import math
+
+    @functools.wraps(callback)
+    def checked(*args, **kwargs):
+        for name, v in kwargs.items():
+            for x in v if isinstance(v, (tuple, list)) else (v,):
+                if isinstance(x, float) and not math.isfinite(x):
+                    raise SpeakerlocInputError(f"--{name.replace('_', '-')} {x}: expected a finite number")
+        return callback(*args, **kwargs)
+
+    return checked
+
+
+for _cmd in app.registered_commands:
+    _cmd.callback = _refuse_non_finite(_cmd.callback)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: typed errors become one clear line and exit status 2.
 
     Usage errors (unknown command, bad option) are click's own: a usage line and status 2.
     """
+    import warnings
+
+    from ..errors import TruncatedInputWarning
+
+    show = warnings.showwarning
+
+    def one_line(message, category, *args, **kwargs):
+        if issubclass(category, TruncatedInputWarning):  # a note for the user, not a code location
+            print(f"warning: {message}", file=sys.stderr)
+        else:
+            show(message, category, *args, **kwargs)
+
+    warnings.showwarning = one_line
     try:
         app(args=argv, prog_name="speakerloc")
     except SpeakerlocError as exc:
@@ -34,6 +70,8 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:  # standalone mode always ends here: --help, usage errors, success
         code = exc.code
         return code if isinstance(code, int) else (0 if code is None else 1)
+    finally:
+        warnings.showwarning = show
     return 0
 
 

@@ -28,8 +28,40 @@ def _resolve_head(head: str) -> str:
     return str(p)
 
 
+def _check_resume(ctx, out: Path, given: dict) -> None:
+    """``--resume`` continues with the stored settings: an option given on the command line with
+    another value than the stored one is refused, with the difference (it was silently ignored)."""
+    from ..selfsup.dataset import Dataset
+
+    explicit = {k: v for k, v in given.items()
+                if getattr(ctx.get_parameter_source(k), "name", "") in ("COMMANDLINE", "ENVIRONMENT")}
+    if not explicit or not (out / "meta.json").is_file():
+        return  # collect() says what is wrong with the folder
+    ds = Dataset.open(out, "r")
+    try:
+        stored = dict(ds.metadata.config)
+    finally:
+        ds.close()
+    diff = []
+    for name, (keys, value) in explicit.items():
+        v = stored
+        for k in keys:
+            v = v.get(k) if isinstance(v, dict) else None
+        if v is None:
+            continue
+        same = (float(v) == float(value)) if isinstance(value, (int, float)) and isinstance(v, (int, float)) \
+            else (list(v) == list(value) if isinstance(value, list) else str(v) == str(value))
+        if not same:
+            opt = "--" + ctx.command.params[[p.name for p in ctx.command.params].index(name)].opts[0].lstrip("-")
+            diff.append(f"{opt} {value} (stored: {v})")
+    if diff:
+        raise InputError(f"--resume: {out} was collected with other settings: {'; '.join(diff)}; "
+                         "drop these options to continue it, or collect into a new folder")
+
+
 @app.command("collect")
 def collect_cmd(
+    ctx: typer.Context,
     out: Path = typer.Option(..., "--out", "-o", help="Dataset folder to write (or to continue with --resume)."),
     robot: str = typer.Option("sim", "--robot", help="Body: sim (simulated scenes) | yarp (the iCub over YARP)."),
     prefix: str = typer.Option("/icub", "--prefix", help="YARP robot port prefix: /icub or /icubSim."),
@@ -98,6 +130,12 @@ def collect_cmd(
                         consistency_deg=None if gate == "off" else 25.0)
     if resume and overwrite:
         raise InputError("--resume and --overwrite exclude each other")
+    if resume:
+        given = {"snr": (("collect", "snr_db"), snr), "sr": (("collect", "sr"), sr),
+                 "rt60": (("collect", "rt60_s"), rt60), "seed": (("seed",), seed), "policy": (("policy",), policy),
+                 "scene_s": (("collect", "scene_s"), scene_s), "talkers": (("collect", "n_talkers"), [lo, hi]),
+                 "explore": (("collect", "explore_mode"), explore), "head": (("head",), h)}
+        _check_resume(ctx, out, given)
     bar = None
     if not (quiet or as_json):
         from rich.console import Console

@@ -31,6 +31,8 @@ def analyse(
 
     if window_s <= 0 or hop_s <= 0 or max_lag_s < 0:
         raise InputError(f"--window and --hop must be > 0 and --max-lag >= 0, got {window_s}, {hop_s}, {max_lag_s}")
+    if not (isinstance(alpha, (int, float)) and 0.0 < alpha < 1.0):  # NaN fails too
+        raise InputError(f"--alpha {alpha}: expected a significance level in (0, 1), e.g. 0.05")
     probe(video)  # a clear VideoInputError before anything slow
     y, sr, t0 = read_audio(audio if audio is not None else video)
     if use_cache:

@@ -257,6 +257,10 @@ class CollectConfig:
         for k in ("chunk_s", "chunk_hop_s", "step_s", "confirm_s", "corr_window_s", "seek_timeout_s",
                   "silence_drop_s", "still_tol_deg", "scene_s"):
             pos(k)
+        if self.snr_db is not None and not (isinstance(self.snr_db, (int, float)) and math.isfinite(self.snr_db)):
+            raise InputError(f"snr_db must be a finite number of dB or None (no noise), got {self.snr_db!r}")
+        if not (isinstance(self.rt60_s, (int, float)) and math.isfinite(self.rt60_s) and self.rt60_s >= 0):
+            raise InputError(f"rt60_s must be a finite number >= 0 s, got {self.rt60_s!r}")
         if not (isinstance(self.chunks_per_onset, int) and self.chunks_per_onset >= 1):
             raise InputError(f"chunks_per_onset must be an integer >= 1, got {self.chunks_per_onset!r}")
         if not 0.0 < self.alpha < 1.0:

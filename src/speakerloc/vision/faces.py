@@ -28,6 +28,11 @@ from ..errors import InputError, VideoInputError
 #: Image height (px) faces are detected at (frames are scaled, keeping their aspect, to this).
 #: dlib's HOG window is 80 px, so a face about a third of the frame height is found here.
 DETECT_HEIGHT = 240
+#: Smallest face expected, as a share of the frame height, and dlib's HOG window (px): when
+#: nothing is found at ``DETECT_HEIGHT`` on a taller frame, detection is tried again at the height
+#: where such a face fills the window (a 15 % face of a 4K frame is 36 px at 240 px: never found).
+MIN_FACE_FRACTION = 0.12
+HOG_WINDOW_PX = 80
 #: Faces narrower than this (px) get their landmarks predicted on an upscaled crop (sub-pixel
 #: precision); None to always predict at the frame's own resolution.
 LANDMARK_WIDTH = 200
@@ -124,16 +129,27 @@ class DlibBackend(FaceBackend):
         self.landmark_width = int(landmark_width) if landmark_width else None
         self._detector, self._predictor = _dlib_models()
 
+    def detect_heights(self, frame_height: int) -> list[int]:
+        """Heights (px) detection is tried at, in order, on a frame ``frame_height`` px tall: the
+        fast ``detect_height`` first, then (on a taller frame) the height where a face of
+        :data:`MIN_FACE_FRACTION` of the frame fills dlib's 80 px window."""
+        first = min(self.detect_height, int(frame_height))
+        second = min(int(frame_height), int(np.ceil(1.1 * HOG_WINDOW_PX / MIN_FACE_FRACTION)))
+        return [first] if second <= 1.25 * first else [first, second]
+
     def detect(self, img: np.ndarray) -> np.ndarray:
         import cv2
 
         gray = img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
         h, w = gray.shape
-        s = self.detect_height / h
-        # width rounded up to a multiple of 8 so the letterbox pads a few columns at most
-        tw = int(np.ceil(w * s / 8) * 8)
-        small, scale, (ox, oy) = letterbox(gray, (tw, self.detect_height))
-        rects = self._detector(small, self.upsample)
+        for height in self.detect_heights(h):
+            s = height / h
+            # width rounded up to a multiple of 8 so the letterbox pads a few columns at most
+            tw = int(np.ceil(w * s / 8) * 8)
+            small, scale, (ox, oy) = letterbox(gray, (tw, height))
+            rects = self._detector(small, self.upsample)
+            if len(rects):
+                break
         boxes = []
         for r in rects:
             x0 = (r.left() - ox) / scale

@@ -11,13 +11,15 @@ PyAV documentation, https://pyav.basswood-io.com/ (containers, streams, ``frame.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import AudioInputError, VideoInputError
+from ..errors import AudioInputError, TruncatedInputWarning, VideoInputError
+from ..inputs import input_file
 
 
 @dataclass(frozen=True)
@@ -56,11 +58,7 @@ class VideoInfo:
 def _open(path):
     import av
 
-    path = Path(path)
-    if not path.exists():
-        raise VideoInputError(f"video file {path} does not exist")
-    if path.is_dir():
-        raise VideoInputError(f"{path} is a folder; expected a video file")
+    path = input_file(path, what="video file", expected="a video file, e.g. .mp4/.mpg", error=VideoInputError)
     try:
         return av.open(str(path))
     except Exception as exc:  # av.error.InvalidDataError and friends
@@ -73,6 +71,24 @@ def _origin(container) -> float:
     """The container's start time (s); every timestamp we hand out is relative to it."""
     st = container.start_time
     return float(st) / 1e6 if st is not None else 0.0
+
+
+def _container_duration(c, stream) -> float | None:
+    """Duration (s) the header gives for ``stream`` (else the container's), or None."""
+    if stream.duration is not None and stream.time_base is not None:
+        return float(stream.duration * stream.time_base)
+    return c.duration / 1e6 if c.duration is not None else None
+
+
+def _check_decoded(path, what: str, decoded_s: float, header_s: float | None) -> None:
+    """Warn (:class:`TruncatedInputWarning`) when less decoded than the header promises: an mp4
+    cut short with its index in front decodes its first half without an error."""
+    if header_s is None or not header_s > 0:
+        return
+    if decoded_s < header_s - max(0.5, 0.05 * header_s):
+        warnings.warn(TruncatedInputWarning(
+            f"{Path(path).name}: only {decoded_s:.2f} s of its {header_s:.2f} s of {what} decoded "
+            "(the file is truncated or damaged); using the part that decoded"), stacklevel=3)
 
 
 def probe(path) -> VideoInfo:
@@ -158,6 +174,8 @@ def iter_frames(path) -> Iterator[tuple[float, np.ndarray]]:
             ) from exc
         if n == 0:
             raise VideoInputError(f"{path}: no decodable video frame (truncated or corrupt file?)")
+        rate = float(vs.average_rate or 0) or 25.0
+        _check_decoded(path, "video", last_t + 1.0 / rate, _container_duration(c, vs))
     finally:
         c.close()
 
@@ -231,6 +249,7 @@ def read_audio(path, *, sr: int | None = None) -> tuple[np.ndarray, int, float]:
         if not chunks:
             raise AudioInputError(f"{path}: the audio track holds no decodable sample")
         y = np.concatenate(chunks, axis=1)
+        _check_decoded(path, "audio", y.shape[1] / file_sr, _container_duration(c, st))
     finally:
         c.close()
     y = np.clip(y, -1.0, 1.0)

@@ -259,6 +259,8 @@ class Scene:
             )
         if not self.duration_s > 0:
             raise InputError(f"scene duration must be > 0 s, got {self.duration_s}")
+        if self.snr_db is not None and not (isinstance(self.snr_db, (int, float)) and math.isfinite(self.snr_db)):
+            raise InputError(f"snr_db must be a finite number of dB or None (no noise), got {self.snr_db!r}")
         if self.snr_db is not None and not self.noise:
             raise InputError("snr_db is set but no noise recordings were given")
         for p in self.people:
