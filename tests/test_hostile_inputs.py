@@ -227,7 +227,7 @@ def test_a_wav_given_as_sofa_says_it_is_not_a_sofa_file(lead_in_wav, capsys):
     with pytest.raises(HeadModelError, match="not a SOFA file .it is a RIFF/WAVE audio file"):
         load_sofa(lead_in_wav)
     assert main(["attend", str(lead_in_wav), "--head-model", "measured", "--sofa", str(lead_in_wav)]) == 2
-    one_line_error(capsys, "is not a SOFA file")
+    one_line_error(capsys, "not a SOFA file (it is a RIFF/WAVE audio file)")
 
 
 @pytest.mark.parametrize("damage, message", [("nan", "NaN/inf value"), ("zero", "all-zero impulse response")])

@@ -156,9 +156,31 @@ class DemoConfig:
         if unknown:
             raise InputError(f"unknown demo settings {sorted(unknown)}; expected some of {sorted(known)}")
         d = dict(d)
-        if "eval_methods" in d:
-            d["eval_methods"] = tuple(d["eval_methods"])
+        for f in fields(cls):  # a config file is input: each value must have its field's type
+            if f.name in d:
+                d[f.name] = _typed_setting(f.name, str(f.type), d[f.name])
         return cls(**d)
+
+
+def _typed_setting(name: str, annotation: str, v):
+    """``v`` checked against a DemoConfig field's annotation (``int``, ``float | None``,
+    ``tuple[str, ...]``...); NaN and inf are refused. Raises InputError."""
+    kinds = [a.strip() for a in annotation.split("|")]
+    if v is None and "None" in kinds:
+        return None
+    kind = kinds[0]
+    ok = {"bool": lambda x: isinstance(x, bool),
+          "int": lambda x: isinstance(x, int) and not isinstance(x, bool),
+          "float": lambda x: isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x),
+          "str": lambda x: isinstance(x, str)}
+    if kind.startswith("tuple"):
+        if isinstance(v, (list, tuple)) and all(isinstance(x, str) for x in v):
+            return tuple(v)
+    elif kind in ok and ok[kind](v):
+        return v
+    elif kind not in ok:
+        return v
+    raise InputError(f"demo setting {name}={v!r}: expected {annotation.replace('tuple[str, ...]', 'a list of names')}")
 
 
 # ---------------------------------------------------------------------------------------------

@@ -188,8 +188,8 @@ def load_sofa(path, *, check_sign: bool = True) -> HRIRSet:
         with open(path, "rb") as fh:
             head = fh.read(12)
         kind = " (it is a RIFF/WAVE audio file)" if head[:4] == b"RIFF" and head[8:12] == b"WAVE" else ""
-        raise HeadModelError(f"{path} is not a SOFA file{kind}: no HDF5/netCDF-4 signature; "
-                             "expected a .sofa HRIR/BRIR set")
+        raise HeadModelError(f"cannot read SOFA file {path}: not a SOFA file{kind}, no HDF5/netCDF-4 "
+                             "signature; expected a .sofa HRIR/BRIR set")
     if path.suffix.lower() != ".sofa":  # sofar reads NAME.sofa for any other name
         raise HeadModelError(f"{path} is not named .sofa; expected a .sofa HRIR/BRIR set")
     try:

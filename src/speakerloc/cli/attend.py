@@ -32,7 +32,16 @@ def read_pan_track(path) -> tuple[np.ndarray, np.ndarray]:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"pan track {path} does not exist; expected a CSV with columns t,pan_deg")
-    with open(path, newline="") as fh:
+    try:
+        return _read_pan_rows(path)
+    except (UnicodeDecodeError, csv.Error) as exc:  # a binary file or a broken quote
+        raise InputError(f"pan track {path.name} is not a text CSV ({exc}); expected columns t,pan_deg") from exc
+
+
+def _read_pan_rows(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    from ..errors import InputError
+
+    with open(path, newline="", encoding="utf-8") as fh:
         reader = csv.DictReader(fh)
         cols = [c.strip() for c in (reader.fieldnames or [])]
         if "t" not in cols or "pan_deg" not in cols:

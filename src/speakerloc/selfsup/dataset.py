@@ -529,19 +529,17 @@ class Dataset:
                     f"shard {p.name} of {self.path} is gone: a writer merged shards since this dataset "
                     "was opened; call refresh() (or open it again) and read again"
                 ) from exc
+            except OSError as exc:  # h5py: "Unable to synchronously open file (truncated file...)"
+                raise InputError(f"shard {p.name} of {self.path} cannot be read ({exc}): the file is "
+                                 "truncated or damaged; expected an HDF5 shard written by speakerloc") from exc
             with f:
                 for a in range(lo, hi, batch_size):
                     z = min(a + batch_size, hi)
-                    sl = slice(a - s0, z - s0)
-                    out = {"index": np.arange(a, z)}
-                    for k in ("x", *COLUMNS):
-                        if want is None or k in want:
-                            out[k] = f[k][sl]
-                    if want is None or "label_source" in want:
-                        out["label_source"] = f["label_source"].asstr()[sl]
-                    if want is None or "truth" in want:
-                        g = f["truth"]
-                        out["truth"] = {k: g[k][sl] for k in ("present", *TRUTH_FLOAT, *TRUTH_INT)}
+                    try:
+                        out = _read_rows(f, a, z, s0, want)
+                    except (OSError, KeyError, ValueError, TypeError, AttributeError) as exc:
+                        raise InputError(f"shard {p.name} of {self.path}: samples {a}..{z} cannot be read "
+                                         f"({exc}); the file is damaged") from exc
                     yield out
 
     def arrays(self, fields=None, *, start: int = 0, stop: int | None = None) -> dict:
@@ -864,3 +862,22 @@ def render_dataset(
     finally:
         ds.close()
     return Dataset.open(path, "r")
+
+
+def _read_rows(f, a: int, z: int, s0: int, want) -> dict:
+    """Rows ``[a, z)`` (dataset indices) of an open shard starting at index ``s0``."""
+    sl = slice(a - s0, z - s0)
+    out = {"index": np.arange(a, z)}
+    for k in ("x", *COLUMNS):
+        if want is None or k in want:
+            out[k] = f[k][sl]
+    if want is None or "label_source" in want:
+        out["label_source"] = f["label_source"].asstr()[sl]
+    if want is None or "truth" in want:
+        g = f["truth"]
+        out["truth"] = {k: g[k][sl] for k in ("present", *TRUTH_FLOAT, *TRUTH_INT)}
+    n = z - a
+    for k, v in out.items():  # a damaged shard can hold short or reshaped columns
+        if k != "truth" and len(v) != n:
+            raise ValueError(f"column {k} has {len(v)} rows, expected {n}")
+    return out
