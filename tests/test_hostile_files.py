@@ -254,7 +254,11 @@ def test_train_localiser_refuses_bad_learning_rates_up_front(lr, tmp_path, capsy
     # the dataset does not even exist: the option is refused before anything is read
     d = tmp_path / "no-such-dataset"
     assert main(["train-localiser", str(d), "--out", str(tmp_path / "m.pt"), "--lr", lr, "-q"]) == 2
-    assert "lr must be a finite number in (0, 1]" in one_line(capsys)
+    line = one_line(capsys)
+    # non-finite values are caught by the CLI's check of every float option, the others by
+    # the training configuration's own range check: either way before anything is read
+    assert ("lr must be a finite number in (0, 1]" in line
+            or (lr in ("nan", "inf") and f"--lr {lr}: expected a finite number" in line)), line
     assert not (tmp_path / "m.pt").exists()
     assert main(["train-localiser", str(d), "--out", str(tmp_path / "m.pt"), "--lr", "1e-3", "-q"]) == 2
     assert "no-such-dataset" in one_line(capsys)  # a good lr gets as far as the dataset
@@ -304,14 +308,15 @@ def test_cli_turns_typed_errors_and_oserrors_into_one_line(monkeypatch, tmp_path
     def denied(*a, **k):
         raise PermissionError(13, "Permission denied", str(tmp_path / "x.wav"))
 
-    monkeypatch.setattr(io_mod, "load_audio", denied)
+    (tmp_path / "x.wav").write_bytes(b"RIFF")  # exists: the reader itself is refused access
+    monkeypatch.setattr(io_mod, "audio_info", denied)
     assert main(["localise", str(tmp_path / "x.wav"), "--model", "model:icub"]) == 2
     assert one_line(capsys) == f"error: {tmp_path / 'x.wav'}: Permission denied"
 
     def multi(*a, **k):
         raise InputError("first line\nsecond line")
 
-    monkeypatch.setattr(io_mod, "load_audio", multi)
+    monkeypatch.setattr(io_mod, "audio_info", multi)
     assert main(["localise", str(tmp_path / "x.wav"), "--model", "model:icub"]) == 2
     assert one_line(capsys) == "error: first line; second line"
     with pytest.raises(StorageError):

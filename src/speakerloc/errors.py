@@ -45,6 +45,8 @@ class HeadLimitWarning(SpeakerlocWarning):
 
 class SofaConventionWarning(SpeakerlocWarning):
     """A SOFA set's labels break the project's convention (e.g. clockwise azimuth) and were corrected."""
+
+
 class ModelFileError(InputError):
     """A model file (policy or localiser) that is not in speakerloc's safe format: not a zip,
     truncated, compressed (possible deflate bomb), with wrong keys or shapes, or non-finite weights."""
@@ -61,3 +63,8 @@ class CorruptFileError(InputError):
 
 class StorageError(SpeakerlocError, OSError):
     """A file could not be written: disk full, file-size limit, permission; says what was kept."""
+
+
+class TruncatedInputWarning(SpeakerlocWarning):
+    """A file decoded to less than its header promises (e.g. an mp4 cut short): the part that
+    decoded is used, and this says how much is missing."""
