@@ -100,20 +100,22 @@ class DemoConfig:
     policy_steps: int = 250_000
     policy_episodes: int = 10
     policy_seed: int = 10_000
-    # collection: enough labels, with glances near the neck limits for lateral ones, on two Ray
-    # workers (the dataset is the serial one for the same seed; see speakerloc.parallel)
-    collect_samples: int = 2000
-    collect_max_scenes: int = 400
-    collect_scene_s: float = 40.0
-    collect_explore: str = "edges"
-    collect_workers: int = 2
-    # localiser: trained on the labels and their left-right mirror images (the iCub pair is
-    # symmetric), as the shipped model:icub was
+    # collection, serial by default: 2000 labels with --explore edges on two Ray workers
+    # (collect_samples=2000, collect_max_scenes=400, collect_scene_s=40, collect_explore="edges",
+    # collect_workers=2, and the mirrored localiser below) took the run to ~15 min on a quiet
+    # machine and still lost to GCC-PHAT in this room (6.0 vs 4.9 deg), so the default stays small
+    collect_samples: int = 400
+    collect_max_scenes: int = 60
+    collect_scene_s: float = 30.0
+    collect_explore: str = "away"
+    collect_workers: int = 1
+    # localiser: localiser_mirror=True also trains on the labels' left-right mirror images (the
+    # iCub pair is symmetric), as the shipped model:icub was
     localiser_epochs: int = 30
-    localiser_time_limit_s: float | None = 240.0
-    localiser_mirror: bool = True
-    localiser_augment_copies: int = 3
-    localiser_sigma_az_deg: float = 2.0
+    localiser_time_limit_s: float | None = 120.0
+    localiser_mirror: bool = False
+    localiser_augment_copies: int = 2
+    localiser_sigma_az_deg: float = 4.0
     eval_azimuth_step_deg: float = 10.0
     eval_segments_per_file: int = 2
     eval_voices: int | None = None  # held-out speech recordings used (None: all of them)
