@@ -156,8 +156,12 @@ class AttentionResult:
 
     def rows(self) -> list[dict]:
         """Per-frame scalars as dicts (t, pan_deg, azimuth_world, azimuth_ego, confidence, active, onset)."""
-        return [
-            {
+        return list(self.iter_rows())
+
+    def iter_rows(self):
+        """:meth:`rows` one at a time (a long recording's rows need not all be in memory)."""
+        for i in range(len(self)):
+            yield {
                 "t": float(self.t[i]),
                 "pan_deg": float(self.pan_deg[i]),
                 "azimuth_world": float(self.azimuth_world[i]),
@@ -166,8 +170,6 @@ class AttentionResult:
                 "active": bool(self.active[i]),
                 "onset": bool(self.onset[i]),
             }
-            for i in range(len(self))
-        ]
 
 
 def _check_pan(pan_deg, name: str = "pan_deg") -> float:

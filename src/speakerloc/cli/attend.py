@@ -146,6 +146,19 @@ def analyse(
     return res, locs, info
 
 
+def _write_json(head: dict, frames) -> None:
+    """``{**head, "frames": [...]}`` as JSON on stdout, one frame at a time: two hours of frames
+    held as dicts and then as one string cost more memory than the whole analysis."""
+    w = sys.stdout.write
+    w("{\n")
+    for k, v in head.items():
+        w(f" {json.dumps(k)}: {json.dumps(v, allow_nan=False)},\n")
+    w(' "frames": [')
+    for i, r in enumerate(frames):
+        w(("," if i else "") + "\n  " + json.dumps(r, allow_nan=False))
+    w("\n ]\n}" + os.linesep)
+
+
 @app.command("attend")
 def attend_cmd(
     file: Path = typer.Argument(..., help="Stereo WAV (channel 0 = left ear); resampled to 48 kHz."),
@@ -190,13 +203,11 @@ def attend_cmd(
         from ..report.attention import plot_map
 
         plot_map(res, plot, title=Path(file).name)
-    rows = [dict(r, location=loc) for r, loc in zip(res.rows(), locs, strict=True)]
     if json_out:
-        out = dict(info, frames=rows)
-        if plot is not None:
-            out["plot"] = str(plot)
-        sys.stdout.write(json.dumps(out, indent=1, allow_nan=False) + os.linesep)
+        head = dict(info, **({"plot": str(plot)} if plot is not None else {}))
+        _write_json(head, (dict(r, location=loc) for r, loc in zip(res.iter_rows(), locs, strict=True)))
         return
+    rows = [dict(r, location=loc) for r, loc in zip(res.rows(), locs, strict=True)]
     console = Console()
     # A table per 500 rows: rich holds a whole table in memory before it prints it.
     for lo in range(0, len(rows), 500):
