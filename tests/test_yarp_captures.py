@@ -10,11 +10,11 @@ devices (``controlBoard_nws_yarp`` + ``fakeMotionControl``, ``audioRecorder_nws_
 from __future__ import annotations
 
 import json
-import struct
 from pathlib import Path
 
 import numpy as np
 import pytest
+from yarp_bytes import i32
 
 from speakerloc.robot.yarp import messages
 from speakerloc.robot.yarp.bottle import Vocab, decode, vocab32
@@ -22,10 +22,6 @@ from speakerloc.robot.yarp.controlboard import ThriftBoard, VocabBoard
 
 CAPTURES = sorted((Path(__file__).parent / "yarp_captures").glob("yarp-*.json"))
 IDS = [p.stem for p in CAPTURES]
-
-
-def i32(*xs: int) -> bytes:
-    return b"".join(struct.pack("<i", x) for x in xs)
 
 
 def load(path: Path) -> dict:

@@ -17,6 +17,7 @@ import time
 
 import numpy as np
 import pytest
+from yarp_bytes import f64, i32, s
 
 from speakerloc.robot.yarp import carrier, messages
 from speakerloc.robot.yarp.bottle import Vocab, decode, encode, vocab32
@@ -30,19 +31,6 @@ from speakerloc.robot.yarp.errors import (
     YarpRateError,
 )
 from speakerloc.robot.yarp.transport import PureTransport, Transport, with_deadline
-
-
-def i32(*xs: int) -> bytes:
-    return b"".join(struct.pack("<i", x) for x in xs)
-
-
-def f64(*xs: float) -> bytes:
-    return b"".join(struct.pack("<d", x) for x in xs)
-
-
-def s(text: str) -> bytes:
-    return i32(len(text)) + text.encode()
-
 
 X = np.array([[1, -2, 3, 32767, 0], [-32768, 5, 6, 7, -1]], np.int16)   # 2 channels x 5
 

@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 import pytest
+from yarp_bytes import i32, s
 
 from speakerloc.errors import AudioInputError, InputError, RobotError
 from speakerloc.robot.yarp import bottle, carrier, messages
@@ -27,15 +28,6 @@ from speakerloc.robot.yarp.errors import (
     YarpRateError,
 )
 from speakerloc.robot.yarp.nameserver import NameServer
-
-
-def i32(*xs: int) -> bytes:
-    return b"".join(struct.pack("<i", x) for x in xs)
-
-
-def s(text: str) -> bytes:
-    raw = text.encode()
-    return i32(len(raw)) + raw
 
 
 # ------------------------------------------------------------------------------ data_rep.dox
