@@ -19,6 +19,8 @@ import numpy as np
 import pytest
 import soundfile as sf
 
+from speakerloc.atomic import TMP_GLOB
+
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 
 _WRAP = (
@@ -101,7 +103,7 @@ def test_simulate_memory_does_not_grow_with_length(tmp_path):
     assert info.frames == 60 * 48_000 and info.channels == 2
     truth = json.loads((tmp_path / "b" / "truth.json").read_text())
     assert truth["scene"]["seconds"] == 60
-    assert not list((tmp_path / "b").glob("*.part"))
+    assert not list((tmp_path / "b").glob("*.part")) and not list((tmp_path / "b").glob(TMP_GLOB))
 
 
 def test_size_options_have_upper_limits(wavs, capsys):

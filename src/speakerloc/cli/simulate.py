@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
-import os
 import time
 from array import array
 from pathlib import Path
@@ -146,13 +146,16 @@ def simulate(
     head_fields = ["t", "pan_deg", "tilt_deg", "n_faces", "face_grid"]
     truth_fields = ["t", "person", "name", "speaking", "talking", "azimuth_world", "elevation_world", "azimuth_ego",
                     "elevation_ego", "distance_m", "has_face", "pan_deg", "tilt_deg"]
-    # Everything is written as it is rendered (into .part files renamed at the end), so memory
-    # does not grow with --seconds; only the head's (t, pan) is kept, for the figure.
+    # Everything is written as it is rendered, so memory does not grow with --seconds; only the
+    # head's (t, pan) is kept, for the figure.
     head_t, head_pan = array("d"), array("d")
     peak = 0.0
-    parts = {name: out / (name + ".part") for name in ("binaural.wav", "faces.csv", "head.csv", "truth.csv")}
     t_start = time.perf_counter()
-    try:
+    # every file through the one atomic helper, held open while the scene renders: renamed into
+    # place (fsynced) when it is done, removed on an error or Ctrl-C
+    with contextlib.ExitStack() as files:
+        parts = {name: files.enter_context(atomic_path(out / name))
+                 for name in ("binaural.wav", "faces.csv", "head.csv", "truth.csv")}
         with sf.SoundFile(str(parts["binaural.wav"]), "w", scene.sr, 2, subtype="PCM_24", format="WAV") as wav, \
                 open(parts["faces.csv"], "w", newline="") as f_faces, \
                 open(parts["head.csv"], "w", newline="") as f_head, \
@@ -200,14 +203,6 @@ def simulate(
                                           "distance_m": round(ps.distance_m, 3), "has_face": int(ps.has_face),
                                           "pan_deg": round(pan, 3), "tilt_deg": round(tilt, 3)})
                 prog.update(task, completed=sim.t)
-            for fh in (f_faces, f_head, f_truth):
-                fh.flush()
-                os.fsync(fh.fileno())
-        for name, part in parts.items():
-            os.replace(part, out / name)
-    finally:
-        for part in parts.values():
-            part.unlink(missing_ok=True)
     elapsed = time.perf_counter() - t_start
     summary = {
         "scene": {"people": people, "hidden": hidden, "radios": radios, "silent_faces": silent_faces,
