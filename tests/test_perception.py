@@ -111,8 +111,10 @@ def test_bad_inputs(run):
         Perception(0)
     with pytest.raises(InputError, match="window_s must be in"):
         Perception(48_000, window_s=0.1)
-    with pytest.raises(InputError, match="must divide the audio rate"):
-        Perception(44_100, attention_sr=16_000)
+    with pytest.raises(InputError, match="the attention needs at least 16000 Hz"):
+        Perception(8_000)
+    with pytest.raises(InputError, match="must be a speakerloc.config.AttentionConfig"):
+        Perception(48_000, attention={"sr": 16_000})
     from speakerloc.robot.base import AudioChunk, HeadPose, Observation
 
     obs = Observation(audio=AudioChunk(np.zeros((2, 3200)), 16_000, 0.0), frames=(), head=HeadPose(0.0, 0.0))

@@ -53,9 +53,12 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_path, write_text
-from .config import CameraConfig, HeadConfig
+from .config import ATTENTION, HeadConfig
 from .errors import InputError, RobotError
-from .robot.base import Face, Observation
+from .perception import Perception
+from .robot.base import Observation
+from .robot.factory import ROBOTS, make_robot
+from .vision.streaming import StreamingFaceTracker, make_face_detector
 
 __all__ = [
     "ROBOTS", "make_robot", "make_controller", "make_perception", "attention_rate",
@@ -63,242 +66,16 @@ __all__ = [
     "status_text",
 ]
 
-#: Bodies :func:`make_robot` builds.
-ROBOTS = ("sim", "yarp")
-
-
-# ---------------------------------------------------------------------------------------------
-# faces, frame by frame
-class StreamingFaceTracker:
-    """Faces, 68 landmarks and mouth area in one image at a time, with stable track ids.
-
-    The per-frame logic of :func:`speakerloc.vision.tracks.track_faces` (detector every
-    ``detect_every`` frames, greedy IoU matching, landmarks on every frame, the detector box
-    re-derived from the landmarks in between), kept alive between calls. What the batch tracker
-    does after the fact, this one does at once: a track is *reported* only while a detection
-    confirmed it within the last ``detect_every`` frames (the batch version deletes a finished
-    track's frames after its last detection), and it keeps its id through ``max_missed``
-    unconfirmed detection rounds, so a face missed once comes back under the same id.
-
-    Parameters
-    ----------
-    backend : str or FaceBackend
-        ``"dlib"`` (see :data:`speakerloc.vision.faces.BACKENDS`) or an instance.
-    detect_every : int
-        Run the detector on every ``detect_every``-th frame.
-    max_faces : int
-        At most this many faces tracked at once.
-    max_missed : int
-        Detection rounds a track survives without a match.
-
-    Examples
-    --------
-    >>> det = StreamingFaceTracker()                     # doctest: +SKIP
-    >>> YarpRobot("/icub", face_detector=det)            # doctest: +SKIP
-    """
-
-    def __init__(self, backend="dlib", *, detect_every: int = 5, max_faces: int = 8, max_missed: int = 3):
-        from .vision.faces import make_backend
-
-        for name, v, lo in (("detect_every", detect_every, 1), ("max_faces", max_faces, 1),
-                            ("max_missed", max_missed, 0)):
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
-                raise InputError(f"{name} must be an integer >= {lo}, got {v!r}")
-        self.backend = make_backend(backend) if isinstance(backend, str) else backend
-        self.detect_every = int(detect_every)
-        self.max_faces = int(max_faces)
-        self.max_missed = int(max_missed)
-        self.reset()
-
-    def reset(self) -> None:
-        """Forget every track (ids restart at 0)."""
-        self._live: list = []
-        self._i = 0
-        self._next_id = 0
-        self._size = None
-
-    def __call__(self, image: np.ndarray) -> tuple[Face, ...]:
-        """The faces in one RGB image ``(H, W, 3)`` uint8, as :class:`~speakerloc.robot.base.Face`.
-
-        Raises
-        ------
-        InputError
-            Not an ``(H, W, 3)`` uint8 image.
-        """
-        import cv2
-
-        from .vision.mouth import inter_ocular, mouth_area
-        from .vision.tracks import _iou, _Track, match_detections
-
-        rgb = np.asarray(image)
-        if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
-            raise InputError(f"image must be (H, W, 3) uint8 RGB, got {rgb.shape} {rgb.dtype}")
-        h, w = rgb.shape[:2]
-        if self._size is not None and self._size != (w, h):
-            self.reset()  # the camera changed resolution: the boxes mean nothing any more
-        self._size = (w, h)
-        i = self._i
-        self._i += 1
-        gray = np.ascontiguousarray(cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY))
-        detected: dict[int, np.ndarray] = {}
-        live = self._live
-        if i % self.detect_every == 0:
-            dets = self.backend.detect(gray)
-            matched_t, matched_d, detected = match_detections(live, dets, i)
-            keep = []
-            for a, tr in enumerate(live):
-                if a not in matched_t:
-                    tr.missed += 1
-                    if tr.missed > self.max_missed:
-                        continue
-                keep.append(tr)
-            live = keep
-            for b, d in enumerate(dets):
-                if b in matched_d or len(live) >= self.max_faces:
-                    continue
-                if live and _iou(d[None], np.stack([tr.box for tr in live])).max() > 0.1:
-                    continue  # a second box on a face already tracked
-                tr = _Track(self._next_id, d.copy(), i)
-                self._next_id += 1
-                live.append(tr)
-                detected[tr.id] = d
-        out, keep = [], []
-        for tr in live:
-            lm = self.backend.landmarks(gray, tr.box)
-            if tr.id in detected:
-                tr.set_reference(detected[tr.id], lm)
-            box = tr.box.copy()
-            nb = tr.box_from(lm)
-            cx, cy = nb[0] + nb[2] / 2, nb[1] + nb[3] / 2
-            if not (0 <= cx < w and 0 <= cy < h) or nb[2] < 8 or inter_ocular(lm) < 2:
-                continue  # the face left the image or collapsed: the track is lost
-            tr.box = nb
-            keep.append(tr)
-            if i - tr.last_detected < self.detect_every:
-                out.append(Face(track_id=int(tr.id), box=tuple(float(v) for v in box),
-                                mouth_area=float(mouth_area(lm)), landmarks=lm))
-        self._live = keep
-        return tuple(out)
-
-
-def make_face_detector(kind="dlib", **kwargs) -> Callable[[np.ndarray], tuple[Face, ...]] | None:
-    """A ``face_detector`` for :class:`~speakerloc.robot.yarp.YarpRobot`.
-
-    Parameters
-    ----------
-    kind : {"dlib", "none"} or callable
-        ``"dlib"``: a :class:`StreamingFaceTracker`; ``"none"``/``None``: no faces (images only);
-        a callable is returned as it is.
-    """
-    if kind is None or kind == "none":
-        return None
-    if callable(kind):
-        return kind
-    if kind == "dlib":
-        return StreamingFaceTracker("dlib", **kwargs)
-    raise InputError(f"face detector {kind!r}: expected 'dlib', 'none' or a callable image -> faces")
-
-
 # ---------------------------------------------------------------------------------------------
 # bodies, perception, controllers
-def make_robot(kind: str, *, prefix: str = "/icub", seed: int = 0, scene=None, duration_s: float = 60.0,
-               n_people: int = 2, rt60_s: float = 0.3, snr_db: float | None = 20.0, head="icub",
-               render_audio: bool = True, pan_deg: float = 0.0, tilt_deg: float = 0.0,
-               face_detector="dlib", transport="auto", host: str | None = None, port: int | None = None,
-               timeout: float = 2.0, limits: HeadConfig | None = None, camera: CameraConfig | None = None,
-               **yarp_options):
-    """Build the body ``kind`` (``"sim"`` or ``"yarp"``): the one factory of ``--robot``.
-
-    Parameters
-    ----------
-    kind : {"sim", "yarp"}
-    prefix : str
-        YARP: robot port prefix (``/icub``, ``/icubSim``).
-    seed : int
-        Sim: seed of the default scene (:func:`speakerloc.world.scene.make_scene`).
-    scene : Scene, optional
-        Sim: a ready scene (then ``duration_s``, ``n_people``, ``rt60_s``, ``snr_db`` are unused).
-    duration_s : float
-        Sim: length (s) of the default scene; the simulated robot cannot read past it.
-    n_people, rt60_s, snr_db
-        Sim: talking faces, reverberation time (s) and diffuse-noise SNR (dB) of the default scene.
-    head : str
-        Sim: acoustic head (``"icub"`` or a SOFA path, see :class:`~speakerloc.robot.sim.SimRobot`).
-    render_audio : bool
-        Sim: ``False`` for silence (the fast RL mode).
-    pan_deg, tilt_deg : float
-        Sim: initial head pose (the real head starts where it is).
-    face_detector : {"dlib", "none"} or callable
-        YARP: faces from the camera images (:func:`make_face_detector`); the simulator measures
-        faces itself.
-    transport, host, port, timeout, **yarp_options
-        YARP: passed to :class:`~speakerloc.robot.yarp.YarpRobot`.
-    limits, camera : optional
-        Neck limits and camera (iCub defaults).
-
-    Returns
-    -------
-    Robot
-
-    Raises
-    ------
-    InputError
-        Unknown ``kind`` or bad scene options.
-    speakerloc.robot.yarp.YarpError
-        (a RobotError) The YARP network or the robot's ports are not there.
-    """
-    if kind == "sim":
-        from .robot.sim import SimRobot
-        from .world.scene import make_scene
-
-        if scene is None:
-            if not (math.isfinite(duration_s) and duration_s > 0):
-                raise InputError(f"duration_s must be a positive number of seconds, got {duration_s!r}")
-            scene = make_scene(int(n_people), duration_s=float(duration_s), seed=int(seed),
-                               rt60_s=float(rt60_s), snr_db=snr_db)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            return SimRobot(scene, head=head, render_audio=render_audio, camera=camera, limits=limits,
-                            pan_deg=pan_deg, tilt_deg=tilt_deg)
-    if kind == "yarp":
-        from .robot.yarp import YarpRobot
-
-        return YarpRobot(prefix, transport=transport, host=host, port=port, timeout=timeout, limits=limits,
-                         camera=camera, face_detector=make_face_detector(face_detector), **yarp_options)
-    raise InputError(f"robot {kind!r}: expected one of {ROBOTS}")
-
-
 def attention_rate(sr: int) -> int:
-    """Rate (Hz) the perception decimates ``sr`` to: the lowest ``sr / k`` that is still >= 16 kHz.
-
-    48 kHz (the iCub) gives 16 kHz; 44.1 kHz (YARP's default sound rate) gives 22.05 kHz; a
-    stream already at 16-32 kHz is used as it is.
-    """
-    from .perception import ATTENTION_SR
-
-    sr = int(sr)
-    if sr < ATTENTION_SR:
-        raise InputError(f"audio at {sr} Hz: the perception needs at least {ATTENTION_SR} Hz")
-    k = max(1, sr // ATTENTION_SR)
-    while sr % k or sr // k < ATTENTION_SR:
-        k -= 1
-    return sr // k
+    """Rate (Hz) the loop's attention runs at for audio at ``sr`` (:meth:`AttentionConfig.rate_for`)."""
+    return ATTENTION.rate_for(sr)
 
 
 def make_perception(sr: int, *, robot=None, env_config=None):
-    """The :class:`~speakerloc.perception.Perception` of a body at ``sr`` Hz.
-
-    Uses the robot's own ear model when it has one (``robot.head_model()``, the simulator), else
-    the iCub free-field pair; the face grid and R_corr window follow ``env_config``.
-    """
-    from .perception import Perception
-    from .rl.env import EnvConfig
-
-    cfg = env_config if env_config is not None else EnvConfig()
-    hm = robot.head_model() if robot is not None and hasattr(robot, "head_model") else None
-    camera = robot.camera if robot is not None else None
-    return Perception(int(sr), head_model=hm, camera=camera, grid=cfg.grid, window_s=cfg.corr_window_s,
-                      attention_sr=attention_rate(sr), sync=getattr(cfg, "sync", "lagged"))
+    """The :class:`~speakerloc.perception.Perception` of a body at ``sr`` Hz (:meth:`Perception.for_body`)."""
+    return Perception.for_body(sr, robot=robot, env_config=env_config)
 
 
 def make_controller(policy: str | os.PathLike | None = "default", *, localiser=None, seed: int = 0,

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .audio.envelope import CUTOFF_HZ, ENV_RATE, hilbert_envelope
-from .config import CameraConfig
+from .config import ATTENTION, AttentionConfig, CameraConfig
 from .errors import InputError
 from .robot.base import Observation
 from .sync import TRACK_MAX_LAG_S, LagTracker, lag_curve
@@ -43,13 +43,6 @@ from .vision.grid import GRID, centre_cells, face_grid
 #: Who-is-talking measures of :class:`Perception` (``sync=``); the first is the default.
 SYNC_METHODS = ("lagged", "cca", "paper")
 
-#: Rate (Hz) and gammatone bands of the attention inside the RL loop. The full iCub setting
-#: (48 kHz, 64 bands) runs at about real time on one core; decimated to 16 kHz with 32 bands
-#: (still 380-7800 Hz, 15 ITD beams with sub-lag interpolation) it runs about 6x faster, which
-#: is what makes hundreds of full-fidelity evaluation episodes affordable. The five fuzzy
-#: labels are 30° wide, far coarser than either setting's resolution.
-ATTENTION_SR = 16_000
-ATTENTION_BANDS = 32
 #: Speech counts as active for this long (s) after the attention's last active frame.
 ACTIVITY_HOLD_S = 0.5
 #: A back-hemifield map peak is replaced by its front mirror when the map's value there is at
@@ -255,13 +248,12 @@ class Perception:
         R_corr is the synchrony r.
     sync_model : SyncModel, optional
         The projections for ``"cca"`` (default: the shipped one, :func:`speakerloc.sync.model.default_model`).
-    attention_sr : int
-        Rate (Hz) the audio is decimated to for the attention and the envelope; must divide ``sr``.
-    n_bands : int
-        Gammatone bands of the attention.
-    attention : object, optional
-        A ready streaming attention (see :mod:`speakerloc.audio.attention`); built from ``sr``
-        and ``head_model`` when omitted.
+    attention : AttentionConfig
+        The attention (rate, bands, frame, window; :class:`speakerloc.config.AttentionConfig`).
+        The audio is decimated to ``attention.rate_for(sr)`` for the map and the envelope.
+    attention_map : object, optional
+        A ready streaming attention (see :mod:`speakerloc.audio.attention`); built from
+        ``attention`` and ``head_model`` when omitted.
 
     Examples
     --------
@@ -271,7 +263,8 @@ class Perception:
 
     def __init__(self, sr: int, *, head_model=None, camera: CameraConfig | None = None,
                  grid: tuple[int, int] = GRID, window_s: float = CORR_WINDOW_S, lag_s: float = 0.0,
-                 max_lag_s: float = TRACK_MAX_LAG_S, sync: str = "lagged", sync_model=None, attention_sr: int = ATTENTION_SR, n_bands: int = ATTENTION_BANDS, attention=None):
+                 max_lag_s: float = TRACK_MAX_LAG_S, sync: str = "lagged", sync_model=None,
+                 attention: AttentionConfig = ATTENTION, attention_map=None):
         if not (isinstance(sr, (int, np.integer)) and sr > 0):
             raise InputError(f"sr must be a positive integer (Hz), got {sr!r}")
         if not (math.isfinite(window_s) and 0.4 <= window_s <= 20.0):
@@ -295,13 +288,42 @@ class Perception:
 
             self._sync_model = default_model()
         self._head_model = head_model
-        if self.sr % int(attention_sr):
-            raise InputError(f"attention_sr {attention_sr} Hz must divide the audio rate {self.sr} Hz")
-        self._env_sr = int(attention_sr)
+        if not isinstance(attention, AttentionConfig):
+            raise InputError(f"attention must be a speakerloc.config.AttentionConfig, got {type(attention).__name__}")
+        self.attention = attention
+        self._env_sr = attention.rate_for(self.sr)
         self._env_dec = _Decimator(self.sr // self._env_sr)
-        self._attention = (attention if attention is not None
-                           else _make_attention(self.sr, head_model, attention_sr, n_bands))
+        self._attention = (attention_map if attention_map is not None
+                           else _AttentionAdapter(self.sr, head_model, attention))
         self.reset()
+
+    @classmethod
+    def for_body(cls, sr: int, *, robot=None, env_config=None, window_s: float | None = None) -> Perception:
+        """The Perception of a body whose audio arrives at ``sr`` Hz: the one way the loop builds it.
+
+        Parameters
+        ----------
+        sr : int
+            The body's audio rate (Hz); a real body's is known from its first Observation.
+        robot : Robot, optional
+            Gives the camera and, for ``attention.head_model == "body"``, the ears
+            (``robot.head_model()``, e.g. the simulator's measured HRIRs; the free-field iCub pair
+            when the body has none).
+        env_config : EnvConfig, optional
+            Face grid, R_corr window, who-is-talking measure and the attention
+            (:class:`speakerloc.rl.env.EnvConfig`; the same defaults when omitted).
+        window_s : float, optional
+            R_corr window (s) instead of ``env_config.corr_window_s`` (the collector keeps its
+            own test and needs only a short one).
+        """
+        # EnvConfig lives a layer above (rl); read as plain data, its defaults equal these
+        att = getattr(env_config, "attention", ATTENTION)
+        camera = getattr(robot, "camera", None) if robot is not None else None
+        if window_s is None:
+            window_s = getattr(env_config, "corr_window_s", CORR_WINDOW_S)
+        return cls(int(sr), head_model=body_head_model(att, robot), camera=camera,
+                   grid=tuple(getattr(env_config, "grid", GRID)), window_s=float(window_s),
+                   sync=getattr(env_config, "sync", "lagged"), attention=att)
 
     def reset(self) -> None:
         """Forget everything (a new episode)."""
@@ -534,25 +556,44 @@ class _Decimator:
         return out
 
 
-def _make_attention(sr: int, head_model, attention_sr: int, n_bands: int):
-    return _AttentionAdapter(sr, head_model, attention_sr=attention_sr, n_bands=n_bands)
+def body_head_model(attention: AttentionConfig, robot=None):
+    """The ear model the attention's beams use on ``robot`` (``None``: the free-field iCub pair).
+
+    ``attention.head_model == "body"`` takes the body's own (``robot.head_model()``) when it has
+    one; another name builds that model (:func:`speakerloc.audio.headmodel.make_head_model`).
+
+    Raises
+    ------
+    InputError
+        ``"measured"`` is asked for but the body has no measured ears.
+    """
+    from .audio.headmodel import MeasuredHead, make_head_model
+
+    own = robot.head_model() if robot is not None and hasattr(robot, "head_model") else None
+    name = attention.head_model
+    if name == "body":
+        return own
+    if name == "measured":
+        if isinstance(own, MeasuredHead):
+            return own
+        raise InputError("attention head_model 'measured' needs a body with measured ears (the simulator); "
+                         "use 'body', 'free-field' or 'spherical'")
+    return make_head_model(name)
 
 
 class _AttentionAdapter:
     """The streaming :class:`~speakerloc.audio.attention.BayesianAzimuthMap` fed with chunks of any
-    length: audio is decimated to ``attention_sr``, cut into the map's frames (the remainder waits
+    length: audio is decimated to the attention's rate, cut into the map's frames (the remainder waits
     for the next chunk), and each frame gets the head pan at its centre time from the chunk's
     head track. ``update(samples, t0, head_track) -> {"map", "azimuth_world", "active", "onset"}``.
     """
 
-    def __init__(self, sr: int, head_model, *, attention_sr: int, n_bands: int):
+    def __init__(self, sr: int, head_model, config: AttentionConfig):
         from .audio.attention import BayesianAzimuthMap
 
-        if sr % attention_sr:
-            raise InputError(f"attention_sr {attention_sr} Hz must divide the audio rate {sr} Hz")
-        self.sr, self.attention_sr = int(sr), int(attention_sr)
-        self.dec = _Decimator(sr // attention_sr)
-        self.map = BayesianAzimuthMap(attention_sr, head_model=head_model, n_bands=n_bands)
+        self.sr, self.attention_sr = int(sr), config.rate_for(sr)
+        self.dec = _Decimator(self.sr // self.attention_sr)
+        self.map = BayesianAzimuthMap.from_config(config, sr=self.attention_sr, head_model=head_model)
         self.hold_s = ACTIVITY_HOLD_S
         self.reset()
 

@@ -78,7 +78,7 @@ def test_collect_robot_yarp_on_a_real_peer_writes_the_same_dataset(yarp_env, sim
                                                                    monkeypatch):
     from typer.testing import CliRunner
 
-    import speakerloc.live as live
+    import speakerloc.robot.factory as factory
     from speakerloc.cli import app
 
     host, port, env, conf = yarp_env
@@ -93,8 +93,8 @@ def test_collect_robot_yarp_on_a_real_peer_writes_the_same_dataset(yarp_env, sim
     def detector(img):  # the frame's index -> the faces the simulator measured in it
         return faces[int(img[0, 0, 0]) + 256 * int(img[0, 0, 1])]
 
-    real = live.make_face_detector
-    monkeypatch.setattr(live, "make_face_detector", lambda kind="dlib", **kw: detector if kind == "dlib"
+    real = factory.make_face_detector
+    monkeypatch.setattr(factory, "make_face_detector", lambda kind="dlib", **kw: detector if kind == "dlib"
                         else real(kind, **kw))
     proc = subprocess.Popen([str(peer_python()), str(tmp_path / "replay_peer.py"), str(tmp_path / "replay.npz"),
                              "/icubCollect", str(log), "0.3"], env=env, stdout=subprocess.PIPE,

@@ -326,6 +326,22 @@ class BayesianAzimuthMap:
         self._grid_step = float(grid_step)
         self.reset()
 
+    @classmethod
+    def from_config(cls, config, *, sr: int | None = None, head_model: HeadModel | None = None) -> BayesianAzimuthMap:
+        """The map of an :class:`~speakerloc.config.AttentionConfig`: its bands, band edges, frame and window.
+
+        Parameters
+        ----------
+        config : AttentionConfig
+        sr : int, optional
+            Rate (Hz) of the audio the map is fed (already decimated); default ``config.sr``.
+        head_model : HeadModel, optional
+            The ears (``config.head_model`` is resolved by the caller, who knows the body).
+        """
+        return cls(config.sr if sr is None else sr, head_model=head_model, n_bands=config.n_bands,
+                   fmin=config.fmin_hz, fmax=config.fmax_hz, frame_ms=config.frame_ms,
+                   window_frames=config.window_frames)
+
     def reset(self) -> None:
         """Start a new stream: filter state, beam history, window and noise floor forgotten."""
         self._gt_state = self.filterbank.initial_state(2)

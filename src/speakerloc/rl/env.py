@@ -54,9 +54,10 @@ from dataclasses import asdict, dataclass
 import gymnasium as gym
 import numpy as np
 
-from ..config import CameraConfig, HeadConfig
+from ..config import ATTENTION, AttentionConfig, CameraConfig, HeadConfig
 from ..errors import InputError
 from ..fuzzy import LOCATIONS
+from ..perception import CORR_WINDOW_S
 from ..vision.grid import GRID
 from .scenario import EpisodeSpec, ScenarioConfig, draw_episode, preset
 
@@ -98,6 +99,9 @@ class EnvConfig:
     sync : str
         Who-is-talking measure of the perception (:class:`~speakerloc.perception.Perception`'s
         ``sync``: ``"lagged"``, ``"paper"`` or ``"cca"``).
+    attention : AttentionConfig
+        The audio attention of the perception (:class:`speakerloc.config.AttentionConfig`), saved
+        with every policy and written to every run's ``config.json``.
     """
 
     step_s: float = 0.2
@@ -109,10 +113,11 @@ class EnvConfig:
     corr_weight: float = 2.0
     step_cost: float = 0.05
     move_cost: float = 0.01
-    corr_window_s: float = 1.6
+    corr_window_s: float = CORR_WINDOW_S
     success_r: float = 0.2
     observe_corr: bool = True
     sync: str = "lagged"
+    attention: AttentionConfig = ATTENTION
 
     def __post_init__(self):
         if not (math.isfinite(self.step_s) and 0.04 <= self.step_s <= 2.0):
@@ -135,6 +140,8 @@ class EnvConfig:
         d = dict(d)
         if "grid" in d:
             d["grid"] = tuple(d["grid"])
+        # policies saved before the attention was recorded ran the loop's default one
+        d["attention"] = AttentionConfig.from_dict(d.get("attention"))
         return cls(**d)
 
 

@@ -79,9 +79,7 @@ class FullWorld:
                 self.robot = SimRobot(scene, head=renderer, camera=self.camera, limits=self.limits,
                                       pan_deg=spec.pan0_deg, tilt_deg=spec.tilt0_deg)
         if self.perception is None:
-            self.perception = Perception(scene.sr, head_model=renderer.head_model(), camera=self.camera,
-                                         grid=self.config.grid, window_s=self.config.corr_window_s,
-                                         sync=self.config.sync)
+            self.perception = Perception.for_body(scene.sr, robot=self.robot, env_config=self.config)
         else:
             self.perception.reset()
         return self.perception.update(self.robot.read(self.config.step_s))

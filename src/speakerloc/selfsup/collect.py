@@ -170,8 +170,6 @@ class CollectConfig:
         when speech stays inactive for ``silence_drop_s`` before one does.
     still_tol_deg : float
         A chunk is kept only if the head moved less than this (deg) while it was recorded.
-    attention_bands : int
-        Gammatone bands of the collector's attention (when it builds the Perception).
     min_active_share, vad_db : float
         The evidence is dropped when less than this share of the capture's steps are louder
         than the background by ``vad_db`` dB (an onset on noise or on a reverberant tail, not a
@@ -231,7 +229,6 @@ class CollectConfig:
     min_evidence_lead_s: float = 0.0
     min_active_share: float = 0.6
     vad_db: float = 4.0
-    attention_bands: int = 16
     consistency_deg: float | None = 25.0
     consistency_mode: str = "itd"
     explore_mode: str = "away"
@@ -570,16 +567,11 @@ def collect_scene(robot, controller, *, config: CollectConfig = CollectConfig(),
     rng = np.random.default_rng(rng)
     camera = robot.camera
     limits = robot.limits
-    hm = robot.head_model() if hasattr(robot, "head_model") else None
 
     def build_perception(sr0: int):
-        from ..live import attention_rate
-
         # The collector needs the attention (onsets, L) and the face boxes; the Percept's own R_corr is
-        # not used (the calibrated test is done here), so its window is kept minimal, and 16
-        # gammatone bands are plenty for the five fuzzy locations: about twice as fast.
-        return Perception(int(sr0), head_model=hm, camera=camera, grid=ecfg.grid, window_s=0.4,
-                          n_bands=cfg.attention_bands, attention_sr=attention_rate(sr0))
+        # not used (the calibrated test is done here), so its window is kept minimal.
+        return Perception.for_body(int(sr0), robot=robot, env_config=ecfg, window_s=0.4)
 
     if perception is None and getattr(robot, "sr", None):
         perception = build_perception(int(robot.sr))
@@ -949,7 +941,7 @@ def collect(
         Called after every step (``{"seconds": s}``) and every scene (``{"scene": k, "n": len}``).
     robot : {"sim", "yarp"} or Robot
         ``"sim"``: simulated scenes (above). ``"yarp"``: the iCub over YARP, built by
-        :func:`speakerloc.live.make_robot` from ``prefix``, ``host``, ``port``, ``transport``,
+        :func:`speakerloc.robot.factory.make_robot` from ``prefix``, ``host``, ``port``, ``transport``,
         ``timeout`` and ``face_detector``. A Robot object: that body (only its Robot protocol is
         used; it is closed at the end, like the YARP one).
     seconds : float, optional
@@ -1128,7 +1120,7 @@ def _collect_body(out, *, samples: int, body, config: CollectConfig, policy: str
         raise InputError(f"{out} already exists; pass --resume to continue it or --overwrite to replace it")
     controller, ecfg = make_controller(policy, seed=seed)  # a bad policy fails before the body moves
     if isinstance(body, str):
-        from ..live import make_robot
+        from ..robot.factory import make_robot
 
         robot = make_robot("yarp", prefix=prefix, host=host, port=port, transport=transport, timeout=timeout,
                            face_detector=face_detector, **(yarp_options or {}))

@@ -149,7 +149,7 @@ class FaceTracks:
 
 
 # -- tracking -----------------------------------------------------------------------------------
-def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """IoU matrix between boxes ``a (k, 4)`` and ``b (m, 4)`` (x, y, w, h)."""
     ax0, ay0, ax1, ay1 = a[:, 0:1], a[:, 1:2], a[:, 0:1] + a[:, 2:3], a[:, 1:2] + a[:, 3:4]
     bx0, by0, bx1, by1 = b[:, 0], b[:, 1], b[:, 0] + b[:, 2], b[:, 1] + b[:, 3]
@@ -165,7 +165,7 @@ def _lm_bbox(lm: np.ndarray) -> np.ndarray:
     return np.array([lo[0], lo[1], hi[0] - lo[0], hi[1] - lo[1]], dtype=np.float64)
 
 
-class _Track:
+class TrackState:
     """Live state of one track while the video is processed."""
 
     def __init__(self, tid: int, box: np.ndarray, frame: int):
@@ -207,7 +207,7 @@ def match_detections(live, dets, frame_index: int, *, min_iou: float = 0.3):
     """
     matched_t, matched_d, detected = set(), set(), {}
     if len(live) and len(dets):
-        iou = _iou(np.stack([tr.box for tr in live]), dets)
+        iou = box_iou(np.stack([tr.box for tr in live]), dets)
         for flat in np.argsort(-iou, axis=None):
             a, b = np.unravel_index(flat, iou.shape)
             if iou[a, b] < min_iou:
@@ -270,12 +270,12 @@ def track_faces(
         raise InputError(f"max_faces must be >= 1, got {max_faces}")
     be = make_backend(backend) if isinstance(backend, str) else backend
     times: list[float] = []
-    live: list[_Track] = []
-    done: list[_Track] = []
+    live: list[TrackState] = []
+    done: list[TrackState] = []
     next_id = 0
     size = None
 
-    def finish(tr: _Track) -> None:
+    def finish(tr: TrackState) -> None:
         # frames after the last detection that matched were tracked on landmarks alone
         for f in [f for f in tr.rows if f >= tr.last_detected + detect_every]:
             del tr.rows[f]
@@ -309,9 +309,9 @@ def track_faces(
             for b, d in enumerate(dets):
                 if b in matched_d or len(live) >= max_faces:
                     continue
-                if live and _iou(d[None], np.stack([tr.box for tr in live])).max() > 0.1:
+                if live and box_iou(d[None], np.stack([tr.box for tr in live])).max() > 0.1:
                     continue  # a second box on a face already tracked
-                tr = _Track(next_id, d.copy(), i)
+                tr = TrackState(next_id, d.copy(), i)
                 next_id += 1
                 live.append(tr)
                 detected[tr.id] = d
