@@ -79,7 +79,7 @@ def test_adapt_continues_the_loaded_weights_on_a_robot_world(tmp_path):
                 for a, b in zip(out.policy.parameters(), src.policy.parameters(), strict=True))
     assert moved > 1e-5
     # a policy folder like train()'s
-    for f in ("model.pt", "config.json", "learning_curve.png", "train.json", "errormodel.json"):
+    for f in ("model.pt", "config.json", "train.json", "errormodel.json"):
         assert (tmp_path / "ad" / f).exists(), f
     assert not list((tmp_path / "ad").rglob(".*.tmp"))
     saved = json.loads((tmp_path / "ad" / "config.json").read_text())

@@ -26,8 +26,9 @@ def tiny_run(tmp_path_factory):
 def test_tiny_training_writes_a_complete_run(tiny_run):
     out, info = tiny_run
     assert info["steps"] >= 1024
-    for name in ("model.pt", "config.json", "errormodel.json", "learning_curve.png", "train.json"):
+    for name in ("model.pt", "config.json", "errormodel.json", "train.json"):
         assert (out / name).exists(), name
+    assert not (out / "learning_curve.png").exists()  # learning draws no figures: the command does
     assert list((out / "checkpoints").glob("model_*_steps.pt"))
     cfg = json.loads((out / "config.json").read_text())["train"]
     assert TrainConfig.from_dict(cfg) == TrainConfig(total_steps=1024, **TINY)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from ..errors import InputError
+from ..errors import HeadLimitWarning, InputError
 from ._app import app
 
 
@@ -93,6 +93,11 @@ def train_policy_cmd(
 
 
 def _print_info(info: dict, out: Path, as_json: bool) -> None:
+    # the command draws the run's learning curve (learning itself draws no figures)
+    from ..report.policy import plot_learning_curve
+    from ..rl.train import learning_curve
+
+    plot_learning_curve(learning_curve(out), Path(out) / "learning_curve.png")
     if as_json:
         print(json.dumps(info, indent=1))
         return
@@ -139,7 +144,7 @@ def _adapt(out: Path, source: Path, *, robot: str, steps: int, seed: int, fresh:
         total = steps + (n_steps or cfg.n_steps)
         duration = (total // max_steps + 2) * per_ep + 2.0
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
+            warnings.simplefilter("ignore", HeadLimitWarning)  # a start pose beyond the neck is clamped
             body = make_robot("sim", seed=seed, duration_s=duration)
         meta = {"robot": "sim", "seed": seed, "duration_s": duration}
     else:

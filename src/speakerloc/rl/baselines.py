@@ -17,6 +17,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from ..config import CameraConfig
 from .env import ACTIONS
 
 NOTHING, LEFT, UP, DOWN, RIGHT = range(len(ACTIONS))
@@ -102,8 +103,6 @@ def _toward_nearest_face(percept) -> int:
 
 
 def _image_size(percept) -> tuple[float, float]:
-    from ..config import CameraConfig
-
     cam = getattr(percept, "camera", None) or CameraConfig()
     return float(cam.width), float(cam.height)
 

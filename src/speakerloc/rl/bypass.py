@@ -11,7 +11,7 @@ is nearest the image centre, like the scripted baseline. A new onset (a new talk
 :class:`BypassController` follows the :class:`~speakerloc.rl.baselines.Controller` protocol
 (``reset()``, ``act(obs, percept)``) and additionally needs the audio: it has an
 ``observe(observation)`` method fed with every robot :class:`~speakerloc.robot.base.Observation`.
-:class:`AudioTap` does that for any robot (a transparent wrapper of its ``read``), and
+:class:`~speakerloc.rl.full.AudioTap` does that for any robot (a transparent wrapper of its ``read``), and
 :func:`evaluate_with_bypass` runs it next to other controllers on the same episodes as
 :func:`speakerloc.rl.evaluate.evaluate` (same seeds, scenario, metrics: time to fixation,
 success rate, refixation).
@@ -24,12 +24,17 @@ Gonzalez-Billandon et al. (2020), Sec. IV-C (the trained localiser bypasses the 
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
 
+from ..config import HeadConfig
 from ..errors import InputError
+from ..localiser.infer import Localiser
+from ..localiser.shipped import resolve_model
 from .baselines import LEFT, NOTHING, RIGHT, _toward_nearest_face
+from .env import EnvConfig
+from .evaluate import evaluate
+from .full import AudioTap, tap_factory
 
 __all__ = ["BypassController", "AudioTap", "tap_factory", "evaluate_with_bypass"]
 
@@ -59,10 +64,6 @@ class BypassController:
 
     def __init__(self, model="model:icub", *, chunk_s: float = 0.5, pan_step_deg: float = 6.0,
                  min_confidence: float = 0.0, limits=None):
-        from ..config import HeadConfig
-        from ..localiser.infer import Localiser
-        from ..localiser.shipped import resolve_model
-
         if not (math.isfinite(chunk_s) and 0.05 <= chunk_s <= 5.0):
             raise InputError(f"chunk_s must be in [0.05, 5] s, got {chunk_s!r}")
         self.path = resolve_model(model)
@@ -117,7 +118,7 @@ class BypassController:
     def act(self, obs, percept) -> int:
         if self._sr is None:
             raise InputError("BypassController needs the audio: feed it with observe(observation) "
-                             "(e.g. wrap the robot in speakerloc.rl.bypass.AudioTap)")
+                             "(e.g. wrap the robot in speakerloc.rl.full.AudioTap)")
         if percept.speech_onset:
             self._listen_from = self._t_end - 0.2  # the onset step
             self._target = None
@@ -143,42 +144,6 @@ class BypassController:
         return _toward_nearest_face(percept)
 
 
-class AudioTap:
-    """A robot that hands every Observation it reads to each listener's ``observe`` too.
-
-    Everything else (``move``, ``head``, ``ground_truth`` of a simulated robot...) is the
-    wrapped robot's own.
-    """
-
-    def __init__(self, robot, listeners):
-        self._robot = robot
-        self._listeners = tuple(listeners) if isinstance(listeners, (list, tuple)) else (listeners,)
-
-    def read(self, seconds: float):
-        obs = self._robot.read(seconds)
-        for li in self._listeners:
-            li.observe(obs)
-        return obs
-
-    def __getattr__(self, name):
-        return getattr(self._robot, name)
-
-
-def tap_factory(listeners, *, camera=None, limits=None):
-    """A ``robot_factory`` for :class:`~speakerloc.rl.full.FullWorld`: the usual SimRobot of the
-    episode, wrapped in an :class:`AudioTap` feeding ``listeners`` (controllers with ``observe``)."""
-    from ..robot.sim import SimRobot
-
-    def factory(scene, spec, renderer):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            r = SimRobot(scene, head=renderer, camera=camera, limits=limits,
-                         pan_deg=spec.pan0_deg, tilt_deg=spec.tilt0_deg)
-        return AudioTap(r, list(listeners))
-
-    return factory
-
-
 def evaluate_with_bypass(
     bypass: BypassController,
     controllers: dict | None = None,
@@ -193,16 +158,13 @@ def evaluate_with_bypass(
     """Evaluate the bypass next to other controllers on the same full-fidelity episodes.
 
     :func:`speakerloc.rl.evaluate.evaluate` at full fidelity (episodes ``seed .. seed+episodes-1``),
-    whose simulated robot is wrapped in an :class:`AudioTap` so that the bypass hears.
+    whose simulated robot is wrapped in an :class:`~speakerloc.rl.full.AudioTap` so that the bypass hears.
 
     Returns
     -------
     dict
         ``{name: metrics}``, the bypass under ``"bypass"``, plus ``wall_s`` per controller.
     """
-    from .env import EnvConfig
-    from .evaluate import evaluate
-
     cfg = env_config if env_config is not None else EnvConfig()
     if abs(cfg.pan_step_deg - bypass.pan_step_deg) > 1e-9:
         raise InputError(f"the bypass steps {bypass.pan_step_deg}° but the environment {cfg.pan_step_deg}°")

@@ -57,7 +57,7 @@ import numpy as np
 from ..config import ATTENTION, AttentionConfig, CameraConfig, HeadConfig
 from ..errors import InputError
 from ..fuzzy import LOCATIONS
-from ..perception import CORR_WINDOW_S
+from ..perception import CORR_WINDOW_S, SYNC_METHODS
 from ..vision.grid import GRID
 from .scenario import EpisodeSpec, ScenarioConfig, draw_episode, preset
 
@@ -154,8 +154,6 @@ def with_sync(cfg: EnvConfig, sync: str) -> EnvConfig:
         ``sync`` is not one of :data:`speakerloc.perception.SYNC_METHODS`.
     """
     from dataclasses import replace
-
-    from ..perception import SYNC_METHODS
 
     if sync not in SYNC_METHODS:
         raise InputError(f"--sync {sync!r}: expected one of {', '.join(SYNC_METHODS)}")

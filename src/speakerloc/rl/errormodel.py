@@ -39,9 +39,14 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import fuzzy
 from ..atomic import write_json
 from ..audio.headmodel import wrap_deg
-from ..errors import InputError, ModelMismatchError
+from ..errors import DataNotFoundError, InputError, ModelMismatchError
+from .baselines import ScriptedController
+from .env import N_ACTIONS, EnvConfig, action_delta
+from .full import FullWorld
+from .scenario import draw_episode, preset
 
 PHASES = ("onset", "steady", "silence")
 #: Ego azimuth bin width (deg).
@@ -130,8 +135,6 @@ class TalkerKey:
 
 
 def _ideal_row(phase: int, k: int) -> np.ndarray:
-    from .. import fuzzy
-
     row = np.full(N_OUT, 0.2 / N_OUT)
     if k == NEVER:
         row[NONE] += 0.8
@@ -237,8 +240,6 @@ class ErrorModel:
         ------
         DataNotFoundError, ModelMismatchError
         """
-        from ..errors import DataNotFoundError
-
         path = Path(path)
         if not path.exists():
             raise DataNotFoundError(f"error model {path} does not exist; measure one with "
@@ -309,11 +310,6 @@ def measure(
     progress : callable, optional
         Called as ``progress(done, total)`` after each scene.
     """
-    from .baselines import ScriptedController
-    from .env import N_ACTIONS, EnvConfig, action_delta
-    from .full import FullWorld
-    from .scenario import draw_episode, preset
-
     if not (isinstance(n_scenes, int) and n_scenes >= 1):
         raise InputError(f"n_scenes must be a positive integer, got {n_scenes!r}")
     cfg = env_config if env_config is not None else EnvConfig()

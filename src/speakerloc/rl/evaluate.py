@@ -36,6 +36,8 @@ from ..vision.grid import centre_cells
 from ..world.camera import Camera
 from ..world.scene import head_rotation, vector_direction
 from .env import EnvConfig, SpeakerEnv
+from .fast import FastWorld
+from .full import FullWorld, tap_factory
 from .scenario import draw_episode, preset
 
 #: Fixation deadline (s after the first speech onset) of ``success_rate``.
@@ -202,20 +204,14 @@ def evaluate(
         raise InputError(f"episodes must be a positive integer, got {episodes!r}")
     cfg = env_config if env_config is not None else EnvConfig()
     if fidelity == "full":
-        from .full import FullWorld
-
         # a controller that listens to the raw audio (the localiser bypass) is fed every
         # Observation by a tap on the episode's robot
         listeners = [c for c in controllers.values() if hasattr(c, "observe")]
         if listeners:
-            from .bypass import tap_factory
-
             world = FullWorld(config=cfg, robot_factory=tap_factory(listeners))
         else:
             world = FullWorld(config=cfg)
     elif fidelity == "fast":
-        from .fast import FastWorld
-
         world = FastWorld(error_model, config=cfg)
     else:
         raise InputError(f"fidelity must be 'full' or 'fast', got {fidelity!r}")

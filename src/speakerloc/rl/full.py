@@ -17,9 +17,14 @@ from __future__ import annotations
 import warnings
 
 from ..config import CameraConfig, HeadConfig
+from ..errors import HeadLimitWarning
 from ..perception import Perception
+from ..robot.sim import SimRobot
+from ..world.acoustics import make_renderer
 from .env import EnvConfig
 from .scenario import EpisodeSpec, build_scene
+
+__all__ = ["AudioTap", "FullWorld", "tap_factory"]
 
 
 class FullWorld:
@@ -55,8 +60,6 @@ class FullWorld:
         self._cache = None
 
     def _scene(self, spec: EpisodeSpec):
-        from ..world.acoustics import make_renderer
-
         key = (spec.seed, spec.duration_s, spec.people, spec.turns)
         if self._cache_key != key:
             scene = build_scene(spec)
@@ -66,13 +69,11 @@ class FullWorld:
 
     def reset(self, spec: EpisodeSpec, *, seed: int | None = None):
         """Start an episode; returns the Percept after the first ``step_s`` of sensing."""
-        from ..robot.sim import SimRobot
-
         if self.robot is not None:
             self.robot.close()
         scene, renderer = self._scene(spec)
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
+            warnings.simplefilter("ignore", HeadLimitWarning)  # a start pose beyond the neck is clamped
             if self.robot_factory is not None:
                 self.robot = self.robot_factory(scene, spec, renderer)
             else:
@@ -88,7 +89,7 @@ class FullWorld:
         """Command a relative head move, sense for ``step_s``; returns the Percept."""
         with warnings.catch_warnings():
             # the policy may push against the neck limits: the clamp is the expected behaviour
-            warnings.simplefilter("ignore")
+            warnings.simplefilter("ignore", HeadLimitWarning)
             if d_pan or d_tilt:
                 self.robot.step_head(d_pan, d_tilt)
             obs = self.robot.read(self.config.step_s)
@@ -97,3 +98,37 @@ class FullWorld:
     def close(self):
         if self.robot is not None:
             self.robot.close()
+
+
+class AudioTap:
+    """A robot that hands every Observation it reads to each listener's ``observe`` too.
+
+    Everything else (``move``, ``head``, ``ground_truth`` of a simulated robot...) is the
+    wrapped robot's own.
+    """
+
+    def __init__(self, robot, listeners):
+        self._robot = robot
+        self._listeners = tuple(listeners) if isinstance(listeners, (list, tuple)) else (listeners,)
+
+    def read(self, seconds: float):
+        obs = self._robot.read(seconds)
+        for li in self._listeners:
+            li.observe(obs)
+        return obs
+
+    def __getattr__(self, name):
+        return getattr(self._robot, name)
+
+
+def tap_factory(listeners, *, camera=None, limits=None):
+    """A ``robot_factory`` for :class:`~speakerloc.rl.full.FullWorld`: the usual SimRobot of the
+    episode, wrapped in an :class:`AudioTap` feeding ``listeners`` (controllers with ``observe``)."""
+    def factory(scene, spec, renderer):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", HeadLimitWarning)  # a start pose beyond the neck is clamped
+            r = SimRobot(scene, head=renderer, camera=camera, limits=limits,
+                         pan_deg=spec.pan0_deg, tilt_deg=spec.tilt0_deg)
+        return AudioTap(r, list(listeners))
+
+    return factory

@@ -1,46 +1,22 @@
 """The learned controller: a Stable-Baselines3 model behind the :class:`~speakerloc.rl.baselines.Controller` protocol.
 
 The default policy ships with the package in ``speakerloc/models/policy/``: ``model.pt`` (the SB3
-model's weights and configuration, :mod:`speakerloc.rl.policyfile`; never a pickle), ``config.json`` (the :class:`~speakerloc.rl.train.TrainConfig` that reproduces it with
+model's weights and configuration, :mod:`speakerloc.rl.policyfile`; never a pickle), ``config.json`` (the :class:`~speakerloc.rl.config.TrainConfig` that reproduces it with
 ``speakerloc train-policy``), ``errormodel.json`` (the measured attention error model it was
 trained on), ``learning_curve.png`` and ``train.json`` (wall-clock time and final numbers).
 """
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
-from ..errors import DataNotFoundError, ModelMismatchError, UnsafeModelFileError
+from ..errors import ModelMismatchError
+from .config import TrainConfig
 from .env import EnvConfig
-from .policyfile import MODEL_NAME, load_algo, read_policy
-from .train import TrainConfig
+from .policyfile import default_model_dir, load_algo, read_policy
+from .policyfile import resolve_policy as _resolve
 
-
-def default_model_dir() -> Path:
-    """Folder of the shipped default policy."""
-    return Path(__file__).resolve().parent.parent / "models" / "policy"
-
-
-def _resolve(model) -> tuple[Path, Path]:
-    """(model.pt, config.json) of a model path (a run folder or a policy file beside its config).
-
-    The config may be missing (the policy file holds its own configuration).
-    """
-    p = Path(model) if model is not None else default_model_dir()
-    if p.is_dir():
-        z, c = p / MODEL_NAME, p / "config.json"
-        if not z.exists() and (p / "model.zip").exists():
-            raise UnsafeModelFileError(
-                f"{p} holds only model.zip, a Stable-Baselines3 pickle (loading it would run code from "
-                "the file); refused. Retrain it with `speakerloc train-policy` (writes model.pt)")
-    else:
-        z, c = p, p.parent / "config.json"
-    if not z.exists():
-        hint = " (train one with `speakerloc train-policy`)" if model is None else ""
-        raise DataNotFoundError(f"policy model {z} does not exist{hint}")
-    return z, c
+__all__ = ["PolicyController", "default_model_dir", "load_config"]
 
 
 def load_config(model=None) -> TrainConfig:

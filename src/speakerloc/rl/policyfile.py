@@ -21,7 +21,7 @@ import json
 from pathlib import Path
 
 from ..atomic import write_bytes
-from ..errors import InputError, ModelFileError
+from ..errors import DataNotFoundError, InputError, ModelFileError, UnsafeModelFileError
 from ..modelfile import check_state_dict, load_weights
 from .config import TrainConfig
 
@@ -30,6 +30,39 @@ POLICY_VERSION = 1
 MODEL_NAME = "model.pt"
 WHAT = "speakerloc policy file"
 MAX_BYTES = 64 << 20  # the shipped MLP 128-128 with its Adam state is ~1.5 MB
+
+
+def default_model_dir() -> Path:
+    """Folder of the shipped default policy."""
+    return Path(__file__).resolve().parent.parent / "models" / "policy"
+
+
+def resolve_policy(model) -> tuple[Path, Path]:
+    """(model.pt, config.json) of a model path (a run folder or a policy file beside its config);
+    ``None`` is the shipped policy.
+
+    The config may be missing (the policy file holds its own configuration).
+
+    Raises
+    ------
+    DataNotFoundError
+        No policy file there.
+    UnsafeModelFileError
+        The folder holds only Stable-Baselines3's pickled ``model.zip``.
+    """
+    p = Path(model) if model is not None else default_model_dir()
+    if p.is_dir():
+        z, c = p / MODEL_NAME, p / "config.json"
+        if not z.exists() and (p / "model.zip").exists():
+            raise UnsafeModelFileError(
+                f"{p} holds only model.zip, a Stable-Baselines3 pickle (loading it would run code from "
+                "the file); refused. Retrain it with `speakerloc train-policy` (writes model.pt)")
+    else:
+        z, c = p, p.parent / "config.json"
+    if not z.exists():
+        hint = " (train one with `speakerloc train-policy`)" if model is None else ""
+        raise DataNotFoundError(f"policy model {z} does not exist{hint}")
+    return z, c
 
 
 def save_policy(model, path, config) -> Path:

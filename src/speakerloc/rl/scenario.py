@@ -32,8 +32,10 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from ..audio.headmodel import wrap_deg
+from ..data import noise_files, speech_files
 from ..errors import InputError
-from ..world.scene import _spread_azimuths, draw_turns
+from ..world.scene import Person, Room, Scene, Turn, _spread_azimuths, draw_turns
+from ..world.voices import available_clips, load_noise, load_talker, load_voice
 
 
 @dataclass(frozen=True)
@@ -197,10 +199,6 @@ def build_scene(spec: EpisodeSpec, *, seed_offset: int = 0, cache_dir=None):
     speech recording the radio, real noise the background; their choice is drawn from the seed.
     The extra faces' positions and the turns are exactly the spec's.
     """
-    from ..data import speech_files
-    from ..world.scene import Person, Room, Scene, Turn
-    from ..world.voices import available_clips, load_noise, load_talker, load_voice
-
     rng = np.random.default_rng([int(spec.seed) + int(seed_offset), 0xACE])
     pool = available_clips()
     faces = [p for p in spec.people if p.has_face]
@@ -226,8 +224,6 @@ def build_scene(spec: EpisodeSpec, *, seed_offset: int = 0, cache_dir=None):
     head_pos = (2.4, 2.5, 1.2)
     noise, offs = (), ()
     if spec.snr_db is not None:
-        from ..data import noise_files
-
         noise = tuple(load_noise(p) for p in noise_files())
         offs = tuple((int(r), int(rng.integers(0, noise[int(r)].size)))
                      for r in rng.integers(0, len(noise), size=8))

@@ -31,8 +31,13 @@ import math
 
 import numpy as np
 
+from ..audio.multisource import DEFAULT_THRESHOLD, MultiSourceMap
+from ..config import CameraConfig, HeadConfig
 from ..errors import InputError
-from .baselines import DOWN, LEFT, NOTHING, RIGHT, UP
+from ..perception import _Decimator
+from ..tracking import TalkerTracker
+from ..vision.grid import centre_cells
+from .baselines import DOWN, LEFT, NOTHING, RIGHT, UP, _toward_nearest_face
 
 __all__ = ["TrackController", "face_azimuth_ego"]
 
@@ -88,9 +93,6 @@ class TrackController:
     def __init__(self, *, pan_step_deg: float = 6.0, attention_sr: int = 16_000, n_bands: int = 32,
                  update_s: float = 0.1, threshold: float | None = 0.7, head_model=None, limits=None,
                  tracker=None, keep_history: bool = False):
-        from ..config import HeadConfig
-        from ..tracking import TalkerTracker
-
         if not (math.isfinite(pan_step_deg) and pan_step_deg > 0):
             raise InputError(f"pan_step_deg must be > 0, got {pan_step_deg!r}")
         if not (math.isfinite(update_s) and 0.02 <= update_s <= 1.0):
@@ -119,9 +121,6 @@ class TrackController:
 
     # -- audio ---------------------------------------------------------------------------------
     def _start_stream(self, sr: int) -> None:
-        from ..audio.multisource import DEFAULT_THRESHOLD, MultiSourceMap
-        from ..perception import _Decimator
-
         if sr % self.attention_sr:
             raise InputError(f"attention_sr {self.attention_sr} Hz must divide the audio rate {sr} Hz")
         self._sr = sr
@@ -170,8 +169,6 @@ class TrackController:
         faces = []
         cam = getattr(percept, "camera", None)
         if cam is None:
-            from ..config import CameraConfig
-
             cam = CameraConfig()
         for fid, box in percept.faces:
             az, el = face_azimuth_ego(box, cam)
@@ -216,8 +213,6 @@ class TrackController:
         return self._centre(percept, face, pan)
 
     def _face_near(self, percept, az_world: float, pan: float, tol_deg: float = 12.0):
-        from ..config import CameraConfig
-
         cam = getattr(percept, "camera", None) or CameraConfig()
         best, best_d = None, tol_deg
         for _fid, box in percept.faces:
@@ -228,15 +223,10 @@ class TrackController:
         return best
 
     def _centre(self, percept, box, pan) -> int:
-        from .baselines import _toward_nearest_face
-
         if box is None:
             if percept.centred:
                 return NOTHING
             return _toward_nearest_face(percept)
-        from ..config import CameraConfig
-        from ..vision.grid import centre_cells
-
         cam = getattr(percept, "camera", None) or CameraConfig()
         m = np.asarray(percept.face_grid)
         rows, cols = m.shape

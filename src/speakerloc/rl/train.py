@@ -9,7 +9,8 @@ environment's :class:`~speakerloc.rl.env.EnvConfig`, the episodes' scenario, see
 ``checkpoints/``         ``model_<steps>_steps.pt`` every ``checkpoint_every`` steps (atomic)
 ``model.pt``             the final model (:mod:`~speakerloc.rl.policyfile`; written atomically)
 ``errormodel.json``      the attention error model the fast world used
-``learning_curve.png``   return and perceived success against steps
+``learning_curve.png``   return and perceived success against steps (drawn by the command from
+                        :func:`learning_curve`: learning draws no figures)
 ``train.json``           wall-clock time, steps/s, final numbers
 
 A run is resumable: calling :func:`train` again on the same folder continues from the latest
@@ -28,10 +29,12 @@ import numpy as np
 
 from ..atomic import atomic_path, write_json
 from ..errors import CorruptFileError, InputError, ModelFileError, ModelMismatchError
+from .baselines import ScriptedController
 from .config import TrainConfig
 from .env import SpeakerEnv
 from .errormodel import ErrorModel, load_default
 from .fast import FastWorld
+from .policyfile import build_algo, load_algo, read_policy, resolve_policy, save_policy
 
 
 def make_fast_env(config: TrainConfig | None = None, *, error_model: ErrorModel | None = None,
@@ -62,8 +65,6 @@ def _latest_checkpoint(ckpt_dir: Path) -> tuple[Path | None, int]:
 
 def _load_checkpoint(ckpt: Path, env, **kw):
     """Load a checkpoint to resume from; a damaged one is refused with what to do."""
-    from .policyfile import load_algo
-
     try:
         return load_algo(ckpt, env, **kw)[0]
     except ModelFileError as exc:
@@ -73,8 +74,6 @@ def _load_checkpoint(ckpt: Path, env, **kw):
 
 
 def _save_atomic(model, path: Path, cfg: TrainConfig) -> None:
-    from .policyfile import save_policy
-
     save_policy(model, path, cfg)
 
 
@@ -130,7 +129,6 @@ def train(
     import torch
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from .policyfile import build_algo
 
     torch.set_num_threads(1)
     out = Path(out_dir)
@@ -181,18 +179,23 @@ def train(
     wall, cpu = time.time() - t0, time.process_time() - c0
     _save_atomic(model, out / "model.pt", cfg)
     venv.close()
-    curve = learning_curve(out)
-    from ..report.policy import plot_learning_curve
+    return _finish(out, model, wall=wall, cpu=cpu, remaining=remaining, resumed_from=done_steps,
+                   resumed=ckpt is not None)
 
-    plot_learning_curve(curve, out / "learning_curve.png")
+
+def _finish(out: Path, model, *, wall: float, cpu: float, remaining: int, resumed_from: int, resumed: bool,
+            **extra) -> dict:
+    """train.json of a finished (or stopped) run: times and the last 200 training episodes'
+    mean return and perceived success (the curve itself: :func:`learning_curve`)."""
+    curve = learning_curve(out)
     tail = curve["return"][-200:] if curve["return"].size else np.zeros(1)
     succ = curve["success"][-200:] if curve["success"].size else np.zeros(1)
     info = {"steps": int(model.num_timesteps), "wall_s": round(wall, 1), "cpu_s": round(cpu, 1),
             "steps_per_s": round(max(remaining, 0) / max(wall, 1e-9), 1),
             "model": str(out / "model.pt"), "final_mean_return": float(np.mean(tail)),
-            "final_success": float(np.mean(succ)), "resumed_from": done_steps}
+            "final_success": float(np.mean(succ)), "resumed_from": int(resumed_from), **extra}
     prev = _read_prev(out / "train.json")
-    info["total_wall_s"] = round(prev.get("total_wall_s", 0.0) * (ckpt is not None) + wall, 1)
+    info["total_wall_s"] = round(prev.get("total_wall_s", 0.0) * resumed + wall, 1)
     write_json(out / "train.json", info)
     return info
 
@@ -212,8 +215,6 @@ def behaviour_clone(model, cfg: TrainConfig, error_model: ErrorModel) -> float:
     Returns the final mean cross-entropy (nats).
     """
     import torch
-
-    from .baselines import ScriptedController
 
     env = make_fast_env(cfg, error_model=error_model, rank=10_000)
     ctl = ScriptedController()
@@ -376,8 +377,6 @@ def adapt(
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList
     from stable_baselines3.common.monitor import Monitor
 
-    from .policy import _resolve
-    from .policyfile import load_algo, read_policy
 
     torch.set_num_threads(1)
     for name, v, lo in (("steps", steps, 1), ("n_steps", n_steps, 2), ("checkpoint_every", checkpoint_every, 1)):
@@ -385,7 +384,7 @@ def adapt(
             continue
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
             raise InputError(f"{name} must be an integer >= {lo}, got {v!r}")
-    src_zip, src_cfg = _resolve(source)
+    src_zip, src_cfg = resolve_policy(source)
     src_meta, cfg, _ = read_policy(src_zip)
     if cfg.algo != "ppo":
         raise ModelMismatchError(f"{src_zip} is a {cfg.algo} policy; adaptation continues PPO only")
@@ -454,19 +453,6 @@ def adapt(
         _save_atomic(model, out / "model.pt", cfg)
         menv.close()
     wall, cpu = time.time() - t0, time.process_time() - c0
-    curve = learning_curve(out)
-    from ..report.policy import plot_learning_curve
-
-    plot_learning_curve(curve, out / "learning_curve.png")
-    tail = curve["return"][-200:] if curve["return"].size else np.zeros(1)
-    succ = curve["success"][-200:] if curve["success"].size else np.zeros(1)
-    info = {"steps": int(model.num_timesteps), "wall_s": round(wall, 1), "cpu_s": round(cpu, 1),
-            "steps_per_s": round(max(remaining, 0) / max(wall, 1e-9), 1),
-            "model": str(out / "model.pt"), "final_mean_return": float(np.mean(tail)),
-            "final_success": float(np.mean(succ)), "resumed_from": int(target - remaining),
-            "source_steps": src_steps, "adapted_steps": int(model.num_timesteps) - src_steps,
-            "n_steps": int(model.n_steps)}
-    prev = _read_prev(out / "train.json")
-    info["total_wall_s"] = round(prev.get("total_wall_s", 0.0) * (ckpt is not None) + wall, 1)
-    write_json(out / "train.json", info)
-    return info
+    return _finish(out, model, wall=wall, cpu=cpu, remaining=remaining, resumed_from=int(target - remaining),
+                   resumed=ckpt is not None, source_steps=src_steps,
+                   adapted_steps=int(model.num_timesteps) - src_steps, n_steps=int(model.n_steps))
