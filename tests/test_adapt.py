@@ -1,4 +1,4 @@
-"""Domain adaptation: a saved PPO policy continued on a body (``train-policy --resume PATH --robot``).
+"""Domain adaptation: a saved PPO policy continued on a body (``train-policy --adapt PATH --robot``).
 
 The plain suite runs the code path of ``--robot yarp`` on the simulator (``--robot sim``: the
 same RobotWorld, SpeakerEnv, PPO.load and checkpointing): the loaded weights are continued, not
@@ -111,7 +111,7 @@ def test_cli_resume_on_the_sim_body_is_resumable_after_an_interruption(tmp_path,
         return real(*a, **kw)
 
     monkeypatch.setattr(T, "adapt", stop_early)
-    args = ["train-policy", "--resume", "default", "--robot", "sim", "--steps", "160", "--n-steps", "80",
+    args = ["train-policy", "--adapt", "default", "--robot", "sim", "--steps", "160", "--n-steps", "80",
             "--out", str(tmp_path / "ad"), "--json"]
     r1 = CliRunner().invoke(app, args)
     assert r1.exit_code == 0, r1.output
@@ -143,15 +143,18 @@ def test_adapt_rejects_a_mismatched_environment_and_bad_steps(tmp_path):
 
 
 @pytest.mark.parametrize("argv, msg", [
-    (["--robot", "sim"], "go with --resume"),
-    (["--resume", "default", "--robot", "nao"], "--robot 'nao'"),
-    (["--resume", "default", "--robot", "yarp", "--server", "nohost"], "--server must be host:port"),
+    (["--robot", "sim"], "go with --adapt"),
+    (["--adapt", "default", "--robot", "nao"], "'nao' is not one of"),
+    (["--adapt", "default", "--robot", "yarp", "--server", "nohost"], "--server must be host:port"),
 ])
 def test_cli_resume_rejects_bad_options(tmp_path, argv, msg):
     r = CliRunner().invoke(app, ["train-policy", "--steps", "10", "--out", str(tmp_path / "o"), *argv])
-    assert isinstance(r.exception, InputError) and msg in str(r.exception), r.output
+    if isinstance(r.exception, InputError):
+        assert msg in str(r.exception), r.output
+    else:  # a choice outside the Enum is click's usage error
+        assert r.exit_code == 2 and msg in r.output, r.output
 
 
 def test_cli_resume_refuses_to_overwrite_its_source(tmp_path):
-    r = CliRunner().invoke(app, ["train-policy", "--resume", str(SRC), "--out", str(SRC), "--steps", "10"])
-    assert isinstance(r.exception, InputError) and "is the --resume folder" in str(r.exception)
+    r = CliRunner().invoke(app, ["train-policy", "--adapt", str(SRC), "--out", str(SRC), "--steps", "10"])
+    assert isinstance(r.exception, InputError) and "is the --adapt folder" in str(r.exception)

@@ -59,7 +59,7 @@ def test_evaluate_policy_cli_gains_the_bypass(capsys):
 
     from speakerloc.cli import main
 
-    rc = main(["evaluate-policy", "--episodes", "2", "--controllers", "policy", "--bypass", "model:icub",
+    rc = main(["evaluate-policy", "--episodes", "2", "--controllers", "policy", "--localiser", "model:icub",
                "--json"])
     assert rc == 0
     res = json.loads(capsys.readouterr().out)
@@ -67,4 +67,4 @@ def test_evaluate_policy_cli_gains_the_bypass(capsys):
     # same episodes for both; the bypass reaches a fixation on them
     assert res["bypass"]["episodes"] == res["policy"]["episodes"] == 2
     assert res["bypass"]["success_rate"] > 0
-    assert main(["evaluate-policy", "--episodes", "1", "--fidelity", "fast", "--bypass", "model:icub"]) == 2
+    assert main(["evaluate-policy", "--episodes", "1", "--fidelity", "fast", "--localiser", "model:icub"]) == 2

@@ -9,6 +9,7 @@ import soundfile as sf
 from speakerloc.audio.io import resample
 from speakerloc.audio.render import diffuse_noise, mix_at_snr, render_direction
 from speakerloc.cli import main
+from speakerloc.config import AttentionConfig
 from speakerloc.data import data_path
 
 
@@ -32,10 +33,12 @@ def run_json(capsys, args):
 
 def test_attend_json_with_measured_head(capsys, wav_left40, tmp_path):
     plot = tmp_path / "map.png"
-    doc = run_json(capsys, [wav_left40, "--head-model", "measured",
+    doc = run_json(capsys, [wav_left40, "--attention-head-model", "measured",
                             "--sofa", data_path("brir", "UniS_Anechoic_BRIR_48k.sofa"), "--plot", plot])
     frames = doc["frames"]
-    assert doc["sr"] == 48_000 and doc["sr_in"] == 16_000 and len(frames) == 2 * 48_000 // 4080
+    # the loop's attention (16 kHz, 32 bands, 85 ms frames of 1360 samples)
+    assert doc["sr"] == 16_000 and doc["sr_in"] == 16_000 and len(frames) == 2 * 16_000 // 1360
+    assert doc["attention"] == {**AttentionConfig().to_dict(), "head_model": "measured"} and doc["bands"] == 32
     ego = np.array([f["azimuth_ego"] for f in frames])
     assert np.median(np.abs(ego[3:] - 40.0)) <= 5.0
     assert {f["location"] for f in frames[3:]} <= {"left", "far_left"}
@@ -57,9 +60,17 @@ def test_attend_pan_and_pan_track(capsys, wav_left40, tmp_path):
 
 
 def test_attend_table(capsys, wav_left40):
-    assert main(["attend", str(wav_left40), "--bands", "16"]) == 0
+    assert main(["attend", str(wav_left40), "--attention-bands", "16"]) == 0
     out = capsys.readouterr().out
     assert "azimuth_world" in out and "16 bands" in out
+
+
+def test_attend_the_former_48k_64_band_map_on_request(capsys, wav_left40):
+    """What attend drew before it took the loop's attention: the file at 48 kHz, 64 bands."""
+    doc = run_json(capsys, [wav_left40, "--attention-rate", "48000", "--attention-bands", "64"])
+    assert doc["sr"] == 48_000 and doc["bands"] == 64 and len(doc["frames"]) == 2 * 48_000 // 4080
+    ego = np.array([f["azimuth_ego"] for f in doc["frames"]])
+    assert np.median(np.abs(ego[3:])) > 10.0  # free-field beams: lateral, on the left
 
 
 @pytest.mark.parametrize(
@@ -85,16 +96,20 @@ def test_bad_inputs(capsys, wav_left40, tmp_path):
     cases = [
         ([mono], "needs a stereo WAV"),
         ([tmp_path / "missing.wav"], "does not exist"),
-        ([wav_left40, "--head-model", "measured"], "needs --sofa"),
-        ([wav_left40, "--head-model", "elliptic"], "unknown head model"),
+        ([wav_left40, "--attention-head-model", "measured"], "needs --sofa"),
         ([wav_left40, "--pan", "5", "--pan-track", mono], "not both"),
-        ([wav_left40, "--frame-ms", "1"], "too short"),
+        ([wav_left40, "--attention-frame-ms", "1"], "--attention-frame-ms must be in [5, 1000] ms"),
         ([wav_left40, "--pan-track", tmp_path / "nope.csv"], "does not exist"),
     ]
     for args, message in cases:
         assert main(["attend", *map(str, args)]) == 2, args
         err = capsys.readouterr().err
         assert message in err and err.startswith("error:"), (args, err)
+
+
+def test_an_unknown_head_model_is_a_usage_error(capsys, wav_left40):
+    assert main(["attend", str(wav_left40), "--attention-head-model", "elliptic"]) == 2
+    assert "'elliptic' is not one of" in capsys.readouterr().err
 
 
 def test_help(capsys):

@@ -122,8 +122,8 @@ def test_quick_demo_report_renders_in_chromium(quick_run, tmp_path):
 
 def test_a_failing_stage_leaves_an_honest_record(tmp_path, capsys):
     # the localiser alone, without a dataset: it fails, the report and the metrics say so
-    code = main(["demo", "--quick", "--root", str(tmp_path), "--name", "broken", "--stages", "localiser",
-                 "--no-progress"])
+    code = main(["demo", "--quick", "--runs", str(tmp_path), "--name", "broken", "--stages", "localiser",
+                 "--quiet"])
     assert code == 1
     run = tmp_path / "broken"
     doc = json.loads((run / "metrics.json").read_text())
@@ -161,7 +161,7 @@ def test_config_round_trip_and_unknown_keys():
 
 
 def test_cli_reports_bad_input_in_one_line(tmp_path, capsys):
-    assert main(["demo", "--quick", "--root", str(tmp_path), "--name", "x/y"]) == 2
+    assert main(["demo", "--quick", "--runs", str(tmp_path), "--name", "x/y"]) == 2
     assert "plain folder name" in capsys.readouterr().err
     assert main(["demo", "--config", str(tmp_path / "missing.json")]) == 2
     assert "no such file" in capsys.readouterr().err
@@ -188,6 +188,6 @@ def test_stale_results_are_removed_before_a_run(tmp_path):
     run = tmp_path / "demo-quick"
     run.mkdir()
     (run / "metrics.json").write_text('{"old": true}')
-    code = main(["demo", "--quick", "--root", str(tmp_path), "--stages", "localiser", "--no-progress"])
+    code = main(["demo", "--quick", "--runs", str(tmp_path), "--stages", "localiser", "--quiet"])
     assert code == 1
     assert "old" not in json.loads((run / "metrics.json").read_text())

@@ -286,7 +286,7 @@ def test_unwritable_outputs_are_refused_before_the_work(tmp_path, capsys, monkey
 def test_demo_refuses_a_bad_config_in_one_line(content, tmp_path, capsys):
     c = tmp_path / "config.json"
     c.write_bytes(content)
-    assert main(["demo", "--config", str(c), "--root", str(tmp_path / "runs")]) == 2
+    assert main(["demo", "--config", str(c), "--runs", str(tmp_path / "runs")]) == 2
     assert str(c) in one_line(capsys)
 
 
@@ -295,7 +295,7 @@ def test_demo_config_with_a_preset_or_seed_is_refused_not_ignored(extra, tmp_pat
     """--config reproduces a run: a --seed/--quick/--train beside it used to be dropped silently."""
     c = tmp_path / "config.json"
     c.write_text('{"demo": {"seed": 0}}')
-    assert main(["demo", "--config", str(c), *extra, "--root", str(tmp_path / "runs")]) == 2
+    assert main(["demo", "--config", str(c), *extra, "--runs", str(tmp_path / "runs")]) == 2
     line = one_line(capsys)
     assert extra[0] in line and "reproduces" in line
     assert not (tmp_path / "runs").exists()
@@ -310,14 +310,14 @@ def test_cli_turns_typed_errors_and_oserrors_into_one_line(monkeypatch, tmp_path
 
     (tmp_path / "x.wav").write_bytes(b"RIFF")  # exists: the reader itself is refused access
     monkeypatch.setattr(io_mod, "audio_info", denied)
-    assert main(["localise", str(tmp_path / "x.wav"), "--model", "model:icub"]) == 2
+    assert main(["localise", str(tmp_path / "x.wav"), "--localiser", "model:icub"]) == 2
     assert one_line(capsys) == f"error: {tmp_path / 'x.wav'}: Permission denied"
 
     def multi(*a, **k):
         raise InputError("first line\nsecond line")
 
     monkeypatch.setattr(io_mod, "audio_info", multi)
-    assert main(["localise", str(tmp_path / "x.wav"), "--model", "model:icub"]) == 2
+    assert main(["localise", str(tmp_path / "x.wav"), "--localiser", "model:icub"]) == 2
     assert one_line(capsys) == "error: first line; second line"
     with pytest.raises(StorageError):
         raise atomic.storage_error(OSError(28, "No space left on device"), tmp_path / "y")

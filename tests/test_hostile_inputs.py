@@ -49,7 +49,7 @@ def lead_in_wav(tmp_path_factory, surrey48):
 
 # ------------------------------------------------------------------ item 2: silent windows
 def test_localise_goes_on_over_a_silent_lead_in(lead_in_wav, capsys):
-    assert main(["localise", str(lead_in_wav), "--model", "model:cortex", "--json"]) == 0
+    assert main(["localise", str(lead_in_wav), "--localiser", "model:cortex", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     t = np.array(out["times"])
     undefined = np.array([a is None for a in out["azimuth_deg"]])
@@ -62,7 +62,7 @@ def test_localise_goes_on_over_a_silent_lead_in(lead_in_wav, capsys):
     az = np.array([a for a in out["azimuth_deg"] if a is not None])
     assert np.median(np.abs(az - 30.0)) < 5.0, az  # the talking part is still localised
     # the table says it too
-    assert main(["localise", str(lead_in_wav), "--model", "model:cortex"]) == 0
+    assert main(["localise", str(lead_in_wav), "--localiser", "model:cortex"]) == 0
     assert f"{out['n_undefined']} of {t.size} window(s) without an estimate" in capsys.readouterr().out
 
 
@@ -112,7 +112,7 @@ def test_library_refuses_a_nan_snr():
 
 
 def test_simulate_writes_strict_json(tmp_path, capsys):
-    assert main(["simulate", "--out", str(tmp_path / "s"), "--seconds", "1", "--people", "1", "--no-noise"]) == 0
+    assert main(["simulate", "--out", str(tmp_path / "s"), "--seconds", "1", "--talkers", "1", "--no-noise"]) == 0
 
     def refuse(c):
         raise AssertionError(f"non-JSON constant {c}")
@@ -211,11 +211,11 @@ def fifo(tmp_path):
 
 
 def test_a_fifo_or_a_folder_as_input_is_refused_at_once(fifo, tmp_path, lead_in_wav, capsys):
-    for argv in (["attend", str(fifo)], ["localise", str(fifo), "--model", "model:cortex"],
+    for argv in (["attend", str(fifo)], ["localise", str(fifo), "--localiser", "model:cortex"],
                  ["correlate", str(fifo)], ["attend", str(tmp_path)]):
         assert main(argv) == 2
         one_line_error(capsys, "expected")
-    assert main(["attend", str(lead_in_wav), "--head-model", "measured", "--sofa", str(fifo)]) == 2
+    assert main(["attend", str(lead_in_wav), "--attention-head-model", "measured", "--sofa", str(fifo)]) == 2
     one_line_error(capsys, "is a FIFO (named pipe)")
     with pytest.raises(AudioInputError, match="is a directory"):
         load_audio(tmp_path)
@@ -226,7 +226,7 @@ def test_a_wav_given_as_sofa_says_it_is_not_a_sofa_file(lead_in_wav, capsys):
 
     with pytest.raises(HeadModelError, match="not a SOFA file .it is a RIFF/WAVE audio file"):
         load_sofa(lead_in_wav)
-    assert main(["attend", str(lead_in_wav), "--head-model", "measured", "--sofa", str(lead_in_wav)]) == 2
+    assert main(["attend", str(lead_in_wav), "--attention-head-model", "measured", "--sofa", str(lead_in_wav)]) == 2
     one_line_error(capsys, "not a SOFA file (it is a RIFF/WAVE audio file)")
 
 

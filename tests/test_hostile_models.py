@@ -121,7 +121,7 @@ def test_cli_evaluate_policy_refuses_the_evil_zip_in_one_line(evil):
 @pytest.mark.parametrize("argv", [
     ["run", "--policy", "{p}", "--seconds", "2", "--runs", "{d}"],
     ["collect", "--policy", "{p}", "--out", "{d}/ds", "--samples", "2", "--quiet"],
-    ["train-policy", "--resume", "{p}", "--out", "{d}/ad", "--steps", "8"],
+    ["train-policy", "--adapt", "{p}", "--out", "{d}/ad", "--steps", "8"],
 ])
 def test_every_command_taking_a_policy_refuses_it(evil, argv, tmp_path, capsys):
     path, marker = evil
@@ -232,7 +232,7 @@ def test_broken_localiser_files_are_typed_errors(tmp_path, capsys):
             Localiser.load(p)
         # nothing was unpacked: the peak memory did not grow by the bomb's 40 MB
         assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before < 20_000, case
-        rc = main(["localise", str(wav), "--model", str(p)])
+        rc = main(["localise", str(wav), "--localiser", str(p)])
         err = capsys.readouterr().err.strip().splitlines()
         assert rc == 2 and len(err) == 1 and str(p) in err[0], (case, err)
 

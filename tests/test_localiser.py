@@ -187,7 +187,7 @@ def test_cli_train_and_localise(tmp_path, datasets, trained, capsys):
     a = test_ds.arrays(stop=40)
     wav = tmp_path / "rec.wav"
     save_audio(wav, resample(np.concatenate(list(a["x"][:4]), axis=1), 48_000, 16_000), 16_000)
-    assert main(["localise", str(wav), "--model", str(trained.model_path), "--json", "--hop", "0.5"]) == 0
+    assert main(["localise", str(wav), "--localiser", str(trained.model_path), "--json", "--hop", "0.5"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert len(out["times"]) == 4
     assert np.median(np.abs(np.array(out["azimuth_deg"]) - a["azimuth_deg"][0])) < 10
@@ -197,7 +197,7 @@ def test_cli_train_and_localise(tmp_path, datasets, trained, capsys):
     assert rc == 0
     res = json.loads(capsys.readouterr().out)
     assert res["epochs_run"] == 1 and model.exists()
-    assert main(["localise", str(tmp_path / "missing.wav"), "--model", str(model)]) == 2
+    assert main(["localise", str(tmp_path / "missing.wav"), "--localiser", str(model)]) == 2
     assert "does not exist" in capsys.readouterr().err
     assert main(["train-localiser", str(tmp_path), "--out", str(tmp_path / "x.pt")]) == 2
     assert "not a speakerloc dataset" in capsys.readouterr().err

@@ -60,8 +60,8 @@ def wavs(tmp_path_factory):
 
 def test_attend_memory_does_not_grow_with_length(wavs):
     short, long = wavs
-    a = peak_rss_mb("attend", str(short), "--bands", "2", "--json")
-    b = peak_rss_mb("attend", str(long), "--bands", "2", "--json")
+    a = peak_rss_mb("attend", str(short), "--attention-bands", "2", "--json")
+    b = peak_rss_mb("attend", str(long), "--attention-bands", "2", "--json")
     # 240 s read whole as float64 was +180 MB (and twice that resampled); streamed: a few MB of results.
     assert b - a < 25, (a, b)
     assert b < 500, b
@@ -88,15 +88,15 @@ def test_streamed_map_is_decimated_and_equal_to_the_whole_run(speech48):
 
 def test_localise_memory_does_not_grow_with_length(wavs):
     short, long = wavs
-    a = peak_rss_mb("localise", str(short), "--model", "model:cortex", "--json")
-    b = peak_rss_mb("localise", str(long), "--model", "model:cortex", "--json")
+    a = peak_rss_mb("localise", str(short), "--localiser", "model:cortex", "--json")
+    b = peak_rss_mb("localise", str(long), "--localiser", "model:cortex", "--json")
     assert b - a < 40, (a, b)
     assert b < 500, b
 
 
 def test_simulate_memory_does_not_grow_with_length(tmp_path):
-    a = peak_rss_mb("simulate", "--out", str(tmp_path / "a"), "--seconds", "5", "--people", "1")
-    b = peak_rss_mb("simulate", "--out", str(tmp_path / "b"), "--seconds", "60", "--people", "1")
+    a = peak_rss_mb("simulate", "--out", str(tmp_path / "a"), "--seconds", "5", "--talkers", "1")
+    b = peak_rss_mb("simulate", "--out", str(tmp_path / "b"), "--seconds", "60", "--talkers", "1")
     # Kept whole (as before), 60 s of audio, its copies and the CSV rows were +200 MB.
     assert b - a < 40, (a, b)
     info = sf.info(str(tmp_path / "b" / "binaural.wav"))
@@ -110,10 +110,11 @@ def test_size_options_have_upper_limits(wavs, capsys):
     from speakerloc.cli import main
 
     short, _ = wavs
-    for opt, val, msg in (("--bands", "100000", "expected 1..256"), ("--frame-ms", "60000", "frame of"),
-                          ("--window", "100000", "expected 1..200")):
+    for opt, val, msg in (("--attention-bands", "100000", "in [1, 256]"),
+                          ("--attention-frame-ms", "60000", "in [5, 1000] ms"),
+                          ("--attention-window", "100000", "in [1, 200]")):
         assert main(["attend", str(short), opt, val]) == 2
         err = capsys.readouterr().err
         assert msg in err and "Traceback" not in err and err.count("\n") == 1, err
-    assert main(["localise", str(short), "--model", "model:cortex", "--window", "1000"]) == 2
+    assert main(["localise", str(short), "--localiser", "model:cortex", "--window", "1000"]) == 2
     assert "longer than the 10 s allowed" in capsys.readouterr().err

@@ -16,7 +16,7 @@ from speakerloc.errors import InputError
 
 def test_simulate_writes_audio_faces_truth_and_figure(tmp_path, capsys):
     out = tmp_path / "scene"
-    code = main(["simulate", "--people", "2", "--seconds", "3", "--out", str(out), "--seed", "4",
+    code = main(["simulate", "--talkers", "2", "--seconds", "3", "--out", str(out), "--seed", "4",
                  "--pan-track", "0:0,1:20", "--snr", "20", "--json"])
     assert code == 0
     summary = json.loads(capsys.readouterr().out)

@@ -94,7 +94,7 @@ def test_bad_unheard_options_are_refused():
 
 def test_simulate_cli_muted_and_whisperers(tmp_path, capsys):
     out = tmp_path / "s"
-    code = main(["simulate", "--people", "1", "--muted", "1", "--whisperers", "1", "--no-noise",
+    code = main(["simulate", "--talkers", "1", "--muted", "1", "--whisperers", "1", "--no-noise",
                  "--seconds", "2.5", "--seed", "2", "--out", str(out), "--json"])
     assert code == 0
     summary = json.loads(capsys.readouterr().out)

@@ -12,7 +12,7 @@ private network namespace of tools/yarp/run_isolated.sh).
    late: a talker on the left) and a real talking-face frame, and moves its joints under the
    control-board commands; ``speakerloc.live`` with the dlib streaming tracker sees the face in
    every step and the scripted rule turns the head to the left.
-3. Domain adaptation: ``speakerloc train-policy --resume default --robot yarp`` continues PPO
+3. Domain adaptation: ``speakerloc train-policy --adapt default --robot yarp`` continues PPO
    from the shipped policy on the peer (its first decision the saved policy's own), writes its
    checkpoints and stops the neck at the end.
 """
@@ -324,7 +324,7 @@ def test_live_loop_closed_on_a_real_peer_with_dlib_faces(yarp_env, peer_starter,
 
 def test_train_policy_resume_on_a_real_peer_continues_the_saved_policy(yarp_env, peer_starter, tmp_path,
                                                                         monkeypatch):
-    """``speakerloc train-policy --resume default --robot yarp``: PPO continued on the body, the
+    """``speakerloc train-policy --adapt default --robot yarp``: PPO continued on the body, the
     first decision the saved policy's own, checkpoints written, the head stopped at the end."""
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
@@ -355,7 +355,7 @@ def test_train_policy_resume_on_a_real_peer_continues_the_saved_policy(yarp_env,
     real = T.adapt
     monkeypatch.setattr(T, "adapt", lambda *a, **kw: real(*a, **{**kw, "callback": seen}))
     out = tmp_path / "adapted"
-    r = CliRunner().invoke(app, ["train-policy", "--resume", "default", "--robot", "yarp", "--prefix", "/icubAdapt",
+    r = CliRunner().invoke(app, ["train-policy", "--adapt", "default", "--robot", "yarp", "--prefix", "/icubAdapt",
                                  "--server", f"{host}:{port}", "--transport", "pure", "--timeout", "3",
                                  "--steps", "24", "--n-steps", "12", "--out", str(out), "--json"])
     assert r.exit_code == 0, (r.output, r.exception)

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import functools
+import math
 import sys
+import warnings
 
 from ..errors import InputError as SpeakerlocInputError
-from ..errors import SpeakerlocError
+from ..errors import SpeakerlocError, TruncatedInputWarning
 from ._app import app
 
 # Importing a module registers its commands on ``app``.
@@ -31,9 +34,6 @@ def _refuse_non_finite(callback):
     """Wrap a command so that a NaN or inf float option is refused before any work is done
     (``--snr nan`` made noiseless scenes and wrote NaN into JSON); typer still reads the
     command's own signature through ``__wrapped__``."""
-    import functools
-    import math
-
     @functools.wraps(callback)
     def checked(*args, **kwargs):
         for name, v in kwargs.items():
@@ -55,10 +55,6 @@ def main(argv: list[str] | None = None) -> int:
 
     Usage errors (unknown command, bad option) are click's own: a usage line and status 2.
     """
-    import warnings
-
-    from ..errors import TruncatedInputWarning
-
     show = warnings.showwarning
 
     def one_line(message, category, *args, **kwargs):

@@ -4,7 +4,18 @@ from __future__ import annotations
 
 import typer
 
-app = typer.Typer(
+from ._options import Command
+
+
+class _App(typer.Typer):
+    """A Typer whose commands are :class:`~speakerloc.cli._options.Command` (defaults read from
+    their dataclasses, renamed options kept as deprecated aliases)."""
+
+    def command(self, *args, cls=None, **kwargs):
+        return super().command(*args, cls=cls or Command, **kwargs)
+
+
+app = _App(
     name="speakerloc",
     help="Self-supervised speaker localisation for a robot head (iCub defaults).",
     no_args_is_help=True,

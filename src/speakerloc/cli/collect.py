@@ -2,35 +2,43 @@
 
 from __future__ import annotations
 
+import inspect
 import json
 import sys
 from pathlib import Path
 
 import typer
 
+from ..config import AttentionConfig
 from ..errors import InputError
 from ._app import app
+from ._options import (
+    Explore,
+    FromConfig,
+    Gate,
+    Robot,
+    YarpOptions,
+    _show_range,
+    attention_given,
+    attention_options,
+    head_option,
+    json_option,
+    quiet_option,
+    resolve_head,
+    robot_option,
+    talker_range,
+    talkers_option,
+    yarp_options,
+)
 
-
-def _resolve_head(head: str) -> str:
-    """``icub``, ``cortex`` (the measured Surrey set in the shared data) or a SOFA path."""
-    if head == "icub":
-        return "icub"
-    if head in ("cortex", "surrey"):
-        from ..data import data_path
-
-        return str(data_path("brir", "UniS_Anechoic_BRIR_48k.sofa"))
-    p = Path(head)
-    if p.suffix.lower() != ".sofa":
-        raise InputError(f"--head {head!r}: expected 'icub', 'cortex' or the path of a .sofa file")
-    if not p.is_file():
-        raise InputError(f"--head {head}: the SOFA file does not exist")
-    return str(p)
+_CFG = "speakerloc.selfsup.collect:CollectConfig"
+_COLLECT = "speakerloc.selfsup.collect:collect"
 
 
 def _check_resume(ctx, out: Path, given: dict) -> None:
     """``--resume`` continues with the stored settings: an option given on the command line with
     another value than the stored one is refused, with the difference (it was silently ignored)."""
+    # SciPy and h5py: not at `speakerloc --help`
     from ..selfsup.dataset import Dataset
 
     explicit = {k: v for k, v in given.items()
@@ -60,84 +68,75 @@ def _check_resume(ctx, out: Path, given: dict) -> None:
 
 
 @app.command("collect")
+@attention_options
+@yarp_options
 def collect_cmd(
     ctx: typer.Context,
     out: Path = typer.Option(..., "--out", "-o", help="Dataset folder to write (or to continue with --resume)."),
-    robot: str = typer.Option("sim", "--robot", help="Body: sim (simulated scenes) | yarp (the iCub over YARP)."),
-    prefix: str = typer.Option("/icub", "--prefix", help="YARP robot port prefix: /icub or /icubSim."),
-    server: str = typer.Option(None, "--server", help="YARP name server host:port [default: $SPEAKERLOC_YARP_SERVER, "
-                               "the YARP config, or 127.0.0.1:10000]."),
-    transport: str = typer.Option("auto", "--transport", help="YARP client: auto | bindings | pure."),
-    timeout: float = typer.Option(2.0, "--timeout", min=0.1, help="YARP: seconds for each network operation."),
-    rpc_port: str = typer.Option(None, "--rpc-port", help="YARP control-board RPC port [detected: "
-                                 "<prefix>/head/nws/rpc:i (4.x) or <prefix>/head/rpc:i (3.x)]."),
-    command_port: str = typer.Option(None, "--command-port", help="YARP control-board streaming port "
-                                     "[<prefix>/head/command:i]."),
-    faces: str = typer.Option("dlib", "--faces", help="YARP: face detector on the camera images: dlib | none."),
+    robot: Robot = robot_option("Body: sim (simulated scenes) | yarp (the iCub over YARP)."),
     seconds: float = typer.Option(None, "--seconds", help="YARP: stop after this much robot time (s) "
                                   "[default: at --samples or Ctrl-C]."),
-    segment: float = typer.Option(30.0, "--segment-seconds", help="YARP: commit the labels every this many "
-                                  "seconds of robot time."),
-    head: str = typer.Option("icub", "--head", help="Simulated ears: icub (free-field pair in the room), "
-                             "cortex (measured Surrey set + simulated reflections) or a SOFA path."),
+    segment: float = typer.Option(FromConfig(f"{_COLLECT}(segment_s)"), "--segment-seconds",
+                                  help="YARP: commit the labels every this many seconds of robot time."),
+    head: str = head_option(),
     samples: int = typer.Option(2000, "--samples", "-n", help="Stop once the dataset holds this many labels "
                                 "(YARP: checked after each segment)."),
-    policy: str = typer.Option("scripted", "--policy", help="scripted | random | default | PATH of a trained policy."),
+    policy: str = typer.Option(FromConfig(f"{_COLLECT}(policy)"), "--policy", help="scripted | random | default | PATH of a trained policy."),
     seed: int = typer.Option(0, "--seed", help="Seed of the scenes and the exploration."),
     resume: bool = typer.Option(False, "--resume", help="Continue an interrupted dataset (same config)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing dataset at --out."),
-    rt60: float = typer.Option(0.3, "--rt60", help="Room reverberation time (s)."),
-    snr: float = typer.Option(10.0, "--snr", help="Diffuse-noise SNR (dB)."),
-    talkers: str = typer.Option("2,3", "--talkers", help="Range of talking faces per scene, LO,HI."),
-    scene_s: float = typer.Option(40.0, "--scene-seconds", help="Length of one simulated scene (s)."),
+    rt60: float = typer.Option(FromConfig(f"{_CFG}.rt60_s"), "--rt60", help="Room reverberation time (s)."),
+    snr: float = typer.Option(FromConfig(f"{_CFG}.snr_db"), "--snr", help="Diffuse-noise SNR (dB)."),
+    talkers: str = talkers_option(FromConfig(f"{_CFG}.n_talkers", _show_range), "Talking faces per scene"),
+    scene_s: float = typer.Option(FromConfig(f"{_CFG}.scene_s"), "--scene-seconds",
+                                  help="Length of one simulated scene (s)."),
     max_label_azimuth: float = typer.Option(
         None, "--max-label-azimuth",
         help="Drop labels beyond ±this azimuth (deg) [default: 90 for a measured set covering only -90..90, "
              "none for icub]."),
-    sr: int = typer.Option(16000, "--sr", help="Sim: rate (Hz) of the stored evidence and of the rendering "
+    sr: int = typer.Option(FromConfig(f"{_CFG}.sr"), "--sr", help="Sim: rate (Hz) of the stored evidence and of the rendering "
                            "(YARP: the evidence is stored at the sound stream's rate)."),
-    explore: str = typer.Option("away", "--explore", help="Glances after a label: away (from the confirmed "
+    explore: Explore = typer.Option(FromConfig(f"{_CFG}.explore_mode"), "--explore", help="Glances after a label: away (from the confirmed "
                                 "face) | random (anywhere in the neck's range) | edges (near a neck limit: more labels beyond ±60°)."),
-    gate: str = typer.Option("itd", "--gate", help="Consistency gate with the chunk's GCC-PHAT: itd (sines) | "
+    gate: Gate = typer.Option(FromConfig(f"{_CFG}.consistency_mode"), "--gate", help="Consistency gate with the chunk's GCC-PHAT: itd (sines) | "
                              "azimuth (angles) | off."),
     max_scenes: int = typer.Option(None, "--max-scenes", help="Stop after this many scenes in this session."),
     workers: int = typer.Option(1, "--workers", min=1, help="Sim: scenes run at once on Ray workers (the "
                                 "dataset is the serial one for the same seed)."),
     address: str = typer.Option(None, "--address", help="With --workers: the Ray cluster to join (ray start "
                                 "--head prints it) [default: a local Ray]."),
-    as_json: bool = typer.Option(False, "--json", help="Print the counts and the label quality as JSON."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    as_json: bool = json_option("the counts and the label quality"),
+    quiet: bool = quiet_option(),
+    attention: AttentionConfig = None,
+    yarp: YarpOptions = None,
 ) -> None:
     """Run a policy on the robot; label the binaural evidence of each speech onset with the
     direction of the face it then fixates; write the dataset (append-safe, resumable).
 
     On the iCub (--robot yarp) there is no ground truth: the label-quality fields are null,
     with the reason; Ctrl-C stops the head and keeps every committed segment (--resume continues)."""
+    # the collector runs the loop (SciPy, Gymnasium, torch): not at `speakerloc --help`
     from ..selfsup.collect import CollectConfig, collect
-    from .run import parse_server
 
-    if robot not in ("sim", "yarp"):
-        raise InputError(f"--robot {robot!r}: expected sim or yarp")
+    robot, explore, gate = robot.value, explore.value, gate.value
     if robot != "sim" and (workers > 1 or address is not None):
         raise InputError("--workers and --address spread simulated scenes; a body (--robot yarp) collects serially")
-    host, port = parse_server(server)
     if seconds is not None and not seconds > 0:
         raise InputError(f"--seconds must be positive, got {seconds}")
-    if faces not in ("dlib", "none"):
-        raise InputError(f"--faces {faces!r}: expected dlib or none")
-    try:
-        lo, hi = (int(v) for v in talkers.split(","))
-    except ValueError:
-        raise InputError(f"--talkers {talkers!r}: expected LO,HI like 2,3") from None
-    h = _resolve_head(head)
+    lo, hi = talker_range(talkers)
+    h = resolve_head(head)
     if max_label_azimuth is None and h != "icub":
         max_label_azimuth = 90.0
-    if gate not in ("itd", "azimuth", "off"):
-        raise InputError(f"--gate {gate!r}: expected itd, azimuth or off")
+    # --gate off: no consistency gate; otherwise CollectConfig's own tolerance
+    gate_kw = {"consistency_deg": None} if gate == "off" else {"consistency_mode": gate}
     cfg = CollectConfig(sr=sr, rt60_s=rt60, snr_db=snr, n_talkers=(lo, hi), scene_s=scene_s,
-                        max_label_azimuth_deg=max_label_azimuth, explore_mode=explore,
-                        consistency_mode="itd" if gate == "off" else gate,
-                        consistency_deg=None if gate == "off" else 25.0)
+                        max_label_azimuth_deg=max_label_azimuth, explore_mode=explore, **gate_kw)
+    extra = {}
+    if "attention" in inspect.signature(collect).parameters:
+        extra["attention"] = attention
+    elif attention_given(ctx):
+        raise InputError("the --attention-* options of collect need a collector that takes an AttentionConfig; "
+                         "this one uses the policy's own attention (leave them out)")
     if resume and overwrite:
         raise InputError("--resume and --overwrite exclude each other")
     if resume:
@@ -171,20 +170,22 @@ def collect_cmd(
         bar.start()
     try:
         if robot == "sim" and (workers > 1 or address is not None):
+            # Ray: not at `speakerloc --help`
             from ..parallel import collect_parallel
 
             res = collect_parallel(out, workers=workers, address=address, samples=samples, head=h, config=cfg,
                                    policy=policy, seed=seed, resume=resume, overwrite=overwrite,
-                                   max_scenes=max_scenes, progress=progress)
+                                   max_scenes=max_scenes, progress=progress, **extra)
         elif robot == "sim":
             res = collect(out, samples=samples, head=h, config=cfg, policy=policy, seed=seed, resume=resume,
-                          overwrite=overwrite, max_scenes=max_scenes, progress=progress)
+                          overwrite=overwrite, max_scenes=max_scenes, progress=progress, **extra)
         else:
+            kw = yarp.robot_kwargs()
             res = collect(out, samples=samples, config=cfg, policy=policy, seed=seed, resume=resume,
-                          overwrite=overwrite, progress=progress, robot="yarp", prefix=prefix, host=host,
-                          port=port, transport=transport, timeout=timeout, face_detector=faces,
-                          seconds=seconds, segment_s=segment,
-                          yarp_options={"rpc_port": rpc_port, "command_port": command_port})
+                          overwrite=overwrite, progress=progress, robot="yarp", prefix=kw.pop("prefix"),
+                          host=kw.pop("host"), port=kw.pop("port"), transport=kw.pop("transport"),
+                          timeout=kw.pop("timeout"), face_detector=kw.pop("face_detector"),
+                          seconds=seconds, segment_s=segment, yarp_options=kw, **extra)
     finally:
         if bar is not None:
             bar.stop()

@@ -9,7 +9,11 @@ import numpy as np
 import typer
 
 from ..atomic import write_json
+from ..errors import AudioInputError, InputError
 from ._app import app
+from ._options import FromConfig, json_option, quiet_option
+
+_ANALYSE = "speakerloc.cli.correlate:analyse"
 
 
 def analyse(
@@ -25,8 +29,8 @@ def analyse(
     progress=None,
 ) -> dict:
     """Everything ``correlate`` prints, as a dict (the ``--json`` layout plus a few extras under ``_``)."""
+    # SciPy's signal tools and OpenCV: not at `speakerloc --help`
     from ..audio.envelope import hilbert_envelope
-    from ..errors import AudioInputError, InputError
     from ..sync import active_speaker, correlate_windows, estimate_lag, windows
     from ..vision import cached_face_tracks, extract_face_tracks, probe, read_audio
 
@@ -105,13 +109,18 @@ def analyse(
 def correlate_cmd(
     video: Path = typer.Argument(..., help="Video file with one or more faces (its own audio track unless --audio)."),
     audio: Path = typer.Option(None, "--audio", help="Separate audio file (WAV) whose t=0 is the video's start."),
-    window: float = typer.Option(10.0, "--window", help="Window length (s); longer than the clip = the whole clip."),
-    hop: float = typer.Option(1.0, "--hop", help="Hop between windows (s)."),
-    max_lag: float = typer.Option(0.3, "--max-lag", help="Search the audio-video lag within ± this (s); 0 = no search."),
-    alpha: float = typer.Option(0.05, "--alpha", help="Significance level for the calibrated p."),
-    detect_every: int = typer.Option(5, "--detect-every", help="Run the face detector every N frames."),
+    window: float = typer.Option(FromConfig(f"{_ANALYSE}(window_s)"), "--window",
+                                 help="Window length (s); longer than the clip = the whole clip."),
+    hop: float = typer.Option(FromConfig(f"{_ANALYSE}(hop_s)"), "--hop", help="Hop between windows (s)."),
+    max_lag: float = typer.Option(FromConfig(f"{_ANALYSE}(max_lag_s)"), "--max-lag",
+                                  help="Search the audio-video lag within ± this (s); 0 = no search."),
+    alpha: float = typer.Option(FromConfig(f"{_ANALYSE}(alpha)"), "--alpha",
+                                help="Significance level for the calibrated p."),
+    detect_every: int = typer.Option(FromConfig(f"{_ANALYSE}(detect_every)"), "--detect-every",
+                                     help="Run the face detector every N frames."),
     no_cache: bool = typer.Option(False, "--no-cache", help="Do not read or write the face-track cache."),
-    as_json: bool = typer.Option(False, "--json", help="Print JSON instead of tables."),
+    as_json: bool = json_option(help_text="Print JSON instead of tables."),
+    quiet: bool = quiet_option(),
     report: Path = typer.Option(None, "--report", help="Write figures (PNG) into this folder."),
 ) -> None:
     """Correlate each face's mouth area with the speech envelope; say who is talking per window."""
@@ -121,7 +130,7 @@ def correlate_cmd(
 
     console = Console(stderr=True)
     with Progress(TextColumn("faces"), BarColumn(), TextColumn("{task.completed}/{task.total} frames"),
-                  TimeRemainingColumn(), console=console, transient=True, disable=as_json) as prog:
+                  TimeRemainingColumn(), console=console, transient=True, disable=as_json or quiet) as prog:
         task = prog.add_task("faces", total=None)
 
         def progress(done, total):
@@ -160,6 +169,7 @@ def correlate_cmd(
 
 
 def _write_report(folder: Path, video: Path, out: dict, extra: dict) -> None:
+    # matplotlib and OpenCV: not at `speakerloc --help`
     from ..report.sync import plot_annotated_frame, plot_mouth_envelope, plot_r_windows
     from ..vision import iter_frames
 

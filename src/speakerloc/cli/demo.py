@@ -2,45 +2,64 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from pathlib import Path
 
 import typer
 
+from ..config import AttentionConfig
 from ..errors import InputError
 from ._app import app
+from ._options import (
+    FromConfig,
+    attention_given,
+    attention_options,
+    json_option,
+    quiet_option,
+    runs_option,
+)
 
 
 @app.command("demo")
+@attention_options
 def demo_cmd(
     ctx: typer.Context,
     quick: bool = typer.Option(False, "--quick", help="Every stage at toy sizes (about a minute; at most 3)."),
     train: bool = typer.Option(False, "--train", help="Train the head policy instead of loading the shipped one."),
-    name: str | None = typer.Option(None, "--name", help="Run folder name under --root (default: demo, or demo-quick)."),
-    root: Path = typer.Option(Path("runs"), "--root", help="Folder of the runs (relative to the working directory)."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the scene, the collection and the training."),
+    name: str | None = typer.Option(None, "--name", help="Run folder name under --runs (default: demo, or demo-quick)."),
+    runs: Path = runs_option(),
+    seed: int = typer.Option(FromConfig("speakerloc.pipeline:DemoConfig.seed"), "--seed",
+                             help="Seed of the scene, the collection and the training."),
     stages: str | None = typer.Option(
         None, "--stages", help="Comma list of stages to run (scene,attention,sync,policy,collect,localiser,tracks); "
                                "the report is always written."),
     config: Path | None = typer.Option(None, "--config", help="A config.json of an earlier run to reproduce."),
     screenshot: bool = typer.Option(False, "--screenshot",
                                     help="Also open the report in headless Chromium and save report.png."),
-    as_json: bool = typer.Option(False, "--json", help="Print metrics.json to stdout at the end."),
-    no_progress: bool = typer.Option(False, "--no-progress", help="No progress bars."),
+    as_json: bool = json_option(help_text="Print metrics.json to stdout at the end."),
+    quiet: bool = quiet_option(),
+    attention: AttentionConfig = None,
 ) -> None:
     """Build a scene, show the audio attention and who is talking, evaluate the head policy
     against the baselines, collect a self-labelled dataset with it, train the deep localiser on
     it and score it against the Bayesian map and GCC-PHAT and in the bypass mode; write
-    runs/<name>/ (report.html, every figure as PNG, metrics.json, config.json)."""
+    runs/<name>/ (report.html, every figure as PNG, metrics.json, config.json with the attention
+    every stage runs)."""
+    # every stage's libraries (SciPy, torch, matplotlib) load from here: not at `speakerloc --help`
     from ..pipeline import DemoConfig, run_demo, screenshot_report
 
+    root = runs
+    has_attention = "attention" in {f.name for f in dataclasses.fields(DemoConfig)}
     if config is not None:
         # a reproduced run is the file's configuration: a preset or seed beside it would be
         # silently dropped, so say so instead (only --name may rename the run folder)
         # by name: typer ships its own copy of click, whose ParameterSource is another enum
         given = [f"--{p}" for p in ("quick", "train", "seed")
                  if getattr(ctx.get_parameter_source(p), "name", "") == "COMMANDLINE"]
+        if attention_given(ctx):
+            given.append("--attention-*")
         if given:
             raise InputError(f"--config {config} reproduces that run's configuration; {', '.join(given)} "
                              "cannot change it (edit the file, or drop --config)")
@@ -63,9 +82,14 @@ def demo_cmd(
         kw = {"seed": seed, "train_policy": train}
         if name is not None:
             kw["name"] = name
+        if has_attention:
+            kw["attention"] = attention
+        elif attention_given(ctx):
+            raise InputError("the --attention-* options need a demo that takes an AttentionConfig "
+                             "(DemoConfig.attention); this one runs the loop's own (leave them out)")
         cfg = DemoConfig.quick(**kw) if quick else DemoConfig.full(**kw)
     want = None if stages is None else [s.strip() for s in stages.split(",") if s.strip()]
-    progress = not no_progress and not as_json and sys.stderr.isatty()
+    progress = not quiet and not as_json and sys.stderr.isatty()
 
     def log(line: str) -> None:
         print(line, file=sys.stderr, flush=True)

@@ -10,7 +10,9 @@ from pathlib import Path
 
 import typer
 
+from ..errors import AudioInputError, InputError
 from ._app import app
+from ._options import EnhanceMethod, FromConfig, json_option, quiet_option, value
 
 
 def run_enhance(
@@ -25,15 +27,15 @@ def run_enhance(
     progress=None,
 ) -> dict:
     """Enhance ``file`` towards ``azimuth`` (deg) or a track file's direction; write ``out``."""
+    # SciPy's signal tools: not at `speakerloc --help`
     from ..audio.io import load_audio, save_audio
-    from ..enhance import EnhanceConfig, enhance
+    from ..enhance import EnhanceConfig, Enhancer, enhance
     from ..enhance.core import check_azimuth
     from ..enhance.steer import read_track
-    from ..errors import AudioInputError, InputError
 
     if (azimuth is None) == (track is None):
         raise InputError("give exactly one of --azimuth DEG or --track tracks.json")
-    cfg = EnhanceConfig(method=method)
+    cfg = EnhanceConfig(method=value(method))
     y, sr = load_audio(file, sr=None)
     if y.shape[0] != 2:
         raise AudioInputError(
@@ -54,8 +56,6 @@ def run_enhance(
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     save_audio(out, enhanced[None, :], sr)
-    from ..enhance import Enhancer
-
     lat = Enhancer(sr, head=head, config=cfg).latency_samples / sr
     seconds = y.shape[1] / sr
     return {
@@ -72,9 +72,11 @@ def enhance_cmd(
     track: Path = typer.Option(None, "--track", help="JSON track file: {t, azimuth_ego} or track rows (id, t, azimuth_ego, talking)."),
     track_id: int = typer.Option(None, "--track-id", help="Which track of the file (default: the one talking most)."),
     out: Path = typer.Option(Path("attended.wav"), "--out", help="Output mono WAV (24-bit, input rate)."),
-    method: str = typer.Option("mask", "--method", help="mask | mvdr | ds"),
+    method: EnhanceMethod = typer.Option(FromConfig("speakerloc.enhance:EnhanceConfig.method"), "--method",
+                                         help="The spatial filter: mask | mvdr | ds."),
     head: str = typer.Option("icub", "--head", help="icub | free-field | spherical | PATH.sofa (whose transfer functions steer)."),
-    json_out: bool = typer.Option(False, "--json", help="Print what was done as JSON."),
+    json_out: bool = json_option("what was done"),
+    quiet: bool = quiet_option(),
 ) -> None:
     """The attended talker's voice: a spatial filter (binaural time-frequency mask from the head's
     interaural cues, optionally an MVDR beamformer) steered by a direction or a track, streaming."""
@@ -83,7 +85,7 @@ def enhance_cmd(
 
     err = Console(stderr=True)
     kw = dict(out=out, azimuth=azimuth, track=track, track_id=track_id, method=method, head=head)
-    if json_out or not sys.stderr.isatty():
+    if json_out or quiet or not sys.stderr.isatty():
         info = run_enhance(file, **kw)
     else:
         with Progress(console=err, transient=True) as prog:

@@ -11,14 +11,16 @@ import typer
 
 from ..errors import InputError
 from ._app import app
+from ._checks import check_writable
+from ._options import FromConfig, HeadModel, json_option, quiet_option
 
-_METHODS = "bayes,gcc-phat,srp-phat,music"
+_EVAL = "speakerloc.evaluation:evaluate_localisation"
 
 
 def _parse_methods(text: str) -> list[str]:
     names = [m.strip() for m in text.split(",") if m.strip()]
     if not names:
-        raise InputError(f"--methods {text!r} names no method; expected a comma list like {_METHODS}")
+        raise InputError(f"--methods {text!r} names no method; expected a comma list like gcc-phat,music")
     return names
 
 
@@ -29,20 +31,25 @@ def evaluate_localisation_cmd(
     noise: Path | None = typer.Option(None, "--noise", help="Folder of noise recordings [default: shared data noise/]."),
     snr: float = typer.Option(10.0, "--snr", help="SNR (dB) of the diffuse noise in each segment."),
     no_noise: bool = typer.Option(False, "--no-noise", help="Clean speech: no noise at all."),
-    segment: float = typer.Option(0.5, "--segment", help="Segment length (s)."),
+    segment: float = typer.Option(FromConfig(f"{_EVAL}(segment_s)"), "--segment", help="Segment length (s)."),
     azimuths: str | None = typer.Option(
         None, "--azimuths", help="Azimuths to test, START:STOP:STEP or A,B,C (deg, + left) [default: all measured in -90..90]."
     ),
-    methods: str = typer.Option(_METHODS, "--methods", help="Comma list of methods."),
-    head_model: str = typer.Option("measured", "--head-model", help="measured | spherical | free-field."),
+    methods: str = typer.Option(FromConfig(f"{_EVAL}(methods)", ",".join), "--methods",
+                                help="Comma list of methods (model:icub, model:cortex or model:FILE for a deep "
+                                     "localiser)."),
+    head_model: HeadModel = typer.Option(FromConfig(f"{_EVAL}(head_model)"), "--head-model",
+                                         help="Head model of the baselines: measured | spherical | free-field."),
     max_segments: int | None = typer.Option(None, "--max-segments", help="At most N speech segments per file."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the noise excerpts."),
+    seed: int = typer.Option(FromConfig(f"{_EVAL}(seed)"), "--seed", help="Seed of the noise excerpts."),
     out: Path | None = typer.Option(None, "--out", help="Write summary, config and per-segment results as JSON."),
     plot: Path | None = typer.Option(None, "--plot", help="Save a figure of the error by azimuth (PNG/PDF/SVG)."),
-    as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON instead of a table."),
+    as_json: bool = json_option(help_text="Print the summary as JSON instead of a table."),
+    quiet: bool = quiet_option(),
 ) -> None:
     """Render real speech from each measured direction, add real diffuse noise, and score the
     localisation methods: MAE, % within 5° and 10°, front/back confusions, time per segment."""
+    # SciPy's signal tools and rich's renderers: not at `speakerloc --help`
     from rich.console import Console
     from rich.progress import (
         BarColumn,
@@ -72,8 +79,6 @@ def evaluate_localisation_cmd(
         if p is not None and not p.parent.exists():
             raise InputError(f"{what} {p}: folder {p.parent} does not exist")
         if p is not None:
-            from ._checks import check_writable
-
             check_writable(p, what)
 
     with warnings.catch_warnings():
@@ -84,6 +89,8 @@ def evaluate_localisation_cmd(
         state: dict = {}
 
         def progress(done: int, total: int) -> None:
+            if quiet or as_json:
+                return
             if "bar" not in state:
                 state["bar"] = Progress(
                     TextColumn("[bold]evaluating[/bold]"), BarColumn(), MofNCompleteColumn(),
@@ -97,7 +104,7 @@ def evaluate_localisation_cmd(
             result = evaluate_localisation(
                 sofa=hr, speech_files=speech_files, noise_files=noise_files,
                 snr_db=None if no_noise else snr, segment_s=segment, azimuths=az, methods=names,
-                head_model=head_model, seed=seed, max_segments_per_file=max_segments, progress=progress,
+                head_model=head_model.value, seed=seed, max_segments_per_file=max_segments, progress=progress,
             )
         finally:
             if "bar" in state:
@@ -106,6 +113,7 @@ def evaluate_localisation_cmd(
     if out is not None:
         result.save_json(out)
     if plot is not None:
+        # matplotlib: not at `speakerloc --help`
         from ..report.localisation import plot_error_by_azimuth
 
         plot_error_by_azimuth(result, plot)

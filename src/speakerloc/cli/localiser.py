@@ -3,38 +3,54 @@
 from __future__ import annotations
 
 import json
+import sys
 import warnings
 from pathlib import Path
 
 import numpy as np
 import typer
 
+from ..config import MIC_DISTANCE_M
+from ..data import data_path, noise_files, speech_files
 from ..errors import InputError, SofaConventionWarning
 from ._app import app
+from ._checks import check_writable
+from ._options import FromConfig, json_option, localiser_option, quiet_option
+
+_TRAIN = "speakerloc.localiser.train:TrainConfig"
+_LOCALISE = "speakerloc.localiser.infer:Localiser.localise_file"
+_RENDER = "speakerloc.selfsup.dataset:render_dataset"
 
 
 @app.command("train-localiser")
 def train_localiser(
     dataset: Path = typer.Argument(..., help="Dataset folder (speakerloc.selfsup.dataset)."),
     out: Path = typer.Option(..., "--out", "-o", help="Model file to write (.pt); curve JSON/PNG go beside it."),
-    epochs: int = typer.Option(30, "--epochs", min=1, help="Training epochs."),
-    seed: int = typer.Option(0, "--seed", help="Random seed (numpy, torch, augmentation)."),
-    batch_size: int = typer.Option(128, "--batch-size", min=2),
-    lr: float = typer.Option(2e-3, "--lr", help="Peak learning rate (one-cycle schedule)."),
-    augment_copies: int = typer.Option(2, "--augment-copies", min=0, help="Noisy, re-levelled copies per sample."),
-    members: int = typer.Option(1, "--members", min=1, help="Networks trained side by side; their posteriors are averaged."),
-    clean: float = typer.Option(None, "--clean", min=1.0, help="Label cleaning: refit without the self-labels a first fit disagrees with by more than this (deg)."),
-    sigma_az: float = typer.Option(4.0, "--sigma-az", min=0.5, help="Width (deg) of the Gaussian azimuth target."),
-    val_fraction: float = typer.Option(0.15, "--val-fraction", help="Most recent share of samples kept for validation."),
-    time_limit: float = typer.Option(None, "--time-limit", help="Stop training after this many seconds."),
-    max_samples: int = typer.Option(None, "--max-samples", help="Use only the first N samples."),
-    as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+    epochs: int = typer.Option(FromConfig(f"{_TRAIN}.epochs"), "--epochs", min=1, help="Training epochs."),
+    seed: int = typer.Option(FromConfig(f"{_TRAIN}.seed"), "--seed", help="Random seed (numpy, torch, augmentation)."),
+    batch_size: int = typer.Option(FromConfig(f"{_TRAIN}.batch_size"), "--batch-size", min=2,
+                                   help="Samples per training batch."),
+    lr: float = typer.Option(FromConfig(f"{_TRAIN}.lr"), "--lr", help="Peak learning rate (one-cycle schedule)."),
+    augment_copies: int = typer.Option(FromConfig(f"{_TRAIN}.augment_copies"), "--augment-copies", min=0,
+                                       help="Noisy, re-levelled copies per sample."),
+    members: int = typer.Option(FromConfig(f"{_TRAIN}.members"), "--members", min=1,
+                                help="Networks trained side by side; their posteriors are averaged."),
+    clean: float = typer.Option(FromConfig(f"{_TRAIN}.clean_deg"), "--clean", min=1.0,
+                                help="Label cleaning: refit without the self-labels a first fit disagrees with "
+                                     "by more than this (deg)."),
+    sigma_az: float = typer.Option(FromConfig(f"{_TRAIN}.sigma_az_deg"), "--sigma-az", min=0.5,
+                                   help="Width (deg) of the Gaussian azimuth target."),
+    val_fraction: float = typer.Option(FromConfig(f"{_TRAIN}.val_fraction"), "--val-fraction",
+                                       help="Most recent share of samples kept for validation."),
+    time_limit: float = typer.Option(FromConfig(f"{_TRAIN}.time_limit_s"), "--time-limit",
+                                     help="Stop training after this many seconds."),
+    max_samples: int = typer.Option(FromConfig(f"{_TRAIN}.max_samples"), "--max-samples",
+                                    help="Use only the first N samples."),
+    as_json: bool = json_option(),
+    quiet: bool = quiet_option(),
 ) -> None:
     """Train the deep localiser on a dataset's labels (never on its truth group)."""
-    import sys
-
-    from ..cli._checks import check_writable
+    # torch: not at `speakerloc --help`
     from ..localiser.train import TrainConfig, check_config, train
 
     if out.suffix != ".pt":
@@ -68,12 +84,13 @@ def train_localiser(
 @app.command("localise")
 def localise(
     file: Path = typer.Argument(..., help="Binaural recording (2 channels, channel 0 = left ear)."),
-    model: Path = typer.Option(..., "--model", "-m", help="Model file from train-localiser."),
-    hop: float = typer.Option(0.25, "--hop", help="Hop between windows (s)."),
-    window: float = typer.Option(0.5, "--window", help="Window length (s)."),
-    as_json: bool = typer.Option(False, "--json", help="Print JSON instead of a table."),
+    model: str = localiser_option(..., "The deep localiser"),
+    hop: float = typer.Option(FromConfig(f"{_LOCALISE}(hop_s)"), "--hop", help="Hop between windows (s)."),
+    window: float = typer.Option(FromConfig(f"{_LOCALISE}(win_s)"), "--window", help="Window length (s)."),
+    as_json: bool = json_option("the track"),
 ) -> None:
     """Azimuth and elevation over time from a binaural recording (any sample rate)."""
+    # torch: not at `speakerloc --help`
     from ..localiser.infer import SILENT_REASON, Localiser
 
     loc = Localiser.load(model)
@@ -92,7 +109,7 @@ def localise(
     console = Console()
     # A table per 500 rows: rich holds a whole table in memory before it prints it.
     for lo in range(0, len(track), 500):
-        t = Table(title=f"{file.name} · {model.name} ({loc.head}, {loc.sr} Hz)" if lo == 0 else None)
+        t = Table(title=f"{file.name} · {Path(model).name} ({loc.head}, {loc.sr} Hz)" if lo == 0 else None)
         for col in ("time (s)", "azimuth (°)", "elevation (°)", "confidence", "level (dBFS)"):
             t.add_column(col, justify="right")
         for i in range(lo, min(lo + 500, len(track))):
@@ -110,20 +127,22 @@ def render_dataset_cmd(
     sofa: Path = typer.Option(None, "--sofa", help="SOFA HRIR/BRIR set (default: the Surrey 48 kHz BRIRs)."),
     exclude: str = typer.Option("", "--exclude", help="Comma list of speech file names to leave out (held-out voices)."),
     only: str = typer.Option("", "--only", help="Comma list of speech file names to use (default: all)."),
-    snr: float = typer.Option(10.0, "--snr", help="Diffuse-noise SNR per chunk (dB)."),
-    chunk: float = typer.Option(0.5, "--chunk", help="Chunk length (s)."),
-    hop: float = typer.Option(0.5, "--hop", help="Hop between chunks (s)."),
+    snr: float = typer.Option(FromConfig(f"{_RENDER}(snr_db)"), "--snr", help="Diffuse-noise SNR per chunk (dB)."),
+    chunk: float = typer.Option(FromConfig(f"{_RENDER}(chunk_s)"), "--chunk", help="Chunk length (s)."),
+    hop: float = typer.Option(FromConfig(f"{_RENDER}(hop_s)"), "--hop", help="Hop between chunks (s)."),
     seconds: float = typer.Option(None, "--seconds", help="Use only the first N seconds of each voice."),
-    mic_distance: float = typer.Option(0.15, "--mic-distance", help="Ear distance of the head (m), metadata."),
-    seed: int = typer.Option(0, "--seed"),
-    overwrite: bool = typer.Option(False, "--overwrite"),
+    mic_distance: float = typer.Option(MIC_DISTANCE_M, "--mic-distance",
+                                       help="Ear distance of the head (m), metadata (the iCub's by default)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the noise excerpts and levels."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing dataset at OUT."),
+    quiet: bool = quiet_option(),
 ) -> None:
     """A ground-truth dataset: the shared real speech rendered at every measured direction, in noise."""
+    # rich, SciPy and h5py: not at `speakerloc --help`
     from rich.progress import Progress
 
     from ..audio.hrir import load_sofa
     from ..audio.io import load_audio
-    from ..data import data_path, noise_files, speech_files
     from ..selfsup.dataset import render_dataset
 
     with warnings.catch_warnings():
@@ -144,7 +163,7 @@ def render_dataset_cmd(
     stop = None if seconds is None else int(seconds * hr.sr)
     voices = [load_audio(f, sr=hr.sr, channels=1)[0][0][:stop] for f in use]
     noise = [load_audio(f, sr=hr.sr, channels=1)[0][0] for f in noise_files()]
-    with Progress() as bar:
+    with Progress(disable=quiet) as bar:
         task = bar.add_task("rendering", total=len(use) * len(hr))
         ds = render_dataset(out, hrirs=hr, speech=voices, noise=noise, mic_distance_m=mic_distance,
                             snr_db=snr, chunk_s=chunk, hop_s=hop, rng=seed, overwrite=overwrite,

@@ -2,18 +2,48 @@
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import json
+import math
 import sys
+import time
+import warnings
 from pathlib import Path
 
 import typer
 
+from ..atomic import write_json
+from ..config import AttentionConfig
 from ..errors import HeadLimitWarning, InputError
 from ._app import app
+from ._checks import check_writable
+from ._options import (
+    Algo,
+    Fidelity,
+    FromConfig,
+    Robot,
+    Scenario,
+    Sync,
+    YarpOptions,
+    attention_given,
+    attention_options,
+    json_option,
+    localiser_option,
+    quiet_option,
+    sync_option,
+    yarp_options,
+)
+
+_TRAIN = "speakerloc.rl.config:TrainConfig"
+_EVAL = "speakerloc.rl.evaluate:evaluate"
+_MEASURE = "speakerloc.rl.errormodel:measure"
 
 
-def _progress(total: int, what: str):
-    """A rich progress bar on stderr and its update callback ``cb(done, total)``."""
+def _progress(total: int, what: str, quiet: bool = False):
+    """A rich progress bar on stderr and its update callback ``cb(done, total)`` (``quiet``: none)."""
+    if quiet:
+        return contextlib.nullcontext(), (lambda done, n: None)
     from rich.console import Console
     from rich.progress import (
         BarColumn,
@@ -31,69 +61,68 @@ def _progress(total: int, what: str):
 
 
 @app.command("train-policy")
+@yarp_options
 def train_policy_cmd(
-    steps: int = typer.Option(300_000, "--steps", help="Environment steps (fast world)."),
+    steps: int = typer.Option(FromConfig(f"{_TRAIN}.total_steps"), "--steps", help="Environment steps (fast world)."),
     out: Path = typer.Option(Path("runs/policy"), "--out", help="Run folder (config, checkpoints, model, curve)."),
-    algo: str = typer.Option("ppo", "--algo", help="ppo | dqn."),
-    seed: int = typer.Option(0, "--seed", help="Training seed."),
-    n_envs: int = typer.Option(8, "--n-envs", help="Parallel fast environments."),
+    algo: Algo = typer.Option(FromConfig(f"{_TRAIN}.algo"), "--algo", help="ppo | dqn."),
+    seed: int = typer.Option(FromConfig(f"{_TRAIN}.seed"), "--seed", help="Training seed."),
+    n_envs: int = typer.Option(FromConfig(f"{_TRAIN}.n_envs"), "--n-envs", help="Parallel fast environments."),
     subproc: bool = typer.Option(False, "--subproc", help="Step the --n-envs environments in their own "
                                  "processes (one core each; the same rollouts and policy)."),
-    bc_steps: int = typer.Option(60_000, "--bc-steps", help="Scripted-rule steps cloned before RL (0 = none)."),
+    bc_steps: int = typer.Option(FromConfig(f"{_TRAIN}.bc_steps"), "--bc-steps",
+                                 help="Scripted-rule steps cloned before RL (0 = none)."),
     error_model: Path | None = typer.Option(
         None, "--error-model", help="Attention error model JSON (default: the shipped measured one)."),
     fresh: bool = typer.Option(False, "--fresh", help="Ignore checkpoints in --out and start over."),
-    resume_from: Path | None = typer.Option(
-        None, "--resume", help="Continue training this saved policy (a policy folder or its model.pt, "
-                               "'default' = the shipped one) on --robot: domain adaptation."),
-    robot: str = typer.Option(None, "--robot", help="With --resume: the body to train on, sim | yarp "
-                                                   "(default sim)."),
-    prefix: str = typer.Option("/icub", "--prefix", help="YARP robot port prefix: /icub or /icubSim."),
-    server: str = typer.Option(None, "--server", help="YARP name server host:port [default: $SPEAKERLOC_YARP_SERVER, "
-                                                      "the YARP config, or 127.0.0.1:10000]."),
-    transport: str = typer.Option("auto", "--transport", help="YARP client: auto | bindings | pure."),
-    faces: str = typer.Option("dlib", "--faces", help="YARP: face detector on the camera images: dlib | none."),
-    timeout: float = typer.Option(2.0, "--timeout", min=0.1, help="YARP: seconds for each network operation."),
+    adapt_from: Path | None = typer.Option(
+        None, "--adapt", help="Continue training this saved policy (a policy folder or its model.pt, "
+                              "'default' = the shipped one) on --robot: domain adaptation."),
+    robot: Robot = typer.Option(None, "--robot", help="With --adapt: the body to train on, sim | yarp "
+                                                     "(default sim)."),
     n_steps: int | None = typer.Option(
-        None, "--n-steps", help="With --resume: PPO rollout length (default: the model's own)."),
-    as_json: bool = typer.Option(False, "--json", help="Print the run summary as JSON."),
+        None, "--n-steps", help="With --adapt: PPO rollout length (default: the model's own)."),
+    as_json: bool = json_option("the run summary"),
+    quiet: bool = quiet_option(),
+    yarp: YarpOptions = None,
 ) -> None:
     """Train the head policy (PPO) in the fast world, whose attention follows the measured error
     model. Resumes from the latest checkpoint in --out. The default policy shipped with the
     package was made with ``speakerloc train-policy --out runs/policy`` (the defaults).
 
-    With ``--resume PATH --robot yarp`` it continues training a saved policy on the iCub
+    With ``--adapt PATH --robot yarp`` it continues training a saved policy on the iCub
     (the paper's domain adaptation on the real body): perception from the robot's own senses,
     the reward from the percept (R_face + R_corr), PPO updates with the model's rollout length,
     atomic checkpoints in --out (rerun the same command to continue). ``--robot sim`` does the
     same on a simulated scene through the same code path."""
+    # training loads torch and Stable-Baselines3: not at `speakerloc --help`
+    from ..rl.config import TrainConfig
     from ..rl.errormodel import ErrorModel
-    from ..rl.train import TrainConfig, train
-    from ._checks import check_writable
+    from ..rl.train import train
 
     if steps < 1:
         raise InputError(f"--steps must be >= 1, got {steps}")
     check_writable(out, "--out", folder=True)
-    if resume_from is None and (robot is not None or n_steps is not None):
-        raise InputError("--robot and --n-steps go with --resume PATH (training a saved policy on a body); "
-                         "without --resume, train-policy trains in the fast world")
-    if resume_from is not None:
-        info = _adapt(out, resume_from, robot=robot or "sim", steps=steps, seed=seed, fresh=fresh,
-                      prefix=prefix, server=server, transport=transport, faces=faces, timeout=timeout,
-                      n_steps=n_steps, progress=not as_json and sys.stderr.isatty())
+    if adapt_from is None and (robot is not None or n_steps is not None):
+        raise InputError("--robot and --n-steps go with --adapt PATH (training a saved policy on a body); "
+                         "without --adapt, train-policy trains in the fast world")
+    progress = not (quiet or as_json) and sys.stderr.isatty()
+    if adapt_from is not None:
+        info = _adapt(out, adapt_from, robot=(robot or Robot.sim).value, steps=steps, seed=seed, fresh=fresh,
+                      yarp=yarp, n_steps=n_steps, progress=progress)
         _print_info(info, out, as_json)
         return
     if bc_steps < 0:
         raise InputError(f"--bc-steps must be >= 0, got {bc_steps}")
-    cfg = TrainConfig(algo=algo, total_steps=steps, seed=seed, n_envs=n_envs, bc_steps=bc_steps)
+    cfg = TrainConfig(algo=algo.value, total_steps=steps, seed=seed, n_envs=n_envs, bc_steps=bc_steps)
     em = ErrorModel.load(error_model) if error_model is not None else None
-    info = train(out, cfg, error_model=em, resume=not fresh, progress=not as_json and sys.stderr.isatty(),
-                 subproc=subproc)
+    info = train(out, cfg, error_model=em, resume=not fresh, progress=progress, subproc=subproc)
     _print_info(info, out, as_json)
 
 
 def _print_info(info: dict, out: Path, as_json: bool) -> None:
-    # the command draws the run's learning curve (learning itself draws no figures)
+    # the command draws the run's learning curve (learning itself draws no figures); matplotlib
+    # and Stable-Baselines3: not at `speakerloc --help`
     from ..report.policy import plot_learning_curve
     from ..rl.train import learning_curve
 
@@ -111,29 +140,22 @@ def _print_info(info: dict, out: Path, as_json: bool) -> None:
     c.print(f"model: {info['model']}  curve: {Path(out) / 'learning_curve.png'}")
 
 
-def _adapt(out: Path, source: Path, *, robot: str, steps: int, seed: int, fresh: bool, prefix: str,
-           server: str | None, transport: str, faces: str, timeout: float, n_steps: int | None,
-           progress: bool) -> dict:
-    """``train-policy --resume PATH --robot sim|yarp``: the saved policy continued on a body."""
-    import math
-    import warnings
-
-    from ..live import ROBOTS, RobotWorld, make_robot
+def _adapt(out: Path, source: Path, *, robot: str, steps: int, seed: int, fresh: bool, yarp: YarpOptions,
+           n_steps: int | None, progress: bool) -> dict:
+    """``train-policy --adapt PATH --robot sim|yarp``: the saved policy continued on a body."""
+    # the loop, the bodies and torch: not at `speakerloc --help`
+    from ..live import RobotWorld, make_robot
     from ..rl.env import SpeakerEnv
     from ..rl.policy import default_model_dir, load_config
     from ..rl.scenario import preset
     from ..rl.train import adapt
-    from .run import parse_server
 
-    if robot not in ROBOTS:
-        raise InputError(f"--robot {robot!r}: expected one of {', '.join(ROBOTS)}")
     if str(source) == "default":
         source = default_model_dir()
     if Path(out).resolve() == Path(source).resolve():
-        raise InputError(f"--out {out} is the --resume folder: write the adapted policy elsewhere")
+        raise InputError(f"--out {out} is the --adapt folder: write the adapted policy elsewhere")
     cfg = load_config(source)
     env_cfg = cfg.env
-    host, port = parse_server(server)
     settle_s = 1.0
     if robot == "sim":
         # the simulated scene must hold every episode's sensing: each one is the scenario's
@@ -148,10 +170,9 @@ def _adapt(out: Path, source: Path, *, robot: str, steps: int, seed: int, fresh:
             body = make_robot("sim", seed=seed, duration_s=duration)
         meta = {"robot": "sim", "seed": seed, "duration_s": duration}
     else:
-        body = make_robot("yarp", prefix=prefix, transport=transport, host=host, port=port,
-                          timeout=timeout, face_detector=faces)
-        meta = {"robot": "yarp", "prefix": prefix, "server": server, "transport": body.transport.describe(),
-                "faces": faces}
+        body = make_robot("yarp", **yarp.robot_kwargs())
+        meta = {"robot": "yarp", "prefix": yarp.prefix, "server": yarp.server,
+                "transport": body.transport.describe(), "faces": yarp.faces}
     try:
         env = SpeakerEnv(RobotWorld(body, config=env_cfg, settle_s=settle_s), scenario=cfg.scenario,
                          config=env_cfg)
@@ -164,41 +185,48 @@ def _adapt(out: Path, source: Path, *, robot: str, steps: int, seed: int, fresh:
 
 
 @app.command("evaluate-policy")
+@attention_options
 def evaluate_policy_cmd(
+    ctx: typer.Context,
     model: Path | None = typer.Argument(None, help="Run folder or model.pt (default: the shipped policy)."),
-    episodes: int = typer.Option(20, "--episodes", help="Evaluation episodes (the same for every controller)."),
-    seed: int = typer.Option(10_000, "--seed", help="Seed of the first episode."),
-    fidelity: str = typer.Option("full", "--fidelity", help="full (binaural rendering + real perception) | fast."),
-    scenario: str = typer.Option("eval", "--scenario", help="eval (2-3 people taking turns) | train | hard."),
+    episodes: int = typer.Option(FromConfig(f"{_EVAL}(episodes)"), "--episodes",
+                                 help="Evaluation episodes (the same for every controller)."),
+    seed: int = typer.Option(10_000, "--seed", help="Seed of the first episode (away from the training seeds)."),
+    fidelity: Fidelity = typer.Option(FromConfig(f"{_EVAL}(fidelity)"), "--fidelity",
+                                      help="full (binaural rendering + real perception) | fast."),
+    scenario: Scenario = typer.Option(FromConfig(f"{_EVAL}(scenario)"), "--scenario",
+                                      help="eval (2-3 people taking turns) | train | hard."),
     controllers: str = typer.Option("policy,scripted,random", "--controllers",
                                     help="Comma list of policy, scripted, random, tracks (turn to the talker track "
                                          "heard most now; full fidelity)."),
     details: Path | None = typer.Option(None, "--details", help="Also write per-episode records (JSON)."),
     plot: Path | None = typer.Option(
         None, "--plot", help="Folder for the first episode's head trajectory, one PNG per controller."),
-    bypass: str | None = typer.Option(
-        None, "--bypass", help="Also evaluate the localiser bypass (head turns straight to this deep "
-        "localiser's estimate): model:icub, model:cortex or a model file."),
+    localiser: str | None = localiser_option(
+        None, "Also evaluate the localiser bypass (head turns straight to this deep localiser's estimate)"),
     workers: int = typer.Option(1, "--workers", min=1, help="Episodes run at once on Ray workers (the metrics "
                                 "are the serial ones; not with the random controller)."),
     address: str = typer.Option(None, "--address", help="With --workers: the Ray cluster to join [default: a "
                                 "local Ray]."),
-    sync: str = typer.Option("lagged", "--sync", help="Who-is-talking measure: lagged (the paper's R_corr at each "
-                             "face's tracked audio-video lag) | paper (the paper's R_corr, lag 0) | cca "
-                             "(mouth features vs. beamed band envelopes + sequential decision)."),
-    as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON."),
+    sync: Sync = sync_option(),
+    as_json: bool = json_option("the metrics"),
+    quiet: bool = quiet_option(),
+    attention: AttentionConfig = None,
 ) -> None:
     """Evaluate the policy and the scripted and random baselines on the same episodes; metrics
     from the simulator's ground truth (success within 10 s, time to fixation, speaker in view,
-    re-fixation after a speaker change)."""
+    re-fixation after a speaker change). The --attention-* options replace the policy's own
+    attention when given."""
+    # the worlds, the policy and torch: not at `speakerloc --help`
     from ..rl.baselines import RandomController, ScriptedController
+    from ..rl.env import with_sync
     from ..rl.evaluate import check_episodes_drawable, evaluate
     from ..rl.policy import PolicyController
 
+    fidelity, scenario, sync = fidelity.value, scenario.value, sync.value
+    bypass = localiser
     if episodes < 1:
         raise InputError(f"--episodes must be >= 1, got {episodes}")
-    if fidelity not in ("full", "fast"):
-        raise InputError(f"--fidelity must be 'full' or 'fast', got {fidelity!r}")
     names = [c.strip() for c in controllers.split(",") if c.strip()]
     unknown = set(names) - {"policy", "scripted", "random", "tracks"}
     if not names or unknown:
@@ -209,36 +237,39 @@ def evaluate_policy_cmd(
         raise InputError(f"--details {details}: folder {details.parent} does not exist")
     if plot is not None and plot.exists() and not plot.is_dir():
         raise InputError(f"--plot {plot} exists and is not a folder")
-    from ._checks import check_writable
-
     for p, what, is_dir in ((details, "--details", False), (plot, "--plot", True)):
         if p is not None:
             check_writable(p, what, folder=is_dir)
     check_episodes_drawable(seed, episodes, scenario)
     pc = PolicyController(model)
-    from ..rl.env import with_sync
-
     env_config = with_sync(pc.env_config, sync)
+    if attention_given(ctx):
+        env_config = dataclasses.replace(env_config, attention=attention)
     ctl = {"policy": pc, "scripted": ScriptedController(), "random": RandomController(seed)}
     if "tracks" in names:
+        # SciPy's signal tools: not at `speakerloc --help`
         from ..rl.tracks import TrackController
 
         ctl["tracks"] = TrackController(pan_step_deg=pc.env_config.pan_step_deg)
     chosen = {n: ctl[n] for n in names}
     if bypass is not None:
         if fidelity != "full":
-            raise InputError("--bypass needs --fidelity full (the localiser listens to rendered audio)")
+            raise InputError("--localiser needs --fidelity full (the localiser listens to rendered audio)")
+        # torch: not at `speakerloc --help`
         from ..rl.bypass import BypassController
 
         chosen["bypass"] = BypassController(bypass, pan_step_deg=pc.env_config.pan_step_deg)
     if workers > 1 or address is not None:
+        # Ray: not at `speakerloc --help`
         from ..parallel import evaluate_parallel
 
         if plot is not None:
             raise InputError("--plot draws the first episode's trajectory in this process; leave out --workers")
+        if attention_given(ctx):  # the workers build the policy's own env config
+            raise InputError("the --attention-* options run in this process; leave out --workers")
         spec = {"names": list(chosen), "model": None if model is None else str(model), "bypass": bypass,
                 "fidelity": fidelity, "scenario": scenario, "sync": sync}
-        prog, cb = _progress(episodes, f"evaluate ({fidelity}, {workers} workers)")
+        prog, cb = _progress(episodes, f"evaluate ({fidelity}, {workers} workers)", quiet or as_json)
         with prog:
             res = evaluate_parallel(spec, episodes=episodes, seed=seed, workers=workers, address=address,
                                     progress=cb)
@@ -246,20 +277,19 @@ def evaluate_policy_cmd(
             for v in res.values():
                 v.pop("records", None)
     else:
-        prog, cb = _progress(episodes * len(chosen), f"evaluate ({fidelity})")
+        prog, cb = _progress(episodes * len(chosen), f"evaluate ({fidelity})", quiet or as_json)
         with prog:
             res = evaluate(chosen, episodes=episodes, seed=seed, fidelity=fidelity, scenario=scenario,
                            env_config=env_config, progress=cb, keep_records=details is not None,
                            trace_first=plot is not None)
     if plot is not None:
+        # matplotlib: not at `speakerloc --help`
         from ..report.policy import plot_trajectory
 
         for n, v in res.items():
             plot_trajectory(v.pop("trace"), plot / f"trajectory_{n}_ep{seed}.png",
                             title=f"{n}, episode {seed} ({fidelity} fidelity)")
     if details is not None:
-        from ..atomic import write_json
-
         write_json(details, res, default=float)
         for v in res.values():
             v.pop("records", None)
@@ -280,26 +310,25 @@ def evaluate_policy_cmd(
 
 @app.command("measure-error-model")
 def measure_error_model_cmd(
-    scenes: int = typer.Option(30, "--scenes", help="Full-fidelity scenes to run."),
-    seed: int = typer.Option(1000, "--seed", help="Seed of the first scene."),
+    scenes: int = typer.Option(30, "--scenes", help="Full-fidelity scenes to run (the shipped model: 30)."),
+    seed: int = typer.Option(FromConfig(f"{_MEASURE}(seed)"), "--seed", help="Seed of the first scene."),
     out: Path = typer.Option(Path("runs/errormodel.json"), "--out", help="Where to write the JSON."),
-    epsilon: float = typer.Option(0.3, "--epsilon", help="Probability of a random head action."),
+    epsilon: float = typer.Option(FromConfig(f"{_MEASURE}(epsilon)"), "--epsilon",
+                                  help="Probability of a random head action."),
+    quiet: bool = quiet_option(),
 ) -> None:
     """Measure the fast mode's attention error model on full-fidelity scenes (the fuzzy-L
     confusion given the true talker's ego direction; R_corr of talking and silent faces)."""
-    import time
-
+    # the full world (SciPy, Gymnasium): not at `speakerloc --help`
     from ..rl.errormodel import measure
 
     if scenes < 1:
         raise InputError(f"--scenes must be >= 1, got {scenes}")
     if not 0.0 <= epsilon <= 1.0:
         raise InputError(f"--epsilon must be in [0, 1], got {epsilon}")
-    from ._checks import check_writable
-
     check_writable(out, "--out")
     t0 = time.time()
-    prog, cb = _progress(scenes, "measure")
+    prog, cb = _progress(scenes, "measure", quiet)
     with prog:
         em = measure(scenes, seed=seed, epsilon=epsilon, progress=cb)
     em.meta["wall_s"] = round(time.time() - t0, 1)

@@ -15,28 +15,21 @@ import typer
 from ..atomic import atomic_path, write_text
 from ..errors import InputError
 from ._app import app
+from ._options import (
+    FromConfig,
+    _show_range,
+    draw_count,
+    head_option,
+    json_option,
+    pan_track_option,
+    quiet_option,
+    resolve_head,
+    talker_range,
+    talkers_option,
+)
+from ._pantrack import pan_commands, parse_pan_track  # noqa: F401 - parse_pan_track: as before
 
-
-def parse_pan_track(text: str | None) -> list[tuple[float, float, float]]:
-    """Parse ``"T:PAN[:TILT],..."`` (s, deg, deg) into sorted head commands.
-
-    Example: ``"0:0,2:30,6:-30:10"`` turns to 30° at 2 s, then to (−30°, 10°) at 6 s.
-    """
-    if not text:
-        return []
-    out = []
-    for item in text.split(","):
-        parts = item.strip().split(":")
-        if len(parts) not in (2, 3):
-            raise InputError(f"--pan-track item {item!r}: expected T:PAN or T:PAN:TILT (seconds:degrees)")
-        try:
-            vals = [float(p) for p in parts]
-        except ValueError as exc:
-            raise InputError(f"--pan-track item {item!r}: expected numbers, e.g. 2.5:30") from exc
-        if not all(np.isfinite(vals)) or vals[0] < 0:
-            raise InputError(f"--pan-track item {item!r}: time must be >= 0 and values finite")
-        out.append((vals[0], vals[1], vals[2] if len(vals) == 3 else 0.0))
-    return sorted(out)
+_SCENE = "speakerloc.world.scene:make_scene"
 
 
 def _write_text(path: Path, text: str) -> None:
@@ -46,6 +39,7 @@ def _write_text(path: Path, text: str) -> None:
 def plot_scene(path: Path, truth_rows: list[dict], people: list[dict], head_rows: list[dict],
                turns: list[dict], title: str = "") -> Path:
     """Figure: each person's world azimuth (thick while speaking) and the head pan, over time."""
+    # matplotlib: not at `speakerloc --help`
     import matplotlib
 
     matplotlib.use("Agg")
@@ -86,14 +80,15 @@ def plot_scene(path: Path, truth_rows: list[dict], people: list[dict], head_rows
 @app.command("simulate")
 def simulate(
     out: Path = typer.Option(..., "--out", help="Output folder (created)."),
-    people: int = typer.Option(2, "--people", help="Talkers with a real face and voice."),
-    seconds: float = typer.Option(20.0, "--seconds", help="Scene length (s)."),
+    talkers: str = talkers_option(FromConfig(f"{_SCENE}(n_people)", _show_range),
+                                  "Talkers with a real face and voice"),
+    seconds: float = typer.Option(FromConfig(f"{_SCENE}(duration_s)"), "--seconds", help="Scene length (s)."),
     seed: int = typer.Option(0, "--seed", help="Seed of positions, clips, turns and noise."),
-    rt60: float = typer.Option(0.0, "--rt60", help="Reverberation time (s); 0 = anechoic."),
-    snr: float = typer.Option(20.0, "--snr", help="Talker-to-diffuse-noise ratio (dB)."),
+    rt60: float = typer.Option(FromConfig(f"{_SCENE}(rt60_s)"), "--rt60", help="Reverberation time (s); 0 = anechoic."),
+    snr: float = typer.Option(FromConfig(f"{_SCENE}(snr_db)"), "--snr", help="Talker-to-diffuse-noise ratio (dB)."),
     no_noise: bool = typer.Option(False, "--no-noise", help="No background noise."),
-    head: str = typer.Option("icub", "--head", help="'icub' (free-field pair 0.145 m) or a SOFA file path."),
-    pan_track: str = typer.Option("", "--pan-track", help="Head commands 'T:PAN[:TILT],...' e.g. '0:0,3:30,8:-30'."),
+    head: str = head_option(),
+    pan_track: str = pan_track_option(),
     hidden: int = typer.Option(0, "--hidden", help="Extra talkers without a face (real speech files)."),
     radios: int = typer.Option(0, "--radios", help="Faceless sources that never stop (a radio)."),
     silent_faces: int = typer.Option(0, "--silent-faces", help="Faces that never speak (listeners)."),
@@ -101,11 +96,13 @@ def simulate(
     whisperers: int = typer.Option(0, "--whisperers",
                                    help="Faces whispering to a neighbour: talking mouths in bursts, voice far "
                                         "below the room (not heard)."),
-    whisper_db: float = typer.Option(-30.0, "--whisper-db", help="Whisperers' level (dB re a normal voice)."),
+    whisper_db: float = typer.Option(FromConfig(f"{_SCENE}(whisper_db)"), "--whisper-db", help="Whisperers' level (dB re a normal voice)."),
     noise_sources: int = typer.Option(0, "--noise-sources", help="Point sources of real noise, never stopping."),
-    room: str = typer.Option("6,5,3", "--room", help="Room size Lx,Ly,Lz (m)."),
+    room: str = typer.Option(FromConfig(f"{_SCENE}(room_size_m)", lambda v: ",".join(f"{x:g}" for x in v)),
+                             "--room", help="Room size Lx,Ly,Lz (m)."),
     chunk: float = typer.Option(0.5, "--chunk", help="Read size (s) of the simulated robot."),
-    as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+    as_json: bool = json_option("the summary"),
+    quiet: bool = quiet_option(),
 ) -> None:
     """Render a scene of real voices and faces around a simulated iCub head.
 
@@ -115,6 +112,7 @@ def simulate(
     In truth.csv ``speaking`` is heard speech and ``talking`` a mouth moving with speech: muted
     screens and whisperers talk without speaking (their turns carry ``"heard": false``).
     """
+    # the renderer (SciPy, pyroomacoustics) and soundfile: not at `speakerloc --help`
     import soundfile as sf
     from rich.progress import Progress
 
@@ -132,7 +130,10 @@ def simulate(
         raise InputError(f"--seconds must be > 0, got {seconds}")
     if not (np.isfinite(chunk) and 0.01 <= chunk <= 10):
         raise InputError(f"--chunk must be in [0.01, 10] s, got {chunk}")
-    commands = parse_pan_track(pan_track)
+    commands = pan_commands(pan_track)
+    lo, hi = talker_range(talkers)
+    people = draw_count(seed, lo, hi)
+    head = resolve_head(head)
     scene = make_scene(people, duration_s=seconds, seed=seed, rt60_s=rt60, room_size_m=size,
                        n_hidden=hidden, n_radios=radios, n_silent_faces=silent_faces,
                        n_muted=muted, n_whisperers=whisperers, whisper_db=whisper_db,
@@ -160,7 +161,7 @@ def simulate(
                 open(parts["faces.csv"], "w", newline="") as f_faces, \
                 open(parts["head.csv"], "w", newline="") as f_head, \
                 open(parts["truth.csv"], "w", newline="") as f_truth, \
-                Progress(transient=True) as prog:
+                Progress(transient=True, disable=quiet) as prog:
             w_faces, w_head, w_truth = (csv.DictWriter(f, fieldnames=fl, lineterminator="\n") for f, fl in
                                         ((f_faces, face_fields), (f_head, head_fields), (f_truth, truth_fields)))
             for w in (w_faces, w_head, w_truth):
