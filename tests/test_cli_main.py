@@ -36,28 +36,40 @@ def test_python_dash_m_runs_the_cli():
 
 def test_every_option_shows_its_default_and_bracketed_text_survives():
     """Each option with a default shows it in --help; text in [brackets] is printed, not eaten
-    as markup (the first version's help lost 'host:port' and the default-90° rule this way)."""
-    import click
+    as markup (the first version's help lost 'host:port' and the default-90° rule this way).
+
+    typer runs its own copy of click: its classes are typer's (``typer.core.TyperOption``), not
+    ``click.Option`` (against which this test once checked nothing)."""
+    import typer
+    from typer.core import TyperGroup, TyperOption
     from typer.main import get_command
 
     from speakerloc.cli import app
 
     group = get_command(app)
-    missing = []
+    commands = []
     for name, cmd in sorted(group.commands.items()):
-        ctx = click.Context(cmd, info_name=name, parent=click.Context(group, info_name="speakerloc"))
+        if isinstance(cmd, TyperGroup):  # make-models
+            commands += [(f"{name} {sub}", c, cmd) for sub, c in sorted(cmd.commands.items())]
+        else:
+            commands.append((name, cmd, group))
+    missing, checked = [], 0
+    for name, cmd, parent in commands:
+        ctx = typer.Context(cmd, info_name=name, parent=typer.Context(parent, info_name="speakerloc"))
         page = cmd.get_help(ctx)
         for p in cmd.params:
-            if not isinstance(p, click.Option) or p.hidden or p.name == "help":
+            if not isinstance(p, TyperOption) or p.hidden or p.name == "help":
                 continue
             if p.is_flag or p.required or p.default is None:
                 continue
             record = p.get_help_record(ctx)
-            if record is None or "default:" not in record[1]:
+            checked += 1
+            if record is None or "default:" not in record[1] or "(dynamic)" in record[1]:
                 missing.append(f"{name} {p.opts[0]}")
         assert "<bool>" not in page, f"{name}: a flag shows a <bool> value"
         for p in cmd.params:
-            if isinstance(p, click.Option) and p.help and "[" in p.help:
+            if isinstance(p, TyperOption) and p.help and "[" in p.help:
                 frag = p.help[p.help.index("["):][:12]
                 assert " ".join(frag.split()) in " ".join(page.split()), (name, p.opts[0], frag)
+    assert checked > 100, checked  # the options were looked at
     assert not missing, "options whose default is not shown: " + ", ".join(missing)

@@ -125,8 +125,8 @@ def localise(
 def render_dataset_cmd(
     out: Path = typer.Argument(..., help="Dataset folder to create."),
     sofa: Path = typer.Option(None, "--sofa", help="SOFA HRIR/BRIR set (default: the Surrey 48 kHz BRIRs)."),
-    exclude: str = typer.Option("", "--exclude", help="Comma list of speech file names to leave out (held-out voices)."),
-    only: str = typer.Option("", "--only", help="Comma list of speech file names to use (default: all)."),
+    exclude: str = typer.Option(None, "--exclude", help="Comma list of speech file names to leave out (held-out voices)."),
+    only: str = typer.Option(None, "--only", help="Comma list of speech file names to use (default: all)."),
     snr: float = typer.Option(FromConfig(f"{_RENDER}(snr_db)"), "--snr", help="Diffuse-noise SNR per chunk (dB)."),
     chunk: float = typer.Option(FromConfig(f"{_RENDER}(chunk_s)"), "--chunk", help="Chunk length (s)."),
     hop: float = typer.Option(FromConfig(f"{_RENDER}(hop_s)"), "--hop", help="Hop between chunks (s)."),
@@ -150,8 +150,8 @@ def render_dataset_cmd(
         hr = load_sofa(sofa or data_path("brir", "UniS_Anechoic_BRIR_48k.sofa"))
     files = speech_files()
     names = {f.name for f in files}
-    want = {s.strip() for s in only.split(",") if s.strip()}
-    drop = {s.strip() for s in exclude.split(",") if s.strip()}
+    want = {s.strip() for s in (only or "").split(",") if s.strip()}
+    drop = {s.strip() for s in (exclude or "").split(",") if s.strip()}
     unknown = (want | drop) - names
     if unknown:
         raise InputError(f"unknown speech file(s) {sorted(unknown)}; expected names from {sorted(names)}")

@@ -14,19 +14,20 @@ the model file.
 
 Reproduce (one command per model; about an hour each on one core)::
 
-    python -m speakerloc.selfsup.defaults build --head cortex --out runs/defaults --install
-    python -m speakerloc.selfsup.defaults build --head icub --out runs/defaults --install
-    python benchmarks/selfsup.py                      # the measured numbers
-    python -m speakerloc.selfsup.defaults recipe --out runs/defaults   # recipe.json from both
+    speakerloc make-models localiser cortex --out runs/defaults --install
+    speakerloc make-models localiser icub --out runs/defaults --install
+    python benchmarks/selfsup.py                                  # the measured numbers
+    speakerloc make-models recipe --out runs/defaults             # recipe.json from both
 
-which runs ``speakerloc collect`` (several seeds, see :data:`RECIPES`), :func:`merge_datasets`,
-``speakerloc train-localiser`` and, for the ground-truth upper bound, :func:`truth_labelled` +
-``speakerloc train-localiser`` on the same evidence with the simulator's labels.
+which runs ``speakerloc collect`` (several seeds, see :data:`RECIPES`), :func:`merge_datasets`
+(``speakerloc make-models merge``), ``speakerloc train-localiser`` and, for the ground-truth upper
+bound, :func:`truth_labelled` (``speakerloc make-models truth-labels``) + ``speakerloc
+train-localiser`` on the same evidence with the simulator's labels. ``--dry-run`` lists the
+commands without running them.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import shlex
 import subprocess
@@ -39,7 +40,7 @@ from ..atomic import write_text
 from ..errors import InputError
 
 __all__ = ["MODEL_NAMES", "default_model_dir", "default_model_path", "resolve_model", "merge_datasets",
-           "truth_labelled", "RECIPES", "build", "write_recipe"]
+           "truth_labelled", "RECIPES", "build", "write_recipe", "command_line", "run_command"]
 
 from ..localiser.shipped import MODEL_NAMES, default_model_dir, default_model_path, resolve_model
 
@@ -165,15 +166,23 @@ RECIPES: dict[str, dict] = {
 }
 
 
-def _run(args: list[str], log: list[str]) -> None:
-    """Run ``speakerloc ARGS`` (this interpreter's package) and log the command line."""
-    log.append("speakerloc " + " ".join(shlex.quote(c) for c in args))
-    print("$", log[-1], flush=True)
-    subprocess.run([sys.executable, "-c", "import sys; from speakerloc.cli import main; sys.exit(main())",
-                    *args], check=True)
+def command_line(args: list[str]) -> str:
+    """``speakerloc ARGS`` as one shell line."""
+    return "speakerloc " + " ".join(shlex.quote(str(c)) for c in args)
 
 
-def _train(dataset: Path, model: Path, flags: list[str], log: list[str]) -> None:
+def run_command(args: list[str], log: list[str], *, dry_run: bool = False, echo=print) -> None:
+    """Run ``speakerloc ARGS`` (this interpreter's package, in its own process) and log the
+    command line; ``dry_run``: only log and echo it."""
+    log.append(command_line(args))
+    echo(f"$ {log[-1]}")
+    if not dry_run:
+        subprocess.run([sys.executable, "-c", "import sys; from speakerloc.cli import main; sys.exit(main())",
+                        *map(str, args)], check=True)
+
+
+def _train(dataset: Path, model: Path, flags: list[str], log: list[str], *, dry_run: bool = False,
+           echo=print) -> None:
     """``speakerloc train-localiser``, unless ``model`` was already made by this very command
     from this very data (same command line, same dataset content hash): a build interrupted
     after a long training resumes without redoing it."""
@@ -181,40 +190,56 @@ def _train(dataset: Path, model: Path, flags: list[str], log: list[str]) -> None
 
     args = ["train-localiser", str(dataset), "--out", str(model), *flags, "--json"]
     sidecar = model.with_suffix(".json")
-    if model.is_file() and sidecar.is_file():
+    if not dry_run and model.is_file() and sidecar.is_file():
         info = json.loads(sidecar.read_text())
         if (info.get("train", {}).get("command") == "speakerloc " + " ".join(args)
                 and info.get("dataset", {}).get("hash") == Dataset.open(dataset, "r").content_hash()):
-            log.append("speakerloc " + " ".join(shlex.quote(c) for c in args))
-            print(f"$ {log[-1]}   (up to date: {model} was made by this command from this data)", flush=True)
+            log.append(command_line(args))
+            echo(f"$ {log[-1]}   (up to date: {model} was made by this command from this data)")
             return
-    _run(args, log)
+    run_command(args, log, dry_run=dry_run, echo=echo)
 
 
-def build(name: str, out: Path, *, install: bool = False, scale: float = 1.0) -> dict:
+def build(name: str, out: Path, *, install: bool = False, scale: float = 1.0, dry_run: bool = False,
+          echo=print) -> dict:
     """Collect, merge (with mirror images), and train one shipped model and its ground-truth
-    upper bound under ``out``; with ``install``, copy the model and its curve into the package."""
+    upper bound under ``out``; with ``install``, copy the model and its curve into the package.
+
+    ``speakerloc make-models localiser NAME``. ``dry_run``: list the commands (``info["commands"]``)
+    and run none; nothing is written. ``echo`` receives each command line as it starts.
+    """
+    if name not in RECIPES:
+        raise InputError(f"no recipe {name!r}; expected one of {', '.join(RECIPES)}")
+    if isinstance(scale, bool) or not (isinstance(scale, (int, float)) and 0 < scale < float("inf")):
+        raise InputError(f"scale must be a positive number, got {scale!r}")
     r = RECIPES[name]
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    if not dry_run:
+        out.mkdir(parents=True, exist_ok=True)
     log: list[str] = []
     parts = []
     for seed, n, flags in r["collect"]:
         d = out / f"{name}-s{seed}"
         more = ["--resume"] if (d / "meta.json").exists() else []
-        _run(["collect", "--robot", "sim", "--head", r["head"], "--samples", str(max(1, int(n * scale))),
-              "--seed", str(seed), "--out", str(d), *flags, *more, "--json"], log)
+        run_command(["collect", "--robot", "sim", "--head", r["head"], "--samples", str(max(1, int(n * scale))),
+                     "--seed", str(seed), "--out", str(d), *flags, *more, "--json"], log, dry_run=dry_run, echo=echo)
         parts.append(d)
     ds, gt = out / f"{name}-selfsup", out / f"{name}-truth"
-    log.append(f"python -m speakerloc.selfsup.defaults merge {' '.join(map(str, parts))} "
-               f"{'--mirror ' if r['mirror'] else ''}--out {ds}")
-    merge_datasets(parts, ds, mirror=r["mirror"], overwrite=True)
-    log.append(f"python -m speakerloc.selfsup.defaults truth-labels {ds} --out {gt}")
-    truth_labelled(ds, gt, overwrite=True)
+    log.append(command_line(["make-models", "merge", *map(str, parts), *(["--mirror"] if r["mirror"] else []),
+                             "--out", str(ds)]))
+    echo(f"$ {log[-1]}")
+    if not dry_run:
+        merge_datasets(parts, ds, mirror=r["mirror"], overwrite=True)
+    log.append(command_line(["make-models", "truth-labels", str(ds), "--out", str(gt)]))
+    echo(f"$ {log[-1]}")
+    if not dry_run:
+        truth_labelled(ds, gt, overwrite=True)
     model = out / f"{name}.pt"
-    _train(ds, model, r["train"], log)
-    _train(gt, out / f"{name}-truth.pt", r["train"], log)
+    _train(ds, model, r["train"], log, dry_run=dry_run, echo=echo)
+    _train(gt, out / f"{name}-truth.pt", r["train"], log, dry_run=dry_run, echo=echo)
     info = {"name": name, "commands": log, "dataset": str(ds), "truth_dataset": str(gt)}
+    if dry_run:
+        return info
     write_text(out / f"{name}.commands.json", json.dumps(info, indent=1))
     if install:
         import shutil
@@ -277,41 +302,3 @@ def write_recipe(out: Path, *, results: Path | None = None, dest: Path | None = 
             recipe[name]["evaluation"] = {k: bench[k] for k in keys if k in bench}
     write_text(dest, json.dumps(recipe, indent=1) + "\n")
     return dest
-
-
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m speakerloc.selfsup.defaults",
-                                 description="Build the shipped localiser models, or their dataset helpers.")
-    sub = ap.add_subparsers(dest="cmd", required=True)
-    b = sub.add_parser("build", help="collect + merge + train one shipped model")
-    b.add_argument("--head", choices=MODEL_NAMES, required=True)
-    b.add_argument("--out", type=Path, default=Path("runs/defaults"))
-    b.add_argument("--install", action="store_true", help="copy the model into the package's models/localiser/")
-    b.add_argument("--scale", type=float, default=1.0, help="scale the sample counts (e.g. 0.1 for a quick try)")
-    m = sub.add_parser("merge", help="concatenate datasets")
-    m.add_argument("sources", nargs="+", type=Path)
-    m.add_argument("--out", type=Path, required=True)
-    m.add_argument("--mirror", action="store_true", help="add each sample's left-right mirror image")
-    t = sub.add_parser("truth-labels", help="the same evidence with the simulator's truth as labels")
-    t.add_argument("source", type=Path)
-    t.add_argument("--out", type=Path, required=True)
-    w = sub.add_parser("recipe", help="write recipe.json of the installed models from a build folder")
-    w.add_argument("--out", type=Path, default=Path("runs/defaults"), help="the build folder")
-    w.add_argument("--results", type=Path, default=Path("benchmarks/results/selfsup.json"),
-                   help="benchmarks/selfsup.py's JSON (the measured evaluation)")
-    a = ap.parse_args(argv)
-    if a.cmd == "recipe":
-        print(f"wrote {write_recipe(a.out, results=a.results)}")
-    elif a.cmd == "build":
-        print(json.dumps(build(a.head, a.out, install=a.install, scale=a.scale), indent=1))
-    elif a.cmd == "merge":
-        ds = merge_datasets(a.sources, a.out, mirror=a.mirror, overwrite=True)
-        print(f"wrote {a.out}: {len(ds)} samples")
-    else:
-        ds = truth_labelled(a.source, a.out, overwrite=True)
-        print(f"wrote {a.out}: {len(ds)} samples")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,0 +1,126 @@
+"""``speakerloc make-models``: the recipes of the shipped models (``models/*/``), one command each.
+
+``make-models localiser cortex|icub`` collects, merges, labels and trains a shipped deep
+localiser (:data:`speakerloc.selfsup.defaults.RECIPES`); ``make-models policy`` measures the
+attention error model and trains the default head policy; ``merge``, ``truth-labels`` and
+``recipe`` are the recipe's own steps. ``--dry-run`` prints the commands and runs none.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import typer
+
+from ..atomic import atomic_path
+from ._app import _App, app
+from ._options import ShippedLocaliser, json_option
+
+models_app = _App(name="make-models", no_args_is_help=True, rich_markup_mode=None,
+                  help="Rebuild the shipped models from their recipes (models/*/REPRODUCE.md).",
+                  context_settings={"show_default": True, "max_content_width": 100})
+app.add_typer(models_app, name="make-models")
+
+#: The default policy's recipe (models/policy/README.md): the error model, then PPO on it.
+POLICY_FILES = ("model.pt", "config.json", "errormodel.json", "learning_curve.png", "train.json")
+
+
+def policy_recipe(out: Path) -> list[list[str]]:
+    """The ``speakerloc`` commands that make the shipped policy into ``out``."""
+    em = Path(out) / "errormodel.json"
+    return [["measure-error-model", "--scenes", "30", "--seed", "1000", "--epsilon", "0.3", "--out", str(em)],
+            ["train-policy", "--out", str(Path(out) / "policy"), "--error-model", str(em), "--json"]]
+
+
+def _echo(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+@models_app.command("localiser")
+def localiser_cmd(
+    name: ShippedLocaliser = typer.Argument(..., help="Which shipped localiser: cortex | icub."),
+    out: Path = typer.Option(Path("runs/defaults"), "--out", help="Build folder (datasets, models, logs)."),
+    install: bool = typer.Option(False, "--install", help="Copy the model and its curves into the package's "
+                                                          "models/localiser/."),
+    scale: float = typer.Option(1.0, "--scale", help="Scale the sample counts (e.g. 0.1 for a quick try)."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Print the commands; run none, write nothing."),
+    as_json: bool = json_option("the commands and the build's folders"),
+) -> None:
+    """Collect, merge (with mirror images), and train one shipped deep localiser and its
+    ground-truth upper bound (about an hour on one core); rerun to resume."""
+    # the recipes import the localiser (torch): not at `speakerloc --help`
+    from ..selfsup.defaults import build
+
+    info = build(name.value, out, install=install, scale=scale, dry_run=dry_run, echo=_echo)
+    if as_json:
+        print(json.dumps(info, indent=1))
+
+
+@models_app.command("policy")
+def policy_cmd(
+    out: Path = typer.Option(Path("runs/policy-recipe"), "--out", help="Build folder (errormodel.json, policy/)."),
+    install: bool = typer.Option(False, "--install", help="Copy the policy's files into the package's "
+                                                          "models/policy/."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Print the commands; run none, write nothing."),
+    as_json: bool = json_option("the commands"),
+) -> None:
+    """Measure the attention error model on 30 full-fidelity scenes, then train the default
+    head policy on it (the defaults of train-policy; about half an hour on one core)."""
+    # the loop and Stable-Baselines3 load in the steps' own processes
+    from ..selfsup.defaults import run_command
+
+    log: list[str] = []
+    for args in policy_recipe(out):
+        run_command(args, log, dry_run=dry_run, echo=_echo)
+    if install and not dry_run:
+        from ..rl.policy import default_model_dir
+
+        for f in POLICY_FILES:
+            src = out / "policy" / f if f != "errormodel.json" else out / f
+            with atomic_path(default_model_dir() / f) as tmp:
+                shutil.copyfile(src, tmp)
+    if as_json:
+        print(json.dumps({"commands": log, "out": str(out)}, indent=1))
+
+
+@models_app.command("merge")
+def merge_cmd(
+    sources: list[Path] = typer.Argument(..., help="Dataset folders of the same rate, head and chunk length."),
+    out: Path = typer.Option(..., "--out", help="Merged dataset folder (replaced)."),
+    mirror: bool = typer.Option(False, "--mirror", help="Add each sample's left-right mirror image."),
+) -> None:
+    """Concatenate datasets (a recipe step)."""
+    # h5py and SciPy: not at `speakerloc --help`
+    from ..selfsup.defaults import merge_datasets
+
+    ds = merge_datasets(sources, out, mirror=mirror, overwrite=True)
+    print(f"wrote {out}: {len(ds)} samples")
+
+
+@models_app.command("truth-labels")
+def truth_labels_cmd(
+    source: Path = typer.Argument(..., help="A collected dataset folder (with the simulator's truth)."),
+    out: Path = typer.Option(..., "--out", help="Dataset folder to write (replaced)."),
+) -> None:
+    """The same evidence labelled with the simulator's truth: the upper bound (a recipe step)."""
+    # h5py and SciPy: not at `speakerloc --help`
+    from ..selfsup.defaults import truth_labelled
+
+    ds = truth_labelled(source, out, overwrite=True)
+    print(f"wrote {out}: {len(ds)} samples")
+
+
+@models_app.command("recipe")
+def recipe_cmd(
+    out: Path = typer.Option(Path("runs/defaults"), "--out", help="The build folder of make-models localiser."),
+    results: Path = typer.Option(Path("benchmarks/results/selfsup.json"), "--results",
+                                 help="benchmarks/selfsup.py's JSON (the measured evaluation)."),
+) -> None:
+    """Write models/localiser/recipe.json of the installed localisers from a build folder."""
+    # torch: not at `speakerloc --help`
+    from ..selfsup.defaults import write_recipe
+
+    print(f"wrote {write_recipe(out, results=results)}")
