@@ -301,24 +301,25 @@ def _attention(attention_rate, attention_bands, attention_fmin, attention_fmax, 
 
 _attention.target = "attention"
 
+def _attention_option(field: str, help_text: str, choices=None):
+    default = getattr(_ATT, field)
+    return lambda: typer.Option(choices(default) if choices else default, _ATT_OPTION[field],
+                                help=f"Attention: {help_text}")
+
+
 #: The --attention-* options: one AttentionConfig, the loop's own by default.
 ATTENTION_OPTIONS = {
-    "attention_rate": (int, lambda: typer.Option(
-        _ATT.sr, "--attention-rate", help="Attention: lowest rate (Hz) the audio is decimated to (48 kHz -> 16 kHz).")),
-    "attention_bands": (int, lambda: typer.Option(
-        _ATT.n_bands, "--attention-bands", help="Attention: gammatone bands (ERB-spaced).")),
-    "attention_fmin": (float, lambda: typer.Option(
-        _ATT.fmin_hz, "--attention-fmin", help="Attention: centre frequency of the lowest band (Hz).")),
-    "attention_fmax": (float, lambda: typer.Option(
-        _ATT.fmax_hz, "--attention-fmax", help="Attention: centre frequency of the highest band (Hz).")),
-    "attention_frame_ms": (float, lambda: typer.Option(
-        _ATT.frame_ms, "--attention-frame-ms", help="Attention: frame length (ms).")),
-    "attention_window": (int, lambda: typer.Option(
-        _ATT.window_frames, "--attention-window", help="Attention: frames in the map's sliding window.")),
-    "attention_head_model": (AttentionHead, lambda: typer.Option(
-        AttentionHead(_ATT.head_model), "--attention-head-model",
-        help="Attention: ear model of the beams (body = the body's own ears; the free-field iCub pair "
-             "without a body).")),
+    f"attention_{name}": (typ, _attention_option(field, text, typ if typ is AttentionHead else None))
+    for name, typ, field, text in (
+        ("rate", int, "sr", "lowest rate (Hz) the audio is decimated to (48 kHz -> 16 kHz)."),
+        ("bands", int, "n_bands", "gammatone bands (ERB-spaced)."),
+        ("fmin", float, "fmin_hz", "centre frequency of the lowest band (Hz)."),
+        ("fmax", float, "fmax_hz", "centre frequency of the highest band (Hz)."),
+        ("frame_ms", float, "frame_ms", "frame length (ms)."),
+        ("window", int, "window_frames", "frames in the map's sliding window."),
+        ("head_model", AttentionHead, "head_model",
+         "ear model of the beams (body = the body's own ears; the free-field iCub pair without a body)."),
+    )
 }
 
 #: Adds the --attention-* options; the command gets them as ``attention: AttentionConfig``.
