@@ -490,4 +490,4 @@ def test_cli_rejects_unknown_robot(capsys):
     from speakerloc.cli import main
 
     assert main(["run", "--robot", "nao", "--seconds", "1"]) == 2
-    assert "--robot 'nao': expected one of sim, yarp" in capsys.readouterr().err
+    assert "'nao' is not one of 'sim', 'yarp'" in capsys.readouterr().err  # an Enum: click's usage error

@@ -137,7 +137,7 @@ def test_cli_bad_inputs(capsys, tmp_path):
     assert main(["evaluate-policy", "--episodes", "0"]) == 2
     assert "--episodes must be >= 1" in capsys.readouterr().err
     assert main(["evaluate-policy", "--fidelity", "medium"]) == 2
-    assert "--fidelity must be 'full' or 'fast'" in capsys.readouterr().err
+    assert "'medium' is not one of 'full', 'fast'" in capsys.readouterr().err  # an Enum: click's usage error
     assert main(["evaluate-policy", str(tmp_path / "none"), "--fidelity", "fast", "--episodes", "1"]) == 2
     assert "does not exist" in capsys.readouterr().err
     assert main(["train-policy", "--steps", "0"]) == 2

@@ -250,7 +250,7 @@ def evaluate_policy_cmd(
         # SciPy's signal tools: not at `speakerloc --help`
         from ..rl.tracks import TrackController
 
-        ctl["tracks"] = TrackController(pan_step_deg=pc.env_config.pan_step_deg)
+        ctl["tracks"] = TrackController(pan_step_deg=env_config.pan_step_deg, attention=env_config.attention)
     chosen = {n: ctl[n] for n in names}
     if bypass is not None:
         if fidelity != "full":

@@ -49,8 +49,8 @@ class BypassController:
         (:func:`speakerloc.localiser.shipped.resolve_model`).
     chunk_s : float
         Audio (s) listened to, with the head still, before the estimate.
-    pan_step_deg : float
-        Head step of one action (deg), the environment's ``pan_step_deg``.
+    pan_step_deg : float, optional
+        Head step of one action (deg), the environment's ``pan_step_deg`` (default ``EnvConfig``'s).
     min_confidence : float
         Estimates with a lower localiser confidence are ignored (the controller keeps listening).
 
@@ -62,14 +62,14 @@ class BypassController:
 
     name = "bypass"
 
-    def __init__(self, model="model:icub", *, chunk_s: float = 0.5, pan_step_deg: float = 6.0,
+    def __init__(self, model="model:icub", *, chunk_s: float = 0.5, pan_step_deg: float | None = None,
                  min_confidence: float = 0.0, limits=None):
         if not (math.isfinite(chunk_s) and 0.05 <= chunk_s <= 5.0):
             raise InputError(f"chunk_s must be in [0.05, 5] s, got {chunk_s!r}")
         self.path = resolve_model(model)
         self.localiser = Localiser.load(self.path)
         self.chunk_s = float(chunk_s)
-        self.pan_step_deg = float(pan_step_deg)
+        self.pan_step_deg = float(pan_step_deg if pan_step_deg is not None else EnvConfig().pan_step_deg)
         self.min_confidence = float(min_confidence)
         self.limits = limits if limits is not None else HeadConfig()
         self.estimates: list[dict] = []

@@ -40,8 +40,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import fuzzy
+from ..angles import wrap_deg
 from ..atomic import write_json
-from ..audio.headmodel import wrap_deg
 from ..errors import DataNotFoundError, InputError, ModelMismatchError
 from .baselines import ScriptedController
 from .env import N_ACTIONS, EnvConfig, action_delta

@@ -31,7 +31,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from ..audio.headmodel import wrap_deg
+from ..angles import wrap_deg
+from ..config import HeadConfig
 from ..data import noise_files, speech_files
 from ..errors import InputError
 from ..world.scene import Person, Room, Scene, Turn, _spread_azimuths, draw_turns
@@ -157,7 +158,7 @@ class EpisodeSpec:
         return out
 
 
-def draw_episode(seed: int, cfg: ScenarioConfig | str = "train", *, pan_limits=(-45.0, 45.0)) -> EpisodeSpec:
+def draw_episode(seed: int, cfg: ScenarioConfig | str = "train", *, pan_limits=None) -> EpisodeSpec:
     """Draw one episode from a seed (same seed, same episode).
 
     Returns
@@ -184,6 +185,8 @@ def draw_episode(seed: int, cfg: ScenarioConfig | str = "train", *, pan_limits=(
     start = float(rng.uniform(*cfg.first_turn_s))
     raw = draw_turns(n_talk, cfg.duration_s, rng, turn_s=cfg.turn_s, pause_s=cfg.pause_s,
                      p_overlap=cfg.p_overlap, start_s=start)
+    if pan_limits is None:  # the neck's range
+        pan_limits = (HeadConfig().yaw_min_deg, HeadConfig().yaw_max_deg)
     pan0 = float(rng.uniform(*pan_limits))
     return EpisodeSpec(
         seed=int(seed), duration_s=float(cfg.duration_s), people=tuple(people),

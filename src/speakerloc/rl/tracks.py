@@ -31,13 +31,15 @@ import math
 
 import numpy as np
 
+from ..angles import angle_diff_deg, wrap_deg
 from ..audio.multisource import DEFAULT_THRESHOLD, MultiSourceMap
-from ..config import CameraConfig, HeadConfig
+from ..config import ATTENTION, AttentionConfig, CameraConfig, HeadConfig
 from ..errors import InputError
 from ..perception import _Decimator
 from ..tracking import TalkerTracker
 from ..vision.grid import centre_cells
 from .baselines import DOWN, LEFT, NOTHING, RIGHT, UP, _toward_nearest_face
+from .env import EnvConfig
 
 __all__ = ["TrackController", "face_azimuth_ego"]
 
@@ -64,12 +66,15 @@ class TrackController:
 
     Parameters
     ----------
-    pan_step_deg : float
-        Head step of one action (deg), the environment's ``pan_step_deg``.
-    attention_sr : int
-        The tapped audio is decimated to this rate for the map (as the perception does).
-    n_bands : int
-        Gammatone bands of the map.
+    pan_step_deg : float, optional
+        Head step of one action (deg), the environment's ``pan_step_deg`` (default
+        ``EnvConfig().pan_step_deg``).
+    attention : AttentionConfig, optional
+        The run's attention (default :data:`speakerloc.config.ATTENTION`): the map's rate (the
+        tapped audio is decimated to ``attention.rate_for(rate)``, as the perception does), bands
+        and band edges; its own frame and window are the mixture map's.
+    attention_sr, n_bands : int, optional
+        Override the attention's rate (which must then divide the audio's) and bands.
     update_s : float
         The tracker takes the map's peaks this often (s).
     threshold : float, optional
@@ -90,16 +95,21 @@ class TrackController:
 
     name = "tracks"
 
-    def __init__(self, *, pan_step_deg: float = 6.0, attention_sr: int = 16_000, n_bands: int = 32,
+    def __init__(self, *, pan_step_deg: float | None = None, attention: AttentionConfig | None = None,
+                 attention_sr: int | None = None, n_bands: int | None = None,
                  update_s: float = 0.1, threshold: float | None = 0.7, head_model=None, limits=None,
                  tracker=None, keep_history: bool = False):
+        if pan_step_deg is None:
+            pan_step_deg = EnvConfig().pan_step_deg
         if not (math.isfinite(pan_step_deg) and pan_step_deg > 0):
             raise InputError(f"pan_step_deg must be > 0, got {pan_step_deg!r}")
         if not (math.isfinite(update_s) and 0.02 <= update_s <= 1.0):
             raise InputError(f"update_s must be in [0.02, 1] s, got {update_s!r}")
         self.pan_step_deg = float(pan_step_deg)
-        self.attention_sr = int(attention_sr)
-        self.n_bands = int(n_bands)
+        self.attention = attention if attention is not None else ATTENTION
+        self._fixed_sr = None if attention_sr is None else int(attention_sr)
+        self.attention_sr = self._fixed_sr or self.attention.sr
+        self.n_bands = int(n_bands) if n_bands is not None else self.attention.n_bands
         self.update_s = float(update_s)
         self.threshold = threshold
         self.head_model = head_model
@@ -121,12 +131,13 @@ class TrackController:
 
     # -- audio ---------------------------------------------------------------------------------
     def _start_stream(self, sr: int) -> None:
+        self.attention_sr = self._fixed_sr or self.attention.rate_for(sr)
         if sr % self.attention_sr:
             raise InputError(f"attention_sr {self.attention_sr} Hz must divide the audio rate {sr} Hz")
         self._sr = sr
         self._dec = _Decimator(sr // self.attention_sr)
         self._ms = MultiSourceMap(self.attention_sr, head_model=self.head_model, n_bands=self.n_bands,
-                                  window_s=0.3, threshold=DEFAULT_THRESHOLD if self.threshold is None else self.threshold)
+                                  fmin=self.attention.fmin_hz, fmax=self.attention.fmax_hz, window_s=0.3, threshold=DEFAULT_THRESHOLD if self.threshold is None else self.threshold)
         self._buf = np.zeros((2, 0))
         self._buf_t0 = None
         self._next_update = -math.inf
@@ -203,7 +214,7 @@ class TrackController:
             target = self.tracker.track(self._target_id)
         if target is None:
             return self._centre(percept, None, pan)
-        goal = float(np.clip(((target.azimuth_world + 180.0) % 360.0) - 180.0,
+        goal = float(np.clip(wrap_deg(target.azimuth_world),
                              self.limits.yaw_min_deg, self.limits.yaw_max_deg))
         d = goal - pan
         # a face on the target's bearing is in view: let the camera finish
@@ -217,7 +228,7 @@ class TrackController:
         best, best_d = None, tol_deg
         for _fid, box in percept.faces:
             az, _ = face_azimuth_ego(box, cam)
-            dd = abs(((az + pan - az_world) + 180.0) % 360.0 - 180.0)
+            dd = abs(float(angle_diff_deg(az + pan, az_world)))
             if dd <= best_d:
                 best, best_d = box, dd
         return best
