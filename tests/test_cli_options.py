@@ -232,3 +232,25 @@ def test_make_models_policy_dry_run_is_the_shipped_recipe(tmp_path, capsys):
     assert TrainConfig.from_dict(shipped).to_dict() == {**TrainConfig().to_dict(), "env": TrainConfig.from_dict(shipped).env.to_dict()}
     meta = ErrorModel.load(default_model_dir() / "errormodel.json").meta
     assert "measure-error-model --scenes 30 --seed 1000 --epsilon 0.3" in meta.get("command", "")
+
+
+def test_defaults_read_from_source_are_the_imported_ones():
+    """A literal default is read from the module's source (so --help loads no torch); it must be
+    what the imported dataclass or function has, for every option that takes one."""
+    from speakerloc.cli._options import source_default
+
+    targets = set()
+    for _path, cmd in leaves():
+        for p in cmd.get_params(typer.Context(cmd)):
+            if getattr(p, "default_from", None) is not None:
+                targets.add(p.default_from)
+    assert len(targets) > 30
+    from_source = 0
+    for f in targets:
+        try:
+            v = source_default(f.target)
+        except LookupError:
+            continue
+        from_source += 1
+        assert v == f.imported(), f.target
+    assert from_source > 25, from_source

@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import enum
 import functools
@@ -36,16 +37,21 @@ from ..errors import InputError
 
 class FromConfig:
     """The default of an option: a dataclass field ``"module:Class.field"`` or a function's
-    parameter ``"module:function(param)"``, read when first needed.
+    parameter ``"module:function(param)"`` (``"module:Class.method(param)"``), read when first
+    needed.
 
-    ``show`` turns the value into what the option takes (``(2, 3)`` -> ``"2,3"``).
+    A default written as a literal is read from the module's source (:func:`source_default`),
+    so that a command's ``--help`` does not load torch or SciPy to show it; any other default
+    (a name, a call) is read from the imported module. ``show`` turns the value into what the
+    option takes (``(2, 3)`` -> ``"2,3"``).
     """
 
     def __init__(self, target: str, show=None):
         self.target = target
         self.show = show
 
-    def __call__(self):
+    def imported(self):
+        """The default as the imported module has it."""
         mod, _, name = self.target.partition(":")
         m = importlib.import_module(mod)
         if name.endswith(")"):
@@ -55,12 +61,64 @@ class FromConfig:
             cls, _, field = name.rpartition(".")
             f = {f.name: f for f in dataclasses.fields(getattr(m, cls))}[field]
             value = f.default_factory() if f.default is dataclasses.MISSING else f.default
-        if isinstance(value, enum.Enum):
-            value = value.value
+        return value.value if isinstance(value, enum.Enum) else value
+
+    def __call__(self):
+        try:
+            value = source_default(self.target)
+        except LookupError:
+            value = self.imported()
         return self.show(value) if self.show is not None else value
 
     def __repr__(self) -> str:
         return f"FromConfig({self.target!r})"
+
+
+_PACKAGE = Path(__file__).resolve().parents[1]  # src/speakerloc
+
+
+@functools.cache
+def _module_ast(mod: str) -> ast.Module:
+    parts = mod.split(".")[1:]
+    path = _PACKAGE.joinpath(*parts).with_suffix(".py")
+    if not path.is_file():
+        path = _PACKAGE.joinpath(*parts, "__init__.py")
+    return ast.parse(path.read_text(encoding="utf-8"))
+
+
+def source_default(target: str):
+    """The literal default of ``target`` (see :class:`FromConfig`) read from its module's source
+    without importing it.
+
+    Raises
+    ------
+    LookupError
+        The default is not a literal (or ``target`` is not found): import the module instead.
+    """
+    mod, _, name = target.partition(":")
+    if not mod.startswith("speakerloc."):
+        raise LookupError(target)
+    scope: list = _module_ast(mod).body
+    path, _, param = name[:-1].partition("(") if name.endswith(")") else (name, "", "")
+    *outer, last = path.split(".")
+    for part in outer:
+        scope = next((n.body for n in scope if isinstance(n, ast.ClassDef) and n.name == part), None)
+        if scope is None:
+            raise LookupError(target)
+    try:
+        if param:
+            fn = next(n for n in scope if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef)) and n.name == last)
+            a = fn.args
+            pos = [*a.posonlyargs, *a.args]
+            pairs = list(zip(pos[len(pos) - len(a.defaults):], a.defaults, strict=True))
+            pairs += [(k, d) for k, d in zip(a.kwonlyargs, a.kw_defaults, strict=True) if d is not None]
+            node = next(d for k, d in pairs if k.arg == param)
+        else:
+            node = next(n.value for n in scope if isinstance(n, ast.AnnAssign) and isinstance(n.target, ast.Name)
+                        and n.target.id == last and n.value is not None)
+        return ast.literal_eval(node)
+    except (StopIteration, ValueError, TypeError, SyntaxError):
+        raise LookupError(target) from None
 
 
 def _show_range(v) -> str:
@@ -108,6 +166,7 @@ class Command(TyperCommand):
     def resolve_defaults(self) -> None:
         for p in self.params:
             if isinstance(p.default, FromConfig):
+                p.default_from = p.default  # where it came from (tests compare the two readings)
                 p.default = p.default()
 
     def get_params(self, ctx):  # help pages, completion and parsing all ask for the params here

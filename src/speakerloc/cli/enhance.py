@@ -72,7 +72,7 @@ def enhance_cmd(
     track: Path = typer.Option(None, "--track", help="JSON track file: {t, azimuth_ego} or track rows (id, t, azimuth_ego, talking)."),
     track_id: int = typer.Option(None, "--track-id", help="Which track of the file (default: the one talking most)."),
     out: Path = typer.Option(Path("attended.wav"), "--out", help="Output mono WAV (24-bit, input rate)."),
-    method: EnhanceMethod = typer.Option(FromConfig("speakerloc.enhance:EnhanceConfig.method"), "--method",
+    method: EnhanceMethod = typer.Option(FromConfig("speakerloc.enhance.core:EnhanceConfig.method"), "--method",
                                          help="The spatial filter: mask | mvdr | ds."),
     head: str = typer.Option("icub", "--head", help="icub | free-field | spherical | PATH.sofa (whose transfer functions steer)."),
     json_out: bool = json_option("what was done"),

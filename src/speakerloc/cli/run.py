@@ -27,7 +27,6 @@ from ._options import (
     draw_count,
     json_option,
     localiser_option,
-    parse_server,  # noqa: F401 - speakerloc.cli.run.parse_server, as before
     robot_option,
     runs_option,
     sync_option,
@@ -65,7 +64,7 @@ def run_cmd(
                                   help="Write attended.wav: the attended talker's enhanced voice."),
     attend_from: AttendFrom = typer.Option(AttendFrom.auto, "--attend-from",
                                            help="Where attended.wav is steered: auto | track | map | fixation."),
-    enhance_method: EnhanceMethod = typer.Option(FromConfig("speakerloc.enhance:EnhanceConfig.method"),
+    enhance_method: EnhanceMethod = typer.Option(FromConfig("speakerloc.enhance.core:EnhanceConfig.method"),
                                                  "--enhance-method", help="attended.wav's filter: mask | mvdr | ds."),
     attention: AttentionConfig = None,
     yarp: YarpOptions = None,
