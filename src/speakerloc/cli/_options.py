@@ -86,6 +86,10 @@ def _module_ast(mod: str) -> ast.Module:
     return ast.parse(path.read_text(encoding="utf-8"))
 
 
+def _is_package(mod: str) -> int:
+    return int(_PACKAGE.joinpath(*mod.split(".")[1:], "__init__.py").is_file())
+
+
 def source_default(target: str):
     """The literal default of ``target`` (see :class:`FromConfig`) read from its module's source
     without importing it.
@@ -101,6 +105,17 @@ def source_default(target: str):
     scope: list = _module_ast(mod).body
     path, _, param = name[:-1].partition("(") if name.endswith(")") else (name, "", "")
     *outer, last = path.split(".")
+    top = (outer or [last])[0]
+    if not any(isinstance(n, (ast.ClassDef, ast.FunctionDef)) and n.name == top for n in scope):
+        # defined elsewhere and imported here (``from .config import CollectConfig``, ``import *``)
+        for n in scope:
+            if isinstance(n, ast.ImportFrom) and n.level and any(a.name in (top, "*") for a in n.names):
+                base = mod.split(".")[: len(mod.split(".")) - n.level + _is_package(mod)]
+                try:
+                    return source_default(f"{'.'.join([*base, *([n.module] if n.module else [])])}:{name}")
+                except LookupError:
+                    continue
+        raise LookupError(target)
     for part in outer:
         scope = next((n.body for n in scope if isinstance(n, ast.ClassDef) and n.name == part), None)
         if scope is None:
