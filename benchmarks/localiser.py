@@ -31,8 +31,8 @@ from speakerloc.atomic import write_text
 from speakerloc.audio.hrir import load_sofa
 from speakerloc.audio.io import load_audio
 from speakerloc.data import data_path, noise_files, portable_path, speech_files
+from speakerloc.dataset import Dataset, render_dataset
 from speakerloc.localiser import Localiser, TrainConfig, train
-from speakerloc.selfsup.dataset import Dataset, render_dataset
 
 torch.set_num_threads(1)
 

@@ -73,8 +73,8 @@ LABEL_SETTINGS = {"defaults": {}, "edges + angle gate": {"explore_mode": "edges"
 
 def label_quality(head: str, *, scenes: int, seed: int, out: Path, settings: str = "defaults") -> dict:
     from speakerloc.data import data_path
+    from speakerloc.dataset import Dataset
     from speakerloc.selfsup.collect import CollectConfig, collect
-    from speakerloc.selfsup.dataset import Dataset
 
     h = "icub" if head == "icub" else str(data_path("brir", "UniS_Anechoic_BRIR_48k.sofa"))
     cfg = CollectConfig(max_label_azimuth_deg=None if head == "icub" else 90.0, **LABEL_SETTINGS[settings])

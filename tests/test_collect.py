@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from speakerloc.config import CameraConfig
+from speakerloc.dataset import Dataset
 from speakerloc.errors import InputError
 from speakerloc.robot.sim import SimRobot
 from speakerloc.selfsup import collect as C
-from speakerloc.selfsup.dataset import Dataset
 from speakerloc.selfsup.quality import attach_truth, quality_of_arrays
 from speakerloc.world.camera import Camera
 

@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 
 from speakerloc.audio.headmodel import wrap_deg
+from speakerloc.dataset import Dataset
 from speakerloc.errors import InputError, RobotError
 from speakerloc.robot.base import ProtocolOnly
 from speakerloc.robot.sim import SimRobot
 from speakerloc.selfsup import collect as C
-from speakerloc.selfsup.dataset import Dataset
 from speakerloc.selfsup.quality import attach_truth
 
 PROTOCOL = {"read", "move", "step_head", "head", "close", "camera", "limits"}

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from speakerloc.audio.render import render_direction
+from speakerloc.dataset import Dataset, read_metadata
 from speakerloc.errors import AudioInputError, CorruptFileError, InputError, ModelMismatchError
-from speakerloc.selfsup.dataset import Dataset, read_metadata
 
 SR = 48_000
 N = 4_800  # 0.1 s chunks keep these tests fast
@@ -81,7 +81,7 @@ def test_resume_continues_after_the_last_sample(tmp_path, chunks):
 
 WRITER = textwrap.dedent("""
     import sys, numpy as np
-    from speakerloc.selfsup.dataset import Dataset
+    from speakerloc.dataset import Dataset
     path, mode, n, close = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4] == "1"
     def chunk(i):  # content is a function of the index, so a reader can check every sample
         return (np.random.default_rng(i).standard_normal((2, 24000)) * 0.1).astype(np.float32)

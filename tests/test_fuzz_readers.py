@@ -155,7 +155,7 @@ def test_sofa_reader_never_raises_untyped(tmp_path):
 # --------------------------------------------------------------------------------- dataset shards
 @pytest.fixture(scope="module")
 def small_dataset(tmp_path_factory):
-    from speakerloc.selfsup.dataset import Dataset
+    from speakerloc.dataset import Dataset
 
     root = tmp_path_factory.mktemp("ds") / "d"
     rng = np.random.default_rng(0)
@@ -169,7 +169,7 @@ def small_dataset(tmp_path_factory):
 
 
 def test_dataset_shard_reader_never_raises_untyped(tmp_path, small_dataset):
-    from speakerloc.selfsup.dataset import Dataset
+    from speakerloc.dataset import Dataset
 
     shard = sorted(small_dataset.glob("samples-*.h5"))[0]
     seed = shard.read_bytes()

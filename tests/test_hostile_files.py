@@ -23,8 +23,8 @@ import pytest
 
 from speakerloc import atomic
 from speakerloc.cli import main
+from speakerloc.dataset import Dataset
 from speakerloc.errors import CorruptFileError, InputError, StorageError
-from speakerloc.selfsup.dataset import Dataset
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
@@ -149,7 +149,7 @@ def test_disk_full_while_merging_on_close_after_a_resume(tmp_path):
     size = max(p.stat().st_size for p in ds_path.glob("samples-*.h5"))
     r = in_child(f"""
         import sys, numpy as np
-        from speakerloc.selfsup.dataset import Dataset
+        from speakerloc.dataset import Dataset
         from speakerloc.errors import StorageError
         ds = Dataset.open({str(ds_path)!r}, "a", commit_every=1 << 30, fsync=False)  # a resume
         ds.extend(np.zeros((4, 2, 800), np.float32), np.zeros(4), np.zeros(4), pan_deg=np.zeros(4),

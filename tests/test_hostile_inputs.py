@@ -158,8 +158,8 @@ def test_an_mp4_cut_in_half_says_so(tmp_path, capsys):
 
 
 def test_collect_resume_refuses_other_settings(tmp_path, capsys):
+    from speakerloc.dataset import Dataset
     from speakerloc.selfsup.collect import CollectConfig
-    from speakerloc.selfsup.dataset import Dataset
 
     cfg = CollectConfig()
     out = tmp_path / "d"

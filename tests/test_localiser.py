@@ -14,9 +14,9 @@ import pytest
 
 from speakerloc.audio.io import load_audio, resample, save_audio
 from speakerloc.data import data_path, speech_files
+from speakerloc.dataset import Dataset, render_dataset
 from speakerloc.errors import AudioInputError, InputError, ModelMismatchError
 from speakerloc.localiser import FeatureConfig, FeatureExtractor
-from speakerloc.selfsup.dataset import Dataset, render_dataset
 
 TRAIN_VOICES = ["cmu_arctic_us_aew_a0001.wav", "sisec2011_dev1_female4_src_1.wav",
                 "sisec2011_dev1_male4_src_1.wav", "vctk_p286_011.wav"]

@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from speakerloc.dataset import Dataset
 from speakerloc.errors import InputError
 from speakerloc.selfsup import collect as C
-from speakerloc.selfsup.dataset import Dataset
 
 ray = pytest.importorskip("ray")
 

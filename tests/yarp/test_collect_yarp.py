@@ -21,10 +21,10 @@ import numpy as np
 import pytest
 from test_live_yarp import REPLAY_PEER, _write_replay, peer_python, stop_group
 
+from speakerloc.dataset import Dataset
 from speakerloc.robot.base import ProtocolOnly
 from speakerloc.robot.sim import SimRobot
 from speakerloc.selfsup import collect as C
-from speakerloc.selfsup.dataset import Dataset
 
 pytestmark = pytest.mark.yarp
 

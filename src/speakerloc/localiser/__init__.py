@@ -1,6 +1,6 @@
 """The deep localiser: binaural features, a compact torch network, training and inference.
 
-Trained on a :class:`speakerloc.selfsup.dataset.Dataset` (self-supervised or ground-truth labels),
+Trained on a :class:`speakerloc.dataset.Dataset` (self-supervised or ground-truth labels),
 it bypasses the RL policy: audio alone → azimuth over the full circle and elevation.
 
 Importing this package imports torch and registers the ``"model:PATH"`` method family in :mod:`speakerloc.audio.doa`, so a trained model

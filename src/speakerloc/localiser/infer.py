@@ -334,7 +334,7 @@ class Localiser:
             hemifield: ignores front/back confusions), ``median_deg``, ``front_back_share``,
             ``elevation_mae_deg``, ``within_5deg``.
         """
-        from ..selfsup.dataset import Dataset
+        from ..dataset import Dataset
 
         if use not in ("labels", "truth"):
             raise InputError(f"use must be 'labels' or 'truth', got {use!r}")

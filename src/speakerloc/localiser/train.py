@@ -39,8 +39,8 @@ import torch
 from ..atomic import atomic_path, write_bytes, write_text
 from ..audio.headmodel import mirror_to_front
 from ..data import portable_path
+from ..dataset import Dataset
 from ..errors import InputError
-from ..selfsup.dataset import Dataset
 from .features import FeatureConfig, FeatureExtractor
 from .model import (
     NetConfig,

@@ -106,7 +106,7 @@ def quality_of_arrays(label_az, label_el, truth: dict) -> dict:
 
 def label_quality(dataset) -> dict:
     """Label quality of a dataset folder (or open Dataset) from its truth group."""
-    from .dataset import Dataset
+    from ..dataset import Dataset
 
     ds = dataset if isinstance(dataset, Dataset) else Dataset.open(Path(dataset), "r")
     a = ds.arrays(fields=("azimuth_deg", "elevation_deg", "truth"))
