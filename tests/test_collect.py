@@ -4,13 +4,17 @@ from __future__ import annotations
 
 import math
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from speakerloc.config import CameraConfig
+from speakerloc.angles import wrap_deg
+from speakerloc.config import AttentionConfig, CameraConfig
 from speakerloc.dataset import Dataset
+from speakerloc.dataset.meta import read_metadata, write_meta
 from speakerloc.errors import InputError
+from speakerloc.rl.env import EnvConfig
 from speakerloc.robot.sim import SimRobot
 from speakerloc.selfsup import collect as C
 from speakerloc.selfsup.quality import attach_truth, quality_of_arrays
@@ -100,7 +104,7 @@ def test_collect_resumes_an_interrupted_dataset(tmp_path):
     n1 = len(first)
     a1 = first.arrays(fields=("t", "azimuth_deg"))
     assert np.all(a1["t"] < C.SCENE_T_STRIDE)  # only scene 0 was committed
-    assert C._read_log(out)["next_scene"] == 1
+    assert C.read_log(out)["next_scene"] == 1
     r = C.collect(out, samples=10_000, head="icub", seed=5, resume=True, max_scenes=1)
     second = Dataset.open(out, "r")
     a2 = second.arrays(fields=("t", "azimuth_deg"))
@@ -109,6 +113,60 @@ def test_collect_resumes_an_interrupted_dataset(tmp_path):
     if len(second) > n1:
         assert a2["t"][n1:].min() >= C.SCENE_T_STRIDE  # the new ones come from scene 1
     assert r["scenes"] == 2 and r["quality"]["n_labels"] == len(second)
+
+
+def test_the_state_machine_goes_through_its_named_states(scene_run):
+    """The run's state changes on real data: every onset is captured from IDLE (none while a
+    glance is under way), evidence is kept after a full capture, and each label follows a
+    fixation held CONFIRM for confirm_s, whose labels point at the talker."""
+    res, truth = scene_run
+    S = C.CollectorState
+    states = [s for _, s in res.states]
+    assert states[0] is S.IDLE and all(isinstance(s, S) for s in states)
+    allowed = {S.IDLE: {S.CAPTURE}, S.CAPTURE: {S.SEEK, S.EXPLORE, S.IDLE}, S.SEEK: {S.CONFIRM, S.EXPLORE, S.IDLE},
+               S.CONFIRM: {S.SEEK, S.EXPLORE, S.IDLE}, S.EXPLORE: {S.IDLE}}
+    for a, b in zip(states, states[1:], strict=False):
+        assert b in allowed[a], (a, b)
+    assert states.count(S.CAPTURE) == res.onsets >= 2           # onsets are heard in IDLE only
+    assert {S.SEEK, S.CONFIRM, S.EXPLORE} <= set(states)
+    step_s = C.make_controller("scripted")[1].step_s
+    confirm_steps = math.ceil(CFG.confirm_s / step_s - 1e-9)
+    labelled_at = []
+    for (t0, a), (t1, b) in zip(res.states, res.states[1:], strict=False):
+        if a is S.CAPTURE and b is S.SEEK:                       # the head was held for the whole capture
+            assert t1 - t0 >= CFG.capture_s - step_s - 1e-6, (t0, t1)
+        if a is S.CONFIRM and b is S.EXPLORE:                    # a fixation confirmed: held confirm_s
+            assert t1 - t0 >= (confirm_steps - 1) * step_s - 1e-6, (t0, t1)
+            labelled_at.append(t1)
+    assert len(labelled_at) >= len({e.onset for e in res.labelled}) >= 2
+    # every labelled chunk was recorded before the fixation that labelled it, within seek_timeout_s
+    for e in res.labelled:
+        t_label = min(t for t in labelled_at if t >= e.t)
+        assert t_label - e.t <= CFG.seek_timeout_s + CFG.capture_s + 1e-6
+    err = np.abs(wrap_deg(np.array([e.azimuth_deg for e in res.labelled]) - truth["azimuth_deg"]))
+    assert np.nanmedian(err) <= 5.0, err                         # the fixations point at the talker
+
+
+def test_the_attention_is_recorded_and_a_resume_with_another_is_refused(tmp_path, monkeypatch):
+    out = tmp_path / "d"
+    cfg = C.CollectConfig(scene_s=8.0, n_talkers=(2, 2), turn_s=(3.0, 5.0), consistency_deg=None)
+    r = C.collect(out, samples=10_000, head="icub", config=cfg, seed=5, max_scenes=1)
+    att = EnvConfig().attention.to_dict()
+    assert r["attention"] == att == C.read_log(out)["attention"]
+    assert Dataset.open(out, "r").metadata.config["attention"] == att
+    other = AttentionConfig(n_bands=16)
+    real = C.make_controller
+    monkeypatch.setattr(C, "make_controller", lambda spec, seed=0: (real(spec, seed=seed)[0], EnvConfig(attention=other)))
+    with pytest.raises(InputError, match="collected with the attention") as e:
+        C.collect(out, samples=10_000, seed=5, resume=True, max_scenes=1)
+    assert "'n_bands': 32" in str(e.value) and "'n_bands': 16" in str(e.value)   # names both
+    monkeypatch.undo()
+    # a dataset from before the attention was recorded is not continued with today's
+    meta = read_metadata(out)
+    write_meta(out, replace(meta, config={k: v for k, v in meta.config.items() if k != "attention"}), fsync=False)
+    with pytest.raises(InputError, match="does not record its attention"):
+        C.collect(out, samples=10_000, seed=5, resume=True, max_scenes=1)
+    assert len(Dataset.open(out, "r")) == r["samples"]          # refused before anything was added
 
 
 # ------------------------------------------------------------------------------- bad input

@@ -50,7 +50,7 @@ def _busy_scene_workers() -> list[int]:
 def _kill_second_scene(out: Path, done: threading.Event, killed: list) -> None:
     """Once scene 0 is committed, SIGKILL the worker running scene 1 (one worker: the only busy one)."""
     while not done.is_set():
-        log = C._read_log(out) if out.exists() else {}
+        log = C.read_log(out) if out.exists() else {}
         if log.get("next_scene", 0) >= 1:
             pids = _busy_scene_workers()
             if pids:
@@ -90,7 +90,7 @@ def test_parallel_collection_is_the_serial_one_and_a_killed_worker_loses_only_it
     n0 = int(np.sum(ser["t"] < C.SCENE_T_STRIDE))
     assert part["t"].size == n0 > 0
     np.testing.assert_array_equal(part["x"], ser["x"][:n0])
-    assert C._read_log(out)["next_scene"] == 1
+    assert C.read_log(out)["next_scene"] == 1
 
     # Resumed on two workers: scenes 1 and 2 run at once, and the dataset is the serial one.
     r = collect_parallel(out, workers=2, samples=10_000, head="icub", seed=3, resume=True, max_scenes=2)
