@@ -13,7 +13,7 @@ from speakerloc.angles import wrap_deg
 from speakerloc.config import AttentionConfig, CameraConfig
 from speakerloc.dataset import Dataset
 from speakerloc.dataset.meta import read_metadata, write_meta
-from speakerloc.errors import InputError
+from speakerloc.errors import HeadLimitWarning, InputError
 from speakerloc.rl.env import EnvConfig
 from speakerloc.robot.sim import SimRobot
 from speakerloc.selfsup import collect as C
@@ -56,7 +56,7 @@ def scene_run():
     mp = pytest.MonkeyPatch()
     scene, pan0, tilt0 = C.collection_scene(13, CFG)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+        warnings.simplefilter("ignore", HeadLimitWarning)  # a start pose at a neck limit
         robot = SimRobot(scene, head="icub", pan_deg=pan0, tilt_deg=tilt0)
     ctl, ecfg = C.make_controller("scripted")
     _no_truth(mp)
@@ -95,7 +95,7 @@ def test_collect_resumes_an_interrupted_dataset(tmp_path):
         if calls["n"] == 2:
             raise KeyboardInterrupt  # killed while the second scene starts
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
+            warnings.simplefilter("ignore", HeadLimitWarning)  # a start pose at a neck limit
             return SimRobot(scene, head=head, pan_deg=pan0, tilt_deg=tilt0)
 
     with pytest.raises(KeyboardInterrupt):

@@ -15,7 +15,7 @@ import pytest
 
 from speakerloc.audio.headmodel import wrap_deg
 from speakerloc.dataset import Dataset
-from speakerloc.errors import InputError, RobotError
+from speakerloc.errors import HeadLimitWarning, InputError, RobotError
 from speakerloc.robot.base import ProtocolOnly
 from speakerloc.robot.sim import SimRobot
 from speakerloc.selfsup import collect as C
@@ -50,7 +50,7 @@ class ProtocolBody(ProtocolOnly):
 def _sim(seed: int = 13) -> SimRobot:
     scene, pan0, tilt0 = C.collection_scene(seed, SCENE_CFG)  # rendered at 16 kHz
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+        warnings.simplefilter("ignore", HeadLimitWarning)  # a start pose at a neck limit
         return SimRobot(scene, head="icub", pan_deg=pan0, tilt_deg=tilt0)
 
 

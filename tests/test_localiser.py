@@ -15,7 +15,7 @@ import pytest
 from speakerloc.audio.io import load_audio, resample, save_audio
 from speakerloc.data import data_path, speech_files
 from speakerloc.dataset import Dataset, render_dataset
-from speakerloc.errors import AudioInputError, InputError, ModelMismatchError
+from speakerloc.errors import AudioInputError, InputError, ModelMismatchError, SofaConventionWarning
 from speakerloc.localiser import FeatureConfig, FeatureExtractor
 
 TRAIN_VOICES = ["cmu_arctic_us_aew_a0001.wav", "sisec2011_dev1_female4_src_1.wav",
@@ -109,7 +109,7 @@ def test_model_refuses_datasets_of_another_rate_or_head(tmp_path, datasets, trai
 
     loc = Localiser.load(trained.model_path)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+        warnings.simplefilter("ignore", SofaConventionWarning)  # the Surrey set's sign correction is expected
         hr16 = load_sofa(data_path("brir", "UniS_Anechoic_BRIR_16k.sofa"))
     v16 = [resample(_voices(TEST_VOICES[:1], 1.0)[0], 48_000, 16_000)]
     n16 = [resample(n, 48_000, 16_000) for n in noise48]

@@ -38,22 +38,8 @@ Each sample holds
 
 from __future__ import annotations
 
-from .meta import (
-    COLUMNS,
-    FORMAT,
-    FORMAT_VERSION,
-    LABEL_SOURCES,
-    META_NAME,
-    TRUTH_FLOAT,
-    TRUTH_INT,
-    DatasetMetadata,
-    Sample,
-    read_metadata,
-)
+from .meta import DatasetMetadata, Sample, read_metadata
 from .render import render_dataset
-from .shards import MANIFEST_NAME, MERGE_BELOW, OWN_EXTRA
 from .store import Dataset
 
-__all__ = ["Dataset", "DatasetMetadata", "Sample", "read_metadata", "render_dataset", "FORMAT", "FORMAT_VERSION",
-           "LABEL_SOURCES", "META_NAME", "MANIFEST_NAME", "MERGE_BELOW", "OWN_EXTRA", "COLUMNS", "TRUTH_FLOAT",
-           "TRUTH_INT"]
+__all__ = ["Dataset", "DatasetMetadata", "Sample", "read_metadata", "render_dataset"]

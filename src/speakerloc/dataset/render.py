@@ -13,23 +13,9 @@ from .store import Dataset
 __all__ = ["render_dataset"]
 
 
-def render_dataset(
-    path,
-    *,
-    hrirs,
-    speech,
-    noise,
-    mic_distance_m: float,
-    snr_db: float = 10.0,
-    chunk_s: float = 0.5,
-    hop_s: float = 0.5,
-    directions=None,
-    active_db: float = -25.0,
-    speaker_ids=None,
-    rng=0,
-    overwrite: bool = False,
-    progress=None,
-) -> Dataset:
+def render_dataset(path, *, hrirs, speech, noise, mic_distance_m: float, snr_db: float = 10.0, chunk_s: float = 0.5,
+                   hop_s: float = 0.5, directions=None, active_db: float = -25.0, speaker_ids=None, rng=0,
+                   overwrite: bool = False, progress=None) -> Dataset:
     """A ground-truth-labelled dataset: real speech rendered at measured directions, in noise.
 
     Every utterance is rendered from every direction (full convolution with the measured

@@ -81,20 +81,9 @@ class Dataset:
 
     # ----------------------------------------------------------------------------- open / create
     @classmethod
-    def create(
-        cls,
-        path,
-        *,
-        sr: int,
-        head: str,
-        mic_distance_m: float,
-        label_source: str,
-        config: Mapping | str | None = None,
-        n_samples: int | None = None,
-        commit_every: int = 1,
-        fsync: bool = True,
-        overwrite: bool = False,
-    ) -> Dataset:
+    def create(cls, path, *, sr: int, head: str, mic_distance_m: float, label_source: str,
+               config: Mapping | str | None = None, n_samples: int | None = None, commit_every: int = 1,
+               fsync: bool = True, overwrite: bool = False) -> Dataset:
         """Create a new, empty dataset folder at ``path`` and open it for appending.
 
         Parameters

@@ -17,6 +17,7 @@ Public API::
 
 from __future__ import annotations
 
+from ..audio import doa
 from .features import FeatureConfig, FeatureExtractor, Features
 from .infer import Estimate, Localiser, ModelMethod, Track, direction_errors
 from .model import LocaliserNet, NetConfig
@@ -30,11 +31,7 @@ __all__ = [
 
 
 def _register_doa() -> None:
-    """Register ``model:PATH`` in the classic-method registry (if that module is present)."""
-    try:
-        from ..audio import doa
-    except ImportError:  # the baselines are optional for the localiser itself
-        return
+    """Register ``model:PATH`` in the classic-method registry."""
 
     def factory(path: str, *, head_model=None, sr=None, **options):
         return ModelMethod(path, head_model=head_model, sr=sr, **options)

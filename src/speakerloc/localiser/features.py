@@ -31,12 +31,10 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
+import scipy.fft
 
 from ..audio.io import validate_audio, validate_sr
 from ..errors import AudioInputError, InputError
-
-#: Number of per-band cue rows in :attr:`Features.cues`: ILD, left shape, right shape, coherence.
-N_CUES = 4
 
 
 @dataclass(frozen=True)
@@ -87,6 +85,10 @@ class FeatureConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+#: Number of per-band cue rows in :attr:`Features.cues`: ILD, left shape, right shape, coherence.
+N_CUES = 4
 
 
 @dataclass(frozen=True)
@@ -154,8 +156,6 @@ class FeatureExtractor:
 
     def _stft(self, x: np.ndarray) -> np.ndarray:
         """x (N, 2, n) float32 → (N, 2, frames, F_kept) complex64."""
-        import scipy.fft
-
         c = self.config
         n_fft, hop = c.n_fft, c.hop
         if x.shape[-1] < n_fft:

@@ -8,15 +8,32 @@ samples were recorded through other ears, and the model's numbers on it would me
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from ..audio.headmodel import mirror_to_front, wrap_deg
-from ..audio.io import resample, validate_audio, validate_sr
-from ..errors import AudioInputError, InputError, ModelFileError, ModelMismatchError
+from ..angles import mirror_to_front, wrap_deg
+from ..audio import doa
+from ..audio.io import (
+    audio_info,
+    iter_audio_blocks,
+    resample,
+    resampled_length,
+    validate_audio,
+    validate_sr,
+)
+from ..dataset import Dataset
+from ..errors import (
+    AudioInputError,
+    InputError,
+    ModelFileError,
+    ModelMismatchError,
+    SpeakerlocWarning,
+)
+from ..modelfile import check_state_dict, load_weights
 from .features import FeatureConfig, FeatureExtractor
 from .model import (
     LocaliserEnsemble,
@@ -26,6 +43,7 @@ from .model import (
     decode_azimuth,
     decode_elevation,
 )
+from .shipped import MODEL_NAMES, default_model_path
 from .train import MODEL_FORMAT, MODEL_VERSION
 
 torch.set_num_threads(1)
@@ -135,9 +153,6 @@ class Localiser:
         ModelMismatchError
             The file was written by a newer model format.
         """
-        from ..modelfile import check_state_dict, load_weights
-        from .shipped import MODEL_NAMES, default_model_path
-
         name = str(path)[len("model:"):] if str(path).startswith("model:") else str(path)
         path = default_model_path(name) if name in MODEL_NAMES else Path(name)
         if not path.is_file():
@@ -275,8 +290,6 @@ class Localiser:
 
         ``progress``, optional: called as ``progress(samples_done, samples_total)`` at the model's rate.
         """
-        from ..audio.io import audio_info, iter_audio_blocks, resampled_length
-
         self.check_compatible(head=head)
         _check_window(win_s, hop_s)
         info = audio_info(path, channels=2)
@@ -334,8 +347,6 @@ class Localiser:
             hemifield: ignores front/back confusions), ``median_deg``, ``front_back_share``,
             ``elevation_mae_deg``, ``within_5deg``.
         """
-        from ..dataset import Dataset
-
         if use not in ("labels", "truth"):
             raise InputError(f"use must be 'labels' or 'truth', got {use!r}")
         ds = dataset if isinstance(dataset, Dataset) else Dataset.open(dataset, "r")
@@ -386,13 +397,7 @@ def direction_errors(az_est, az_ref, el_est=None, el_ref=None) -> dict:
 
 
 # --------------------------------------------------------------------------------- doa registry
-def _doa_base():
-    from ..audio import doa
-
-    return doa
-
-
-class ModelMethod(_doa_base().Localiser):
+class ModelMethod(doa.Localiser):
     """A trained model behind the classic-method interface of :mod:`speakerloc.audio.doa`.
 
     Built by ``doa.make_localiser("model:PATH", head_model=..., sr=...)`` (registered when
@@ -409,7 +414,6 @@ class ModelMethod(_doa_base().Localiser):
     min_duration_s = 0.02
 
     def __init__(self, path, *, head_model=None, sr=None, **options):
-        doa = _doa_base()
         if options:
             raise InputError(f"model:{path} takes no options, got {sorted(options)}")
         self.model = Localiser.load(path)
@@ -417,16 +421,13 @@ class ModelMethod(_doa_base().Localiser):
         self.name = f"model:{path}"
         src = getattr(self.head_model, "source", "")
         if src and src != self.model.head:
-            import warnings
-
             warnings.warn(
                 f"model {Path(path).name} was trained on head {self.model.head!r} but is evaluated "
-                f"with {src!r}: the scores measure generalisation to another head", stacklevel=3,
+                f"with {src!r}: the scores measure generalisation to another head", SpeakerlocWarning, stacklevel=3,
             )
         self._grid = doa.SPECTRUM_GRID_DEG
 
     def _locate(self, y, sr, pan_deg):
-        doa = _doa_base()
         if sr != self.model.sr:
             y = resample(y, sr, self.model.sr)
         r = self.model.locate_batch(y[None], posterior=True)

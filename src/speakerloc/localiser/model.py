@@ -23,7 +23,7 @@ localization", ICRA 2018 (Gaussian-coded DOA posterior over 360 classes).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 import torch
@@ -65,20 +65,14 @@ class NetConfig:
         return self.el_min_deg + np.arange(self.n_elevation) * self.el_step_deg
 
     def to_dict(self) -> dict:
-        d = asdict(self)
-        d["conv_channels"] = list(self.conv_channels)
-        return d
+        return {**asdict(self), "conv_channels": list(self.conv_channels)}
 
     @classmethod
     def from_dict(cls, d: dict) -> NetConfig:
-        d = dict(d)
-        d["conv_channels"] = tuple(d["conv_channels"])
-        return cls(**d)
+        return cls(**{**d, "conv_channels": tuple(d["conv_channels"])})
 
     def member(self) -> NetConfig:
         """The config of one member network."""
-        from dataclasses import replace
-
         return replace(self, members=1)
 
 

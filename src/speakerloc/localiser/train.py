@@ -24,6 +24,7 @@ never read here.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import math
@@ -35,9 +36,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from ..atomic import atomic_path, write_bytes, write_text
-from ..audio.headmodel import mirror_to_front
+from ..angles import mirror_to_front
+from ..atomic import write_bytes, write_text
 from ..data import portable_path
 from ..dataset import Dataset
 from ..errors import InputError
@@ -84,13 +86,13 @@ class TrainConfig:
     aug_max_correlation: float = 0.8
     # label cleaning: refit without the self-labels a first fit disagrees with by > clean_deg
     clean_deg: float | None = None
-    # features
-    frame_s: float = 0.02
-    n_bands: int = 32
-    fmin_hz: float = 150.0
-    fmax_hz: float = 8000.0
-    max_itd_s: float = 1.0e-3
-    n_lags: int = 81
+    # features (defaults: FeatureConfig's, defined there once)
+    frame_s: float = FeatureConfig.frame_s
+    n_bands: int = FeatureConfig.n_bands
+    fmin_hz: float = FeatureConfig.fmin_hz
+    fmax_hz: float = FeatureConfig.fmax_hz
+    max_itd_s: float = FeatureConfig.max_itd_s
+    n_lags: int = FeatureConfig.n_lags
     # network
     conv_channels: tuple[int, ...] = (48, 48, 32)
     cue_hidden: int = 64
@@ -217,17 +219,7 @@ def _features_of(ds: Dataset, fx: FeatureExtractor, cfg: TrainConfig, rng, n: in
 def _progress(enabled: bool, total: int, description: str):
     """A rich progress bar (or nothing); returns (context manager, advance(n), set_text(s))."""
     if not enabled:
-        import contextlib
-
         return contextlib.nullcontext(), (lambda n=1: None), (lambda s: None)
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeRemainingColumn,
-    )
-
     bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                    TimeRemainingColumn(), TextColumn("{task.fields[info]}"), transient=False)
     task = bar.add_task(description, total=total, info="")
@@ -418,6 +410,8 @@ def _jsonable(d):
 
 
 def _plot_curve(curve: list[dict], path: Path, *, title: str) -> Path | None:
+    # matplotlib (about 0.5 s to import) only here: `speakerloc localise` and `evaluate` import
+    # this module (the model format) and never draw
     import matplotlib
 
     matplotlib.use("Agg")
@@ -437,9 +431,10 @@ def _plot_curve(curve: list[dict], path: Path, *, title: str) -> Path | None:
     a2.set_yscale("log")
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
+    buf = io.BytesIO()
     try:
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=110, format="png")
+        fig.savefig(buf, dpi=110, format="png")
     finally:
         plt.close(fig)
+    write_bytes(path, buf.getvalue())
     return path

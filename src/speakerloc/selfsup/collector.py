@@ -55,16 +55,6 @@ __all__ = ["CollectorState", "Collector", "Evidence", "SceneResult", "collect_sc
            "DROPPED_AFTER_KEEP"]
 
 
-class CollectorState(Enum):
-    """What the collector is doing (see the module docstring)."""
-
-    IDLE = "idle"
-    CAPTURE = "capture"
-    SEEK = "seek"
-    CONFIRM = "confirm"
-    EXPLORE = "explore"
-
-
 @dataclass(frozen=True, eq=False)
 class Evidence:
     """One kept chunk and, once confirmed, its self-supervised label.
@@ -105,6 +95,16 @@ DROP_REASONS = ("no_speech", "head_moved", "timeout", "silence", "out_of_range",
                 "end_of_run")
 #: The reasons that apply to kept evidence.
 DROPPED_AFTER_KEEP = ("timeout", "silence", "out_of_range", "inconsistent", "end_of_run")
+
+
+class CollectorState(Enum):
+    """What the collector is doing (see the module docstring)."""
+
+    IDLE = "idle"
+    CAPTURE = "capture"
+    SEEK = "seek"
+    CONFIRM = "confirm"
+    EXPLORE = "explore"
 
 
 @dataclass

@@ -1,6 +1,6 @@
 """Label quality of a self-supervised collection, from the simulator's truth (metadata only).
 
-The collector (:mod:`speakerloc.selfsup.collect`) never reads ground truth. After a simulated
+The collector (:mod:`speakerloc.selfsup.collector`) never reads ground truth. After a simulated
 scene has been run, :func:`attach_truth` asks the simulator who was really talking during each
 kept chunk and where that person was relative to the head pose at the time; the dataset keeps
 that in its separate ``truth`` group, which training never reads. :func:`label_quality` then
@@ -26,7 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..audio.headmodel import wrap_deg
+from ..angles import wrap_deg
+from ..dataset import Dataset
 
 __all__ = ["attach_truth", "label_quality", "quality_of_arrays"]
 
@@ -106,8 +107,6 @@ def quality_of_arrays(label_az, label_el, truth: dict) -> dict:
 
 def label_quality(dataset) -> dict:
     """Label quality of a dataset folder (or open Dataset) from its truth group."""
-    from ..dataset import Dataset
-
     ds = dataset if isinstance(dataset, Dataset) else Dataset.open(Path(dataset), "r")
     a = ds.arrays(fields=("azimuth_deg", "elevation_deg", "truth"))
     return quality_of_arrays(a["azimuth_deg"], a["elevation_deg"], a["truth"])
