@@ -108,6 +108,9 @@ class _Scenes:
     """Simulated scenes ``k, k+1, ...`` of a seed, each run to its end (truth attached)."""
 
     unit, fsync, catches_interrupt = "scenes", False, False
+    #: what the result says of the body (nothing: the simulator), and why quality may be null
+    ident: dict = {}
+    quality_reason = None
 
     def __init__(self, *, head, max_scenes, robot_factory, scene_map, progress):
         self.head, self.max_scenes = head, max_scenes
@@ -152,7 +155,7 @@ class _Scenes:
         return {"next_scene": k}
 
     def summary(self, seconds: dict, error, interrupted: bool) -> dict:
-        return {"simulated_seconds": round(seconds["total"], 1)}
+        return {"simulated_seconds": round(seconds["total"], 1)}  # a scene error never ends a run early
 
     def close(self) -> None:
         pass
@@ -162,6 +165,7 @@ class _Body:
     """A body (``"yarp"`` or a Robot object): segments of ``segment_s`` robot seconds, no truth."""
 
     unit, fsync, catches_interrupt = "segments", True, True
+    quality_reason = NO_TRUTH_REASON
 
     def __init__(self, body, *, prefix, host, port, transport, timeout, face_detector, yarp_options, seconds,
                  segment_s, progress):
@@ -176,6 +180,10 @@ class _Body:
     @property
     def robot_name(self) -> str:
         return "yarp" if isinstance(self.body, str) else self.name
+
+    @property
+    def ident(self) -> dict:
+        return {"robot": self.robot_name}
 
     def check(self, *, policy: str) -> None:
         s = self.seconds
@@ -375,18 +383,8 @@ def collect(
     interrupted, error = False, None
     seconds_done = {"session": 0.0, "total": 0.0}
     try:
-        if resume:
-            ds = Dataset.open(out, "a", commit_every=1 << 30, fsync=src.fsync)
-            log = read_log(out)
-        else:
-            config, extra = src.open(config, seed, ecfg)
-            cfg_json = {"kind": KIND, "collect": config.to_dict(), "seed": int(seed), "policy": str(policy),
-                        **extra, "attention": attention.to_dict(), "voices": _voices()}
-            ds = Dataset.create(out, sr=config.sr, head=src.name, mic_distance_m=src.mic_distance_m,
-                                label_source="self-supervised", config=cfg_json,
-                                n_samples=int(round(config.chunk_s * config.sr)), commit_every=1 << 30,
-                                fsync=src.fsync, overwrite=overwrite)
-            log = {}
+        ds, log, config = _open_dataset(out, src, resume=resume, overwrite=overwrite, config=config, seed=seed,
+                                        policy=policy, env_config=ecfg)
         counts = {k: int(log.get(k, 0)) for k in ("onsets", "kept", "labelled", src.unit)}
         dropped = dict.fromkeys(DROP_REASONS, 0)
         dropped.update({k: int(v) for k, v in log.get("dropped", {}).items()})
@@ -428,12 +426,27 @@ def collect(
             if ds is not None:
                 ds.close()
     q = label_quality(out)
-    if isinstance(src, _Body):
-        q = {**q, "reason": NO_TRUTH_REASON}
-    return {"dataset": str(out), **({"robot": src.robot_name} if isinstance(src, _Body) else {}), "head": src.name,
+    if src.quality_reason is not None:
+        q = {**q, "reason": src.quality_reason}
+    return {"dataset": str(out), **src.ident, "head": src.name,
             "sr": config.sr, "samples": len(Dataset.open(out, "r")), **counts,
             "dropped": int(sum(dropped.values())), "dropped_by_reason": dropped,
             **src.summary(seconds_done, error, interrupted), "attention": attention.to_dict(), "quality": q}
+
+
+def _open_dataset(out: Path, src, *, resume: bool, overwrite: bool, config: CollectConfig, seed: int, policy: str,
+                  env_config) -> tuple[Dataset, dict, CollectConfig]:
+    """The dataset to write, its log, and the config the run goes on with (a body's: at its stream's rate)."""
+    if resume:
+        return Dataset.open(out, "a", commit_every=1 << 30, fsync=src.fsync), read_log(out), config
+    config, extra = src.open(config, seed, env_config)
+    cfg_json = {"kind": KIND, "collect": config.to_dict(), "seed": int(seed), "policy": str(policy), **extra,
+                "attention": env_config.attention.to_dict(), "voices": _voices()}
+    ds = Dataset.create(out, sr=config.sr, head=src.name, mic_distance_m=src.mic_distance_m,
+                        label_source="self-supervised", config=cfg_json,
+                        n_samples=int(round(config.chunk_s * config.sr)), commit_every=1 << 30, fsync=src.fsync,
+                        overwrite=overwrite)
+    return ds, {}, config
 
 
 def _commit(ds: Dataset, labelled: list[Evidence], truth: dict | None) -> None:
