@@ -32,6 +32,7 @@ from speakerloc.audio.hrir import load_sofa
 from speakerloc.audio.io import load_audio
 from speakerloc.data import data_path, noise_files, portable_path, speech_files
 from speakerloc.dataset import Dataset, render_dataset
+from speakerloc.errors import SofaConventionWarning
 from speakerloc.localiser import Localiser, TrainConfig, train
 
 torch.set_num_threads(1)
@@ -124,7 +125,7 @@ def main() -> int:
     console = Console(width=max(Console().width, 120))
 
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the Surrey azimuth-sign correction is expected
+        warnings.simplefilter("ignore", SofaConventionWarning)  # the Surrey azimuth-sign correction is expected
         hr = load_sofa(data_path("brir", "UniS_Anechoic_BRIR_48k.sofa"))
     noise = [load_audio(p, sr=SR, channels=1)[0][0] for p in noise_files()]
     files = speech_files()

@@ -96,6 +96,7 @@ def _portable_method(name: str) -> str:
 
 
 def localisation(sofa, methods_by_head: dict, *, max_segments: int, head_label: str, key: str) -> dict:
+    from speakerloc.errors import SofaConventionWarning
     from speakerloc.evaluation import evaluate_localisation
     from speakerloc.report.localisation import plot_error_by_azimuth
     from speakerloc.selfsup.collect import test_speech_files
@@ -105,7 +106,7 @@ def localisation(sofa, methods_by_head: dict, *, max_segments: int, head_label: 
     for head_model, methods in methods_by_head.items():
         t0 = time.perf_counter()
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
+            warnings.simplefilter("ignore", SofaConventionWarning)  # the Surrey sign correction is expected
             res = evaluate_localisation(sofa=sofa, speech_files=speech, snr_db=10.0, segment_s=0.5,
                                         methods=list(methods), head_model=head_model,
                                         max_segments_per_file=max_segments, seed=0)

@@ -13,6 +13,7 @@ import warnings
 
 import pytest
 
+from speakerloc.errors import SofaConventionWarning
 from speakerloc.evaluation import evaluate_localisation
 from speakerloc.localiser import Localiser
 from speakerloc.selfsup import collect as C
@@ -28,7 +29,7 @@ def test_shipped_model_cortex_is_present():
 @pytest.fixture(scope="module")
 def surrey_scores(surrey48):
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+        warnings.simplefilter("ignore", SofaConventionWarning)  # the Surrey sign correction is expected
         res = evaluate_localisation(sofa=surrey48, speech_files=C.test_speech_files(), snr_db=10.0,
                                     segment_s=0.5, methods=["model:cortex", "gcc-phat"],
                                     head_model="measured", max_segments_per_file=2, seed=1)

@@ -22,6 +22,7 @@ import pytest
 from test_live_yarp import REPLAY_PEER, _write_replay, peer_python, stop_group
 
 from speakerloc.dataset import Dataset
+from speakerloc.errors import HeadLimitWarning
 from speakerloc.robot.base import ProtocolOnly
 from speakerloc.robot.sim import SimRobot
 from speakerloc.selfsup import collect as C
@@ -66,7 +67,7 @@ def sim_collection(tmp_path_factory):
     """The body branch on the simulator, with the CLI's defaults (config, seed 0, scripted)."""
     scene, pan0, tilt0 = C.collection_scene(SCENE_SEED, C.CollectConfig(sr=SR, scene_s=SECONDS + 4.0))
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+        warnings.simplefilter("ignore", HeadLimitWarning)  # a start pose at a neck limit
         body = RecordingBody(SimRobot(scene, head="icub", pan_deg=pan0, tilt_deg=tilt0))
     out = tmp_path_factory.mktemp("simcollect") / "d"
     res = C.collect(out, samples=2000, robot=body, config=C.CollectConfig(), policy="scripted", seed=0,
