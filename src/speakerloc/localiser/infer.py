@@ -16,15 +16,11 @@ import numpy as np
 import torch
 
 from ..angles import mirror_to_front, wrap_deg
+
+# audio_io by module: file reading is looked up at call time (tests stand in for it)
 from ..audio import doa
-from ..audio.io import (
-    audio_info,
-    iter_audio_blocks,
-    resample,
-    resampled_length,
-    validate_audio,
-    validate_sr,
-)
+from ..audio import io as audio_io
+from ..audio.io import resample, validate_audio, validate_sr
 from ..dataset import Dataset
 from ..errors import (
     AudioInputError,
@@ -292,9 +288,9 @@ class Localiser:
         """
         self.check_compatible(head=head)
         _check_window(win_s, hop_s)
-        info = audio_info(path, channels=2)
-        n = resampled_length(info.frames, info.sr, self.sr)
-        blocks = iter_audio_blocks(info.path, sr=self.sr, block_s=5.0, info=info)
+        info = audio_io.audio_info(path, channels=2)
+        n = audio_io.resampled_length(info.frames, info.sr, self.sr)
+        blocks = audio_io.iter_audio_blocks(info.path, sr=self.sr, block_s=5.0, info=info)
         return self._localise_blocks(blocks, n, hop_s=hop_s, win_s=win_s, progress=progress)
 
     def _localise_blocks(self, blocks, n: int, *, hop_s: float, win_s: float, progress=None) -> Track:
