@@ -1,6 +1,6 @@
 """The deep localiser: binaural features, a compact torch network, training and inference.
 
-Trained on a :class:`speakerloc.selfsup.dataset.Dataset` (self-supervised or ground-truth labels),
+Trained on a :class:`speakerloc.dataset.Dataset` (self-supervised or ground-truth labels),
 it bypasses the RL policy: audio alone → azimuth over the full circle and elevation.
 
 Importing this package imports torch and registers the ``"model:PATH"`` method family in :mod:`speakerloc.audio.doa`, so a trained model
@@ -17,6 +17,7 @@ Public API::
 
 from __future__ import annotations
 
+from ..audio import doa
 from .features import FeatureConfig, FeatureExtractor, Features
 from .infer import Estimate, Localiser, ModelMethod, Track, direction_errors
 from .model import LocaliserNet, NetConfig
@@ -30,11 +31,7 @@ __all__ = [
 
 
 def _register_doa() -> None:
-    """Register ``model:PATH`` in the classic-method registry (if that module is present)."""
-    try:
-        from ..audio import doa
-    except ImportError:  # the baselines are optional for the localiser itself
-        return
+    """Register ``model:PATH`` in the classic-method registry."""
 
     def factory(path: str, *, head_model=None, sr=None, **options):
         return ModelMethod(path, head_model=head_model, sr=sr, **options)
