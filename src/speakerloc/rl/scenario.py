@@ -31,9 +31,12 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from ..audio.headmodel import wrap_deg
+from ..angles import wrap_deg
+from ..config import HeadConfig
+from ..data import noise_files, speech_files
 from ..errors import InputError
-from ..world.scene import _spread_azimuths, draw_turns
+from ..world.scene import Person, Room, Scene, Turn, _spread_azimuths, draw_turns
+from ..world.voices import available_clips, load_noise, load_talker, load_voice
 
 
 @dataclass(frozen=True)
@@ -155,7 +158,7 @@ class EpisodeSpec:
         return out
 
 
-def draw_episode(seed: int, cfg: ScenarioConfig | str = "train", *, pan_limits=(-45.0, 45.0)) -> EpisodeSpec:
+def draw_episode(seed: int, cfg: ScenarioConfig | str = "train", *, pan_limits=None) -> EpisodeSpec:
     """Draw one episode from a seed (same seed, same episode).
 
     Returns
@@ -182,6 +185,8 @@ def draw_episode(seed: int, cfg: ScenarioConfig | str = "train", *, pan_limits=(
     start = float(rng.uniform(*cfg.first_turn_s))
     raw = draw_turns(n_talk, cfg.duration_s, rng, turn_s=cfg.turn_s, pause_s=cfg.pause_s,
                      p_overlap=cfg.p_overlap, start_s=start)
+    if pan_limits is None:  # the neck's range
+        pan_limits = (HeadConfig().yaw_min_deg, HeadConfig().yaw_max_deg)
     pan0 = float(rng.uniform(*pan_limits))
     return EpisodeSpec(
         seed=int(seed), duration_s=float(cfg.duration_s), people=tuple(people),
@@ -197,10 +202,6 @@ def build_scene(spec: EpisodeSpec, *, seed_offset: int = 0, cache_dir=None):
     speech recording the radio, real noise the background; their choice is drawn from the seed.
     The extra faces' positions and the turns are exactly the spec's.
     """
-    from ..data import speech_files
-    from ..world.scene import Person, Room, Scene, Turn
-    from ..world.voices import available_clips, load_noise, load_talker, load_voice
-
     rng = np.random.default_rng([int(spec.seed) + int(seed_offset), 0xACE])
     pool = available_clips()
     faces = [p for p in spec.people if p.has_face]
@@ -226,8 +227,6 @@ def build_scene(spec: EpisodeSpec, *, seed_offset: int = 0, cache_dir=None):
     head_pos = (2.4, 2.5, 1.2)
     noise, offs = (), ()
     if spec.snr_db is not None:
-        from ..data import noise_files
-
         noise = tuple(load_noise(p) for p in noise_files())
         offs = tuple((int(r), int(rng.integers(0, noise[int(r)].size)))
                      for r in rng.integers(0, len(noise), size=8))
