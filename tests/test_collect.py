@@ -167,6 +167,13 @@ def test_the_attention_is_recorded_and_a_resume_with_another_is_refused(tmp_path
     with pytest.raises(InputError, match="does not record its attention"):
         C.collect(out, samples=10_000, seed=5, resume=True, max_scenes=1)
     assert len(Dataset.open(out, "r")) == r["samples"]          # refused before anything was added
+    # an attention given to the run (collect --attention-*) is the one it runs, records and resumes with
+    out2 = tmp_path / "d16"
+    r16 = C.collect(out2, samples=10_000, head="icub", config=cfg, seed=5, max_scenes=1, attention=other)
+    assert r16["attention"] == other.to_dict() == Dataset.open(out2, "r").metadata.config["attention"]
+    C.collect(out2, samples=10_000, seed=5, resume=True, max_scenes=1, attention=other)
+    with pytest.raises(InputError, match="collected with the attention"):
+        C.collect(out2, samples=10_000, seed=5, resume=True, max_scenes=1)
 
 
 # ------------------------------------------------------------------------------- bad input

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import inspect
 import json
 import sys
 from pathlib import Path
@@ -131,12 +130,8 @@ def collect_cmd(
     gate_kw = {"consistency_deg": None} if gate == "off" else {"consistency_mode": gate}
     cfg = CollectConfig(sr=sr, rt60_s=rt60, snr_db=snr, n_talkers=(lo, hi), scene_s=scene_s,
                         max_label_azimuth_deg=max_label_azimuth, explore_mode=explore, **gate_kw)
-    extra = {}
-    if "attention" in inspect.signature(collect).parameters:
-        extra["attention"] = attention
-    elif attention_given(ctx):
-        raise InputError("the --attention-* options of collect need a collector that takes an AttentionConfig; "
-                         "this one uses the policy's own attention (leave them out)")
+    # the policy's own attention unless the --attention-* options say otherwise
+    extra = {"attention": attention} if attention_given(ctx) else {}
     if resume and overwrite:
         raise InputError("--resume and --overwrite exclude each other")
     if resume:

@@ -145,7 +145,8 @@ class _Scenes:
             # Scenes run ahead wherever scene_map sends them and come back in scene order; each
             # is committed as one shard, so the dataset is the serial one and a lost worker loses
             # only its uncommitted scene.
-            spec = {"seed": int(seed), "config": config.to_dict(), "policy": str(policy), "head": str(self.head)}
+            spec = {"seed": int(seed), "config": config.to_dict(), "policy": str(policy), "head": str(self.head),
+                    "attention": env_config.attention.to_dict()}
             return self.scene_map(scene_task, ((j, spec) for j in ks))
         return (run_scene(j, seed=seed, config=config, head=self.head, controller=controller,
                           env_config=env_config, robot_factory=self.robot_factory, progress=self.progress)
@@ -290,6 +291,7 @@ def collect(
     segment_s: float = 30.0,
     scene_map=None,
     yarp_options: dict | None = None,
+    attention: AttentionConfig | None = None,
 ) -> dict:
     """Collect ``samples`` self-labelled samples into the dataset ``out`` (simulated scenes or a body).
 
@@ -375,6 +377,8 @@ def collect(
     elif out.exists() and not overwrite:
         raise InputError(f"{out} already exists; pass --resume to continue it or --overwrite to replace it")
     controller, ecfg = make_controller(policy, seed=seed)  # a bad policy fails before anything moves
+    if attention is not None:
+        ecfg = replace(ecfg, attention=attention)
     attention = ecfg.attention
     if stored is not None:
         _check_attention(out, stored, attention, policy)

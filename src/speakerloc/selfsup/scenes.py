@@ -7,10 +7,12 @@ what a worker runs); the truth it returns is metadata only (label quality), neve
 from __future__ import annotations
 
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from ..config import AttentionConfig
 from ..errors import HeadLimitWarning
 from ..robot.sim import SimRobot
 from ..world.acoustics import room_absorption
@@ -89,7 +91,7 @@ _WORKER_CONTROLLERS: dict = {}
 
 
 def scene_task(item) -> tuple:
-    """``run_scene`` on a worker from ``(k, spec)``; spec = seed, config dict, policy, head.
+    """``run_scene`` on a worker from ``(k, spec)``; spec = seed, config dict, policy, head, attention dict.
 
     The controller is built once per worker process and reset at every scene (as in the
     serial run, whose controllers do not carry state across scenes).
@@ -100,5 +102,7 @@ def scene_task(item) -> tuple:
         _WORKER_CONTROLLERS.clear()
         _WORKER_CONTROLLERS[key] = make_controller(spec["policy"], seed=spec["seed"])
     controller, ecfg = _WORKER_CONTROLLERS[key]
+    if spec.get("attention") is not None:
+        ecfg = replace(ecfg, attention=AttentionConfig.from_dict(spec["attention"]))
     return run_scene(int(k), seed=spec["seed"], config=CollectConfig.from_dict(spec["config"]), head=spec["head"],
                      controller=controller, env_config=ecfg)
