@@ -1,6 +1,6 @@
 """The deep-localiser models shipped with the package, by name (``model:cortex``, ``model:icub``).
 
-They are built by :mod:`speakerloc.selfsup.defaults` (the commands that reproduce them are in
+They are built by ``speakerloc make-models localiser`` (:mod:`speakerloc.selfsup.defaults`) (the commands that reproduce them are in
 ``speakerloc/models/localiser/REPRODUCE.md``).
 """
 
@@ -34,7 +34,7 @@ def default_model_path(name: str) -> Path:
     p = default_model_dir() / f"{name}.pt"
     if not p.is_file():
         raise DataNotFoundError(f"shipped localiser {p} is missing; rebuild it: "
-                                f"python -m speakerloc.selfsup.defaults build --head {name}")
+                                f"speakerloc make-models localiser {name}")
     return p
 
 
