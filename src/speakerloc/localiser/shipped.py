@@ -1,6 +1,7 @@
 """The deep-localiser models shipped with the package, by name (``model:cortex``, ``model:icub``).
 
-They are built by ``speakerloc make-models localiser`` (:mod:`speakerloc.selfsup.defaults`) (the commands that reproduce them are in
+They are built by ``speakerloc make-models localiser NAME`` (the recipes are in
+:mod:`speakerloc.selfsup.defaults`, the commands that reproduce them in
 ``speakerloc/models/localiser/REPRODUCE.md``).
 """
 
