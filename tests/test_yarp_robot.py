@@ -22,7 +22,7 @@ import pytest
 from speakerloc.audio.io import load_audio
 from speakerloc.config import HeadConfig
 from speakerloc.data import av_clips, speech_files
-from speakerloc.errors import InputError
+from speakerloc.errors import HeadLimitWarning, InputError
 from speakerloc.robot import Face, Observation, Robot
 from speakerloc.robot.yarp import PureTransport, YarpRobot, carrier, messages
 from speakerloc.robot.yarp.bottle import Vocab, decode, encode
@@ -115,7 +115,7 @@ def test_commands_are_clamped_before_sending():
                         speed_dps=25)
     r, t = make_robot(limits=limits, speed_dps=300.0)
     try:
-        with pytest.warns(RuntimeWarning, match="clamped"):
+        with pytest.warns(HeadLimitWarning, match="clamped"):
             r.move(80.0, -50.0)
         vel, pos = moves(t)
         assert vel == [Vocab("set"), Vocab("velg"), 2, [0, 2], [25.0, 25.0]]   # speed clamped
@@ -139,7 +139,7 @@ def test_step_head_is_relative_to_the_encoders_and_clamped():
         assert (r.head().pan_deg, r.head().tilt_deg) == (-10.0, 5.0)   # joint 2 yaw, joint 0 pitch
         r.step_head(5.0, 2.0)
         assert moves(t)[-1][4] == [7.0, -5.0]
-        with pytest.warns(RuntimeWarning):
+        with pytest.warns(HeadLimitWarning):
             r.step_head(-100.0, 0.0)
         assert moves(t)[-1][4] == [5.0, -45.0]
     finally:

@@ -10,6 +10,7 @@ import time
 import numpy as np
 import pytest
 
+from speakerloc.errors import HeadLimitWarning
 from speakerloc.robot import Robot
 from speakerloc.robot.yarp import PureTransport, YarpRobot
 from speakerloc.robot.yarp.bottle import Float32, Vocab, decode
@@ -137,7 +138,7 @@ def test_yarp_robot_pure_end_to_end(yarp_env, peer, peer_data):
         assert all(a.t0 <= f.t <= a.t0 + 0.5 for f in obs.frames)
         np.testing.assert_array_equal(obs.frames[0].image, frame)
         assert obs.camera.width == frame.shape[1]
-        with pytest.warns(RuntimeWarning, match="clamped"):
+        with pytest.warns(HeadLimitWarning, match="clamped"):
             r.move(80.0, 0.0)
         deadline = time.monotonic() + 5
         while time.monotonic() < deadline and r.head().pan_deg < 5.0:

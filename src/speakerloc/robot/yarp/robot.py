@@ -47,7 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...config import FMAX_HZ, CameraConfig, HeadConfig
-from ...errors import InputError
+from ...errors import HeadLimitWarning, InputError
 from ..base import AudioChunk, CameraFrame, Face, HeadPose, Observation
 from .bottle import Vocab
 from .controlboard import ControlBoard, detect_board, rpc_port_candidates
@@ -318,7 +318,7 @@ class YarpRobot:
             raise
 
     def move(self, pan_deg: float, tilt_deg: float) -> None:
-        """Command an absolute neck pose (deg), clamped to ``limits`` with a warning."""
+        """Command an absolute neck pose (deg), clamped to ``limits`` with a :class:`HeadLimitWarning`."""
         self._check_open()
         pan, tilt, clamped = clamp_head(pan_deg, tilt_deg, self.limits)
         if clamped:
@@ -326,7 +326,7 @@ class YarpRobot:
                 f"head command (pan {pan_deg:g}, tilt {tilt_deg:g}) clamped to (pan {pan:g}, "
                 f"tilt {tilt:g}): limits yaw [{self.limits.yaw_min_deg:g}, "
                 f"{self.limits.yaw_max_deg:g}], pitch [{self.limits.pitch_min_deg:g}, "
-                f"{self.limits.pitch_max_deg:g}] deg", RuntimeWarning, stacklevel=2)
+                f"{self.limits.pitch_max_deg:g}] deg", HeadLimitWarning, stacklevel=2)
         with self._lock:
             self._last_cmd = time.monotonic()
             self._moving = True
