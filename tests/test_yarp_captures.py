@@ -45,6 +45,7 @@ def expected_layout(cap: dict) -> str:
 def test_captures_cover_the_versions_labs_run():
     versions = {load(p)["yarp_version"] for p in CAPTURES}
     assert any(v.startswith("4.") for v in versions), versions
+    assert any(v.startswith(("3.10.", "3.11.", "3.12.")) for v in versions), versions
 
 
 @pytest.mark.parametrize("path", CAPTURES, ids=IDS)
@@ -117,10 +118,18 @@ def test_captured_control_board_replies(path):
         b = ThriftBoard(_Replay(board["calls"], 4), port, local="/t")
     else:
         assert port.endswith("/head/rpc:i") and board["protocol_sent"] == "vocab"
-        axes = decode(bytes.fromhex(board["calls"][0]["reply"]), version=3)
-        # RPCMessagesParser: [is] [axes] 6, then the stamp (count, time), then [ok]
-        assert axes[:3] == [Vocab("is"), Vocab("axes"), 6] and axes[-1] == Vocab("ok")
-        assert isinstance(axes[3], list) and len(axes[3]) == 2
+        replies = {c["text"]: bytes.fromhex(c["reply"]) for c in board["calls"]}
+        axes = decode(replies["[get] [axes]"], version=3)
+        # RPCMessagesParser: [is] [axes] 6, then appendTimeStamp's flat [tsta] count time, [ok]
+        assert len(axes) == 7 and axes[:4] == [Vocab("is"), Vocab("axes"), 6, Vocab("tsta")]
+        assert isinstance(axes[4], int) and isinstance(axes[5], float) and axes[6] == Vocab("ok")
+        enc = replies["[get] [encs]"]
+        # the angles: a list of float64 with the 3.x tag (LIST + FLOAT64 = 266), 6 of them
+        assert enc[:32] == i32(256, 7, 9, vocab32("is"), 9, vocab32("encs"), 266, 6)
+        ok = i32(256 + 9, 1, vocab32("ok"))           # a set is answered [ok] alone
+        for text, raw in replies.items():
+            if text.startswith("[set]"):
+                assert raw == ok, text
         b = VocabBoard(_Replay(board["calls"], 3), port, local="/t")
     assert b.axes() == 6
     assert b.encoders().shape == (6,)
@@ -132,9 +141,14 @@ def test_captured_control_board_replies(path):
 @pytest.mark.parametrize("path", CAPTURES, ids=IDS)
 def test_captured_protocol_mismatch(path):
     """The other protocol on the real board: a 4.x board only acknowledges a vocab Bottle
-    (no reply bytes at all), which the transports report as YarpNoReplyError."""
+    (no reply bytes at all), which the transports report as YarpNoReplyError; a 3.x board
+    answers a thrift call with ``[nak]``."""
     cap = load(path)
     mm = cap["rpc_mismatch"]
     (call,) = mm["calls"]
     if major(cap) >= 4:
         assert call["text"] == "[get] [axes]" and call["reply"] is None
+    else:
+        # a 3.x board answers a method name it does not know with [nak] (a vocab list of one)
+        assert call["text"] == "getAxesRPC"
+        assert bytes.fromhex(call["reply"]) == i32(256 + 9, 1, vocab32("nak"))

@@ -163,11 +163,13 @@ def test_thrift_failure_codes_are_command_errors():
 
 
 def test_vocab_board_follows_rpcmessagesparser():
-    # [get] [axes] -> [is] [axes] 6 (stamp) [ok]; a set answers [ok], a refusal [fail]
+    # [get] [axes] -> [is] [axes] 6 [tsta] count time [ok] (appendTimeStamp adds the stamp
+    # flat); a set answers [ok], a refusal [fail]
     port = "/r/head/rpc:i"
+    stamp = [Vocab("tsta"), 3, 12.5]
     replies = {
-        (port, "axes"): encode([Vocab("is"), Vocab("axes"), 6, [3, 12.5], Vocab("ok")]),
-        (port, "encs"): encode([Vocab("is"), Vocab("encs"), [1.0, 2.0, 3.0], [3, 12.5], Vocab("ok")]),
+        (port, "axes"): encode([Vocab("is"), Vocab("axes"), 6, *stamp, Vocab("ok")]),
+        (port, "encs"): encode([Vocab("is"), Vocab("encs"), [1.0, 2.0, 3.0], *stamp, Vocab("ok")]),
         (port, "posg"): encode([Vocab("ok")]),
         (port, "velg"): encode([Vocab("fail")]),
     }

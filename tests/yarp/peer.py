@@ -87,7 +87,7 @@ def main() -> None:
                         v = [vals.get(i).asFloat64() for i in range(vals.size())]
                         (target if words[1] == "posg" else speed)[idx] = v
             if len(words) > 1 and words[0] == "get" and words[1] in ("axes", "encs"):
-                # as RPCMessagesParser (3.x) answers: [is] [what] value (stamp) [ok]
+                # as RPCMessagesParser (3.x) answers: [is] [what] value [tsta] count time [ok]
                 reply.addVocab32("is")
                 reply.addVocab32(words[1])
                 if words[1] == "axes":
@@ -97,9 +97,9 @@ def main() -> None:
                     with lock:
                         for v in joints:
                             enc.addFloat64(float(v))
-                st = reply.addList()
-                st.addInt32(0)
-                st.addFloat64(yarp.now())
+                reply.addVocab32("tsta")                # appendTimeStamp: flat, not a list
+                reply.addInt32(0)
+                reply.addFloat64(yarp.now())
             reply.addVocab32("ok")
             rpc.reply(reply)
 

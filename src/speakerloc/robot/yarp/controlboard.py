@@ -5,8 +5,10 @@ A head control board is driven over its RPC port in one of two protocols:
 ``vocab`` (YARP 3.x: ``controlboardwrapper2`` and the 3.x ``controlBoard_nws_yarp``, port
 ``<prefix>/head/rpc:i``)
     Bottles of vocabs, from ``RPCMessagesParser.cpp`` and ``ControlBoardVocabs.h``
-    (robotology/yarp 3.5 and 3.12): ``[get] [axes]`` is answered ``[is] [axes] n (stamp) [ok]``,
-    ``[get] [encs]`` with ``[is] [encs] (angles...) (stamp) [ok]``; reference speeds
+    (robotology/yarp 3.5 and 3.12): ``[get] [axes]`` is answered
+    ``[is] [axes] n [tsta] count time [ok]`` (the stamp flat, as ``appendTimeStamp`` adds it;
+    captured from real 3.5.1 and 3.12.3 boards), ``[get] [encs]`` with
+    ``[is] [encs] (angles...) [tsta] count time [ok]``; reference speeds
     ``[set] [velg] n (joints) (speeds)``, moves ``[set] [posg] n (joints) (angles)``, stops
     ``[set] [stog] n (joints)``, control mode ``[set] [icmd] [cmod] j [pos]``; a refusal is
     ``[fail]`` alone.
