@@ -2,16 +2,21 @@
 
 A peer is a YARP build or install tree (``bin/yarpserver``, ``bin/yarpdev``, ``lib/``, the
 plugin manifests under ``share/yarp``, the Python bindings under ``lib/python3``), named in
-``SPEAKERLOC_YARP_PEERS`` (``os.pathsep``-separated). :func:`start_icub` runs, under a prefix:
+``SPEAKERLOC_YARP_PEERS`` (``os.pathsep``-separated). :func:`start_icub` runs, under a prefix,
+the devices of that version (:func:`icub_device_commands`):
 
-- ``<prefix>/head``: ``controlBoard_nws_yarp`` + ``fakeMotionControl`` (6 joints), bundled by
-  ``deviceBundler`` (ports ``state:o``, ``command:i`` and ``rpc:i`` on 3.x / ``nws/rpc:i`` on 4.x);
-- ``<prefix>/cam/left``: ``frameGrabber_nws_yarp`` + ``fakeFrameGrabber`` (320x240, 25 fps);
-- ``<prefix>/microphone``: ``audioRecorder_nws_yarp`` + ``fakeMicrophone`` (48 kHz stereo,
-  4800-sample packets, recording from the start, ``audio:o``).
+- YARP >= 3.10 (run here on 3.12.3 and 4.0.0): the network wrappers bundled with their device
+  by ``deviceBundler``: ``controlBoard_nws_yarp`` + ``fakeMotionControl`` (6 joints; ports
+  ``<prefix>/head/state:o``, ``command:i`` and ``rpc:i`` (vocab) on 3.x, ``nws/rpc:i``
+  (thrift) on 4.x), ``frameGrabber_nws_yarp`` + ``fakeFrameGrabber`` (320x240, 25 fps) and
+  ``audioRecorder_nws_yarp`` + ``fakeMicrophone`` (48 kHz stereo, 4800-sample packets,
+  recording from the start, ``audio:o``);
+- YARP < 3.10 (run here on 3.5.1): the 3.x wrappers with a ``--subdevice``:
+  ``controlboardwrapper2``, ``grabberDual`` (its ``--period`` and fakeFrameGrabber's are in
+  milliseconds there) and ``AudioRecorderWrapper`` (``--start`` is a flag).
 
-These are the commands a user runs (see the README text of the report); YARP 3.5's PyPI
-build has no device plugins, so it is not a device peer.
+These are the commands a user runs (README, "Pointing it at an iCub"). YARP 3.5's PyPI
+source package has no device plugins, so it is not a device peer; a full 3.5 build is.
 """
 
 from __future__ import annotations
@@ -73,8 +78,30 @@ def peer_trees() -> list[YarpTree]:
     return [YarpTree(Path(p)) for p in raw.split(os.pathsep) if p.strip()]
 
 
-def icub_device_commands(prefix: str, *, packet: int = 4800, sr: int = 48000) -> dict[str, list[str]]:
-    """The ``yarpdev`` command lines of the head, the left camera and the microphone."""
+def _version_tuple(version: str | None) -> tuple[int, int]:
+    try:
+        a, b = (version or "").split(".")[:2]
+        return int(a), int(b)
+    except ValueError:
+        return (99, 0)  # unknown: the current form
+
+
+def icub_device_commands(prefix: str, *, packet: int = 4800, sr: int = 48000,
+                         version: str | None = None) -> dict[str, list[str]]:
+    """The ``yarpdev`` command lines of the head, the left camera and the microphone, in the
+    form of the given YARP version (``None``: the current, >= 3.10, form)."""
+    audio = ["--min_samples_over_network", str(packet), "--max_samples_over_network", str(packet),
+             "--AUDIO_BASE::rate", str(sr), "--AUDIO_BASE::channels", "2"]
+    if _version_tuple(version) < (3, 10):
+        return {
+            "head": ["yarpdev", "--device", "controlboardwrapper2", "--subdevice",
+                     "fakeMotionControl", "--name", f"{prefix}/head", "--GENERAL::Joints", "6"],
+            "camera": ["yarpdev", "--device", "grabberDual", "--subdevice", "fakeFrameGrabber",
+                       "--name", f"{prefix}/cam/left", "--width", "320", "--height", "240",
+                       "--period", "40"],
+            "microphone": ["yarpdev", "--device", "AudioRecorderWrapper", "--subdevice",
+                           "fakeMicrophone", "--name", f"{prefix}/microphone", "--start", *audio],
+        }
     return {
         "head": ["yarpdev", "--device", "deviceBundler", "--wrapper_device", "controlBoard_nws_yarp",
                  "--attached_device", "fakeMotionControl", "--name", f"{prefix}/head",
@@ -84,11 +111,7 @@ def icub_device_commands(prefix: str, *, packet: int = 4800, sr: int = 48000) ->
                    "--width", "320", "--height", "240", "--period", "0.04"],
         "microphone": ["yarpdev", "--device", "deviceBundler", "--wrapper_device", "audioRecorder_nws_yarp",
                        "--attached_device", "fakeMicrophone", "--name", f"{prefix}/microphone",
-                       "--start", "true", "--send_sound_on_stop", "false",
-                       "--min_samples_over_network", str(packet),
-                       "--max_samples_over_network", str(packet),
-                       "--AUDIO_BASE::rate", str(sr),
-                       "--AUDIO_BASE::channels", "2"],
+                       "--start", "true", "--send_sound_on_stop", "false", *audio],
     }
 
 
@@ -106,7 +129,7 @@ def start_icub(tree: YarpTree, env: dict, logdir: Path, *, prefix: str, ns, stop
                wait_ports=None, timeout: float = 60.0) -> Devices:
     """Start the devices; return once every expected port is registered."""
     d = Devices()
-    cmds = icub_device_commands(prefix, packet=packet)
+    cmds = icub_device_commands(prefix, packet=packet, version=tree.version())
     for name in which:
         log = logdir / f"yarpdev-{prefix.strip('/').replace('/', '_')}-{name}.log"
         d.logs[name] = log

@@ -34,6 +34,12 @@ def run(transport: str, host: str, port: int, prefix: str, *, kill_pgid: int | N
         out["axes"] = r.board.n_axes
         out["describe"] = r.describe()
         out["wire_version"] = getattr(r.transport, "wire_version", None)
+        if transport == "bindings":
+            import yarp
+
+            ver = getattr(yarp, "YARP_VERSION", None) or (
+                yarp.Network.getYarpVersion() if hasattr(yarp.Network, "getYarpVersion") else None)
+            out["bindings"] = {"file": yarp.__file__, "version": str(ver) if ver else None}
         if kill_pgid is not None:
             os.killpg(kill_pgid, signal.SIGKILL)
             t1 = time.monotonic()

@@ -54,10 +54,30 @@ def run_scenario(peer, transport: str, prefix: str = "/icubSim", kill_pgid: int 
     return json.loads(lines[-1][len("RESULT "):])
 
 
+def version_of(peer) -> tuple[int, int]:
+    a, b = peer["version"].split(".")[:2]
+    return int(a), int(b)
+
+
+def sound_layout_of(peer) -> str:
+    """The Sound layout that version's Sound.cpp writes (see robot/yarp/messages.py)."""
+    v = version_of(peer)
+    return "flat6" if v >= (4, 0) else "flat5" if v >= (3, 10) else "flat4" if v >= (3, 9) else "pair"
+
+
 @pytest.mark.parametrize("transport", ["pure", "bindings"])
 def test_head_senses_and_watchdog_on_real_devices(device_peer, transport):
     res = run_scenario(device_peer, transport)
-    major = int(device_peer["version"].split(".")[0])
+    major = version_of(device_peer)[0]
+    print("SCENARIO", device_peer["version"], transport, json.dumps(
+        {k: res.get(k) for k in ("bindings", "open_s", "protocol", "rpc_port", "axes", "wire_version",
+                                 "pose", "pose_s", "encoders", "commands", "audio_shape", "sr",
+                                 "frames", "frame_shape", "head_track", "sound_layout",
+                                 "watchdog_commands", "moving_after_watchdog",
+                                 "pose_after_watchdog")}))
+    if transport == "bindings":
+        # the peer's own bindings, not some other yarp module
+        assert (res["bindings"]["version"] or "").split("~")[0] == device_peer["version"], res
     # the protocol the board really answered
     assert res["protocol"] == ("thrift" if major >= 4 else "vocab")
     assert res["rpc_port"].endswith("/head/nws/rpc:i" if major >= 4 else "/head/rpc:i")
@@ -69,7 +89,7 @@ def test_head_senses_and_watchdog_on_real_devices(device_peer, transport):
     assert res["audio_shape"] == [2, 24000] and res["sr"] == 48000
     assert res["frames"] >= 5 and res["frame_shape"] == [240, 320, 3]
     if transport == "pure":
-        assert res["sound_layout"] == ("flat6" if major >= 4 else "flat5")
+        assert res["sound_layout"] == sound_layout_of(device_peer)
         assert res["wire_version"] == (4 if major >= 4 else 3)
     # the watchdog sent a stop of the neck, which the board accepted, and nothing else
     stop = "stopGroupRPC (0 1 2)" if major >= 4 else "[set] [stog] 3 (0 1 2)"
@@ -107,9 +127,9 @@ def test_yarp_probe_reports_version_protocol_ports_and_layout(device_peer):
                                    f"127.0.0.1:{device_peer['port']}", "--json"])
     assert res.exit_code == 0, res.output
     rep = json.loads(res.output)
-    major = int(device_peer["version"].split(".")[0])
+    major = version_of(device_peer)[0]
     assert rep["control_board"]["protocol"] == ("thrift" if major >= 4 else "vocab")
-    assert rep["sound_layout"]["layout"] == ("flat6" if major >= 4 else "flat5")
+    assert rep["sound_layout"]["layout"] == sound_layout_of(device_peer)
     assert rep["wire_version"] == (4 if major >= 4 else 3)
     assert "/icubSim/head/command:i" in rep["registered"]
     assert rep["ports"]["/icubSim/microphone/audio:o"]["data"]["sr"] == 48000
@@ -118,8 +138,6 @@ def test_yarp_probe_reports_version_protocol_ports_and_layout(device_peer):
 def test_speakerloc_run_and_collect_end_to_end(device_peer, tmp_path):
     """``speakerloc run --robot yarp --prefix /icubSim --seconds 20`` and ``speakerloc collect
     --robot yarp`` on the real devices (a sine from the fake microphone, no faces)."""
-    if int(device_peer["version"].split(".")[0]) < 4:
-        pytest.skip("run end to end on the 4.x peer (the one labs are moving to)")
     env = dict(device_peer["env"], PYTHONPATH=str(ROOT / "src"))
     t0 = time.monotonic()
     run = subprocess.run(
@@ -129,12 +147,21 @@ def test_speakerloc_run_and_collect_end_to_end(device_peer, tmp_path):
          "--status", "none", "--json"], env=env, capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-3000:]
     summary = json.loads(run.stdout)
+    run_s = time.monotonic() - t0
+    print("RUN", device_peer["version"], round(run_s, 1), json.dumps(
+        {k: v for k, v in summary.items() if not isinstance(v, (dict, list))})[:600])
     assert summary["steps"] > 0
-    assert time.monotonic() - t0 >= 20.0
+    assert run_s >= 20.0
     col = subprocess.run(
         [sys.executable, "-m", "speakerloc", "collect", "--robot", "yarp", "--prefix", "/icubSim",
          "--seconds", "8", "--segment-seconds", "4", "--transport", "pure", "--faces", "none",
          "--server", f"127.0.0.1:{device_peer['port']}", "--out", str(tmp_path / "ds"), "--json"],
         env=env, capture_output=True, text=True, timeout=300)
     assert col.returncode == 0, col.stdout[-2000:] + col.stderr[-3000:]
+    try:
+        rep = json.loads(col.stdout)
+        rep = {k: v for k, v in rep.items() if not isinstance(v, (dict, list))}
+    except ValueError:
+        rep = col.stdout.strip()[-600:]
+    print("COLLECT", device_peer["version"], json.dumps(rep)[:600])
     assert (tmp_path / "ds").exists()
