@@ -184,6 +184,33 @@ def test_vocab_board_follows_rpcmessagesparser():
         b.set_ref_speeds([0, 2], [10.0, 10.0])
 
 
+def test_a_board_that_refuses_the_stop_is_told_to_hold_the_measured_pose():
+    # YARP 3.5.1's fakeMotionControl answers [set] [stog] with [fail] (its stopRaw(j) returns
+    # false) and takes position moves: halt() holds the joints at their encoder angles
+    port = "/r/head/rpc:i"
+    stamp = [Vocab("tsta"), 1, 2.5]
+    replies = {
+        (port, "stog"): encode([Vocab("fail")]),
+        (port, "encs"): encode([Vocab("is"), Vocab("encs"), [-4.0, 0.5, 12.0, 0, 0, 0], *stamp,
+                                Vocab("ok")]),
+        (port, "posg"): encode([Vocab("ok")]),
+    }
+    t = ReplayTransport(replies, version=3, ports=(port,))
+    b = VocabBoard(t, port, local="/me")
+    assert b.halt([0, 1, 2]) == "hold"
+    assert [str(c[1]) for c in b.sent] == ["stog", "encs", "posg"]
+    assert b.sent[-1] == [Vocab("set"), Vocab("posg"), 3, [0, 1, 2], [-4.0, 0.5, 12.0]]
+    # a board that takes the stop is only stopped
+    replies[(port, "stog")] = encode([Vocab("ok")])
+    b2 = VocabBoard(t, port, local="/me")
+    assert b2.halt([0, 1, 2]) == "stop" and [str(c[1]) for c in b2.sent] == ["stog"]
+    # refusing both: the stop's refusal is the error
+    replies[(port, "stog")] = encode([Vocab("fail")])
+    replies[(port, "posg")] = encode([Vocab("fail")])
+    with pytest.raises(YarpCommandError, match="stog"):
+        VocabBoard(t, port, local="/me").halt([0, 1, 2])
+
+
 def test_detection_uses_the_boards_answer():
     # a 4.x board: the thrift port answers getAxesRPC; vocab would only be acknowledged
     t = ReplayTransport(THRIFT, version=4, ports=("/r/head/nws/rpc:i",))

@@ -22,7 +22,7 @@ import pytest
 from speakerloc.audio.io import load_audio
 from speakerloc.config import HeadConfig
 from speakerloc.data import av_clips, speech_files
-from speakerloc.errors import HeadLimitWarning, InputError
+from speakerloc.errors import HeadLimitWarning, InputError, SpeakerlocWarning
 from speakerloc.robot import Face, Observation, Robot
 from speakerloc.robot.yarp import PureTransport, YarpRobot, carrier, messages
 from speakerloc.robot.yarp.bottle import Vocab, decode, encode
@@ -82,7 +82,7 @@ class ScriptedTransport(Transport):
     def rpc(self, port, bottle, *, local, assume_version=None):
         self.commands.append(bottle)
         if bottle[:2] == [Vocab("get"), Vocab("axes")]:      # the protocol probe (3.x vocab)
-            return [Vocab("is"), Vocab("axes"), 6, [1, 100.0], Vocab("ok")]
+            return [Vocab("is"), Vocab("axes"), 6, Vocab("tsta"), 1, 100.0, Vocab("ok")]
         return self.replies.get(str(bottle[1]), [Vocab("ok")])
 
     def exists(self, port):
@@ -231,6 +231,24 @@ def _feed_audio(t, speech, *, sr, t_start, block=4800, n_blocks=None):
         # round trip through the wire format, as the pure client would receive it
         got, rate = messages.decode_sound(messages.encode_sound(x, sr))
         s.feed((got, rate), t_start + (k + 1) * block / sr)   # stamp = END of the buffer
+
+
+def test_head_states_stamped_at_time_zero_are_aligned_by_arrival():
+    # YARP 3.5.1 controlboardwrapper2 + fakeMotionControl: envelopes (count, 0.0) on state:o
+    r, t = make_robot()
+    try:
+        st = t.streams[f"{PREFIX}/head/state:o"]
+        before = time.time()
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            st.feed(np.array([1.0, 0.0, 6.0, 0, 0, 0]), 0.0)   # one 0.0: a clock starting at 0
+            assert r.head().t == 0.0
+        with pytest.warns(SpeakerlocWarning, match="envelope times of 0"):
+            st.feed(np.array([1.0, 0.0, 7.0, 0, 0, 0]), 0.0)   # again: a stream without times
+            pose = r.head()
+        assert pose.pan_deg == 7.0 and before <= pose.t <= time.time()
+    finally:
+        r.close()
 
 
 def test_read_aligns_audio_video_and_head_by_timestamp(speech, frame):

@@ -88,12 +88,25 @@ def test_head_senses_and_watchdog_on_real_devices(device_peer, transport):
     # half a second of the fake microphone and the fake camera's frames of that span
     assert res["audio_shape"] == [2, 24000] and res["sr"] == 48000
     assert res["frames"] >= 5 and res["frame_shape"] == [240, 320, 3]
+    # the head poses of that half second (state:o runs at 50-100 Hz on every version; 3.5's
+    # envelopes carry time 0 and are aligned by arrival)
+    assert res["head_track"] >= 10, res
     if transport == "pure":
         assert res["sound_layout"] == sound_layout_of(device_peer)
         assert res["wire_version"] == (4 if major >= 4 else 3)
     # the watchdog sent a stop of the neck, which the board accepted, and nothing else
     stop = "stopGroupRPC (0 1 2)" if major >= 4 else "[set] [stog] 3 (0 1 2)"
-    assert res["watchdog_commands"] == [stop] and res["moving_after_watchdog"] is False
+    wd = res["watchdog_commands"]
+    if version_of(device_peer) < (3, 10):
+        # 3.5's fakeMotionControl refuses every stop ([fail]: its stopRaw(j) returns false);
+        # the robot then holds the neck at the angles the board measures
+        assert wd[:2] == [stop, "[get] [encs]"] and len(wd) == 3, wd
+        assert wd[2].startswith("[set] [posg] 3 (0 1 2) ("), wd
+    else:
+        assert wd == [stop], wd
+    assert res["moving_after_watchdog"] is False
+    # the neck stays at the last commanded pose (the fake boards reach a reference at once)
+    assert res["pose_after_watchdog"] == [-15.0, 5.0], res
 
 
 @pytest.mark.parametrize("transport", ["pure", "bindings"])

@@ -125,6 +125,30 @@ class ControlBoard:
     def set_position_mode(self, joints: Sequence[int]) -> None:
         raise NotImplementedError
 
+    def halt(self, joints: Sequence[int]) -> str:
+        """Stop ``joints``; if the board refuses the stop, hold them where the encoders say
+        they are (a position move to the measured angles). Returns ``"stop"`` or ``"hold"``.
+
+        YARP 3.5's ``fakeMotionControl`` refuses every stop (its per-joint ``stopRaw`` returns
+        false; seen on a real 3.5.1 peer) while it takes position moves: without the fallback a
+        client could not even open on it. A board that refuses both raises the stop's
+        :class:`~.errors.YarpCommandError`.
+        """
+        joints = [int(j) for j in joints]
+        try:
+            self.stop(joints)
+            return "stop"
+        except YarpCommandError as exc:
+            try:
+                enc = self.encoders()
+                self.position_move(joints, [float(enc[j]) for j in joints])
+            except (YarpError, IndexError) as exc2:
+                raise exc from exc2
+            if not getattr(self, "_warned_hold", False):
+                self._warned_hold = True
+                log.warning("%s; holding joints %s at their encoder angles instead", exc, joints)
+            return "hold"
+
 
 def _takes_assume_version(transport) -> bool:
     # Transports written before the 4.x support have rpc(port, bottle, *, local)

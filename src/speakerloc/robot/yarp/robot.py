@@ -47,7 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...config import FMAX_HZ, CameraConfig, HeadConfig
-from ...errors import HeadLimitWarning, InputError
+from ...errors import HeadLimitWarning, InputError, SpeakerlocWarning
 from ..base import AudioChunk, CameraFrame, Face, HeadPose, Observation
 from .bottle import Vocab
 from .controlboard import ControlBoard, detect_board, rpc_port_candidates
@@ -239,6 +239,7 @@ class YarpRobot:
         self._prev_t0: float | None = None  # start (s) of the last chunk read
         self._last_frame_t = -math.inf      # stamp (s) of the last frame delivered
         self._warned_no_stamp: set[str] = set()
+        self._zero_stamps: dict[str, int] = {}
         self._own_transport = not isinstance(transport, Transport)
         self.transport = (make_transport(transport, host=host, port=port, timeout=timeout,
                                          version=version)
@@ -287,7 +288,7 @@ class YarpRobot:
             log.warning("control board refused position mode: %s", exc)
         eyes = [j for j in EYES if j in joints]
         if eyes:
-            self.board.stop(eyes)  # the eyes stay where they are, never commanded again
+            self.board.halt(eyes)  # the eyes stay where they are, never commanded again
         self._watchdog = threading.Thread(target=self._watch, name="yarp-head-watchdog",
                                           daemon=True)
         self._watchdog.start()
@@ -361,12 +362,12 @@ class YarpRobot:
             self._poses.append(self._pose)
 
     def stop(self) -> None:
-        """Stop the neck now."""
+        """Stop the neck now (a board that refuses the stop is told to hold the measured pose)."""
         with self._lock:
             self._moving = False
             if self.board is None:
                 raise YarpConnectionError("no control board: the robot did not finish opening")
-            self.board.stop(list(NECK))
+            self.board.halt(list(NECK))
 
     def close(self) -> None:
         """Stop the head and release every connection (safe to call twice)."""
@@ -425,12 +426,23 @@ class YarpRobot:
                     self._safe_stop("watchdog")
 
     def _time_of(self, item: StreamItem, what: str) -> float:
+        # A stream whose stamps stay at time 0 carries only counts: YARP 3.5's
+        # controlboardwrapper2 + fakeMotionControl sends state:o envelopes (n, 0.0) (its
+        # encoder stamps are never set; seen on a real 3.5.1 peer), which would put every head
+        # pose at the epoch. One 0.0 is a clock that starts at 0 (a simulator's); a second
+        # one is a stream without times.
         if item.stamp is not None:
-            return item.stamp.t
+            if item.stamp.t != 0.0:
+                return item.stamp.t
+            zeros = self._zero_stamps.get(what, 0) + 1
+            self._zero_stamps[what] = zeros
+            if zeros == 1:
+                return item.stamp.t
         if what not in self._warned_no_stamp:
             self._warned_no_stamp.add(what)
-            warnings.warn(f"{what} messages carry no envelope timestamp: aligning by arrival "
-                          "time instead", RuntimeWarning, stacklevel=3)
+            why = "no envelope timestamp" if item.stamp is None else "envelope times of 0"
+            warnings.warn(f"{what} messages carry {why}: aligning by arrival time instead",
+                          SpeakerlocWarning, stacklevel=3)
         return item.arrival
 
     def _to_pose(self, item: StreamItem) -> HeadPose:
