@@ -4,12 +4,14 @@ version's sources (tests/test_yarp_protocols.py builds the same bytes by hand).
 Each ``tests/yarp_captures/yarp-<version>.json`` was recorded by
 ``tools/yarp/capture_fixtures.py`` from that version's ``yarpserver`` and ``yarpdev`` fake
 devices (``controlBoard_nws_yarp`` + ``fakeMotionControl``, ``audioRecorder_nws_yarp`` +
-``fakeMicrophone`` with 16-sample packets), built from robotology/yarp under /tmp.
+``fakeMicrophone`` with 16-sample packets; on 3.5.1 ``controlboardwrapper2`` and
+``AudioRecorderWrapper`` with those subdevices), built from robotology/yarp under /tmp.
 """
 
 from __future__ import annotations
 
 import json
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +21,7 @@ from yarp_bytes import i32
 from speakerloc.robot.yarp import messages
 from speakerloc.robot.yarp.bottle import Vocab, decode, vocab32
 from speakerloc.robot.yarp.controlboard import ThriftBoard, VocabBoard
+from speakerloc.robot.yarp.errors import YarpCommandError
 
 CAPTURES = sorted((Path(__file__).parent / "yarp_captures").glob("yarp-*.json"))
 IDS = [p.stem for p in CAPTURES]
@@ -46,6 +49,7 @@ def test_captures_cover_the_versions_labs_run():
     versions = {load(p)["yarp_version"] for p in CAPTURES}
     assert any(v.startswith("4.") for v in versions), versions
     assert any(v.startswith(("3.10.", "3.11.", "3.12.")) for v in versions), versions
+    assert any(v.startswith(("3.5.", "3.6.", "3.7.", "3.8.")) for v in versions), versions
 
 
 @pytest.mark.parametrize("path", CAPTURES, ids=IDS)
@@ -59,8 +63,17 @@ def test_captured_sound_follows_that_versions_sound_cpp(path):
     assert np.any(x != 0)                           # the fake microphone's tone, not silence
     # byte for byte what Sound::write of that version produces for these samples
     assert messages.encode_sound(x, sr, layout=layout) == raw
-    # and the header fields as SoundHeader orders them: samples, channels, bytes, rate
     n, ch = x.shape[1], x.shape[0]
+    if layout == "pair":
+        # PortablePair: a MONO16 FlexImage (width = samples, height = channels, quantum 2,
+        # topIsLow written as 0), the samples channel by channel, then the rate bottle
+        size = 2 * n * ch
+        head = (i32(256, 2, 256, 4, 9, vocab32("mat"), 9, vocab32("mo16"), 257, 5, 2, size)
+                + struct.pack("<hh", 2, 0) + i32(n, ch, 12, size))
+        assert raw[:len(head)] == head
+        assert raw[len(head) + size:] == i32(257, 1, 48000)
+        return
+    # the header fields as SoundHeader orders them: samples, channels, bytes, rate
     head = i32(256, {"flat6": 6, "flat5": 5, "flat4": 4}[layout], 1, n, 1, ch, 1, 2, 1, 48000)
     assert raw[:40] == head
 
@@ -127,15 +140,22 @@ def test_captured_control_board_replies(path):
         # the angles: a list of float64 with the 3.x tag (LIST + FLOAT64 = 266), 6 of them
         assert enc[:32] == i32(256, 7, 9, vocab32("is"), 9, vocab32("encs"), 266, 6)
         ok = i32(256 + 9, 1, vocab32("ok"))           # a set is answered [ok] alone
+        fail = i32(256 + 9, 1, vocab32("fail"))
+        # ... except that 3.5's fakeMotionControl refuses every stop (stopRaw(j) is false)
+        refused = {"[set] [stog] 3 (0 1 2)"} if minor(cap) < (3, 10) else set()
         for text, raw in replies.items():
             if text.startswith("[set]"):
-                assert raw == ok, text
+                assert raw == (fail if text in refused else ok), text
         b = VocabBoard(_Replay(board["calls"], 3), port, local="/t")
     assert b.axes() == 6
     assert b.encoders().shape == (6,)
     b.set_ref_speeds([0, 2], [10.0, 10.0])
     b.position_move([0, 2], [0.0, 0.0])
-    b.stop([0, 1, 2])
+    if v < 4 and minor(cap) < (3, 10):
+        with pytest.raises(YarpCommandError, match="refused"):
+            b.stop([0, 1, 2])
+    else:
+        b.stop([0, 1, 2])
 
 
 @pytest.mark.parametrize("path", CAPTURES, ids=IDS)
