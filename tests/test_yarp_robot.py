@@ -241,10 +241,13 @@ def test_head_states_stamped_at_time_zero_are_aligned_by_arrival():
         before = time.time()
         with warnings.catch_warnings():
             warnings.simplefilter("error")
-            st.feed(np.array([1.0, 0.0, 6.0, 0, 0, 0]), 0.0)   # one 0.0: a clock starting at 0
-            assert r.head().t == 0.0
+            # (n, 0.0) once, or (0, 0.0) again and again: a clock starting at 0 (a simulator's)
+            for _ in range(3):
+                st._push(StreamItem(np.array([1.0, 0.0, 6.0, 0, 0, 0]), Stamp(0, 0.0), time.time()))
+                assert r.head().t == 0.0
         with pytest.warns(SpeakerlocWarning, match="envelope times of 0"):
-            st.feed(np.array([1.0, 0.0, 7.0, 0, 0, 0]), 0.0)   # again: a stream without times
+            # the count advances, the time stays 0: a stream without times
+            st._push(StreamItem(np.array([1.0, 0.0, 7.0, 0, 0, 0]), Stamp(1, 0.0), time.time()))
             pose = r.head()
         assert pose.pan_deg == 7.0 and before <= pose.t <= time.time()
     finally:

@@ -78,7 +78,9 @@ def test_bottle_round_trip_through_the_official_bindings(yarp_env, peer):
     host, port, _, _ = yarp_env
     sent = [Vocab("set"), Vocab("posg"), 2, [0, 2], [10.5, -20.25], "hello world", -7,
             [1, "a", [2.5, Vocab("ok")]]]
-    t = PureTransport(host, port)
+    # floats travel with the peer's tags: the pure client refuses to guess them, so it is told
+    # (this peer is YARP 3.5)
+    t = PureTransport(host, port, version=3)
     try:
         reply = t.rpc(f"{P}/echo:i", sent, local="/speakerloc/test/echo")
     finally:

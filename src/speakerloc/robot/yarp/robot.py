@@ -239,7 +239,7 @@ class YarpRobot:
         self._prev_t0: float | None = None  # start (s) of the last chunk read
         self._last_frame_t = -math.inf      # stamp (s) of the last frame delivered
         self._warned_no_stamp: set[str] = set()
-        self._zero_stamps: dict[str, int] = {}
+        self._zero_stamps: dict[str, set[int]] = {}
         self._own_transport = not isinstance(transport, Transport)
         self.transport = (make_transport(transport, host=host, port=port, timeout=timeout,
                                          version=version)
@@ -426,17 +426,18 @@ class YarpRobot:
                     self._safe_stop("watchdog")
 
     def _time_of(self, item: StreamItem, what: str) -> float:
-        # A stream whose stamps stay at time 0 carries only counts: YARP 3.5's
-        # controlboardwrapper2 + fakeMotionControl sends state:o envelopes (n, 0.0) (its
-        # encoder stamps are never set; seen on a real 3.5.1 peer), which would put every head
-        # pose at the epoch. One 0.0 is a clock that starts at 0 (a simulator's); a second
-        # one is a stream without times.
+        # A stream whose count advances while its time stays 0 carries no times: YARP 3.5's
+        # controlboardwrapper2 + fakeMotionControl sends state:o envelopes (34, 0.0),
+        # (35, 0.0), ... (its encoder stamps are never set; seen on a real 3.5.1 peer), which
+        # would put every head pose at the epoch. A time of 0 under one count is a clock that
+        # starts at 0 (a simulator's) and is kept.
         if item.stamp is not None:
             if item.stamp.t != 0.0:
                 return item.stamp.t
-            zeros = self._zero_stamps.get(what, 0) + 1
-            self._zero_stamps[what] = zeros
-            if zeros == 1:
+            counts = self._zero_stamps.setdefault(what, set())
+            if len(counts) < 2:
+                counts.add(item.stamp.seq)
+            if len(counts) < 2:
                 return item.stamp.t
         if what not in self._warned_no_stamp:
             self._warned_no_stamp.add(what)
