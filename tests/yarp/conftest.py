@@ -10,6 +10,7 @@ there AND they were asked for (``-m yarp`` or ``SPEAKERLOC_TEST_YARP=1``), so th
 from __future__ import annotations
 
 import os
+import random
 import shutil
 import signal
 import socket
@@ -111,12 +112,25 @@ def stop_group(proc: subprocess.Popen) -> None:
             time.sleep(0.1)
 
 
-def free_port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+def free_port(low: int = 20000, high: int = 31000) -> int:
+    """A free port for a yarpserver, BELOW the kernel's ephemeral range (32768-60999 here).
+
+    yarpserver hands out the ports after its own to every port registered with it; from a port
+    in the ephemeral range those collide with the source ports of live client connections, and
+    a device then fails to open ("address conflict", seen with YARP 3.12.3) or registers a port
+    that refuses connections (seen with 3.5.1)."""
+    rng = random.Random()
+    for _ in range(500):
+        port = rng.randrange(low, high)
+        s = socket.socket()
+        try:
+            s.bind(("127.0.0.1", port))
+            return port
+        except OSError:
+            continue
+        finally:
+            s.close()
+    raise RuntimeError(f"no free port in [{low}, {high})")
 
 
 @pytest.fixture(scope="session")

@@ -3,7 +3,7 @@
 Usage (the peer's yarpserver and devices running, see tests/yarp/devices.py)::
 
     python tools/yarp/capture_fixtures.py --server 127.0.0.1:10000 --prefix /icubSim \\
-        --mic-prefix /cap --version 4.0.0 --out tests/data/yarp/yarp-4.0.0.json
+        --mic-prefix /cap --version 4.0.0 --out tests/yarp_captures/yarp-4.0.0.json
 
 It records, with this package's pure client: one message of ``<mic-prefix>/microphone/audio:o``
 (start that microphone with small packets, e.g. 16 samples, to keep the fixture small), one
