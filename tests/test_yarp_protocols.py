@@ -163,11 +163,13 @@ def test_thrift_failure_codes_are_command_errors():
 
 
 def test_vocab_board_follows_rpcmessagesparser():
-    # [get] [axes] -> [is] [axes] 6 (stamp) [ok]; a set answers [ok], a refusal [fail]
+    # [get] [axes] -> [is] [axes] 6 [tsta] count time [ok] (appendTimeStamp adds the stamp
+    # flat); a set answers [ok], a refusal [fail]
     port = "/r/head/rpc:i"
+    stamp = [Vocab("tsta"), 3, 12.5]
     replies = {
-        (port, "axes"): encode([Vocab("is"), Vocab("axes"), 6, [3, 12.5], Vocab("ok")]),
-        (port, "encs"): encode([Vocab("is"), Vocab("encs"), [1.0, 2.0, 3.0], [3, 12.5], Vocab("ok")]),
+        (port, "axes"): encode([Vocab("is"), Vocab("axes"), 6, *stamp, Vocab("ok")]),
+        (port, "encs"): encode([Vocab("is"), Vocab("encs"), [1.0, 2.0, 3.0], *stamp, Vocab("ok")]),
         (port, "posg"): encode([Vocab("ok")]),
         (port, "velg"): encode([Vocab("fail")]),
     }
@@ -180,6 +182,33 @@ def test_vocab_board_follows_rpcmessagesparser():
                               + i32(257, 2, 0, 2) + i32(256 + 10, 2) + f64(5.0, -10.0))
     with pytest.raises(YarpCommandError, match="refused"):
         b.set_ref_speeds([0, 2], [10.0, 10.0])
+
+
+def test_a_board_that_refuses_the_stop_is_told_to_hold_the_measured_pose():
+    # YARP 3.5.1's fakeMotionControl answers [set] [stog] with [fail] (its stopRaw(j) returns
+    # false) and takes position moves: halt() holds the joints at their encoder angles
+    port = "/r/head/rpc:i"
+    stamp = [Vocab("tsta"), 1, 2.5]
+    replies = {
+        (port, "stog"): encode([Vocab("fail")]),
+        (port, "encs"): encode([Vocab("is"), Vocab("encs"), [-4.0, 0.5, 12.0, 0, 0, 0], *stamp,
+                                Vocab("ok")]),
+        (port, "posg"): encode([Vocab("ok")]),
+    }
+    t = ReplayTransport(replies, version=3, ports=(port,))
+    b = VocabBoard(t, port, local="/me")
+    assert b.halt([0, 1, 2]) == "hold"
+    assert [str(c[1]) for c in b.sent] == ["stog", "encs", "posg"]
+    assert b.sent[-1] == [Vocab("set"), Vocab("posg"), 3, [0, 1, 2], [-4.0, 0.5, 12.0]]
+    # a board that takes the stop is only stopped
+    replies[(port, "stog")] = encode([Vocab("ok")])
+    b2 = VocabBoard(t, port, local="/me")
+    assert b2.halt([0, 1, 2]) == "stop" and [str(c[1]) for c in b2.sent] == ["stog"]
+    # refusing both: the stop's refusal is the error
+    replies[(port, "stog")] = encode([Vocab("fail")])
+    replies[(port, "posg")] = encode([Vocab("fail")])
+    with pytest.raises(YarpCommandError, match="stog"):
+        VocabBoard(t, port, local="/me").halt([0, 1, 2])
 
 
 def test_detection_uses_the_boards_answer():

@@ -47,7 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...config import FMAX_HZ, CameraConfig, HeadConfig
-from ...errors import InputError
+from ...errors import HeadLimitWarning, InputError, SpeakerlocWarning
 from ..base import AudioChunk, CameraFrame, Face, HeadPose, Observation
 from .bottle import Vocab
 from .controlboard import ControlBoard, detect_board, rpc_port_candidates
@@ -239,6 +239,7 @@ class YarpRobot:
         self._prev_t0: float | None = None  # start (s) of the last chunk read
         self._last_frame_t = -math.inf      # stamp (s) of the last frame delivered
         self._warned_no_stamp: set[str] = set()
+        self._zero_stamps: dict[str, set[int]] = {}
         self._own_transport = not isinstance(transport, Transport)
         self.transport = (make_transport(transport, host=host, port=port, timeout=timeout,
                                          version=version)
@@ -287,7 +288,7 @@ class YarpRobot:
             log.warning("control board refused position mode: %s", exc)
         eyes = [j for j in EYES if j in joints]
         if eyes:
-            self.board.stop(eyes)  # the eyes stay where they are, never commanded again
+            self.board.halt(eyes)  # the eyes stay where they are, never commanded again
         self._watchdog = threading.Thread(target=self._watch, name="yarp-head-watchdog",
                                           daemon=True)
         self._watchdog.start()
@@ -318,7 +319,7 @@ class YarpRobot:
             raise
 
     def move(self, pan_deg: float, tilt_deg: float) -> None:
-        """Command an absolute neck pose (deg), clamped to ``limits`` with a warning."""
+        """Command an absolute neck pose (deg), clamped to ``limits`` with a :class:`HeadLimitWarning`."""
         self._check_open()
         pan, tilt, clamped = clamp_head(pan_deg, tilt_deg, self.limits)
         if clamped:
@@ -326,7 +327,7 @@ class YarpRobot:
                 f"head command (pan {pan_deg:g}, tilt {tilt_deg:g}) clamped to (pan {pan:g}, "
                 f"tilt {tilt:g}): limits yaw [{self.limits.yaw_min_deg:g}, "
                 f"{self.limits.yaw_max_deg:g}], pitch [{self.limits.pitch_min_deg:g}, "
-                f"{self.limits.pitch_max_deg:g}] deg", RuntimeWarning, stacklevel=2)
+                f"{self.limits.pitch_max_deg:g}] deg", HeadLimitWarning, stacklevel=2)
         with self._lock:
             self._last_cmd = time.monotonic()
             self._moving = True
@@ -361,12 +362,12 @@ class YarpRobot:
             self._poses.append(self._pose)
 
     def stop(self) -> None:
-        """Stop the neck now."""
+        """Stop the neck now (a board that refuses the stop is told to hold the measured pose)."""
         with self._lock:
             self._moving = False
             if self.board is None:
                 raise YarpConnectionError("no control board: the robot did not finish opening")
-            self.board.stop(list(NECK))
+            self.board.halt(list(NECK))
 
     def close(self) -> None:
         """Stop the head and release every connection (safe to call twice)."""
@@ -425,12 +426,24 @@ class YarpRobot:
                     self._safe_stop("watchdog")
 
     def _time_of(self, item: StreamItem, what: str) -> float:
+        # A stream whose count advances while its time stays 0 carries no times: YARP 3.5's
+        # controlboardwrapper2 + fakeMotionControl sends state:o envelopes (34, 0.0),
+        # (35, 0.0), ... (its encoder stamps are never set; seen on a real 3.5.1 peer), which
+        # would put every head pose at the epoch. A time of 0 under one count is a clock that
+        # starts at 0 (a simulator's) and is kept.
         if item.stamp is not None:
-            return item.stamp.t
+            if item.stamp.t != 0.0:
+                return item.stamp.t
+            counts = self._zero_stamps.setdefault(what, set())
+            if len(counts) < 2:
+                counts.add(item.stamp.seq)
+            if len(counts) < 2:
+                return item.stamp.t
         if what not in self._warned_no_stamp:
             self._warned_no_stamp.add(what)
-            warnings.warn(f"{what} messages carry no envelope timestamp: aligning by arrival "
-                          "time instead", RuntimeWarning, stacklevel=3)
+            why = "no envelope timestamp" if item.stamp is None else "envelope times of 0"
+            warnings.warn(f"{what} messages carry {why}: aligning by arrival time instead",
+                          SpeakerlocWarning, stacklevel=3)
         return item.arrival
 
     def _to_pose(self, item: StreamItem) -> HeadPose:
