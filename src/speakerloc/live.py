@@ -14,20 +14,20 @@ so a policy cannot tell the simulator from the robot; ``tests/test_live.py`` rec
 call the loop makes to either body, and ``tests/yarp/test_live_yarp.py`` replays a simulated
 run through a real YARP peer and gets the same actions and percepts back.
 
-Also here, because every command that runs on a body needs them:
+Also here: :func:`make_controller`, the controller of a run by name (``--policy``,
+``--localiser``). What the loop uses lives where its kind does, and is re-exported here for the
+commands that drive a body:
 
-- :func:`make_robot` (``"sim"`` or ``"yarp"``): the factory ``run``, ``collect`` and
-  ``train-policy`` share for ``--robot``;
-- :class:`StreamingFaceTracker`: dlib faces, 68 landmarks and mouth area frame by frame, with
-  track ids that stay stable across frames (the streaming form of
-  :func:`speakerloc.vision.tracks.track_faces`, which needs the whole video); it is the
-  ``face_detector`` of a :class:`~speakerloc.robot.yarp.YarpRobot`;
-- :class:`RobotWorld`: any Robot as the *world* of :class:`~speakerloc.rl.env.SpeakerEnv`, for
-  continuing PPO training on the real body (the paper's domain adaptation);
-- :class:`RunFolder`: ``runs/<name>/`` with ``config.json``, ``steps.jsonl`` (one line per
-  step, flushed as it goes), ``summary.json``, ``trajectory.png``, ``map.png`` and ``map.npz``;
-  every file but the streamed log is written atomically (:mod:`speakerloc.atomic`), and the run is
-  finished with Ctrl-C masked, so an interrupt never leaves a half-written file.
+- :func:`~speakerloc.robot.factory.make_robot` (``"sim"`` or ``"yarp"``, ``--robot``);
+- :class:`~speakerloc.vision.streaming.StreamingFaceTracker`, the ``face_detector`` of a
+  :class:`~speakerloc.robot.yarp.YarpRobot`;
+- :class:`~speakerloc.rl.robot_world.RobotWorld`: any Robot as the *world* of
+  :class:`~speakerloc.rl.env.SpeakerEnv` (PPO continued on the real body);
+- :class:`~speakerloc.runfolder.RunFolder`: ``runs/<name>/`` with ``config.json``, ``steps.jsonl``
+  (one line per step, flushed as it goes) and ``summary.json``, written atomically; the figures
+  (``trajectory.png``, ``map.png`` and ``map.npz``, ``tracks.png``) are
+  :mod:`speakerloc.report.live`'s and the status line :mod:`speakerloc.report.status`'s. The run
+  is finished with Ctrl-C masked, so an interrupt never leaves a half-written file.
 
 References
 ----------
@@ -39,7 +39,6 @@ real robot).
 from __future__ import annotations
 
 import contextlib
-import json
 import math
 import os
 import signal
@@ -52,12 +51,19 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_path, write_text
 from .config import ATTENTION, HeadConfig
-from .errors import InputError, RobotError
+from .errors import HeadLimitWarning, InputError, RobotError
 from .perception import Perception
-from .robot.base import Observation
+from .report.live import tracks_figure, write_run_figures
+from .report.status import StatusLine, status_text
+from .rl.baselines import controllers
+from .rl.bypass import BypassController
+from .rl.env import ACTIONS, EnvConfig, StateStack, action_delta, centred_corr
+from .rl.policy import PolicyController
+from .rl.robot_world import RobotWorld
+from .rl.tracks import TrackController
 from .robot.factory import ROBOTS, make_robot
+from .runfolder import RunFolder
 from .vision.streaming import StreamingFaceTracker, make_face_detector
 
 __all__ = [
@@ -66,8 +72,7 @@ __all__ = [
     "status_text",
 ]
 
-# ---------------------------------------------------------------------------------------------
-# bodies, perception, controllers
+
 def attention_rate(sr: int) -> int:
     """Rate (Hz) the loop's attention runs at for audio at ``sr`` (:meth:`AttentionConfig.rate_for`)."""
     return ATTENTION.rate_for(sr)
@@ -97,24 +102,15 @@ def make_controller(policy: str | os.PathLike | None = "default", *, localiser=N
     -------
     (controller, EnvConfig)
     """
-    from .rl.baselines import controllers
-    from .rl.env import EnvConfig
-
     if localiser is not None:
-        from .rl.bypass import BypassController
-
         cfg = EnvConfig()
         return BypassController(localiser, chunk_s=chunk_s, pan_step_deg=cfg.pan_step_deg, limits=limits), cfg
     name = str(policy) if policy is not None else "default"
     if name == "tracks":
-        from .rl.tracks import TrackController
-
         cfg = EnvConfig()
         return TrackController(pan_step_deg=cfg.pan_step_deg, limits=limits, keep_history=True), cfg
     if name in controllers:
         return controllers[name](seed), EnvConfig()
-    from .rl.policy import PolicyController
-
     if name not in ("default", "policy") and not Path(name).exists():
         raise InputError(f"policy {name!r}: expected 'default', 'scripted', 'random', 'tracks' or the path of a "
                          "trained policy (run folder or model.pt)")
@@ -122,176 +118,7 @@ def make_controller(policy: str | os.PathLike | None = "default", *, localiser=N
     return ctl, ctl.env_config
 
 
-class RobotWorld:
-    """Any :class:`~speakerloc.robot.base.Robot` as the *world* of :class:`~speakerloc.rl.env.SpeakerEnv`.
-
-    ``SpeakerEnv(RobotWorld(make_robot("yarp")), config=cfg)`` is an environment on the real
-    body: an episode's spec (drawn by the env from its scenario) only sets the episode length
-    (``spec.duration_s``); where the people are is up to the room. ``reset`` forgets the
-    perception (a new episode) and, with ``home``, sends the head to a pose first; ``step`` is
-    :meth:`speakerloc.rl.full.FullWorld.step`. There is no ground truth: the reward is the
-    env's own, from the percept (R_face + R_corr), which is what makes training on the robot
-    possible at all.
-
-    Parameters
-    ----------
-    robot : Robot
-    config : EnvConfig, optional
-    home : (pan, tilt) or None
-        Pose (deg) the head is sent to at each reset; ``None`` starts where it is.
-    settle_s : float
-        Sensing (s) discarded after the home move, while the head travels.
-    """
-
-    def __init__(self, robot, *, config=None, home: tuple[float, float] | None = (0.0, 0.0),
-                 settle_s: float = 1.0):
-        from .rl.env import EnvConfig
-
-        self.robot = robot
-        self.config = config if config is not None else EnvConfig()
-        self.camera = robot.camera
-        self.limits = robot.limits
-        self.home = home
-        self.settle_s = float(settle_s)
-        self.perception = None
-
-    def _percept(self, obs: Observation):
-        if self.perception is None or self.perception.sr != int(obs.audio.sr):
-            self.perception = make_perception(int(obs.audio.sr), robot=self.robot, env_config=self.config)
-        return self.perception.update(obs)
-
-    def reset(self, spec=None, *, seed: int | None = None):
-        """Start an episode; returns the Percept after the first ``step_s`` of sensing."""
-        if self.home is not None:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                self.robot.move(*self.home)
-            if self.settle_s > 0:
-                self.robot.read(self.settle_s)
-        if self.perception is not None:
-            self.perception.reset()
-        return self._percept(self.robot.read(self.config.step_s))
-
-    def step(self, d_pan: float, d_tilt: float):
-        """Command a relative head move, sense for ``step_s``; returns the Percept."""
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # pushing against the neck limits is expected
-            if d_pan or d_tilt:
-                self.robot.step_head(d_pan, d_tilt)
-            obs = self.robot.read(self.config.step_s)
-        return self._percept(obs)
-
-    def close(self):
-        self.robot.close()
-
-
-# ---------------------------------------------------------------------------------------------
-# the run folder
-def _atomic_write_text(path: Path, text: str) -> Path:
-    return write_text(path, text)
-
-
-def _json_default(o):
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.floating,)):
-        return float(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    return repr(o)
-
-
-class RunFolder:
-    """``runs/<name>/`` of a live run: config, a JSON-lines log of every step, figures.
-
-    ``config.json`` is written when the folder opens (atomically) and again at the end with the
-    summary folded in; ``steps.jsonl`` gets one line per step, each written and flushed whole,
-    so the log is always a sequence of complete lines.
-
-    Parameters
-    ----------
-    path : path
-        The run folder (created; must not hold another run unless ``overwrite``).
-    config : dict
-        What the run was started with (JSON-able).
-    """
-
-    def __init__(self, path, config: dict, *, overwrite: bool = False):
-        self.path = Path(path)
-        if (self.path / "config.json").exists() and not overwrite:
-            raise InputError(f"run folder {self.path} already holds a run; choose another --name or --overwrite")
-        self.path.mkdir(parents=True, exist_ok=True)
-        self.config = dict(config)
-        _atomic_write_text(self.path / "config.json", json.dumps(self.config, indent=1, default=_json_default))
-        self._log = open(self.path / "steps.jsonl", "w")
-        self.closed = False
-
-    def log(self, record: dict) -> None:
-        self._log.write(json.dumps(record, default=_json_default) + "\n")
-        self._log.flush()
-
-    def close(self, summary: dict, *, records: list[dict], maps: list, truth=None) -> dict:
-        """Flush the log, write summary, config and figures. Returns the paths written."""
-        if self.closed:
-            return {}
-        self.closed = True
-        self._log.flush()
-        os.fsync(self._log.fileno())
-        self._log.close()
-        files = {"config": str(self.path / "config.json"), "log": str(self.path / "steps.jsonl")}
-        _atomic_write_text(self.path / "summary.json", json.dumps(summary, indent=1, default=_json_default))
-        files["summary"] = str(self.path / "summary.json")
-        if records:
-            files.update(_write_figures(self.path, records, maps, truth=truth, title=self.config.get("name", "")))
-        self.config["summary"] = summary
-        _atomic_write_text(self.path / "config.json", json.dumps(self.config, indent=1, default=_json_default))
-        return files
-
-
-def _write_figures(folder: Path, records: list[dict], maps: list, *, truth=None, title: str = "") -> dict:
-    from types import SimpleNamespace
-
-    from .audio.attention import MAP_AZIMUTH_DEG
-    from .report.attention import plot_map
-    from .report.policy import plot_trajectory
-
-    t = np.array([r["t"] for r in records], dtype=np.float64)
-    pan = np.array([r["pan"] for r in records], dtype=np.float64)
-    out = {}
-    people, speaking = [], np.zeros((t.size, 0), dtype=bool)
-    if truth is not None:
-        people = list(truth.people())
-        speaking = np.asarray(truth.speaking(t), dtype=bool).reshape(t.size, -1)
-    trace = {"t": t, "pan": pan, "people": people, "speaking": speaking,
-             "centred": np.array([bool(r["centred"]) for r in records])}
-    out["trajectory"] = str(plot_trajectory(
-        trace, folder / "trajectory.png",
-        title=f"{title}: head pan (dots: a face centred, as perceived)"))
-    post = np.full((t.size, MAP_AZIMUTH_DEG.size), np.nan, dtype=np.float32)
-    for i, m in enumerate(maps):
-        if m is not None:
-            post[i] = m
-    az = np.array([np.nan if r["azimuth_world"] is None else r["azimuth_world"] for r in records])
-    res = SimpleNamespace(t=t, posterior=post, azimuth_grid_deg=MAP_AZIMUTH_DEG, azimuth_world=az, pan_deg=pan,
-                          frame_length=1, sr=1)
-    true_az = None
-    if people:
-        true_az = [p["azimuth_world"] for p in people if abs(p["azimuth_world"]) <= 180]
-    out["map"] = str(plot_map(res, folder / "map.png", true_azimuth_world=true_az,
-                              title=f"{title}: attention map over time (one column per step)"))
-    with atomic_path(folder / "map.npz") as tmp, open(tmp, "wb") as f:
-        np.savez_compressed(f, t=t, posterior=post, azimuth_grid_deg=MAP_AZIMUTH_DEG, pan_deg=pan)
-    out["map_data"] = str(folder / "map.npz")
-    return out
-
-
-# ---------------------------------------------------------------------------------------------
-# the loop
 def _record(k: int, percept, action: int, wall_s: float) -> dict:
-    from .rl.env import ACTIONS, centred_corr
-
     centred, rc = centred_corr(percept)
     return {
         "step": k, "t": round(float(percept.t), 6), "wall_s": round(wall_s, 4),
@@ -306,52 +133,6 @@ def _record(k: int, percept, action: int, wall_s: float) -> dict:
         "centred_r_corr": round(float(rc), 4) if centred else None,
         "action": int(action), "action_name": ACTIONS[int(action)],
     }
-
-
-def status_text(rec: dict, *, rate_hz: float | None = None, rtf: float | None = None) -> str:
-    """The one-line status of a step record: t, head, L, faces, centred face's R_corr, action."""
-    rc = rec.get("centred_r_corr")
-    parts = [
-        f"t {rec['t']:7.2f} s", f"head pan {rec['pan']:+6.1f}° tilt {rec['tilt']:+5.1f}°",
-        f"L {rec['label'] or '-':>9s}", f"faces {len(rec['faces'])}",
-        f"centred R_corr {'-' if rc is None else f'{rc:+.2f}':>5s}", f"action {rec['action_name']:>7s}",
-    ]
-    if rate_hz is not None:
-        parts.append(f"{rate_hz:4.1f} steps/s")
-    if rtf is not None:
-        parts.append(f"RTF {rtf:4.2f}")
-    return " | ".join(parts)
-
-
-class _Status:
-    """A rich Live line on a terminal; elsewhere a plain line every ``every_s`` of robot time."""
-
-    def __init__(self, mode: str, every_s: float = 1.0, stream=None):
-        self.mode, self.every_s = mode, float(every_s)
-        self.stream = stream if stream is not None else sys.stderr
-        self._live = None
-        self._next = 0.0
-        if mode == "live":
-            from rich.console import Console
-            from rich.live import Live
-
-            self._live = Live("", console=Console(file=self.stream), refresh_per_second=8, transient=False)
-            self._live.start()
-
-    def update(self, rec: dict, **kw) -> None:
-        if self.mode == "none":
-            return
-        text = status_text(rec, **kw)
-        if self._live is not None:
-            self._live.update(text)
-        elif rec["t"] >= self._next:
-            self._next = rec["t"] + self.every_s
-            print(text, file=self.stream, flush=True)
-
-    def stop(self) -> None:
-        if self._live is not None:
-            self._live.stop()
-            self._live = None
 
 
 @contextlib.contextmanager
@@ -373,31 +154,10 @@ def _stop_head(robot) -> None:
     try:
         h = robot.head()
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
+            warnings.simplefilter("ignore", HeadLimitWarning)  # holding a clamped pose is not news
             robot.move(h.pan_deg, h.tilt_deg)
     except Exception:  # noqa: BLE001 - best effort on the way out; close() stops it too
         pass
-
-
-def _tracks_figure(path: Path, controller, truth) -> str | None:
-    """``tracks.png`` of a track-driven controller's history (None for other controllers)."""
-    hist = getattr(controller, "history", None)
-    if not hist:
-        return None
-    from .report.tracks import plot_tracks
-
-    t = np.array([h[0] for h in hist])
-    maps = getattr(controller, "maps", None)
-    true_az = speaking = None
-    if truth is not None:
-        try:
-            true_az = [p["azimuth_world"] for p in truth.people()]
-            speaking = np.asarray(truth.speaking(t), dtype=bool).reshape(t.size, -1)
-        except (AttributeError, TypeError, KeyError):
-            true_az = speaking = None
-    p = plot_tracks(Path(path) / "tracks.png", t, np.asarray(maps) if maps and len(maps) == t.size else None, hist,
-                    pan_deg=[h[1] for h in hist], true_azimuth_world=true_az, speaking=speaking)
-    return p.name
 
 
 def run_live(robot, controller, *, env_config=None, perception=None, seconds: float | None = None,
@@ -446,8 +206,6 @@ def run_live(robot, controller, *, env_config=None, perception=None, seconds: fl
         Summary: steps, robot and wall seconds, step rate, real-time factor, actions histogram,
         share of steps with a face centred, ``interrupted``, ``stopped_by`` and the files written.
     """
-    from .rl.env import ACTIONS, EnvConfig, StateStack, action_delta
-
     cfg = env_config if env_config is not None else EnvConfig()
     if seconds is not None and not (math.isfinite(seconds) and seconds > 0):
         raise InputError(f"seconds must be a positive number, got {seconds!r}")
@@ -468,7 +226,7 @@ def run_live(robot, controller, *, env_config=None, perception=None, seconds: fl
     maps: list = []
     counts = dict.fromkeys(ACTIONS, 0)
     interrupted, stopped_by, error = False, "steps", None
-    st = _Status(status)
+    st = StatusLine(status)
     controller.reset()
     t_wall0 = time.monotonic()
     t_robot0 = None
@@ -484,7 +242,7 @@ def run_live(robot, controller, *, env_config=None, perception=None, seconds: fl
             if t_robot0 is None:
                 t_robot0 = float(obs.audio.t0)
             if perception is None:
-                perception = make_perception(int(obs.audio.sr), robot=robot, env_config=cfg)
+                perception = Perception.for_body(int(obs.audio.sr), robot=robot, env_config=cfg)
             percept = perception.update(obs)
             if observe is not None:
                 observe(obs)
@@ -495,7 +253,7 @@ def run_live(robot, controller, *, env_config=None, perception=None, seconds: fl
             d_pan, d_tilt = action_delta(action, cfg)
             if d_pan or d_tilt:
                 with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")  # the clamp at the neck limits is expected
+                    warnings.simplefilter("ignore", HeadLimitWarning)  # the clamp at the neck limits is expected
                     robot.step_head(d_pan, d_tilt)
             wall = time.monotonic() - t_wall0
             rec = _record(k, percept, action, wall)
@@ -545,10 +303,14 @@ def run_live(robot, controller, *, env_config=None, perception=None, seconds: fl
                 except Exception as exc:  # noqa: BLE001 - report, keep closing the folder
                     summary["error"] = f"{error + '; ' if error else ''}attended voice failed: {exc}"
             if folder is not None:
-                summary["files"] = folder.close(summary, records=records, maps=maps, truth=truth)
-                summary["run_dir"] = str(folder.path)
-                fig = _tracks_figure(folder.path, controller, truth)
+                files = folder.close(summary)
+                if records:
+                    files.update(write_run_figures(folder.path, records, maps, truth=truth,
+                                                   title=folder.config.get("name", "")))
+                fig = tracks_figure(folder.path, controller, truth)
                 if fig is not None:
-                    summary["files"]["tracks"] = str(folder.path / fig)
+                    files["tracks"] = str(fig)
+                summary["files"] = files
+                summary["run_dir"] = str(folder.path)
     summary["records"] = records
     return summary

@@ -6,7 +6,7 @@ import math
 import warnings
 
 from ..config import CameraConfig, HeadConfig
-from ..errors import InputError
+from ..errors import HeadLimitWarning, InputError
 from ..vision.streaming import make_face_detector
 
 __all__ = ["ROBOTS", "make_robot"]
@@ -71,7 +71,7 @@ def make_robot(kind: str, *, prefix: str = "/icub", seed: int = 0, scene=None, d
             scene = make_scene(int(n_people), duration_s=float(duration_s), seed=int(seed),
                                rt60_s=float(rt60_s), snr_db=snr_db)
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
+            warnings.simplefilter("ignore", HeadLimitWarning)  # a start pose beyond the neck limits is clamped
             return SimRobot(scene, head=head, render_audio=render_audio, camera=camera, limits=limits,
                             pan_deg=pan_deg, tilt_deg=tilt_deg)
     if kind == "yarp":
