@@ -10,13 +10,23 @@ import json
 import math
 import subprocess
 import sys
+import warnings
 
 import numpy as np
 import pytest
 
 from speakerloc.cli import main
-from speakerloc.errors import InputError
-from speakerloc.pipeline import DemoConfig, find_chromium, run_demo, screenshot_report
+from speakerloc.config import ATTENTION, AttentionConfig
+from speakerloc.errors import HeadLimitWarning, InputError, SofaConventionWarning
+from speakerloc.pipeline import (
+    DemoConfig,
+    RunContext,
+    find_chromium,
+    run_demo,
+    screenshot_report,
+    stage_sync,
+)
+from speakerloc.pipeline.run import demo_warnings
 
 FIGURES = (
     "scene.png", "fig1_attention_map.png", "fig2_fuzzy.png", "fig3_annotated_frame.png",
@@ -73,14 +83,19 @@ def test_quick_demo_metrics_are_sane(quick_run):
     assert att["single_talker_frames"] >= 20
     assert att["within_10deg"] >= 0.6, att          # measured 0.98 on this scene
     assert att["fuzzy_accuracy"] >= 0.5, att        # chance 0.2
+    assert att["attention"] == ATTENTION.to_dict() and att["attention_sr"] == 16_000
     sync = st["sync"]["metrics"]
-    assert sync["single_talker_windows"] >= 3 and 0.0 <= sync["active_speaker_accuracy"] <= 1.0
+    # 2 faces, a handful of windows: too few to beat chance reliably (the default scene does, below)
+    assert sync["single_talker_windows"] >= 3 and sync["chance"] == 0.5
     pol = st["policy"]["metrics"]["controllers"]
     assert set(pol) == {"policy", "scripted", "random"}
     assert pol["policy"]["episodes"] == 2
     assert pol["policy"]["success_rate"] >= 0.5, pol  # the shipped policy fixates (measured 1.0)
+    assert pol["policy"]["success_rate"] >= pol["random"]["success_rate"], pol  # measured 1.0 vs 0.5
+    assert st["policy"]["metrics"]["attention"] == ATTENTION.to_dict()
     col = st["collect"]["metrics"]
     assert col["samples"] >= 10, col
+    assert col["attention"] == ATTENTION.to_dict()
     q = col["quality"]
     assert q["label_mae_deg"] is not None and q["label_mae_deg"] < 15.0, q  # measured 3°
     assert 0.0 <= q["wrong_person_share"] <= 0.5, q
@@ -90,12 +105,66 @@ def test_quick_demo_metrics_are_sane(quick_run):
     for name, m in methods.items():
         assert math.isfinite(m["mae_deg"]) and 0.0 <= m["mae_deg"] <= 180.0, (name, m)
         assert m["n"] == methods["GCC-PHAT"]["n"] > 0, "every method scores the same segments"
-    # the classic method on the held-out set: a sanity bound on the set itself
+    # chance: a uniform guess in the front hemifield errs by 60° on average over -90..90°; the
+    # classic methods and the shipped localiser must do far better (measured GCC-PHAT 4.9°,
+    # Bayesian map 19°, shipped 14°); the run's own toy localiser (20 labels, 20 s) is not held to it
     assert methods["GCC-PHAT"]["mae_deg"] < 35.0, methods
+    assert methods["Bayesian map"]["mae_deg"] < 35.0, methods
+    if "localiser (shipped, model:icub)" in methods:
+        assert methods["localiser (shipped, model:icub)"]["mae_deg"] < 35.0, methods
+    assert loc["evaluation"]["bayes_bands"]["n_bands"] == ATTENTION.n_bands
     assert loc["train"]["samples"] == col["samples"]
     byp = loc["bypass"]
-    assert byp["bypass"]["episodes"] == 1 and 0.0 <= byp["bypass"]["success_rate"] <= 1.0
-    assert byp["policy"]["episodes"] == 1
+    assert byp["bypass"]["episodes"] == 1 and byp["policy"]["episodes"] == 1
+    # the bypass fixates as often as the random head does (measured 1.0 vs 0.5)
+    assert byp["bypass"]["success_rate"] >= pol["random"]["success_rate"], (byp, pol)
+
+
+@pytest.mark.slow
+def test_sync_stage_beats_chance_on_the_default_scene(tmp_path):
+    # the default run's scene (three faces, 20 s): the best-correlated face is the talker more
+    # often than a guess (README: 53 % against 33 %)
+    r = stage_sync(DemoConfig.full(), tmp_path, RunContext())
+    m = r.metrics
+    assert m["faces"] == 3 and m["single_talker_windows"] >= 10, m
+    assert m["active_speaker_accuracy"] > m["chance"] + 0.1, m
+
+
+@pytest.mark.slow
+def test_the_demo_attention_is_one_setting_recorded_in_config_json(tmp_path):
+    att = AttentionConfig(n_bands=16)
+    cfg = DemoConfig.quick(name="bands16", attention=att)
+    doc = run_demo(cfg, root=tmp_path, stages=["attention", "collect"], progress=False)
+    saved = json.loads((tmp_path / "bands16" / "config.json").read_text())
+    assert saved["demo"]["attention"] == att.to_dict()
+    assert DemoConfig.from_dict(saved["demo"]) == cfg
+    a = doc["stages"]["attention"]
+    assert a["status"] == "ok" and a["metrics"]["attention"]["n_bands"] == 16
+    # the shipped policy was saved with the default attention and the collector runs its policy's:
+    # the stage says so instead of collecting with another attention than the run's
+    c = doc["stages"]["collect"]
+    assert c["status"] == "failed" and "attention saved with its policy" in c["error"], c
+
+
+def test_demo_warnings_show_the_sofa_correction_once_and_not_the_head_clamp():
+    text = f"set {id(object())}: azimuth labels are clockwise; negating them"
+
+    def stage_a():  # two stages load the same set, each from its own line
+        warnings.warn(text, SofaConventionWarning, stacklevel=1)
+        warnings.warn("head command clamped", HeadLimitWarning, stacklevel=1)
+
+    def stage_b():
+        warnings.warn(text, SofaConventionWarning, stacklevel=1)
+
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        with demo_warnings():
+            stage_a()
+            stage_b()
+            warnings.warn("something else", UserWarning, stacklevel=1)
+    kinds = [w.category for w in seen]
+    assert kinds.count(SofaConventionWarning) == 1, seen
+    assert HeadLimitWarning not in kinds and UserWarning in kinds, seen
 
 
 @pytest.mark.slow
@@ -104,6 +173,7 @@ def test_quick_demo_config_reproduces_the_run(quick_run):
     assert proc.returncode == 0, proc.stderr[-3000:]
     saved = json.loads((run / "config.json").read_text())
     assert DemoConfig.from_dict(saved["demo"]) == DemoConfig.quick()
+    assert saved["demo"]["attention"] == ATTENTION.to_dict()
     assert saved["command"] == "speakerloc demo --quick"
 
 
@@ -156,6 +226,11 @@ def test_bad_config_is_refused(kw, message):
 def test_config_round_trip_and_unknown_keys():
     cfg = DemoConfig.full(seed=3)
     assert DemoConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
+    # a config.json written before the attention was recorded ran the default one
+    old = {k: v for k, v in cfg.to_dict().items() if k != "attention"}
+    assert DemoConfig.from_dict(old).attention == ATTENTION
+    with pytest.raises(InputError, match="attention config"):
+        DemoConfig.from_dict({**cfg.to_dict(), "attention": {"bands": 16}})
     with pytest.raises(InputError, match="unknown demo settings"):
         DemoConfig.from_dict({**cfg.to_dict(), "episodes": 3})
 
@@ -172,7 +247,7 @@ def test_cli_reports_bad_input_in_one_line(tmp_path, capsys):
 
 def test_icub_room_set_delays_match_the_free_field_pair():
     from speakerloc.audio.headmodel import FreeFieldHead
-    from speakerloc.pipeline import icub_room_set
+    from speakerloc.world.roomset import icub_room_set
 
     hr = icub_room_set(azimuths_deg=[-60.0, 0.0, 45.0], sr=16_000, rt60_s=0.0)
     assert {-60.0, 0.0, 45.0} <= set(hr.azimuth_deg.tolist())

@@ -39,9 +39,11 @@ from pathlib import Path
 import numpy as np
 from scipy import signal
 
+from . import data
+from .angles import mirror_to_front, wrap_deg
 from .atomic import write_text
 from .audio.doa import Localiser, make_localiser
-from .audio.headmodel import HeadModel, MeasuredHead, make_head_model, mirror_to_front, wrap_deg
+from .audio.headmodel import HeadModel, MeasuredHead, make_head_model
 from .audio.hrir import HRIRSet, load_sofa
 from .audio.io import load_audio, validate_sr
 from .audio.render import diffuse_noise, mix_at_snr
@@ -645,6 +647,4 @@ def evaluate_localisation(
 
 
 def _shared(what: str) -> list[Path]:
-    from . import data
-
     return data.speech_files() if what == "speech" else data.noise_files()

@@ -14,6 +14,7 @@ import typer
 
 from ..atomic import atomic_path, write_text
 from ..errors import InputError
+from ..report.scene import plot_scene
 from ._app import app
 
 
@@ -41,46 +42,6 @@ def parse_pan_track(text: str | None) -> list[tuple[float, float, float]]:
 
 def _write_text(path: Path, text: str) -> None:
     write_text(path, text)
-
-
-def plot_scene(path: Path, truth_rows: list[dict], people: list[dict], head_rows: list[dict],
-               turns: list[dict], title: str = "") -> Path:
-    """Figure: each person's world azimuth (thick while speaking) and the head pan, over time."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(11.5, 4.5))
-    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for p in people:
-        c = colours[p["person"] % len(colours)]
-        az = p["azimuth_world"]
-        ax.axhline(az, color=c, lw=0.8, ls=":" if not p["has_face"] else "-", alpha=0.6)
-        for d in turns:
-            if d["person"] == p["person"]:
-                heard = d.get("heard", True)
-                ax.plot([d["start"], d["end"]], [az, az], color=c, lw=6 if heard else 2,
-                        ls="-" if heard else "--", solid_capstyle="butt")
-        kind = "face" if p["has_face"] else "no face"
-        ax.text(0.0, az + 2, f"{p['name']} ({p['mode']}, {kind})", color=c, fontsize=8)
-    t = [r["t"] for r in head_rows]
-    pan = [r["pan_deg"] for r in head_rows]
-    ax.plot(t, pan, color="k", lw=1.5, label="head pan")
-    ax.fill_between(t, np.array(pan) - 35.5, np.array(pan) + 35.5, color="k", alpha=0.07,
-                    label="camera field of view")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("azimuth in the room (deg, + left)")
-    ax.set_title(title or "talkers' directions and speaking turns")
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    try:
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=110, format="png")
-    finally:
-        plt.close(fig)
-    return path
 
 
 @app.command("simulate")

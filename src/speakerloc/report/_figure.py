@@ -11,7 +11,7 @@ from ..atomic import atomic_path
 def pyplot(*, force: bool = False):
     """``matplotlib.pyplot`` with the non-interactive Agg backend (``force``: switch even if
     another backend was chosen)."""
-    import matplotlib
+    import matplotlib  # loaded on first use: the CLI and the modules that only read data start without it
 
     matplotlib.use("Agg", force=force)
     import matplotlib.pyplot as plt

@@ -18,8 +18,17 @@ from pathlib import Path
 
 import numpy as np
 
+from ..angles import wrap_deg
 from ..atomic import write_json
+from ..audio.attention import attend, estimate_azimuth
+from ..audio.headmodel import MeasuredHead
+from ..audio.hrir import load_sofa
+from ..audio.io import load_audio
+from ..audio.render import diffuse_noise, mix_at_snr, render_direction
+from ..config import FRAME_MS, SR
+from ..data import data_path, noise_files, speech_files
 from ..errors import InputError, SofaConventionWarning
+from ..fuzzy import BREAKPOINTS, LOCATIONS, location, memberships
 from ._figure import pyplot, save
 
 
@@ -99,8 +108,6 @@ def plot_fuzzy(path, *, azimuth_ego=None, breakpoints=None, title: str | None = 
     breakpoints : sequence of 5 floats, optional
         Default :data:`speakerloc.fuzzy.BREAKPOINTS`.
     """
-    from ..fuzzy import BREAKPOINTS, LOCATIONS, location, memberships
-
     bp = BREAKPOINTS if breakpoints is None else breakpoints
     plt = pyplot(force=True)
     az = np.linspace(-90, 90, 721)
@@ -152,8 +159,6 @@ def render_head_track(x, hrirs, azimuth_world_deg: float, pan_deg, frame_length:
     -------
     ndarray, shape (2, frames * frame_length)
     """
-    from ..audio.render import render_direction
-
     pans = np.asarray(pan_deg, dtype=np.float64).ravel()
     n = int(frame_length)
     total = pans.size * n
@@ -203,15 +208,6 @@ def run_attention_demo(out_dir, *, seed: int = 0, azimuth_world_deg: float = 150
         ``final_error_deg``, ``fraction_resolved_after_turn`` (frames after the first turn
         within 10° of the truth), ``still_head_estimate_ego`` (one-frame estimate), files.
     """
-    from ..audio.attention import attend, estimate_azimuth
-    from ..audio.headmodel import MeasuredHead, wrap_deg
-    from ..audio.hrir import load_sofa
-    from ..audio.io import load_audio
-    from ..audio.render import diffuse_noise, mix_at_snr
-    from ..config import FRAME_MS, SR
-    from ..data import data_path, noise_files, speech_files
-    from ..fuzzy import location
-
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)

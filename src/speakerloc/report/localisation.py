@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_path
 from ..errors import InputError
+from ._figure import pyplot, save
 
 
 def error_by_azimuth(scores) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -46,17 +46,13 @@ def plot_error_by_azimuth(result, path, *, title: str | None = None) -> Path:
     -------
     Path
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     path = Path(path)
     fmt = path.suffix.lstrip(".").lower()
     if fmt not in {"png", "pdf", "svg"}:
         raise InputError(f"figure {path} must end in .png, .pdf or .svg, got {path.suffix!r}")
     if not result.methods:
         raise InputError("the evaluation result holds no method to plot")
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7.5, 4.0), dpi=120)
     try:
         for name, scores in result.methods.items():
@@ -78,8 +74,6 @@ def plot_error_by_azimuth(result, path, *, title: str | None = None) -> Path:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
         fig.tight_layout()
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, format=fmt)
+        return save(fig, path, dpi=120, fmt=fmt)
     finally:
         plt.close(fig)
-    return path

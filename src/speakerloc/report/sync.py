@@ -54,37 +54,52 @@ def plot_mouth_envelope(path, tracks, env_times, env, *, lags=None, title: str =
     return out
 
 
-def plot_r_windows(path, windows_per_face: dict, *, alpha: float = 0.05, title: str = "") -> Path:
-    """r per window for each face over time; filled markers where ``p_calibrated < alpha``.
+def plot_r_windows(path, windows_per_face: dict, *, names: dict | None = None, talker_windows=None,
+                   alpha: float = 0.05, title: str = "") -> Path:
+    """r per window for each face over time (paper Fig. 5); filled markers where ``p_calibrated < alpha``.
 
     Parameters
     ----------
     windows_per_face : dict face id -> list of WindowCorr
+    names : dict face id -> str, optional
+        Legend names (default ``face <id>``).
+    talker_windows : list of (t_centre, face id or -1), optional
+        The true talker of each window (-1: nobody or several), drawn as squares below the curves.
     """
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(9, 3))
+    fig, ax = plt.subplots(figsize=(9, 3.4 if talker_windows is not None else 3))
+    lo = -0.6
     for j, (fid, ws) in enumerate(windows_per_face.items()):
         tc = np.array([(w.t0 + w.t1) / 2 for w in ws])
         r = np.array([w.result.r if w.result.defined else np.nan for w in ws])
         sig = np.array([w.result.significant(alpha) for w in ws], dtype=bool)
         c = f"C{j % 10}"
-        ax.plot(tc, r, "-", color=c, lw=1, label=f"face {fid}")
+        ax.plot(tc, r, "-", color=c, lw=1.2 if names else 1, label=(names or {}).get(fid, f"face {fid}"))
         ax.plot(tc[sig], r[sig], "o", color=c, ms=5)
         ax.plot(tc[~sig], r[~sig], "o", mfc="none", color=c, ms=5)
+        tt = np.array([t for t, w in (talker_windows or ()) if w == fid])
+        if tt.size:
+            ax.plot(tt, np.full(tt.size, lo + 0.05 + 0.06 * j), "s", color=c, ms=6)
     ax.axhline(0, color="0.7", lw=0.8)
+    if talker_windows is not None:
+        ax.text(0.005, 0.02, "squares: the true talker of the window", transform=ax.transAxes, fontsize=7)
+        ax.set_ylim(lo, 1.0)
     ax.set_xlabel("window centre (s)")
-    ax.set_ylabel("Pearson r")
-    ax.set_title(title or f"r per window (filled: calibrated p < {alpha})")
+    ax.set_ylabel("Pearson r (mouth, envelope)" if talker_windows is not None else "Pearson r")
+    ax.set_title(title or f"r per window (filled: calibrated p < {alpha})",
+                 **({"fontsize": 9} if talker_windows is not None else {}))
     if windows_per_face:
-        ax.legend(fontsize=8)
-    out = save(fig, path, dpi=110, fmt="png")
-    plt.close(fig)
-    return out
+        ax.legend(fontsize=8, loc="upper right" if talker_windows is not None else "best")
+    try:
+        return save(fig, path, dpi=110, fmt="png")
+    finally:
+        plt.close(fig)
 
 
 def plot_annotated_frame(path, image: np.ndarray, tracks, frame_index: int, *, title: str = "") -> Path:
     """One RGB frame with each face's box, id and 68 landmarks (inner lips in red)."""
     plt = pyplot()
+    # matplotlib loads on first use: the CLI starts without it
     from matplotlib.patches import Rectangle
 
     h, w = image.shape[:2]

@@ -5,6 +5,8 @@
 - :mod:`~speakerloc.world.acoustics`: binaural rendering for a moving head (:func:`make_renderer`).
 - :mod:`~speakerloc.world.head`: neck limits and speed (:class:`HeadKinematics`).
 - :mod:`~speakerloc.world.camera`: pinhole projection of faces (:class:`Camera`).
+- :mod:`~speakerloc.world.roomset`: the iCub's pair in a room as an HRIR set, for scoring localisers
+  (:func:`~speakerloc.world.roomset.icub_room_set`).
 - :mod:`~speakerloc.world.avtest`: the robot-ears evaluation set: real clips side by side heard
   binaurally (:func:`~speakerloc.world.avtest.render_composite`).
 
