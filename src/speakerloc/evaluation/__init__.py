@@ -29,25 +29,18 @@ binaural auditory front-end", IEEE TASLP 19(1), 2011.
 
 from __future__ import annotations
 
-from .inputs import (
-    AUDIO_SUFFIXES,
-    active_segment_starts,
-    audio_files_in,
-    parse_azimuths,
-    select_directions,
-)
-from .run import DEFAULT_METHODS, evaluate_localisation
-from .scores import (
-    SUMMARY_KEYS,
-    EvaluationResult,
-    MethodScores,
-    front_back_confusion,
-    score_localisers,
-)
-from .segments import Segment, iter_segments
-
-__all__ = [
-    "Segment", "MethodScores", "EvaluationResult", "AUDIO_SUFFIXES", "audio_files_in", "parse_azimuths",
-    "select_directions", "active_segment_starts", "iter_segments", "score_localisers", "evaluate_localisation",
-    "front_back_confusion", "SUMMARY_KEYS", "DEFAULT_METHODS",
-]
+# the package's names, re-exported ("x as x": explicit re-exports, see PEP 484)
+from .inputs import AUDIO_SUFFIXES as AUDIO_SUFFIXES
+from .inputs import active_segment_starts as active_segment_starts
+from .inputs import audio_files_in as audio_files_in
+from .inputs import parse_azimuths as parse_azimuths
+from .inputs import select_directions as select_directions
+from .run import DEFAULT_METHODS as DEFAULT_METHODS
+from .run import evaluate_localisation as evaluate_localisation
+from .scores import SUMMARY_KEYS as SUMMARY_KEYS
+from .scores import EvaluationResult as EvaluationResult
+from .scores import MethodScores as MethodScores
+from .scores import front_back_confusion as front_back_confusion
+from .scores import score_localisers as score_localisers
+from .segments import Segment as Segment
+from .segments import iter_segments as iter_segments
