@@ -1,6 +1,6 @@
 """The HTML report in a real headless browser (Chromium from Debian's packages).
 
-:func:`speakerloc.pipeline.screenshot_report` takes a screenshot of the page and counts the
+:func:`speakerloc.report.browser.screenshot_report` takes a screenshot of the page and counts the
 ``<img>`` elements the browser decoded. A good page must show its figures (every image decoded,
 a screenshot with content); a page with a corrupt figure or nothing on it must be caught.
 Skipped, with the reason, only when Chromium is absent (install: ``apt-get install -y chromium``).
@@ -13,9 +13,10 @@ import re
 import numpy as np
 import pytest
 
-from speakerloc.pipeline import find_chromium, plot_label_errors, screenshot_report
 from speakerloc.report.attention import plot_fuzzy
+from speakerloc.report.browser import find_chromium, screenshot_report
 from speakerloc.report.html import Headline, Section, write_report
+from speakerloc.report.selfsup import plot_label_errors
 
 needs_chromium = pytest.mark.skipif(find_chromium() is None,
                                 reason="chromium is not installed (apt-get install -y chromium)")
