@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -51,7 +50,6 @@ def demo_cmd(
     from ..pipeline import DemoConfig, run_demo, screenshot_report
 
     root = runs
-    has_attention = "attention" in {f.name for f in dataclasses.fields(DemoConfig)}
     if config is not None:
         # a reproduced run is the file's configuration: a preset or seed beside it would be
         # silently dropped, so say so instead (only --name may rename the run folder)
@@ -82,11 +80,7 @@ def demo_cmd(
         kw = {"seed": seed, "train_policy": train}
         if name is not None:
             kw["name"] = name
-        if has_attention:
-            kw["attention"] = attention
-        elif attention_given(ctx):
-            raise InputError("the --attention-* options need a demo that takes an AttentionConfig "
-                             "(DemoConfig.attention); this one runs the loop's own (leave them out)")
+        kw["attention"] = attention
         cfg = DemoConfig.quick(**kw) if quick else DemoConfig.full(**kw)
     want = None if stages is None else [s.strip() for s in stages.split(",") if s.strip()]
     progress = not quiet and not as_json and sys.stderr.isatty()
