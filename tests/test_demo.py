@@ -17,6 +17,7 @@ import pytest
 
 from speakerloc.cli import main
 from speakerloc.config import ATTENTION, AttentionConfig
+from speakerloc.dataset import Dataset
 from speakerloc.errors import HeadLimitWarning, InputError, SofaConventionWarning
 from speakerloc.pipeline import (
     DemoConfig,
@@ -140,10 +141,10 @@ def test_the_demo_attention_is_one_setting_recorded_in_config_json(tmp_path):
     assert DemoConfig.from_dict(saved["demo"]) == cfg
     a = doc["stages"]["attention"]
     assert a["status"] == "ok" and a["metrics"]["attention"]["n_bands"] == 16
-    # the shipped policy was saved with the default attention and the collector runs its policy's:
-    # the stage says so instead of collecting with another attention than the run's
+    # the shipped policy was saved with the default attention; the collector still perceives with the run's
     c = doc["stages"]["collect"]
-    assert c["status"] == "failed" and "attention saved with its policy" in c["error"], c
+    assert c["status"] == "ok" and c["metrics"]["attention"] == att.to_dict(), c
+    assert Dataset.open(tmp_path / "bands16" / "dataset", "r").metadata.config["attention"] == att.to_dict()
 
 
 def test_demo_warnings_show_the_sofa_correction_once_and_not_the_head_clamp():
