@@ -66,6 +66,32 @@ def test_streaming_equals_batch_on_real_speech(speech48, rng):
     assert np.allclose(gammatone(y, SR), whole)
 
 
+@pytest.mark.parametrize("n_bands", [64, 7])
+def test_compiled_recursion_equals_sosfilt_on_real_speech(speech48, n_bands):
+    """The compiled cascade (direct form II, bands in SIMD lanes, 4 samples per pass) gives
+    scipy's sosfilt of the bank's own sections to 1e-9 of each band's peak, in one call and in
+    frames of odd lengths, through the attention's band groups and a strided output."""
+    from scipy.signal import sosfilt
+
+    y = np.stack([speech48[0][:12_000], speech48[2][:12_000]])
+    fb = GammatoneFilterbank(SR, n_bands=n_bands)
+    ref = np.stack([np.stack([sosfilt(fb.sos[b], y[c]) for b in range(n_bands)]) for c in range(2)])
+    peak = np.max(np.abs(ref), axis=-1, keepdims=True)
+    whole, _ = fb.process(y)
+    assert np.max(np.abs(whole - ref) / peak) <= 1e-9
+    state, parts = fb.initial_state(2), []
+    for a, b in zip([0, 4083, 4086, 8001], [4083, 4086, 8001, 12_000], strict=True):
+        lo_hi = [(0, 3), (3, n_bands)]
+        out = np.empty((2, n_bands, b - a))
+        for lo, hi in lo_hi:
+            fb._filter(np.ascontiguousarray(y[:, a:b]), state, lo, hi, out=out[:, lo:hi])
+        parts.append(out)
+    assert np.max(np.abs(np.concatenate(parts, axis=-1) - ref) / peak) <= 1e-9
+    strided = np.empty((2, n_bands, 2 * 1000))[:, :, ::2]
+    fb._filter(np.ascontiguousarray(y[:, :1000]), fb.initial_state(2), 0, n_bands, out=strided)
+    assert np.max(np.abs(strided - ref[..., :1000]) / peak) <= 1e-9
+
+
 def test_bad_inputs():
     fb = GammatoneFilterbank(SR, n_bands=4)
     with pytest.raises(AudioInputError, match="NaN"):

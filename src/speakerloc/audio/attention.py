@@ -65,7 +65,7 @@ FLOOR_RISE_DB = 0.5
 #: Energy (dB re full scale) below which a frame is never active (digital silence).
 SILENCE_DB = -100.0
 #: Bands filtered and beamed together per frame (small enough for their signals to stay in cache).
-BAND_GROUP = 32
+BAND_GROUP = 16
 
 
 @dataclass(frozen=True)

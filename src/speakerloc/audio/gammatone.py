@@ -5,10 +5,14 @@ Each band is a 4th-order gammatone filter ``g(t) = t^3 exp(-2 pi b t) cos(2 pi f
 cascaded biquads (Slaney's impulse-invariant design) with their state carried between calls, so
 that a signal cut into frames of any length and processed frame by frame gives the same output
 as the whole signal processed at once (the Tata lab's C++ restarted the filters at every frame).
-Each band is normalised to unit gain at its centre frequency. The recursion is the direct form II
-transposed of :func:`scipy.signal.sosfilt` (same state convention), compiled with numba with the
-bands in the inner loop so that independent filters share SIMD lanes: about 4x faster than one
-``sosfilt`` call per band, which runs one latency-bound filter at a time.
+Each band is normalised to unit gain at its centre frequency. The recursion is compiled with
+numba: each section in direct form II with its numerator divided by its leading coefficient (3
+multiply-adds per section and sample; the four leading coefficients' product scales the output),
+the bands in SIMD lanes and four samples per pass over the bands with the state in registers.
+The state handed between calls is each section's ``w(n-1), w(n-2)``. The output equals
+:func:`scipy.signal.sosfilt` of :attr:`GammatoneFilterbank.sos` to ~1e-13 of the band's peak
+(``tests/test_gammatone.py``); about twice as fast as the direct-form-II-transposed kernel (bands
+inner, one sample per pass, state in memory) it replaced.
 
 References
 ----------
@@ -22,6 +26,9 @@ from __future__ import annotations
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 
 from ..config import FMAX_HZ, FMIN_HZ, N_BANDS
 from ..errors import AudioInputError, InputError
@@ -29,68 +36,148 @@ from .io import validate_audio, validate_sr
 
 #: Bandwidth factor of the 4th-order gammatone (its ERB then equals the auditory ERB).
 BANDWIDTH_FACTOR = 1.019
-#: Samples per chunk of the compiled recursion (its output is transposed chunk by chunk).
-_CHUNK = 64
+#: Bands per pass of the compiled recursion: the row stride of its workspace, a compile-time
+#: constant so that the compiler can prove the state rows apart and vectorise over bands.
+_LANES = 32
+#: Samples per step of the recursion (unrolled by hand: state in registers for _STEP samples).
+_STEP = 4
 
 
-@numba.njit(cache=True, fastmath={"contract"}, boundscheck=False, nogil=True)
-def _gammatone_cascade(x, t, g0, b1, a1, a2, state, lo, out):  # pragma: no cover - compiled
-    """Run the 4-biquad gammatone cascades of bands ``lo .. lo + out.shape[1]`` over ``x``.
+@intrinsic
+def _copy4(typingctx, dst, di, src, si):
+    """``dst[di:di + 4] = src[si:si + 4]`` as one 4-double vector load and store (1-D arrays with
+    unit stride; no bounds check). The recursion's outputs are band-major per step; this moves
+    each band's 4 samples into its row of the output at once."""
+    sig = types.void(dst, di, src, si)
 
-    The direct-form-II-transposed recursion of :func:`scipy.signal.sosfilt`, specialised to
-    Slaney's sections (numerators ``[t, b1_s, 0]``, the same denominator ``[1, a1, a2]`` in all
-    four, the centre-frequency gain on section 0) and with the bands in the inner loop, so that
-    the compiler runs many independent filters in SIMD lanes (``sosfilt`` runs one filter at a
-    time, latency-bound).
+    def codegen(context, builder, signature, args):  # pragma: no cover - compile time
+        d = context.make_array(signature.args[0])(context, builder, args[0])
+        s = context.make_array(signature.args[2])(context, builder, args[2])
+        vt = ir.VectorType(ir.DoubleType(), 4).as_pointer()
+        sp = builder.bitcast(builder.gep(s.data, [args[3]], inbounds=True), vt)
+        dp = builder.bitcast(builder.gep(d.data, [args[1]], inbounds=True), vt)
+        builder.store(builder.load(sp, align=8), dp, align=8)
+        return context.get_dummy_value()
 
-    x : (channels, n); t : sample period; g0 : (bands,) gain; b1 : (4, bands); a1, a2 :
-    (bands,); state : (bands, 4, channels, 2), advanced in place; out : (channels, nb, n).
+    return sig, codegen
+
+
+@numba.njit(cache=True, fastmath={"contract"}, boundscheck=False, nogil=True, error_model="numpy")
+def _gammatone_cascade(x, gain, q, p1, p2, state, lo, out):  # pragma: no cover - compiled
+    """Run the gammatone cascades of bands ``lo .. lo + out.shape[1]`` over ``x``.
+
+    Each band is four direct-form-II biquads ``w(n) = u(n) - p1 w(n-1) - p2 w(n-2)``,
+    ``y(n) = w(n) + q_s w(n-1)`` (Slaney's sections with their numerators divided by their
+    leading coefficient; the product of those, ``gain``, scales the last section's output):
+    3 multiply-adds per section and sample. The bands are in the inner loop (SIMD lanes) and
+    :data:`_STEP` samples are done per pass over the bands, so that a section's state stays in
+    registers for those samples; everything the inner loop reads or writes lives in one
+    workspace with a constant row stride (:data:`_LANES`), which lets the compiler vectorise it
+    without run-time alias checks.
+
+    x : (channels, n); gain : (bands,); q : (4, bands); p1, p2 : (bands,); state : (bands, 4,
+    channels, 2), ``[.., 0] = w(n-1)``, ``[.., 1] = w(n-2)``, advanced in place; out :
+    (channels, nb, n).
     """
     c_n, n = x.shape
-    nb = out.shape[1]
-    c0 = g0[lo : lo + nb] * t
-    b10 = b1[0, lo : lo + nb].copy()
-    b11 = b1[1, lo : lo + nb].copy()
-    b12 = b1[2, lo : lo + nb].copy()
-    b13 = b1[3, lo : lo + nb].copy()
-    p1, p2 = a1[lo : lo + nb].copy(), a2[lo : lo + nb].copy()
-    buf = np.empty((_CHUNK, nb))
-    z1 = np.empty((4, nb))
-    z2 = np.empty((4, nb))
-    for c in range(c_n):
-        for s in range(4):
+    nb_all = out.shape[1]
+    W = _LANES
+    # workspace rows: 0-3 w(n-1) of the sections, 4-7 w(n-2), 8 p1, 9 p2, 10-13 q, 14 gain
+    wk = np.empty(15 * W)
+    buf = np.empty(_STEP * W)  # one step's outputs, band-major (4 consecutive samples per band)
+    for g0 in range(0, nb_all, W):
+        nb = min(W, nb_all - g0)
+        for b in range(nb):
+            k = lo + g0 + b
+            wk[8 * W + b] = p1[k]
+            wk[9 * W + b] = p2[k]
+            wk[14 * W + b] = gain[k]
+            for s in range(4):
+                wk[(10 + s) * W + b] = q[s, k]
+        for c in range(c_n):
             for b in range(nb):
-                z1[s, b] = state[lo + b, s, c, 0]
-                z2[s, b] = state[lo + b, s, c, 1]
-        for n0 in range(0, n, _CHUNK):
-            m = min(_CHUNK, n - n0)
-            for i in range(m):
-                xv = x[c, n0 + i]
-                v = buf[i]
+                for s in range(4):
+                    wk[s * W + b] = state[lo + g0 + b, s, c, 0]
+                    wk[(4 + s) * W + b] = state[lo + g0 + b, s, c, 1]
+            i = 0
+            while i + 4 <= n:
+                x0 = x[c, i]
+                x1 = x[c, i + 1]
+                x2 = x[c, i + 2]
+                x3 = x[c, i + 3]
                 for b in range(nb):
-                    y = c0[b] * xv + z1[0, b]
-                    z1[0, b] = b10[b] * xv - p1[b] * y + z2[0, b]
-                    z2[0, b] = -p2[b] * y
-                    u = y
-                    y = t * u + z1[1, b]
-                    z1[1, b] = b11[b] * u - p1[b] * y + z2[1, b]
-                    z2[1, b] = -p2[b] * y
-                    u = y
-                    y = t * u + z1[2, b]
-                    z1[2, b] = b12[b] * u - p1[b] * y + z2[2, b]
-                    z2[2, b] = -p2[b] * y
-                    u = y
-                    y = t * u + z1[3, b]
-                    z1[3, b] = b13[b] * u - p1[b] * y + z2[3, b]
-                    z2[3, b] = -p2[b] * y
-                    v[b] = y
+                    a1 = wk[8 * W + b]
+                    a2 = wk[9 * W + b]
+                    # section 0
+                    qs, z, zz = wk[10 * W + b], wk[0 * W + b], wk[4 * W + b]
+                    w = x0 - a1 * z - a2 * zz
+                    u0 = w + qs * z
+                    w, z, zz = x1 - a1 * w - a2 * z, w, z
+                    u1 = w + qs * z
+                    w, z, zz = x2 - a1 * w - a2 * z, w, z
+                    u2 = w + qs * z
+                    w, z, zz = x3 - a1 * w - a2 * z, w, z
+                    u3 = w + qs * z
+                    wk[0 * W + b], wk[4 * W + b] = w, z
+                    # section 1
+                    qs, z, zz = wk[11 * W + b], wk[1 * W + b], wk[5 * W + b]
+                    w = u0 - a1 * z - a2 * zz
+                    u0 = w + qs * z
+                    w, z, zz = u1 - a1 * w - a2 * z, w, z
+                    u1 = w + qs * z
+                    w, z, zz = u2 - a1 * w - a2 * z, w, z
+                    u2 = w + qs * z
+                    w, z, zz = u3 - a1 * w - a2 * z, w, z
+                    u3 = w + qs * z
+                    wk[1 * W + b], wk[5 * W + b] = w, z
+                    # section 2
+                    qs, z, zz = wk[12 * W + b], wk[2 * W + b], wk[6 * W + b]
+                    w = u0 - a1 * z - a2 * zz
+                    u0 = w + qs * z
+                    w, z, zz = u1 - a1 * w - a2 * z, w, z
+                    u1 = w + qs * z
+                    w, z, zz = u2 - a1 * w - a2 * z, w, z
+                    u2 = w + qs * z
+                    w, z, zz = u3 - a1 * w - a2 * z, w, z
+                    u3 = w + qs * z
+                    wk[2 * W + b], wk[6 * W + b] = w, z
+                    # section 3
+                    qs, z, zz = wk[13 * W + b], wk[3 * W + b], wk[7 * W + b]
+                    w = u0 - a1 * z - a2 * zz
+                    u0 = w + qs * z
+                    w, z, zz = u1 - a1 * w - a2 * z, w, z
+                    u1 = w + qs * z
+                    w, z, zz = u2 - a1 * w - a2 * z, w, z
+                    u2 = w + qs * z
+                    w, z, zz = u3 - a1 * w - a2 * z, w, z
+                    u3 = w + qs * z
+                    wk[3 * W + b], wk[7 * W + b] = w, z
+                    g = wk[14 * W + b]
+                    buf[4 * b] = g * u0
+                    buf[4 * b + 1] = g * u1
+                    buf[4 * b + 2] = g * u2
+                    buf[4 * b + 3] = g * u3
+                for b in range(nb):
+                    _copy4(out[c, g0 + b], i, buf, 4 * b)
+                i += 4
+            while i < n:  # the last n % 4 samples
+                xv = x[c, i]
+                for b in range(nb):
+                    a1 = wk[8 * W + b]
+                    a2 = wk[9 * W + b]
+                    u = xv
+                    for s in range(4):
+                        z = wk[s * W + b]
+                        w = u - a1 * z - a2 * wk[(4 + s) * W + b]
+                        u = w + wk[(10 + s) * W + b] * z
+                        wk[(4 + s) * W + b] = z
+                        wk[s * W + b] = w
+                    out[c, g0 + b, i] = wk[14 * W + b] * u
+                i += 1
             for b in range(nb):
-                for i in range(m):
-                    out[c, b, n0 + i] = buf[i, b]
-        for s in range(4):
-            for b in range(nb):
-                state[lo + b, s, c, 0] = z1[s, b]
-                state[lo + b, s, c, 1] = z2[s, b]
+                for s in range(4):
+                    state[lo + g0 + b, s, c, 0] = wk[s * W + b]
+                    state[lo + g0 + b, s, c, 1] = wk[(4 + s) * W + b]
 
 
 def erb(f_hz):
@@ -218,8 +305,10 @@ class GammatoneFilterbank:
         if not (np.all(sos[:, :, 2] == 0) and np.all(sos[:, 1:, 0] == t)
                 and np.all(sos[:, :, 4] == sos[:, :1, 4]) and np.all(sos[:, :, 5] == sos[:, :1, 5])):
             raise RuntimeError("gammatone sections lost the structure the compiled recursion assumes")
+        # Each section's numerator divided by its leading coefficient; their product scales the output.
         self._kernel_args = (
-            t, sos[:, 0, 0] / t, np.ascontiguousarray(sos[:, :, 1].T), sos[:, 0, 4].copy(), sos[:, 0, 5].copy()
+            np.prod(sos[:, :, 0], axis=1), np.ascontiguousarray((sos[:, :, 1] / sos[:, :, 0]).T),
+            sos[:, 0, 4].copy(), sos[:, 0, 5].copy(),
         )
         self._state: np.ndarray | None = None
 
@@ -246,7 +335,8 @@ class GammatoneFilterbank:
         y : array_like, shape (channels, samples)
             Float audio at ``self.sr``.
         state : ndarray, shape (bands, 4, channels, 2), optional
-            The state returned by the previous call; ``None`` starts from silence.
+            The state returned by the previous call (each section's ``w(n-1), w(n-2)`` in
+            direct form II); ``None`` starts from silence.
 
         Returns
         -------
@@ -276,6 +366,9 @@ class GammatoneFilterbank:
         Returns ``out`` (channels, hi - lo, n), allocated if not given. Each band's numbers do
         not depend on which other bands are filtered in the same call (independent filters).
         """
+        if out is not None and (out.dtype != np.float64 or out.strides[-1] != out.itemsize):
+            out[...] = self._filter(y, state, lo, hi)  # the kernel stores into unit-stride rows
+            return out
         if out is None:
             out = np.empty((y.shape[0], hi - lo, y.shape[1]))
         _gammatone_cascade(np.ascontiguousarray(y, dtype=np.float64), *self._kernel_args, state, lo, out)
