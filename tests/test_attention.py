@@ -181,3 +181,34 @@ def test_bad_inputs():
         att.update(np.zeros((2, 4080)), float("inf"))
     with pytest.raises(AudioInputError, match="at least"):
         estimate_azimuth(np.zeros((2, 10)), SR)
+
+
+@pytest.mark.parametrize(
+    ("n_bands", "head", "window_frames", "sharpness"),
+    [(64, "free", 12, 1.0), (128, "kemar", 5, 1.5), (7, "free", 1, 1.0)],
+)
+def test_compiled_attention_equals_the_numpy_reference(kemar48, speech48, noise48, n_bands, head,
+                                                       window_frames, sharpness):
+    """The compiled path (gammatone recursion, direct cross-correlation, fused map step with its
+    own exp/log and the sliding window in blocks) gives the plain numpy/scipy definition
+    (``tests/attention_reference.py``) to 1e-9, on real speech with a turning head, frame after
+    frame past several windows."""
+    from attention_reference import reference_attend
+
+    rng = np.random.default_rng(7)
+    hm = FreeFieldHead() if head == "free" else MeasuredHead.from_hrir(kemar48)
+    att = BayesianAzimuthMap(SR, head_model=hm, n_bands=n_bands, window_frames=window_frames,
+                             sharpness=sharpness)
+    n = att.frame_length
+    n_frames = 20
+    x = speech48[1]
+    pans = np.linspace(-25.0, 40.0, n_frames)
+    y = render_head_track(x[active_start(x, rng, n=n_frames * n) :], kemar48, 30.0, pans, n)
+    y = mix_at_snr(y, diffuse_noise(noise48, kemar48, y.shape[1], rng=rng), 10.0)
+    ref = reference_attend(y, att, pans)
+    res = att.run(y, pans)
+    assert np.max(np.abs(res.posterior - ref["posterior"])) <= 1e-9 * ref["posterior"].max()
+    assert np.max(np.abs(res.loglik_front - ref["loglik_front"])) <= 1e-9 * np.abs(ref["loglik_front"]).max()
+    assert np.max(np.abs(res.energy_db - ref["energy_db"])) <= 1e-9
+    assert np.max(np.abs(wrap_deg(res.azimuth_world - ref["azimuth_world"]))) <= 1e-6
+    assert res.active.tolist() == ref["active"].tolist()

@@ -44,6 +44,9 @@ from functools import lru_cache
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 
 from ..config import FMAX_HZ, FMIN_HZ, FRAME_MS, N_BANDS, SR
 from ..errors import AudioInputError, InputError
@@ -209,53 +212,174 @@ def _front_preferring_argmax(post: np.ndarray, pan: float, *, rel_tol: float = 0
     return j if post[j] >= post[i] * (1.0 - rel_tol) else i
 
 
-@numba.njit(cache=True, boundscheck=False, nogil=True)
-def _window_sum(ring, first, count, acc):  # pragma: no cover - compiled
-    """Per band, the sum of the window's log-likelihoods (oldest first: the product of the
-    frames' likelihoods) minus its maximum. ``ring`` (W, bands, 360) holds ``count`` frames
-    from index ``first``; ``acc`` (bands, 360) is written."""
-    w_len, n_bands, k_len = ring.shape
-    for b in range(n_bands):
-        for k in range(k_len):
-            acc[b, k] = ring[first, b, k]
-        for i in range(1, count):
-            w = (first + i) % w_len
-            for k in range(k_len):
-                acc[b, k] += ring[w, b, k]
-        mx = acc[b, 0]
-        for k in range(1, k_len):
-            mx = max(mx, acc[b, k])
-        for k in range(k_len):
-            acc[b, k] -= mx
+@intrinsic
+def _f64_bits(typingctx, x):
+    """The IEEE-754 bits of a float64 as an int64 (a bit cast: vectorises)."""
+    sig = types.int64(types.float64)
+
+    def codegen(context, builder, signature, args):  # pragma: no cover - compile time
+        return builder.bitcast(args[0], ir.IntType(64))
+
+    return sig, codegen
 
 
-@numba.njit(cache=True, boundscheck=False, nogil=True)
-def _mean_of_normalised(pb, post):  # pragma: no cover - compiled
-    """``post = mean over bands of pb[b] / sum(pb[b])``, then normalised to sum 1."""
-    n_bands, k_len = pb.shape
-    for k in range(k_len):
+@intrinsic
+def _bits_f64(typingctx, i):
+    """The float64 whose IEEE-754 bits are the int64 ``i`` (a bit cast: vectorises)."""
+    sig = types.float64(types.int64)
+
+    def codegen(context, builder, signature, args):  # pragma: no cover - compile time
+        return builder.bitcast(args[0], ir.DoubleType())
+
+    return sig, codegen
+
+
+_MAGIC = 6755399441055744.0  # 1.5 * 2**52: adding it rounds a double (|x| < 2**51) to an integer
+_MAGIC_BITS = 0x4338000000000000
+_LN2_HI = 6.93147180369123816490e-01  # fdlibm's split of ln 2 (the high part has trailing zeros)
+_LN2_LO = 1.90821492927058770002e-10
+_LOG2E = 1.44269504088896338700e00
+_SQRT2 = 1.4142135623730951
+
+
+@numba.njit(cache=True, inline="always")
+def _exp_nonpos(x):  # pragma: no cover - compiled
+    """``exp(x)`` for ``x <= 0`` to ~1 ulp, branch-free so that a loop of it vectorises; below
+    -708 it gives exp(-708) ~ 3e-308 instead of a subnormal or 0."""
+    x = max(x, -708.0)
+    t = x * _LOG2E + _MAGIC
+    k = t - _MAGIC
+    r = (x - k * _LN2_HI) - k * _LN2_LO  # |r| <= ln2 / 2
+    p = 1.0 / 6227020800.0
+    p = p * r + 1.0 / 479001600.0
+    p = p * r + 1.0 / 39916800.0
+    p = p * r + 1.0 / 3628800.0
+    p = p * r + 1.0 / 362880.0
+    p = p * r + 1.0 / 40320.0
+    p = p * r + 1.0 / 5040.0
+    p = p * r + 1.0 / 720.0
+    p = p * r + 1.0 / 120.0
+    p = p * r + 1.0 / 24.0
+    p = p * r + 1.0 / 6.0
+    p = p * r + 0.5
+    p = p * r + 1.0
+    p = p * r + 1.0
+    return p * _bits_f64((_f64_bits(t) - _MAGIC_BITS + 1023) << 52)
+
+
+@numba.njit(cache=True, inline="always")
+def _log_pos(v):  # pragma: no cover - compiled
+    """``log(v)`` for normal positive finite ``v`` to ~1 ulp, branch-free (vectorises)."""
+    bits = _f64_bits(v)
+    e = (bits >> 52) - 1023
+    m = _bits_f64((bits & 0x000FFFFFFFFFFFFF) | 0x3FF0000000000000)  # v = m 2^e, m in [1, 2)
+    big = m > _SQRT2
+    m = m * 0.5 if big else m
+    e = e + 1 if big else e
+    ef = _bits_f64(e + _MAGIC_BITS) - _MAGIC  # e as a float (exact)
+    f = m - 1.0
+    s = f / (2.0 + f)  # log m = 2 atanh s
+    z = s * s
+    r = 1.0 / 23.0
+    r = r * z + 1.0 / 21.0
+    r = r * z + 1.0 / 19.0
+    r = r * z + 1.0 / 17.0
+    r = r * z + 1.0 / 15.0
+    r = r * z + 1.0 / 13.0
+    r = r * z + 1.0 / 11.0
+    r = r * z + 1.0 / 9.0
+    r = r * z + 1.0 / 7.0
+    r = r * z + 1.0 / 5.0
+    r = r * z + 1.0 / 3.0
+    s2 = 2.0 * s
+    return ef * _LN2_HI + (s2 * (z * r) + ef * _LN2_LO + s2)
+
+
+@numba.njit(cache=True, fastmath={"contract"}, boundscheck=False, nogil=True, error_model="numpy")
+def _map_frame(power, taps, lag_lo, lag_hi, half_sharp, i0, frac, ring, prefix, slot, full,
+               pg, ll, acc, llf, post):  # pragma: no cover - compiled
+    """One frame of the map, all bands in one pass, no allocation.
+
+    Per band: the beam power (lags) onto the front grid (the dense Lanczos weights ``taps``
+    (lags, G), lag ``j`` feeding grid points ``lag_lo[j]:lag_hi[j]``), the log-likelihood
+    ``half_sharp * log(power + floor)``, linear interpolation into the room's 360 bins
+    (``i0``, ``frac``) stored in ``ring[slot]``, the window's sum, softmax, and the mean over
+    bands into ``post``; ``llf`` gets the front log-likelihood summed over bands.
+
+    The window's sum is a sliding-window sum in blocks of ``W`` frames (the ring's length):
+    ``prefix`` holds the sum of the current block's frames so far, and when a block is complete
+    its slots are turned into suffix sums in place, so that the window ending at slot ``o`` is
+    ``prefix + ring[o + 1]`` (``ring[o + 1]`` = the last block's frames ``o + 1 .. W - 1``, not
+    yet overwritten): about 3 additions per bin and frame instead of ``W``. ``full``: a whole
+    block came before this one.
+    """
+    n_bands, n_lags = power.shape
+    n_g = taps.shape[1]
+    n_k = i0.size
+    w_len = ring.shape[0]
+    suffix = full and slot + 1 < w_len
+    for g in range(n_g):
+        llf[g] = 0.0
+    for k in range(n_k):
         post[k] = 0.0
     for b in range(n_bands):
+        # Lanczos interpolation of the beam power onto the front grid, lag by lag
+        for g in range(n_g):
+            pg[g] = 0.0
+        for j in range(n_lags):
+            pv = power[b, j]
+            for g in range(lag_lo[j], lag_hi[j]):
+                pg[g] += pv * taps[j, g]
+        mx = 0.0
+        for g in range(n_g):
+            v = max(pg[g], 0.0)
+            pg[g] = v
+            mx = max(mx, v)
+        floor = 1e-12 * mx + 1e-300
+        for g in range(n_g):
+            v = half_sharp * _log_pos(pg[g] + floor)
+            ll[g] = v
+            llf[g] += v
+        # into the room's frame (mirrored to the back), the window's sum
+        rs = ring[slot, b]
+        pb = prefix[b]
+        for k in range(n_k):
+            i = i0[k]
+            rs[k] = ll[i] * (1.0 - frac[k]) + ll[i + 1] * frac[k]
+        if slot == 0:
+            for k in range(n_k):
+                pb[k] = rs[k]
+        else:
+            for k in range(n_k):
+                pb[k] += rs[k]
+        if suffix:
+            sb = ring[slot + 1, b]
+            for k in range(n_k):
+                acc[k] = pb[k] + sb[k]
+        else:
+            for k in range(n_k):
+                acc[k] = pb[k]
+        m0 = acc[0]
+        for k in range(1, n_k):
+            m0 = max(m0, acc[k])
+        for k in range(n_k):
+            acc[k] = _exp_nonpos(acc[k] - m0)
         tot = 0.0
-        for k in range(k_len):
-            tot += pb[b, k]
-        for k in range(k_len):
-            post[k] += pb[b, k] / tot
+        for k in range(n_k):
+            tot += acc[k]
+        for k in range(n_k):
+            post[k] += acc[k] / tot
     tot = 0.0
-    for k in range(k_len):
+    for k in range(n_k):
         post[k] /= n_bands
         tot += post[k]
-    for k in range(k_len):
+    for k in range(n_k):
         post[k] /= tot
-
-
-@numba.njit(cache=True, boundscheck=False, nogil=True)
-def _front_to_world(ll, i0, f, out):  # pragma: no cover - compiled
-    """``out[b, k] = ll[b, i0[k]] (1 - f[k]) + ll[b, i0[k] + 1] f[k]`` (linear interpolation)."""
-    n_bands = ll.shape[0]
-    for b in range(n_bands):
-        for k in range(i0.size):
-            out[b, k] = ll[b, i0[k]] * (1.0 - f[k]) + ll[b, i0[k] + 1] * f[k]
+    if slot == w_len - 1:  # a block of the window is complete: its suffix sums, in place
+        for s in range(w_len - 2, 0, -1):
+            for b in range(n_bands):
+                for k in range(n_k):
+                    ring[s, b, k] += ring[s + 1, b, k]
 
 
 def _band_loglik(power_grid: np.ndarray, sharpness: float) -> np.ndarray:
@@ -324,15 +448,23 @@ class BayesianAzimuthMap:
         self.front_grid_deg = self.beams.grid_deg_values
         grid_step = self.front_grid_deg[1] - self.front_grid_deg[0]
         self._grid_step = float(grid_step)
+        # The Lanczos weights per lag (lags, G) and the grid points each lag reaches.
+        self._taps_dense = np.ascontiguousarray(self.beams._interp)
+        nz = self._taps_dense != 0.0
+        any_nz = nz.any(axis=1)
+        self._lag_lo = np.where(any_nz, np.argmax(nz, axis=1), 0).astype(np.int64)
+        self._lag_hi = np.where(any_nz, nz.shape[1] - np.argmax(nz[:, ::-1], axis=1), 0).astype(np.int64)
+        g = self.front_grid_deg.size
+        self._scratch = (np.empty(g), np.empty(g), np.empty(MAP_AZIMUTH_DEG.size))
         self.reset()
 
     def reset(self) -> None:
         """Start a new stream: filter state, beam history, window and noise floor forgotten."""
         self._gt_state = self.filterbank.initial_state(2)
         self.beams.reset()
-        # The window's per-band world log-likelihoods, a ring of (window_frames, bands, 360).
+        # The window's per-band world log-likelihoods, a ring of (window_frames, bands, 360)
+        # holding the current block's frames and the last block's suffix sums (see _map_frame).
         self._ring: np.ndarray | None = None
-        self._ring_first = self._ring_count = 0
         self._world_pan: float | None = None
         self._floor_db: float | None = None
         self._was_active = False
@@ -389,21 +521,18 @@ class BayesianAzimuthMap:
         return power, energy
 
     def _step(self, power: np.ndarray, energy: float, pan: float, t: float) -> MapFrame:
-        ll = _band_loglik(self.beams.on_grid(power), self.sharpness)  # (bands, G) ego front
-        if self._ring is None or self._ring.shape[1] != ll.shape[0]:
-            self._ring = np.empty((self.window_frames, ll.shape[0], MAP_AZIMUTH_DEG.size))
-            self._acc = np.empty((ll.shape[0], MAP_AZIMUTH_DEG.size))
-        slot = (self._ring_first + self._ring_count) % self.window_frames
-        _front_to_world(ll, *self._world_index(pan), self._ring[slot])
-        if self._ring_count < self.window_frames:
-            self._ring_count += 1
-        else:
-            self._ring_first = (self._ring_first + 1) % self.window_frames
-        # Softmax per band over the 360 bins, then the mean over bands (numpy's exp is SIMD).
-        _window_sum(self._ring, self._ring_first, self._ring_count, self._acc)
-        np.exp(self._acc, out=self._acc)
+        n_bands = power.shape[0]
+        if self._ring is None or self._ring.shape[1] != n_bands:
+            self._ring = np.empty((self.window_frames, n_bands, MAP_AZIMUTH_DEG.size))
+            self._prefix = np.empty((n_bands, MAP_AZIMUTH_DEG.size))
+        w_len = self.window_frames
         post = np.empty(MAP_AZIMUTH_DEG.size)
-        _mean_of_normalised(self._acc, post)
+        llf = np.empty(self.front_grid_deg.size)  # ego front log-likelihood, summed over bands
+        _map_frame(
+            np.ascontiguousarray(power, dtype=np.float64), self._taps_dense, self._lag_lo, self._lag_hi,
+            0.5 * self.sharpness, *self._world_index(pan), self._ring, self._prefix,
+            self._n_frames % w_len, self._n_frames >= w_len, *self._scratch, llf, post,
+        )
         i = _front_preferring_argmax(post, pan)
         world = float(wrap_deg(MAP_AZIMUTH_DEG[i] + _refine_peak(post, i, circular=True)))
         near = (np.arange(-CONFIDENCE_HALF_WIDTH_DEG, CONFIDENCE_HALF_WIDTH_DEG + 1) + i) % post.size
@@ -419,7 +548,7 @@ class BayesianAzimuthMap:
         return MapFrame(
             t=t, pan_deg=pan, posterior=post, azimuth_world=world,
             azimuth_ego=float(wrap_deg(world - pan)), confidence=conf, active=active, onset=onset,
-            energy_db=energy_db, loglik_front=ll.sum(axis=0),
+            energy_db=energy_db, loglik_front=llf,
         )
 
     def _world_index(self, pan: float) -> tuple[np.ndarray, np.ndarray]:
@@ -431,12 +560,6 @@ class BayesianAzimuthMap:
             i0 = np.clip(np.floor(x).astype(np.int64), 0, self.front_grid_deg.size - 2)
             self._world_pan, self._world_i0f = pan, (i0, x - i0)
         return self._world_i0f
-
-    def _to_world(self, ll_front: np.ndarray, pan: float) -> np.ndarray:
-        """Ego front log-likelihood (bands, G) -> world (bands, 360), mirrored to the back."""
-        out = np.empty((ll_front.shape[0], MAP_AZIMUTH_DEG.size))
-        _front_to_world(np.ascontiguousarray(ll_front, dtype=np.float64), *self._world_index(pan), out)
-        return out
 
     def run(self, y, pan_deg=0.0, *, callback=None) -> AttentionResult:
         """Process a whole signal from a fresh stream; same numbers as :meth:`update` frame by frame.

@@ -110,46 +110,46 @@ def _gammatone_cascade(x, gain, q, p1, p2, state, lo, out):  # pragma: no cover 
                     a2 = wk[9 * W + b]
                     # section 0
                     qs, z, zz = wk[10 * W + b], wk[0 * W + b], wk[4 * W + b]
-                    w = x0 - a1 * z - a2 * zz
+                    w = x0 - a2 * zz - a1 * z
                     u0 = w + qs * z
-                    w, z, zz = x1 - a1 * w - a2 * z, w, z
+                    w, z, zz = x1 - a2 * z - a1 * w, w, z
                     u1 = w + qs * z
-                    w, z, zz = x2 - a1 * w - a2 * z, w, z
+                    w, z, zz = x2 - a2 * z - a1 * w, w, z
                     u2 = w + qs * z
-                    w, z, zz = x3 - a1 * w - a2 * z, w, z
+                    w, z, zz = x3 - a2 * z - a1 * w, w, z
                     u3 = w + qs * z
                     wk[0 * W + b], wk[4 * W + b] = w, z
                     # section 1
                     qs, z, zz = wk[11 * W + b], wk[1 * W + b], wk[5 * W + b]
-                    w = u0 - a1 * z - a2 * zz
+                    w = u0 - a2 * zz - a1 * z
                     u0 = w + qs * z
-                    w, z, zz = u1 - a1 * w - a2 * z, w, z
+                    w, z, zz = u1 - a2 * z - a1 * w, w, z
                     u1 = w + qs * z
-                    w, z, zz = u2 - a1 * w - a2 * z, w, z
+                    w, z, zz = u2 - a2 * z - a1 * w, w, z
                     u2 = w + qs * z
-                    w, z, zz = u3 - a1 * w - a2 * z, w, z
+                    w, z, zz = u3 - a2 * z - a1 * w, w, z
                     u3 = w + qs * z
                     wk[1 * W + b], wk[5 * W + b] = w, z
                     # section 2
                     qs, z, zz = wk[12 * W + b], wk[2 * W + b], wk[6 * W + b]
-                    w = u0 - a1 * z - a2 * zz
+                    w = u0 - a2 * zz - a1 * z
                     u0 = w + qs * z
-                    w, z, zz = u1 - a1 * w - a2 * z, w, z
+                    w, z, zz = u1 - a2 * z - a1 * w, w, z
                     u1 = w + qs * z
-                    w, z, zz = u2 - a1 * w - a2 * z, w, z
+                    w, z, zz = u2 - a2 * z - a1 * w, w, z
                     u2 = w + qs * z
-                    w, z, zz = u3 - a1 * w - a2 * z, w, z
+                    w, z, zz = u3 - a2 * z - a1 * w, w, z
                     u3 = w + qs * z
                     wk[2 * W + b], wk[6 * W + b] = w, z
                     # section 3
                     qs, z, zz = wk[13 * W + b], wk[3 * W + b], wk[7 * W + b]
-                    w = u0 - a1 * z - a2 * zz
+                    w = u0 - a2 * zz - a1 * z
                     u0 = w + qs * z
-                    w, z, zz = u1 - a1 * w - a2 * z, w, z
+                    w, z, zz = u1 - a2 * z - a1 * w, w, z
                     u1 = w + qs * z
-                    w, z, zz = u2 - a1 * w - a2 * z, w, z
+                    w, z, zz = u2 - a2 * z - a1 * w, w, z
                     u2 = w + qs * z
-                    w, z, zz = u3 - a1 * w - a2 * z, w, z
+                    w, z, zz = u3 - a2 * z - a1 * w, w, z
                     u3 = w + qs * z
                     wk[3 * W + b], wk[7 * W + b] = w, z
                     g = wk[14 * W + b]
@@ -168,7 +168,7 @@ def _gammatone_cascade(x, gain, q, p1, p2, state, lo, out):  # pragma: no cover 
                     u = xv
                     for s in range(4):
                         z = wk[s * W + b]
-                        w = u - a1 * z - a2 * wk[(4 + s) * W + b]
+                        w = u - a2 * wk[(4 + s) * W + b] - a1 * z
                         u = w + wk[(10 + s) * W + b] * z
                         wk[(4 + s) * W + b] = z
                         wk[s * W + b] = w
