@@ -61,25 +61,27 @@ def best_time(fn, repeats: int) -> tuple[float, float]:
 
 def stage_times(att, y) -> dict:
     """CPU seconds per stage over the frames of ``y``, through the same per-frame path as ``run``:
-    gammatone, beams (the direct cross-correlation kernel and the energies) and map (Lanczos
-    interpolation, log-likelihood, window, softmax, peak)."""
+    gammatone (time-major, into the beams' buffer), beams (the direct cross-correlation kernel and
+    the energies) and map (the compiled map step: Lanczos interpolation, log-likelihood, world
+    frame, window, softmax; then the peak and activity in Python)."""
     from speakerloc.audio.attention import BAND_GROUP
 
     att.reset()
     n, nb = att.frame_length, att.filterbank.n_bands
     y = np.ascontiguousarray(y)
+    h = att.beams.history_length
     t = {"gammatone": 0.0, "beams": 0.0, "map": 0.0}
     clock = time.process_time
     for j in range(y.shape[1] // n):
-        frame = y[:, j * n : (j + 1) * n]
-        power, energy = np.empty((nb, att.beams.history_length + 1)), 0.0
+        frame = np.ascontiguousarray(y[:, j * n : (j + 1) * n])
+        power, energy = np.empty((nb, h + 1)), 0.0
         for lo in range(0, nb, BAND_GROUP):
             hi = min(nb, lo + BAND_GROUP)
-            ext = att.beams._group_buffer(lo, hi, nb, n)
+            ext = att.beams._rows_buffer(lo, n)
             c0 = clock()
-            att.filterbank._filter(frame, att._gt_state, lo, hi, out=ext[:, :, att.beams.history_length :])
+            att.filterbank._filter_rows(frame, att._gt_state, lo, hi, ext, h)
             c1 = clock()
-            power[lo:hi], e = att.beams._frame_rows_ext(ext, lo, hi)
+            power[lo:hi], e = att.beams._rows_frame(ext, hi - lo)
             t["gammatone"] += c1 - c0
             t["beams"] += clock() - c1
             energy += e

@@ -99,3 +99,34 @@ def test_streamed_frames_equal_the_definition_and_the_dense_lanczos_product(band
         assert np.max(np.abs(power[f] - ref)) <= 1e-9 * ref.max()
     dense = np.maximum(power @ bb._interp, 0.0)
     assert np.max(np.abs(bb.on_grid(power) - dense)) <= 1e-9 * dense.max()
+
+
+@pytest.mark.parametrize("head", ["free", "kemar"])
+def test_time_major_frames_equal_the_band_major_ones_at_the_lags_the_grid_reads(bands_left60, kemar48, head):
+    """The attention's time-major kernel (bands as SIMD lanes, 6 x 6 lag-time tiles, history kept
+    in its buffer) gives the band-major stream's beam power to 1e-12 at every lag the Lanczos grid
+    reads, 0 at the others, and the same in-band energy, frame after frame; on_grid agrees."""
+    from speakerloc.audio.gammatone import LANES
+
+    bb = BeamBank(SR, head_model=FreeFieldHead() if head == "free" else MeasuredHead.from_hrir(kemar48))
+    n, nbands = 4000, bands_left60.shape[1]
+    ref = bb.batch_power(bands_left60, n)
+    k_lo, k_hi = bb._lag_range
+    used = np.flatnonzero(np.any(bb._interp != 0, axis=1))
+    assert k_lo <= used[0] and used[-1] < k_hi
+    ref_energy = []
+    bb2 = BeamBank(SR, head_model=bb.head_model)
+    for f in range(ref.shape[0]):
+        bb2.process(bands_left60[..., f * n : (f + 1) * n], n)
+        ref_energy.append(bb2.last_energy[0])
+    h = bb.history_length
+    for f in range(ref.shape[0]):
+        ext = bb._rows_buffer(0, n)
+        assert ext.shape == (2, h + n, LANES)
+        ext[:, h:, :nbands] = bands_left60[..., f * n : (f + 1) * n].transpose(0, 2, 1)
+        p, e = bb._rows_frame(ext, nbands)
+        scale = np.abs(ref[f]).max()
+        assert np.max(np.abs(p[:, k_lo:k_hi] - ref[f][:, k_lo:k_hi])) <= 1e-12 * scale
+        assert not p[:, :k_lo].any() and not p[:, k_hi:].any()
+        assert e == pytest.approx(ref_energy[f], rel=1e-12)
+        assert np.max(np.abs(bb.on_grid(p) - bb.on_grid(ref[f]))) <= 1e-12 * scale

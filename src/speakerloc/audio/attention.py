@@ -14,16 +14,19 @@ the true source stays at the same world angle from frame to frame while its mirr
 by twice the turn, so the product over the window suppresses the mirror.
 
 Improvements over the lab's C++: filter state is kept across frames (streaming = batch), the
-beams are computed exactly by FFT cross-correlation with real samples across frame edges, the
+beams are computed exactly (direct cross-correlation) with real samples across frame edges, the
 salience is interpolated between lags (integer lags are ~2.4° apart near ±90°), the map is kept
 in the log domain, and a speech-activity / onset signal is produced per frame.
 
-Speed: each frame runs gammatone and beams band group by group (:data:`BAND_GROUP` bands), so
-that a group's band signals are still in cache when the beams read them; the recursion, the
-direct cross-correlation, the sparse Lanczos interpolation and the small map loops are compiled
-(numba), and nothing goes through BLAS (whose threads cost more than small products on a shared
-machine). ``benchmarks/attention.py`` measures it beside pyroomacoustics SRP-PHAT and says which
-stage limits it.
+Speed: each frame runs gammatone and beams band group by group (:data:`BAND_GROUP` bands, the
+kernels' SIMD width), time-major, so that a group's band signals are still in cache when the
+beams read them; the map step is one compiled pass over the bands (:func:`_map_frame`: Lanczos
+interpolation, its own vectorised log and exp, the world frame, a sliding-window sum in blocks,
+softmax and band mean) with no allocation but the returned arrays. Nothing goes through BLAS
+(whose threads cost more than small products on a shared machine). ``benchmarks/attention.py``
+measures it beside pyroomacoustics SRP-PHAT and says which stage limits it; the compiled path
+equals a plain numpy/scipy reference of the whole attention to 1e-9
+(``tests/attention_reference.py``).
 
 A one-frame, still-head estimate (:func:`estimate_azimuth`) sums the bands' log-likelihoods over
 the whole segment instead of averaging their normalised maps: on real HRIRs this measured more
@@ -51,7 +54,7 @@ from numba.extending import intrinsic
 from ..config import FMAX_HZ, FMIN_HZ, FRAME_MS, N_BANDS, SR
 from ..errors import AudioInputError, InputError
 from .beams import BeamBank
-from .gammatone import GammatoneFilterbank
+from .gammatone import LANES, GammatoneFilterbank
 from .headmodel import FreeFieldHead, HeadModel, mirror_to_front, wrap_deg
 from .io import validate_audio, validate_sr
 
@@ -67,8 +70,9 @@ ACTIVITY_THRESHOLD_DB = 6.0
 FLOOR_RISE_DB = 0.5
 #: Energy (dB re full scale) below which a frame is never active (digital silence).
 SILENCE_DB = -100.0
-#: Bands filtered and beamed together per frame (small enough for their signals to stay in cache).
-BAND_GROUP = 16
+#: Bands filtered and beamed together per frame: the compiled kernels' SIMD row width (their
+#: time-major band signals, 0.5 MB per group and frame, stay in cache between the two).
+BAND_GROUP = LANES
 
 
 @dataclass(frozen=True)
@@ -512,11 +516,12 @@ class BayesianAzimuthMap:
         nb = self.filterbank.n_bands
         power = np.empty((nb, self.beams.history_length + 1))  # lags -L..L
         energy = 0.0
+        h = self.beams.history_length
         for lo in range(0, nb, BAND_GROUP):
             hi = min(nb, lo + BAND_GROUP)
-            ext = self.beams._group_buffer(lo, hi, nb, frame.shape[1])
-            self.filterbank._filter(frame, self._gt_state, lo, hi, out=ext[:, :, self.beams.history_length :])
-            power[lo:hi], e = self.beams._frame_rows_ext(ext, lo, hi)
+            ext = self.beams._rows_buffer(lo, frame.shape[1])
+            self.filterbank._filter_rows(frame, self._gt_state, lo, hi, ext, h)
+            power[lo:hi], e = self.beams._rows_frame(ext, hi - lo)
             energy += e
         return power, energy
 

@@ -16,6 +16,14 @@ is delayed by ``L`` samples (``L`` = the largest lag, under a millisecond), so t
 for every lag is already in the past; the last ``2L`` band samples are kept as history between
 frames. Streaming frames and batch processing therefore give the same numbers.
 
+The attention uses a second, time-major kernel (:func:`_rows_power`): the gammatone writes each
+group of :data:`~.gammatone.LANES` bands as rows of one sample per band, the bands are the SIMD
+lanes, and each pass correlates 6 samples with 6 lags so that every right sample loaded serves up
+to 6 products (the band-major kernel above, vectorised over time, reloads it for every lag, and
+its unaligned loads split cache lines): 1.5x the multiply-add rate. It computes only the lags the
+Lanczos grid reads (:attr:`BeamBank._lag_range`, whole 6-lag tiles), 48 of the 51 of the iCub
+pair.
+
 Sign convention: ``ITD = t_right - t_left = k / sr``. A positive lag means the right ear hears
 the sound ``k`` samples after the left one: the source is on the LEFT (positive azimuth). Lags
 become azimuths through a :class:`~speakerloc.audio.headmodel.HeadModel` (``lag_to_azimuth``);
@@ -36,6 +44,7 @@ import numba
 import numpy as np
 
 from ..errors import AudioInputError, InputError
+from .gammatone import LANES
 from .headmodel import FreeFieldHead, HeadModel
 from .io import validate_sr
 
@@ -118,6 +127,93 @@ def _xcorr_energy(lsrc, loff, rsrc, roff, n, m, power, energy):  # pragma: no co
             if k == m // 2:
                 energy[r] = e
             power[r, k] = power[r, k] * (2.0 / n) + e
+
+
+#: Lags correlated together per pass of the time-major kernel (and samples per pass): a 6 x 6
+#: register tile, each left and right sample loaded once for up to 6 products.
+_TILE = 6
+
+
+@numba.njit(cache=True, fastmath={"contract"}, boundscheck=False, nogil=True, error_model="numpy")
+def _rows_power(lx, rx, nb, n, half, k_lo, k_hi, power, energy):  # pragma: no cover - compiled
+    """Beam power of one frame of time-major band signals (rows of :data:`LANES` bands).
+
+    ``lx``, ``rx``: flat (rows * LANES,) left and right band signals of the frame's buffer:
+    the left sample of band ``b`` at time ``t`` is ``lx[(half + t) * LANES + b]`` (the frame
+    delayed by ``half`` samples), the right one at lag index ``k`` (lag ``k - half``) is
+    ``rx[(t + k) * LANES + b]``. Writes ``power[b, k]`` for lag indices ``k_lo .. k_hi``
+    (0 elsewhere) as in :func:`_xcorr_energy`, and ``energy[b]`` (the lag-0 energy part).
+    The bands are the SIMD lanes; each pass takes 6 samples and 6 lags, so that a right sample,
+    loaded once, serves up to 6 products (the band-major kernel reloads it for every lag).
+    """
+    W = LANES
+    m = 2 * half
+    if lx.size != (n + m) * W or rx.size != lx.size or not 0 <= k_lo <= k_hi <= m + 1 or nb > W:
+        # (also catches a cached compilation with another LANES than the buffers')
+        raise ValueError("time-major beam buffers do not match the compiled row width")
+    acc = np.zeros((m + 1) * W)
+    t_full = n - n % _TILE
+    for t0 in range(0, t_full, _TILE):
+        lv = lx[(half + t0) * W : (half + t0 + 6) * W]
+        k0 = k_lo
+        while k0 + _TILE <= k_hi:
+            rv = rx[(t0 + k0) * W : (t0 + k0 + 11) * W]
+            av = acc[k0 * W : (k0 + 6) * W]
+            for b in range(nb):
+                l0, l1, l2 = lv[b], lv[W + b], lv[2 * W + b]
+                l3, l4, l5 = lv[3 * W + b], lv[4 * W + b], lv[5 * W + b]
+                r0, r1, r2, r3 = rv[b], rv[W + b], rv[2 * W + b], rv[3 * W + b]
+                r4, r5, r6, r7 = rv[4 * W + b], rv[5 * W + b], rv[6 * W + b], rv[7 * W + b]
+                r8, r9, r10 = rv[8 * W + b], rv[9 * W + b], rv[10 * W + b]
+                av[b] += l0 * r0 + l1 * r1 + l2 * r2 + l3 * r3 + l4 * r4 + l5 * r5
+                av[W + b] += l0 * r1 + l1 * r2 + l2 * r3 + l3 * r4 + l4 * r5 + l5 * r6
+                av[2 * W + b] += l0 * r2 + l1 * r3 + l2 * r4 + l3 * r5 + l4 * r6 + l5 * r7
+                av[3 * W + b] += l0 * r3 + l1 * r4 + l2 * r5 + l3 * r6 + l4 * r7 + l5 * r8
+                av[4 * W + b] += l0 * r4 + l1 * r5 + l2 * r6 + l3 * r7 + l4 * r8 + l5 * r9
+                av[5 * W + b] += l0 * r5 + l1 * r6 + l2 * r7 + l3 * r8 + l4 * r9 + l5 * r10
+            k0 += _TILE
+        for k in range(k0, k_hi):
+            rv = rx[(t0 + k) * W : (t0 + k + 6) * W]
+            av = acc[k * W : (k + 1) * W]
+            for b in range(nb):
+                av[b] += (lv[b] * rv[b] + lv[W + b] * rv[W + b] + lv[2 * W + b] * rv[2 * W + b]
+                          + lv[3 * W + b] * rv[3 * W + b] + lv[4 * W + b] * rv[4 * W + b]
+                          + lv[5 * W + b] * rv[5 * W + b])
+    for t in range(t_full, n):
+        lv = lx[(half + t) * W : (half + t + 1) * W]
+        for k in range(k_lo, k_hi):
+            rv = rx[(t + k) * W : (t + k + 1) * W]
+            av = acc[k * W : (k + 1) * W]
+            for b in range(nb):
+                av[b] += lv[b] * rv[b]
+    # Energies: the left frame, the right frame's shared middle, and its edges per lag.
+    el = np.zeros(W)
+    mid = np.zeros(W)
+    for t in range(n):
+        lv = lx[(half + t) * W : (half + t + 1) * W]
+        for b in range(nb):
+            el[b] += lv[b] * lv[b]
+    for u in range(m, n):
+        rv = rx[u * W : (u + 1) * W]
+        for b in range(nb):
+            mid[b] += rv[b] * rv[b]
+    heads = np.zeros((m + 1) * W)  # heads[k] = sum of right[k:m]^2, from the inside out
+    for k in range(m - 1, -1, -1):
+        rv = rx[k * W : (k + 1) * W]
+        for b in range(nb):
+            heads[k * W + b] = heads[(k + 1) * W + b] + rv[b] * rv[b]
+    tail = np.zeros(W)
+    for k in range(m + 1):
+        if k > 0:
+            rv = rx[(n + k - 1) * W : (n + k) * W]
+            for b in range(nb):
+                tail[b] += rv[b] * rv[b]
+        inside = k_lo <= k < k_hi
+        for b in range(nb):
+            e = (el[b] + mid[b] + heads[k * W + b] + tail[b]) / n
+            if k == half:
+                energy[b] = e
+            power[b, k] = acc[k * W + b] * (2.0 / n) + e if inside else 0.0
 
 
 @numba.njit(cache=True, fastmath={"contract"}, boundscheck=False, nogil=True)
@@ -261,8 +357,18 @@ class BeamBank:
         )
         if not np.allclose(np.add.reduce(self._taps, axis=1), 1.0) or np.count_nonzero(nz) > self._taps.size:
             raise RuntimeError("Lanczos weights reach beyond 2a consecutive lags")
+        # The lags the grid reads (any non-zero Lanczos weight), widened to whole 6-lag tiles
+        # where the lag range allows: the attention computes only these (see _rows_frame).
+        used = np.flatnonzero(nz.any(axis=1))
+        k_lo, k_hi = int(used[0]), int(used[-1]) + 1
+        while (k_hi - k_lo) % _TILE and k_hi < self._interp.shape[0]:
+            k_hi += 1
+        while (k_hi - k_lo) % _TILE and k_lo > 0:
+            k_lo -= 1
+        self._lag_range = (k_lo, k_hi)
         self._history: np.ndarray | None = None
         self._buffers: dict = {}
+        self._row_buffers: dict = {}
         #: Per-frame in-band energy of the last :meth:`process` call: mean square per ear, summed
         #: over bands, shape (frames,).
         self.last_energy = np.zeros(0)
@@ -383,6 +489,32 @@ class BeamBank:
         ext[:, :, self.history_length :] = bands
         return self._frame_rows_ext(ext, lo, hi)
 
+    def _rows_buffer(self, lo: int, n: int) -> np.ndarray:
+        """Time-major buffer (2, 2L + n, LANES) of the band group starting at band ``lo``: its
+        first ``2L`` rows hold the group's history (zeros at the start of a stream), the caller
+        writes the frame's band signals into rows ``2L:`` (the gammatone writes there directly)
+        and then calls :meth:`_rows_frame`."""
+        key = (lo, n)
+        ext = self._row_buffers.get(key)
+        if ext is None:
+            if len(self._row_buffers) > 64:
+                self._row_buffers.clear()
+            ext = self._row_buffers[key] = np.zeros((2, self.history_length + n, LANES))
+        return ext
+
+    def _rows_frame(self, ext: np.ndarray, nb: int) -> tuple[np.ndarray, float]:
+        """Beam power (nb, 2L+1) and in-band energy of the frame in ``ext`` (see
+        :meth:`_rows_buffer`), the same numbers as :meth:`process` at the lags the grid reads
+        (:attr:`_lag_range`; the other lags are 0); keeps the frame's last ``2L`` rows as the
+        next frame's history."""
+        h = self.history_length
+        n = ext.shape[1] - h
+        power = np.empty((nb, 2 * self._L + 1))
+        energy = np.empty(nb)
+        _rows_power(ext[0].reshape(-1), ext[1].reshape(-1), nb, n, self._L, *self._lag_range, power, energy)
+        ext[:, :h] = ext[:, n:]
+        return power, 0.5 * float(energy.sum())
+
     def batch_power(self, bands, frame_length: int) -> np.ndarray:
         """Beam power of the frames of a whole signal, from a fresh stream (starts from silence).
 
@@ -415,3 +547,4 @@ class BeamBank:
     def reset(self) -> None:
         """Forget the stream history (the next frame starts from silence)."""
         self._history = None
+        self._row_buffers = {}

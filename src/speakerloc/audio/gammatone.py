@@ -26,9 +26,6 @@ from __future__ import annotations
 
 import numba
 import numpy as np
-from llvmlite import ir
-from numba import types
-from numba.extending import intrinsic
 
 from ..config import FMAX_HZ, FMIN_HZ, N_BANDS
 from ..errors import AudioInputError, InputError
@@ -36,148 +33,130 @@ from .io import validate_audio, validate_sr
 
 #: Bandwidth factor of the 4th-order gammatone (its ERB then equals the auditory ERB).
 BANDWIDTH_FACTOR = 1.019
-#: Bands per pass of the compiled recursion: the row stride of its workspace, a compile-time
-#: constant so that the compiler can prove the state rows apart and vectorise over bands.
-_LANES = 32
+#: Bands per pass of the compiled recursion and the row width of its time-major output: a
+#: compile-time constant so that the compiler can prove rows apart and vectorise over bands.
+#: The attention filters and beams its bands in groups of this many.
+LANES = 16
 #: Samples per step of the recursion (unrolled by hand: state in registers for _STEP samples).
 _STEP = 4
 
 
-@intrinsic
-def _copy4(typingctx, dst, di, src, si):
-    """``dst[di:di + 4] = src[si:si + 4]`` as one 4-double vector load and store (1-D arrays with
-    unit stride; no bounds check). The recursion's outputs are band-major per step; this moves
-    each band's 4 samples into its row of the output at once."""
-    sig = types.void(dst, di, src, si)
-
-    def codegen(context, builder, signature, args):  # pragma: no cover - compile time
-        d = context.make_array(signature.args[0])(context, builder, args[0])
-        s = context.make_array(signature.args[2])(context, builder, args[2])
-        vt = ir.VectorType(ir.DoubleType(), 4).as_pointer()
-        sp = builder.bitcast(builder.gep(s.data, [args[3]], inbounds=True), vt)
-        dp = builder.bitcast(builder.gep(d.data, [args[1]], inbounds=True), vt)
-        builder.store(builder.load(sp, align=8), dp, align=8)
-        return context.get_dummy_value()
-
-    return sig, codegen
-
-
 @numba.njit(cache=True, fastmath={"contract"}, boundscheck=False, nogil=True, error_model="numpy")
-def _gammatone_cascade(x, gain, q, p1, p2, state, lo, out):  # pragma: no cover - compiled
-    """Run the gammatone cascades of bands ``lo .. lo + out.shape[1]`` over ``x``.
+def _gammatone_cascade(x, gain, q, p1, p2, state, lo, nb, out, rows, row0):  # pragma: no cover - compiled
+    """Run the gammatone cascades of bands ``lo .. lo + nb`` (``nb <= LANES``) over ``x``.
 
-    Each band is four direct-form-II biquads ``w(n) = u(n) - p1 w(n-1) - p2 w(n-2)``,
+    Each band is four direct-form-II biquads ``w(n) = u(n) - p2 w(n-2) - p1 w(n-1)``,
     ``y(n) = w(n) + q_s w(n-1)`` (Slaney's sections with their numerators divided by their
     leading coefficient; the product of those, ``gain``, scales the last section's output):
-    3 multiply-adds per section and sample. The bands are in the inner loop (SIMD lanes) and
-    :data:`_STEP` samples are done per pass over the bands, so that a section's state stays in
-    registers for those samples; everything the inner loop reads or writes lives in one
-    workspace with a constant row stride (:data:`_LANES`), which lets the compiler vectorise it
-    without run-time alias checks.
+    3 multiply-adds per section and sample, the newest state last (the shortest dependency
+    chain). The bands are the SIMD lanes of the inner loop and 4 samples are done per pass over
+    the bands, so that a section's state stays in registers for those samples; the output is
+    time-major with rows of :data:`LANES` (band ``b`` of sample ``i`` of channel ``c`` at
+    ``out[(c * rows + row0 + i) * LANES + b]``), so that the lanes store straight into it.
 
     x : (channels, n); gain : (bands,); q : (4, bands); p1, p2 : (bands,); state : (bands, 4,
-    channels, 2), ``[.., 0] = w(n-1)``, ``[.., 1] = w(n-2)``, advanced in place; out :
-    (channels, nb, n).
+    channels, 2), ``[.., 0] = w(n-1)``, ``[.., 1] = w(n-2)``, advanced in place; out : flat
+    (channels * rows * LANES,).
     """
     c_n, n = x.shape
-    nb_all = out.shape[1]
-    W = _LANES
+    W = LANES
+    if out.size != c_n * rows * W or row0 + n > rows or nb > W:
+        # (also catches a cached compilation with another LANES than the buffer's)
+        raise ValueError("time-major gammatone buffer does not match the compiled row width")
     # workspace rows: 0-3 w(n-1) of the sections, 4-7 w(n-2), 8 p1, 9 p2, 10-13 q, 14 gain
     wk = np.empty(15 * W)
-    buf = np.empty(_STEP * W)  # one step's outputs, band-major (4 consecutive samples per band)
-    for g0 in range(0, nb_all, W):
-        nb = min(W, nb_all - g0)
+    for b in range(nb):
+        k = lo + b
+        wk[8 * W + b] = p1[k]
+        wk[9 * W + b] = p2[k]
+        wk[14 * W + b] = gain[k]
+        for s in range(4):
+            wk[(10 + s) * W + b] = q[s, k]
+    for c in range(c_n):
         for b in range(nb):
-            k = lo + g0 + b
-            wk[8 * W + b] = p1[k]
-            wk[9 * W + b] = p2[k]
-            wk[14 * W + b] = gain[k]
             for s in range(4):
-                wk[(10 + s) * W + b] = q[s, k]
-        for c in range(c_n):
+                wk[s * W + b] = state[lo + b, s, c, 0]
+                wk[(4 + s) * W + b] = state[lo + b, s, c, 1]
+        base = (c * rows + row0) * W
+        i = 0
+        while i + 4 <= n:
+            x0 = x[c, i]
+            x1 = x[c, i + 1]
+            x2 = x[c, i + 2]
+            x3 = x[c, i + 3]
+            ov = out[base + i * W : base + (i + 4) * W]
             for b in range(nb):
-                for s in range(4):
-                    wk[s * W + b] = state[lo + g0 + b, s, c, 0]
-                    wk[(4 + s) * W + b] = state[lo + g0 + b, s, c, 1]
-            i = 0
-            while i + 4 <= n:
-                x0 = x[c, i]
-                x1 = x[c, i + 1]
-                x2 = x[c, i + 2]
-                x3 = x[c, i + 3]
-                for b in range(nb):
-                    a1 = wk[8 * W + b]
-                    a2 = wk[9 * W + b]
-                    # section 0
-                    qs, z, zz = wk[10 * W + b], wk[0 * W + b], wk[4 * W + b]
-                    w = x0 - a2 * zz - a1 * z
-                    u0 = w + qs * z
-                    w, z, zz = x1 - a2 * z - a1 * w, w, z
-                    u1 = w + qs * z
-                    w, z, zz = x2 - a2 * z - a1 * w, w, z
-                    u2 = w + qs * z
-                    w, z, zz = x3 - a2 * z - a1 * w, w, z
-                    u3 = w + qs * z
-                    wk[0 * W + b], wk[4 * W + b] = w, z
-                    # section 1
-                    qs, z, zz = wk[11 * W + b], wk[1 * W + b], wk[5 * W + b]
-                    w = u0 - a2 * zz - a1 * z
-                    u0 = w + qs * z
-                    w, z, zz = u1 - a2 * z - a1 * w, w, z
-                    u1 = w + qs * z
-                    w, z, zz = u2 - a2 * z - a1 * w, w, z
-                    u2 = w + qs * z
-                    w, z, zz = u3 - a2 * z - a1 * w, w, z
-                    u3 = w + qs * z
-                    wk[1 * W + b], wk[5 * W + b] = w, z
-                    # section 2
-                    qs, z, zz = wk[12 * W + b], wk[2 * W + b], wk[6 * W + b]
-                    w = u0 - a2 * zz - a1 * z
-                    u0 = w + qs * z
-                    w, z, zz = u1 - a2 * z - a1 * w, w, z
-                    u1 = w + qs * z
-                    w, z, zz = u2 - a2 * z - a1 * w, w, z
-                    u2 = w + qs * z
-                    w, z, zz = u3 - a2 * z - a1 * w, w, z
-                    u3 = w + qs * z
-                    wk[2 * W + b], wk[6 * W + b] = w, z
-                    # section 3
-                    qs, z, zz = wk[13 * W + b], wk[3 * W + b], wk[7 * W + b]
-                    w = u0 - a2 * zz - a1 * z
-                    u0 = w + qs * z
-                    w, z, zz = u1 - a2 * z - a1 * w, w, z
-                    u1 = w + qs * z
-                    w, z, zz = u2 - a2 * z - a1 * w, w, z
-                    u2 = w + qs * z
-                    w, z, zz = u3 - a2 * z - a1 * w, w, z
-                    u3 = w + qs * z
-                    wk[3 * W + b], wk[7 * W + b] = w, z
-                    g = wk[14 * W + b]
-                    buf[4 * b] = g * u0
-                    buf[4 * b + 1] = g * u1
-                    buf[4 * b + 2] = g * u2
-                    buf[4 * b + 3] = g * u3
-                for b in range(nb):
-                    _copy4(out[c, g0 + b], i, buf, 4 * b)
-                i += 4
-            while i < n:  # the last n % 4 samples
-                xv = x[c, i]
-                for b in range(nb):
-                    a1 = wk[8 * W + b]
-                    a2 = wk[9 * W + b]
-                    u = xv
-                    for s in range(4):
-                        z = wk[s * W + b]
-                        w = u - a2 * wk[(4 + s) * W + b] - a1 * z
-                        u = w + wk[(10 + s) * W + b] * z
-                        wk[(4 + s) * W + b] = z
-                        wk[s * W + b] = w
-                    out[c, g0 + b, i] = wk[14 * W + b] * u
-                i += 1
+                a1 = wk[8 * W + b]
+                a2 = wk[9 * W + b]
+                # section 0
+                qs, z, zz = wk[10 * W + b], wk[0 * W + b], wk[4 * W + b]
+                w = x0 - a2 * zz - a1 * z
+                u0 = w + qs * z
+                w, z, zz = x1 - a2 * z - a1 * w, w, z
+                u1 = w + qs * z
+                w, z, zz = x2 - a2 * z - a1 * w, w, z
+                u2 = w + qs * z
+                w, z, zz = x3 - a2 * z - a1 * w, w, z
+                u3 = w + qs * z
+                wk[0 * W + b], wk[4 * W + b] = w, z
+                # section 1
+                qs, z, zz = wk[11 * W + b], wk[1 * W + b], wk[5 * W + b]
+                w = u0 - a2 * zz - a1 * z
+                u0 = w + qs * z
+                w, z, zz = u1 - a2 * z - a1 * w, w, z
+                u1 = w + qs * z
+                w, z, zz = u2 - a2 * z - a1 * w, w, z
+                u2 = w + qs * z
+                w, z, zz = u3 - a2 * z - a1 * w, w, z
+                u3 = w + qs * z
+                wk[1 * W + b], wk[5 * W + b] = w, z
+                # section 2
+                qs, z, zz = wk[12 * W + b], wk[2 * W + b], wk[6 * W + b]
+                w = u0 - a2 * zz - a1 * z
+                u0 = w + qs * z
+                w, z, zz = u1 - a2 * z - a1 * w, w, z
+                u1 = w + qs * z
+                w, z, zz = u2 - a2 * z - a1 * w, w, z
+                u2 = w + qs * z
+                w, z, zz = u3 - a2 * z - a1 * w, w, z
+                u3 = w + qs * z
+                wk[2 * W + b], wk[6 * W + b] = w, z
+                # section 3
+                qs, z, zz = wk[13 * W + b], wk[3 * W + b], wk[7 * W + b]
+                w = u0 - a2 * zz - a1 * z
+                u0 = w + qs * z
+                w, z, zz = u1 - a2 * z - a1 * w, w, z
+                u1 = w + qs * z
+                w, z, zz = u2 - a2 * z - a1 * w, w, z
+                u2 = w + qs * z
+                w, z, zz = u3 - a2 * z - a1 * w, w, z
+                u3 = w + qs * z
+                wk[3 * W + b], wk[7 * W + b] = w, z
+                g = wk[14 * W + b]
+                ov[b] = g * u0
+                ov[W + b] = g * u1
+                ov[2 * W + b] = g * u2
+                ov[3 * W + b] = g * u3
+            i += 4
+        while i < n:  # the last n % 4 samples
+            xv = x[c, i]
+            ov = out[base + i * W : base + (i + 1) * W]
             for b in range(nb):
+                a1 = wk[8 * W + b]
+                a2 = wk[9 * W + b]
+                u = xv
                 for s in range(4):
-                    state[lo + g0 + b, s, c, 0] = wk[s * W + b]
-                    state[lo + g0 + b, s, c, 1] = wk[(4 + s) * W + b]
+                    z = wk[s * W + b]
+                    w = u - a2 * wk[(4 + s) * W + b] - a1 * z
+                    u = w + wk[(10 + s) * W + b] * z
+                    wk[(4 + s) * W + b] = z
+                    wk[s * W + b] = w
+                ov[b] = wk[14 * W + b] * u
+            i += 1
+        for b in range(nb):
+            for s in range(4):
+                state[lo + b, s, c, 0] = wk[s * W + b]
+                state[lo + b, s, c, 1] = wk[(4 + s) * W + b]
 
 
 def erb(f_hz):
@@ -366,13 +345,25 @@ class GammatoneFilterbank:
         Returns ``out`` (channels, hi - lo, n), allocated if not given. Each band's numbers do
         not depend on which other bands are filtered in the same call (independent filters).
         """
-        if out is not None and (out.dtype != np.float64 or out.strides[-1] != out.itemsize):
-            out[...] = self._filter(y, state, lo, hi)  # the kernel stores into unit-stride rows
-            return out
+        c, n = y.shape
         if out is None:
-            out = np.empty((y.shape[0], hi - lo, y.shape[1]))
-        _gammatone_cascade(np.ascontiguousarray(y, dtype=np.float64), *self._kernel_args, state, lo, out)
+            out = np.empty((c, hi - lo, n))
+        y = np.ascontiguousarray(y, dtype=np.float64)
+        tmp = np.empty(c * n * LANES)
+        for g0 in range(lo, hi, LANES):
+            nb = min(LANES, hi - g0)
+            _gammatone_cascade(y, *self._kernel_args, state, g0, nb, tmp, n, 0)
+            out[:, g0 - lo : g0 - lo + nb] = tmp.reshape(c, n, LANES)[:, :, :nb].transpose(0, 2, 1)
         return out
+
+    def _filter_rows(self, y: np.ndarray, state: np.ndarray, lo: int, hi: int, out: np.ndarray, row0: int) -> None:
+        """Bands ``lo:hi`` (at most :data:`LANES`) of checked audio ``y`` (channels, n), time-major,
+        into rows ``row0 .. row0 + n`` of ``out`` (channels, rows, LANES; C-contiguous float64):
+        ``out[c, row0 + i, b - lo]``. Advances ``state`` in place."""
+        if hi - lo > LANES or out.ndim != 3 or out.shape[2] != LANES or not out.flags.c_contiguous:
+            raise ValueError("time-major gammatone output needs (channels, rows, LANES) and at most LANES bands")
+        _gammatone_cascade(np.ascontiguousarray(y, dtype=np.float64), *self._kernel_args, state, lo, hi - lo,
+                           out.reshape(-1), out.shape[1], int(row0))
 
     def stream(self, frame) -> np.ndarray:
         """Filter the next frame of a stream, keeping the state inside the object.
