@@ -53,8 +53,8 @@ from numba.extending import intrinsic
 
 from ..config import FMAX_HZ, FMIN_HZ, FRAME_MS, N_BANDS, SR
 from ..errors import AudioInputError, InputError
-from .beams import BeamBank
-from .gammatone import LANES, GammatoneFilterbank
+from .beams import BeamBank, _rows_finish, _rows_xcorr
+from .gammatone import LANES, GammatoneFilterbank, _gammatone_cascade
 from .headmodel import FreeFieldHead, HeadModel, mirror_to_front, wrap_deg
 from .io import validate_audio, validate_sr
 
@@ -70,8 +70,7 @@ ACTIVITY_THRESHOLD_DB = 6.0
 FLOOR_RISE_DB = 0.5
 #: Energy (dB re full scale) below which a frame is never active (digital silence).
 SILENCE_DB = -100.0
-#: Bands filtered and beamed together per frame: the compiled kernels' SIMD row width (their
-#: time-major band signals, 0.5 MB per group and frame, stay in cache between the two).
+#: Bands filtered and beamed together per frame: the compiled kernels' SIMD row width.
 BAND_GROUP = LANES
 
 
@@ -386,6 +385,29 @@ def _map_frame(power, taps, lag_lo, lag_hi, half_sharp, i0, frac, ring, prefix, 
                     ring[s, b, k] += ring[s + 1, b, k]
 
 
+
+@numba.njit(cache=True, boundscheck=False, nogil=True, error_model="numpy")
+def _group_frame(x, gain, q, p1, p2, state, lo, nb, ext, rows, half, k_lo, k_hi,
+                 power, energy):  # pragma: no cover - compiled
+    """Gammatone and beams of bands ``lo .. lo + nb`` over one frame ``x`` (2, n) in one call:
+    filter into the time-major buffer ``ext`` (flat (2 * rows * LANES,), the first ``2 half``
+    rows of each ear the history), correlate, then the energies, the power (``power``
+    (nb, 2 half + 1), ``energy`` (nb,)) and the history for the next frame."""
+    n = x.shape[1]
+    m = 2 * half
+    W = LANES
+    lx = ext[: rows * W]
+    rx = ext[rows * W :]
+    _gammatone_cascade(x, 0, n, gain, q, p1, p2, state, lo, nb, ext, rows, m)
+    acc = np.zeros((m + 1) * W)
+    _rows_xcorr(lx, rx, nb, half, 0, n, k_lo, k_hi, acc)
+    _rows_finish(lx, rx, nb, n, half, k_lo, k_hi, acc, power, energy)
+    for c in range(2):
+        e = ext[c * rows * W : (c + 1) * rows * W]
+        for i in range(m * W):
+            e[i] = e[n * W + i]
+
+
 def _band_loglik(power_grid: np.ndarray, sharpness: float) -> np.ndarray:
     """``sharpness * log(salience)`` per band, with a floor so that silence is flat, not -inf."""
     floor = 1e-12 * np.max(power_grid, axis=-1, keepdims=True) + 1e-300
@@ -514,16 +536,17 @@ class BayesianAzimuthMap:
         whole-bank version). :meth:`update` and :meth:`run` both come through here.
         """
         nb = self.filterbank.n_bands
-        power = np.empty((nb, self.beams.history_length + 1))  # lags -L..L
-        energy = 0.0
-        h = self.beams.history_length
+        bb = self.beams
+        power = np.empty((nb, bb.history_length + 1))  # lags -L..L
+        e = np.empty(nb)
+        n = frame.shape[1]
+        frame = np.ascontiguousarray(frame, dtype=np.float64)
         for lo in range(0, nb, BAND_GROUP):
             hi = min(nb, lo + BAND_GROUP)
-            ext = self.beams._rows_buffer(lo, frame.shape[1])
-            self.filterbank._filter_rows(frame, self._gt_state, lo, hi, ext, h)
-            power[lo:hi], e = self.beams._rows_frame(ext, hi - lo)
-            energy += e
-        return power, energy
+            ext = bb._rows_buffer(lo, n)
+            _group_frame(frame, *self.filterbank._kernel_args, self._gt_state, lo, hi - lo, ext.reshape(-1),
+                         ext.shape[1], bb._L, *bb._lag_range, power[lo:hi], e[lo:hi])
+        return power, 0.5 * float(e.sum())
 
     def _step(self, power: np.ndarray, energy: float, pan: float, t: float) -> MapFrame:
         n_bands = power.shape[0]

@@ -135,25 +135,32 @@ _TILE = 6
 
 
 @numba.njit(cache=True, fastmath={"contract"}, boundscheck=False, nogil=True, error_model="numpy")
-def _rows_power(lx, rx, nb, n, half, k_lo, k_hi, power, energy):  # pragma: no cover - compiled
-    """Beam power of one frame of time-major band signals (rows of :data:`LANES` bands).
-
-    ``lx``, ``rx``: flat (rows * LANES,) left and right band signals of the frame's buffer:
-    the left sample of band ``b`` at time ``t`` is ``lx[(half + t) * LANES + b]`` (the frame
-    delayed by ``half`` samples), the right one at lag index ``k`` (lag ``k - half``) is
-    ``rx[(t + k) * LANES + b]``. Writes ``power[b, k]`` for lag indices ``k_lo .. k_hi``
-    (0 elsewhere) as in :func:`_xcorr_energy`, and ``energy[b]`` (the lag-0 energy part).
-    The bands are the SIMD lanes; each pass takes 6 samples and 6 lags, so that a right sample,
-    loaded once, serves up to 6 products (the band-major kernel reloads it for every lag).
-    """
+def _sum_squares(x, r0, r1, nb, out):  # pragma: no cover - compiled
+    """``out[b] += sum of x[r * LANES + b]^2`` over rows ``r0 .. r1``, 6 rows per pass."""
     W = LANES
-    m = 2 * half
-    if lx.size != (n + m) * W or rx.size != lx.size or not 0 <= k_lo <= k_hi <= m + 1 or nb > W:
-        # (also catches a cached compilation with another LANES than the buffers')
-        raise ValueError("time-major beam buffers do not match the compiled row width")
-    acc = np.zeros((m + 1) * W)
-    t_full = n - n % _TILE
-    for t0 in range(0, t_full, _TILE):
+    r = r0
+    while r + 6 <= r1:
+        v = x[r * W : (r + 6) * W]
+        for b in range(nb):
+            out[b] += (v[b] * v[b] + v[W + b] * v[W + b] + v[2 * W + b] * v[2 * W + b]
+                       + v[3 * W + b] * v[3 * W + b] + v[4 * W + b] * v[4 * W + b] + v[5 * W + b] * v[5 * W + b])
+        r += 6
+    while r < r1:
+        v = x[r * W : (r + 1) * W]
+        for b in range(nb):
+            out[b] += v[b] * v[b]
+        r += 1
+
+
+@numba.njit(cache=True, fastmath={"contract"}, boundscheck=False, nogil=True, error_model="numpy")
+def _rows_xcorr(lx, rx, nb, half, t_start, t_end, k_lo, k_hi, acc):  # pragma: no cover - compiled
+    """Add the products of left times ``t_start .. t_end`` to the cross-correlation ``acc``
+    (flat ((2 half + 1) * LANES,), lag-major) for lag indices ``k_lo .. k_hi``: see
+    :func:`_rows_power`. The bands are the SIMD lanes; each pass takes 6 samples and 6 lags, so
+    that a right sample, loaded once, serves up to 6 products."""
+    W = LANES
+    t_full = t_end - (t_end - t_start) % _TILE
+    for t0 in range(t_start, t_full, _TILE):
         lv = lx[(half + t0) * W : (half + t0 + 6) * W]
         k0 = k_lo
         while k0 + _TILE <= k_hi:
@@ -179,24 +186,47 @@ def _rows_power(lx, rx, nb, n, half, k_lo, k_hi, power, energy):  # pragma: no c
                 av[b] += (lv[b] * rv[b] + lv[W + b] * rv[W + b] + lv[2 * W + b] * rv[2 * W + b]
                           + lv[3 * W + b] * rv[3 * W + b] + lv[4 * W + b] * rv[4 * W + b]
                           + lv[5 * W + b] * rv[5 * W + b])
-    for t in range(t_full, n):
+    for t in range(t_full, t_end):
         lv = lx[(half + t) * W : (half + t + 1) * W]
         for k in range(k_lo, k_hi):
             rv = rx[(t + k) * W : (t + k + 1) * W]
             av = acc[k * W : (k + 1) * W]
             for b in range(nb):
                 av[b] += lv[b] * rv[b]
+
+
+@numba.njit(cache=True, fastmath={"contract"}, boundscheck=False, nogil=True, error_model="numpy")
+def _rows_power(lx, rx, nb, n, half, k_lo, k_hi, power, energy):  # pragma: no cover - compiled
+    """Beam power of one frame of time-major band signals (rows of :data:`LANES` bands).
+
+    ``lx``, ``rx``: flat (rows * LANES,) left and right band signals of the frame's buffer:
+    the left sample of band ``b`` at time ``t`` is ``lx[(half + t) * LANES + b]`` (the frame
+    delayed by ``half`` samples), the right one at lag index ``k`` (lag ``k - half``) is
+    ``rx[(t + k) * LANES + b]``. Writes ``power[b, k]`` for lag indices ``k_lo .. k_hi``
+    (0 elsewhere) as in :func:`_xcorr_energy`, and ``energy[b]`` (the lag-0 energy part).
+    The bands are the SIMD lanes; each pass takes 6 samples and 6 lags, so that a right sample,
+    loaded once, serves up to 6 products (the band-major kernel reloads it for every lag).
+    """
+    W = LANES
+    m = 2 * half
+    if lx.size != (n + m) * W or rx.size != lx.size or not 0 <= k_lo <= k_hi <= m + 1 or nb > W:
+        # (also catches a cached compilation with another LANES than the buffers')
+        raise ValueError("time-major beam buffers do not match the compiled row width")
+    acc = np.zeros((m + 1) * W)
+    _rows_xcorr(lx, rx, nb, half, 0, n, k_lo, k_hi, acc)
+    _rows_finish(lx, rx, nb, n, half, k_lo, k_hi, acc, power, energy)
+
+
+@numba.njit(cache=True, fastmath={"contract"}, boundscheck=False, nogil=True, error_model="numpy")
+def _rows_finish(lx, rx, nb, n, half, k_lo, k_hi, acc, power, energy):  # pragma: no cover - compiled
+    """The energies of :func:`_rows_power` and its power from the cross-correlation ``acc``."""
+    W = LANES
+    m = 2 * half
     # Energies: the left frame, the right frame's shared middle, and its edges per lag.
     el = np.zeros(W)
     mid = np.zeros(W)
-    for t in range(n):
-        lv = lx[(half + t) * W : (half + t + 1) * W]
-        for b in range(nb):
-            el[b] += lv[b] * lv[b]
-    for u in range(m, n):
-        rv = rx[u * W : (u + 1) * W]
-        for b in range(nb):
-            mid[b] += rv[b] * rv[b]
+    _sum_squares(lx, half, half + n, nb, el)
+    _sum_squares(rx, m, n, nb, mid)
     heads = np.zeros((m + 1) * W)  # heads[k] = sum of right[k:m]^2, from the inside out
     for k in range(m - 1, -1, -1):
         rv = rx[k * W : (k + 1) * W]

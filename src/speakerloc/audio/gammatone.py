@@ -42,8 +42,8 @@ _STEP = 4
 
 
 @numba.njit(cache=True, fastmath={"contract"}, boundscheck=False, nogil=True, error_model="numpy")
-def _gammatone_cascade(x, gain, q, p1, p2, state, lo, nb, out, rows, row0):  # pragma: no cover - compiled
-    """Run the gammatone cascades of bands ``lo .. lo + nb`` (``nb <= LANES``) over ``x``.
+def _gammatone_cascade(x, i0, i1, gain, q, p1, p2, state, lo, nb, out, rows, row0):  # pragma: no cover - compiled
+    """Run the gammatone cascades of bands ``lo .. lo + nb`` (``nb <= LANES``) over ``x[:, i0:i1]``.
 
     Each band is four direct-form-II biquads ``w(n) = u(n) - p2 w(n-2) - p1 w(n-1)``,
     ``y(n) = w(n) + q_s w(n-1)`` (Slaney's sections with their numerators divided by their
@@ -51,16 +51,17 @@ def _gammatone_cascade(x, gain, q, p1, p2, state, lo, nb, out, rows, row0):  # p
     3 multiply-adds per section and sample, the newest state last (the shortest dependency
     chain). The bands are the SIMD lanes of the inner loop and 4 samples are done per pass over
     the bands, so that a section's state stays in registers for those samples; the output is
-    time-major with rows of :data:`LANES` (band ``b`` of sample ``i`` of channel ``c`` at
+    time-major with rows of :data:`LANES` (band ``b`` of sample ``i0 + i`` of channel ``c`` at
     ``out[(c * rows + row0 + i) * LANES + b]``), so that the lanes store straight into it.
 
     x : (channels, n); gain : (bands,); q : (4, bands); p1, p2 : (bands,); state : (bands, 4,
     channels, 2), ``[.., 0] = w(n-1)``, ``[.., 1] = w(n-2)``, advanced in place; out : flat
     (channels * rows * LANES,).
     """
-    c_n, n = x.shape
+    c_n = x.shape[0]
+    n = i1 - i0
     W = LANES
-    if out.size != c_n * rows * W or row0 + n > rows or nb > W:
+    if out.size != c_n * rows * W or row0 + n > rows or nb > W or not 0 <= i0 <= i1 <= x.shape[1]:
         # (also catches a cached compilation with another LANES than the buffer's)
         raise ValueError("time-major gammatone buffer does not match the compiled row width")
     # workspace rows: 0-3 w(n-1) of the sections, 4-7 w(n-2), 8 p1, 9 p2, 10-13 q, 14 gain
@@ -80,10 +81,10 @@ def _gammatone_cascade(x, gain, q, p1, p2, state, lo, nb, out, rows, row0):  # p
         base = (c * rows + row0) * W
         i = 0
         while i + 4 <= n:
-            x0 = x[c, i]
-            x1 = x[c, i + 1]
-            x2 = x[c, i + 2]
-            x3 = x[c, i + 3]
+            x0 = x[c, i0 + i]
+            x1 = x[c, i0 + i + 1]
+            x2 = x[c, i0 + i + 2]
+            x3 = x[c, i0 + i + 3]
             ov = out[base + i * W : base + (i + 4) * W]
             for b in range(nb):
                 a1 = wk[8 * W + b]
@@ -139,7 +140,7 @@ def _gammatone_cascade(x, gain, q, p1, p2, state, lo, nb, out, rows, row0):  # p
                 ov[3 * W + b] = g * u3
             i += 4
         while i < n:  # the last n % 4 samples
-            xv = x[c, i]
+            xv = x[c, i0 + i]
             ov = out[base + i * W : base + (i + 1) * W]
             for b in range(nb):
                 a1 = wk[8 * W + b]
@@ -352,7 +353,7 @@ class GammatoneFilterbank:
         tmp = np.empty(c * n * LANES)
         for g0 in range(lo, hi, LANES):
             nb = min(LANES, hi - g0)
-            _gammatone_cascade(y, *self._kernel_args, state, g0, nb, tmp, n, 0)
+            _gammatone_cascade(y, 0, n, *self._kernel_args, state, g0, nb, tmp, n, 0)
             out[:, g0 - lo : g0 - lo + nb] = tmp.reshape(c, n, LANES)[:, :, :nb].transpose(0, 2, 1)
         return out
 
@@ -362,8 +363,9 @@ class GammatoneFilterbank:
         ``out[c, row0 + i, b - lo]``. Advances ``state`` in place."""
         if hi - lo > LANES or out.ndim != 3 or out.shape[2] != LANES or not out.flags.c_contiguous:
             raise ValueError("time-major gammatone output needs (channels, rows, LANES) and at most LANES bands")
-        _gammatone_cascade(np.ascontiguousarray(y, dtype=np.float64), *self._kernel_args, state, lo, hi - lo,
-                           out.reshape(-1), out.shape[1], int(row0))
+        y = np.ascontiguousarray(y, dtype=np.float64)
+        _gammatone_cascade(y, 0, y.shape[1], *self._kernel_args, state, lo, hi - lo, out.reshape(-1),
+                           out.shape[1], int(row0))
 
     def stream(self, frame) -> np.ndarray:
         """Filter the next frame of a stream, keeping the state inside the object.
