@@ -299,91 +299,145 @@ def _log_pos(v):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, fastmath={"contract"}, boundscheck=False, nogil=True, error_model="numpy")
-def _map_frame(power, taps, lag_lo, lag_hi, half_sharp, i0, frac, ring, prefix, slot, full,
-               pg, ll, acc, llf, post):  # pragma: no cover - compiled
-    """One frame of the map, all bands in one pass, no allocation.
+def _row_sum(x, nb):  # pragma: no cover - compiled
+    """``sum(x[:nb])`` with 4 partial sums (independent chains)."""
+    s0 = s1 = s2 = s3 = 0.0
+    b = 0
+    while b + 4 <= nb:
+        s0 += x[b]
+        s1 += x[b + 1]
+        s2 += x[b + 2]
+        s3 += x[b + 3]
+        b += 4
+    while b < nb:
+        s0 += x[b]
+        b += 1
+    return (s0 + s1) + (s2 + s3)
 
-    Per band: the beam power (lags) onto the front grid (the dense Lanczos weights ``taps``
-    (lags, G), lag ``j`` feeding grid points ``lag_lo[j]:lag_hi[j]``), the log-likelihood
-    ``half_sharp * log(power + floor)``, linear interpolation into the room's 360 bins
-    (``i0``, ``frac``) stored in ``ring[slot]``, the window's sum, softmax, and the mean over
-    bands into ``post``; ``llf`` gets the front log-likelihood summed over bands.
+
+@numba.njit(cache=True, fastmath={"contract"}, boundscheck=False, nogil=True, error_model="numpy")
+def _map_frame(power, tap0, taps, half_sharp, i0, frac, ring, prefix, slot, full, work,
+               llf, post):  # pragma: no cover - compiled
+    """One frame of the map, all bands at once (the SIMD lanes), no allocation.
+
+    Per band: the beam power (``power`` (bands, lags)) onto the front grid (the sparse Lanczos
+    taps: grid point ``g`` reads lags ``tap0[g] ..`` with weights ``taps[g]``), the
+    log-likelihood ``half_sharp * log(power + floor)``, linear interpolation into the room's
+    360 bins (``i0``, ``frac``) stored in ``ring[slot]``, the window's sum, softmax, and the mean
+    over bands into ``post``; ``llf`` gets the front log-likelihood summed over bands. Arrays
+    are (grid or bins, bands): every step runs along rows of bands.
 
     The window's sum is a sliding-window sum in blocks of ``W`` frames (the ring's length):
     ``prefix`` holds the sum of the current block's frames so far, and when a block is complete
     its slots are turned into suffix sums in place, so that the window ending at slot ``o`` is
     ``prefix + ring[o + 1]`` (``ring[o + 1]`` = the last block's frames ``o + 1 .. W - 1``, not
     yet overwritten): about 3 additions per bin and frame instead of ``W``. ``full``: a whole
-    block came before this one.
+    block came before this one. ``work``: scratch of at least ``(lags + 2 G + 362) * bands``.
     """
-    n_bands, n_lags = power.shape
-    n_g = taps.shape[1]
+    nb, n_lags = power.shape
+    n_g, n_t = taps.shape
     n_k = i0.size
     w_len = ring.shape[0]
-    suffix = full and slot + 1 < w_len
-    for g in range(n_g):
-        llf[g] = 0.0
-    for k in range(n_k):
-        post[k] = 0.0
-    for b in range(n_bands):
-        # Lanczos interpolation of the beam power onto the front grid, lag by lag
-        for g in range(n_g):
-            pg[g] = 0.0
+    # scratch: power transposed (lags, nb), grid (G, nb), log-likelihood (G, nb), world (360,
+    # nb), and two rows of nb
+    o = 0
+    pt = work[o : o + n_lags * nb]
+    o += n_lags * nb
+    pg = work[o : o + n_g * nb]
+    o += n_g * nb
+    ll = work[o : o + n_g * nb]
+    o += n_g * nb
+    ac = work[o : o + n_k * nb]
+    o += n_k * nb
+    mx = work[o : o + nb]
+    o += nb
+    tot = work[o : o + nb]
+    for b in range(nb):
         for j in range(n_lags):
-            pv = power[b, j]
-            for g in range(lag_lo[j], lag_hi[j]):
-                pg[g] += pv * taps[j, g]
-        mx = 0.0
-        for g in range(n_g):
-            v = max(pg[g], 0.0)
-            pg[g] = v
-            mx = max(mx, v)
-        floor = 1e-12 * mx + 1e-300
-        for g in range(n_g):
-            v = half_sharp * _log_pos(pg[g] + floor)
-            ll[g] = v
-            llf[g] += v
-        # into the room's frame (mirrored to the back), the window's sum
-        rs = ring[slot, b]
-        pb = prefix[b]
-        for k in range(n_k):
-            i = i0[k]
-            rs[k] = ll[i] * (1.0 - frac[k]) + ll[i + 1] * frac[k]
+            pt[j * nb + b] = power[b, j]
+    # Lanczos interpolation onto the front grid, and each band's maximum
+    for b in range(nb):
+        mx[b] = 0.0
+    for g in range(n_g):
+        j0 = tap0[g]
+        row = pg[g * nb : (g + 1) * nb]
+        src = pt[j0 * nb : (j0 + n_t) * nb]
+        for b in range(nb):
+            a = 0.0
+            for j in range(n_t):
+                a += src[j * nb + b] * taps[g, j]
+            a = max(a, 0.0)
+            row[b] = a
+            mx[b] = max(mx[b], a)
+    for b in range(nb):
+        mx[b] = 1e-12 * mx[b] + 1e-300  # the floor: silence is flat, not -inf
+    for g in range(n_g):
+        src = pg[g * nb : (g + 1) * nb]
+        row = ll[g * nb : (g + 1) * nb]
+        for b in range(nb):
+            row[b] = half_sharp * _log_pos(src[b] + mx[b])
+        llf[g] = _row_sum(row, nb)
+    # into the room's frame (mirrored to the back), the window's sum, each band's maximum
+    rs_all = ring[slot]
+    suffix = full and slot + 1 < w_len
+    for b in range(nb):
+        mx[b] = -np.inf
+    for k in range(n_k):
+        i = i0[k]
+        f = frac[k]
+        lo_row = ll[i * nb : (i + 1) * nb]
+        hi_row = ll[(i + 1) * nb : (i + 2) * nb]
+        rs = rs_all[k]
+        pb = prefix[k]
+        arow = ac[k * nb : (k + 1) * nb]
+        for b in range(nb):
+            rs[b] = lo_row[b] * (1.0 - f) + hi_row[b] * f
         if slot == 0:
-            for k in range(n_k):
-                pb[k] = rs[k]
+            for b in range(nb):
+                pb[b] = rs[b]
         else:
-            for k in range(n_k):
-                pb[k] += rs[k]
+            for b in range(nb):
+                pb[b] += rs[b]
         if suffix:
-            sb = ring[slot + 1, b]
-            for k in range(n_k):
-                acc[k] = pb[k] + sb[k]
+            sb = ring[slot + 1, k]
+            for b in range(nb):
+                v = pb[b] + sb[b]
+                arow[b] = v
+                mx[b] = max(mx[b], v)
         else:
-            for k in range(n_k):
-                acc[k] = pb[k]
-        m0 = acc[0]
-        for k in range(1, n_k):
-            m0 = max(m0, acc[k])
-        for k in range(n_k):
-            acc[k] = _exp_nonpos(acc[k] - m0)
-        tot = 0.0
-        for k in range(n_k):
-            tot += acc[k]
-        for k in range(n_k):
-            post[k] += acc[k] / tot
-    tot = 0.0
+            for b in range(nb):
+                v = pb[b]
+                arow[b] = v
+                mx[b] = max(mx[b], v)
+    # softmax per band, mean over bands
+    for b in range(nb):
+        tot[b] = 0.0
     for k in range(n_k):
-        post[k] /= n_bands
-        tot += post[k]
+        arow = ac[k * nb : (k + 1) * nb]
+        for b in range(nb):
+            v = _exp_nonpos(arow[b] - mx[b])
+            arow[b] = v
+            tot[b] += v
     for k in range(n_k):
-        post[k] /= tot
+        arow = ac[k * nb : (k + 1) * nb]
+        for b in range(nb):
+            arow[b] = arow[b] / tot[b]
+        post[k] = _row_sum(arow, nb)
+    s = 0.0
+    for k in range(n_k):
+        post[k] /= nb
+        s += post[k]
+    for k in range(n_k):
+        post[k] /= s
     if slot == w_len - 1:  # a block of the window is complete: its suffix sums, in place
-        for s in range(w_len - 2, 0, -1):
-            for b in range(n_bands):
-                for k in range(n_k):
-                    ring[s, b, k] += ring[s + 1, b, k]
-
+        for w in range(w_len - 2, 0, -1):
+            cur = ring[w]
+            nxt = ring[w + 1]
+            for k in range(n_k):
+                c = cur[k]
+                d = nxt[k]
+                for b in range(nb):
+                    c[b] += d[b]
 
 
 @numba.njit(cache=True, boundscheck=False, nogil=True, error_model="numpy")
@@ -474,21 +528,15 @@ class BayesianAzimuthMap:
         self.front_grid_deg = self.beams.grid_deg_values
         grid_step = self.front_grid_deg[1] - self.front_grid_deg[0]
         self._grid_step = float(grid_step)
-        # The Lanczos weights per lag (lags, G) and the grid points each lag reaches.
-        self._taps_dense = np.ascontiguousarray(self.beams._interp)
-        nz = self._taps_dense != 0.0
-        any_nz = nz.any(axis=1)
-        self._lag_lo = np.where(any_nz, np.argmax(nz, axis=1), 0).astype(np.int64)
-        self._lag_hi = np.where(any_nz, nz.shape[1] - np.argmax(nz[:, ::-1], axis=1), 0).astype(np.int64)
-        g = self.front_grid_deg.size
-        self._scratch = (np.empty(g), np.empty(g), np.empty(MAP_AZIMUTH_DEG.size))
+        nb, g = self.filterbank.n_bands, self.front_grid_deg.size
+        self._work = np.empty((self.beams.history_length + 1 + 2 * g + MAP_AZIMUTH_DEG.size + 2) * nb)
         self.reset()
 
     def reset(self) -> None:
         """Start a new stream: filter state, beam history, window and noise floor forgotten."""
         self._gt_state = self.filterbank.initial_state(2)
         self.beams.reset()
-        # The window's per-band world log-likelihoods, a ring of (window_frames, bands, 360)
+        # The window's per-band world log-likelihoods, a ring of (window_frames, 360, bands)
         # holding the current block's frames and the last block's suffix sums (see _map_frame).
         self._ring: np.ndarray | None = None
         self._world_pan: float | None = None
@@ -550,16 +598,16 @@ class BayesianAzimuthMap:
 
     def _step(self, power: np.ndarray, energy: float, pan: float, t: float) -> MapFrame:
         n_bands = power.shape[0]
-        if self._ring is None or self._ring.shape[1] != n_bands:
-            self._ring = np.empty((self.window_frames, n_bands, MAP_AZIMUTH_DEG.size))
-            self._prefix = np.empty((n_bands, MAP_AZIMUTH_DEG.size))
+        if self._ring is None or self._ring.shape[2] != n_bands:
+            self._ring = np.empty((self.window_frames, MAP_AZIMUTH_DEG.size, n_bands))
+            self._prefix = np.empty((MAP_AZIMUTH_DEG.size, n_bands))
         w_len = self.window_frames
         post = np.empty(MAP_AZIMUTH_DEG.size)
         llf = np.empty(self.front_grid_deg.size)  # ego front log-likelihood, summed over bands
         _map_frame(
-            np.ascontiguousarray(power, dtype=np.float64), self._taps_dense, self._lag_lo, self._lag_hi,
+            np.ascontiguousarray(power, dtype=np.float64), self.beams._tap0, self.beams._taps,
             0.5 * self.sharpness, *self._world_index(pan), self._ring, self._prefix,
-            self._n_frames % w_len, self._n_frames >= w_len, *self._scratch, llf, post,
+            self._n_frames % w_len, self._n_frames >= w_len, self._work, llf, post,
         )
         i = _front_preferring_argmax(post, pan)
         world = float(wrap_deg(MAP_AZIMUTH_DEG[i] + _refine_peak(post, i, circular=True)))
