@@ -42,6 +42,7 @@ learning for speaker localisation with the iCub humanoid robot", 2020 (Fig. 1 an
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -55,7 +56,7 @@ from ..config import FMAX_HZ, FMIN_HZ, FRAME_MS, N_BANDS, SR
 from ..errors import AudioInputError, InputError
 from .beams import BeamBank, _rows_finish, _rows_xcorr
 from .gammatone import LANES, GammatoneFilterbank, _gammatone_cascade
-from .headmodel import FreeFieldHead, HeadModel, mirror_to_front, wrap_deg
+from .headmodel import FreeFieldHead, HeadModel, mirror_to_front
 from .io import validate_audio, validate_sr
 
 #: World azimuths of the map's 360 bins (deg, 1° apart, -180..179).
@@ -188,16 +189,28 @@ def _check_pan(pan_deg, name: str = "pan_deg") -> float:
     return p
 
 
+def _wrap1(a: float) -> float:
+    """:func:`wrap_deg` of one float, without numpy's per-call overhead (the same numbers)."""
+    a = (float(a) + 180.0) % 360.0 - 180.0
+    return 180.0 if a == -180.0 else a
+
+
+def _mirror1(a: float) -> float:
+    """:func:`mirror_to_front` of one float (the same numbers)."""
+    a = _wrap1(a)
+    return 180.0 - a if a > 90.0 else (-180.0 - a if a < -90.0 else a)
+
+
 def _refine_peak(values: np.ndarray, i: int, *, circular: bool) -> float:
     """Sub-bin offset (in bins, within ±0.5) of a peak by a parabola through its neighbours."""
     n = values.size
     if not circular and (i == 0 or i == n - 1):
         return 0.0
-    a, b, c = values[(i - 1) % n], values[i], values[(i + 1) % n]
+    a, b, c = float(values[(i - 1) % n]), float(values[i]), float(values[(i + 1) % n])
     den = a - 2.0 * b + c
-    if not np.isfinite(den) or den >= 0:
+    if not math.isfinite(den) or den >= 0:
         return 0.0
-    return float(np.clip(0.5 * (a - c) / den, -0.5, 0.5))
+    return min(max(0.5 * (a - c) / den, -0.5), 0.5)
 
 
 def _front_preferring_argmax(post: np.ndarray, pan: float, *, rel_tol: float = 0.05) -> int:
@@ -205,11 +218,10 @@ def _front_preferring_argmax(post: np.ndarray, pan: float, *, rel_tol: float = 0
     (what a still or slowly turning head hears) gives way to the front one, where the camera can
     check it: the back wins only when it is ``rel_tol`` more probable than its mirror."""
     i = int(np.argmax(post))
-    ego = float(wrap_deg(MAP_AZIMUTH_DEG[i] - pan))
+    ego = _wrap1(MAP_AZIMUTH_DEG[i] - pan)
     if abs(ego) <= 90.0:
         return i
-    mirror_world = float(mirror_to_front(ego)) + pan
-    c = int(np.round(wrap_deg(mirror_world))) + 180
+    c = int(round(_wrap1(_mirror1(ego) + pan))) + 180
     near = (np.arange(c - 2, c + 3)) % post.size
     j = int(near[np.argmax(post[near])])
     return j if post[j] >= post[i] * (1.0 - rel_tol) else i
@@ -610,10 +622,13 @@ class BayesianAzimuthMap:
             self._n_frames % w_len, self._n_frames >= w_len, self._work, llf, post,
         )
         i = _front_preferring_argmax(post, pan)
-        world = float(wrap_deg(MAP_AZIMUTH_DEG[i] + _refine_peak(post, i, circular=True)))
-        near = (np.arange(-CONFIDENCE_HALF_WIDTH_DEG, CONFIDENCE_HALF_WIDTH_DEG + 1) + i) % post.size
-        conf = float(post[near].sum())
-        energy_db = float(10.0 * np.log10(energy + 1e-30))
+        world = _wrap1(MAP_AZIMUTH_DEG[i] + _refine_peak(post, i, circular=True))
+        hw = CONFIDENCE_HALF_WIDTH_DEG
+        if hw <= i < post.size - hw:
+            conf = float(post[i - hw : i + hw + 1].sum())
+        else:
+            conf = float(post[(np.arange(-hw, hw + 1) + i) % post.size].sum())
+        energy_db = 10.0 * math.log10(energy + 1e-30)
         if self._floor_db is None:
             self._floor_db = energy_db
         self._floor_db = min(energy_db, self._floor_db + self.floor_rise_db)
@@ -623,7 +638,7 @@ class BayesianAzimuthMap:
         self._n_frames += 1
         return MapFrame(
             t=t, pan_deg=pan, posterior=post, azimuth_world=world,
-            azimuth_ego=float(wrap_deg(world - pan)), confidence=conf, active=active, onset=onset,
+            azimuth_ego=_wrap1(world - pan), confidence=conf, active=active, onset=onset,
             energy_db=energy_db, loglik_front=llf,
         )
 
