@@ -6,8 +6,8 @@ the batch map (``attend``) and the frame-by-frame stream (``BayesianAzimuthMap.u
 and 128 bands, and for SRP-PHAT (``pyroomacoustics.doa.algorithms['SRP']``, 2 mics 0.145 m apart
 on the y axis, left at +y, nfft 512) over the same 85 ms frames. Both CPU (process) time and
 wall-clock time are reported, one thread (the machine is shared, so wall time is noisy). A stage
-breakdown in CPU seconds (gammatone, beams and, inside the beams, the FFTs alone; map) says what
-limits the speed; the ``limits`` lines of the JSON spell it out. Accuracy: front-hemifield MAE on
+breakdown in CPU seconds (gammatone, beams, map) says what limits the speed; the ``limits``
+lines of the JSON spell it out. Accuracy: front-hemifield MAE on
 0.5 s segments.
 
 Usage: ``python benchmarks/attention.py [--quick]``; writes ``benchmarks/results/attention.json``.
@@ -60,33 +60,42 @@ def best_time(fn, repeats: int) -> tuple[float, float]:
 
 
 def stage_times(att, y) -> dict:
-    """CPU seconds per stage over the frames of ``y``, through the same per-frame path as ``run``:
-    gammatone (time-major, into the beams' buffer), beams (the direct cross-correlation kernel and
-    the energies) and map (the compiled map step: Lanczos interpolation, log-likelihood, world
-    frame, window, softmax; then the peak and activity in Python)."""
+    """CPU seconds per stage over the frames of ``y``, through the kernels of the per-frame path
+    of ``run`` called one by one (``run`` calls them in one compiled call per band group):
+    gammatone (time-major, into the beams' buffer), beams (the cross-correlation kernel, the
+    energies and the history) and map (the compiled map step: Lanczos interpolation,
+    log-likelihood, world frame, window, softmax; then the peak and activity in Python)."""
     from speakerloc.audio.attention import BAND_GROUP
+    from speakerloc.audio.beams import _rows_finish, _rows_xcorr
+    from speakerloc.audio.gammatone import LANES, _gammatone_cascade
 
     att.reset()
     n, nb = att.frame_length, att.filterbank.n_bands
+    bb = att.beams
+    h, half = bb.history_length, bb._L
+    k_lo, k_hi = bb._lag_range
     y = np.ascontiguousarray(y)
-    h = att.beams.history_length
     t = {"gammatone": 0.0, "beams": 0.0, "map": 0.0}
     clock = time.process_time
     for j in range(y.shape[1] // n):
         frame = np.ascontiguousarray(y[:, j * n : (j + 1) * n])
-        power, energy = np.empty((nb, h + 1)), 0.0
+        power, e = np.empty((nb, h + 1)), np.empty(nb)
         for lo in range(0, nb, BAND_GROUP):
             hi = min(nb, lo + BAND_GROUP)
-            ext = att.beams._rows_buffer(lo, n)
+            ext = bb._rows_buffer(lo, n)
+            flat, rows = ext.reshape(-1), ext.shape[1]
             c0 = clock()
-            att.filterbank._filter_rows(frame, att._gt_state, lo, hi, ext, h)
+            _gammatone_cascade(frame, 0, n, *att.filterbank._kernel_args, att._gt_state, lo, hi - lo, flat, rows, h)
             c1 = clock()
-            power[lo:hi], e = att.beams._rows_frame(ext, hi - lo)
+            acc = np.zeros((h + 1) * LANES)
+            _rows_xcorr(flat[: rows * LANES], flat[rows * LANES :], hi - lo, half, 0, n, k_lo, k_hi, acc)
+            _rows_finish(flat[: rows * LANES], flat[rows * LANES :], hi - lo, n, half, k_lo, k_hi, acc,
+                         power[lo:hi], e[lo:hi])
+            ext[:, :h] = ext[:, n:]
             t["gammatone"] += c1 - c0
             t["beams"] += clock() - c1
-            energy += e
         c0 = clock()
-        att._step(power, energy, 0.0, (j + 0.5) * n / att.sr)
+        att._step(power, 0.5 * float(e.sum()), 0.0, (j + 0.5) * n / att.sr)
         t["map"] += clock() - c0
     return t
 
@@ -115,6 +124,20 @@ def srp_frames(doa, y, frame_length: int) -> np.ndarray:
     return mirror_to_front(np.array(out))
 
 
+def machine() -> dict:
+    """What the figures were measured on: CPU model, cores, load average (the machine is shared)."""
+    import platform
+
+    model = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    load = os.getloadavg() if hasattr(os, "getloadavg") else None
+    return {"cpu": model, "cores": os.cpu_count(), "load_average_1_5_15": load, "python": platform.python_version()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="shorter audio, fewer repeats and trials")
@@ -126,6 +149,7 @@ def main() -> None:
     from speakerloc.audio.headmodel import FreeFieldHead, MeasuredHead
     from speakerloc.audio.render import diffuse_noise, mix_at_snr, render_direction
 
+    machine_start = machine()
     seconds = 4.0 if args.quick else 10.0
     repeats = 1 if args.quick else 2
     console = Console(width=140)
@@ -194,6 +218,8 @@ def main() -> None:
             *(f"{r[k]:.3f}" if k in r else "" for k in ("gammatone_s", "beams_s", "map_s")),
         )
     console.print(table)
+    console.print(f"machine: {machine_start['cpu']}, {machine_start['cores']} cores, load average at start "
+                  f"{machine_start['load_average_1_5_15']}")
     limits = []
     for r in rows:
         if "beams_s" in r:
@@ -214,6 +240,7 @@ def main() -> None:
     console.print(acc)
 
     out = {
+        "machine_at_start": machine_start, "machine_at_end": machine(),
         "audio_seconds": seconds, "sr": SR, "threads": 1, "quick": args.quick, "speed": rows,
         "mae_deg": mae, "trials": n_trials, "limits": limits,
         "targets": {"64 bands >= 50x": rows[0]["rtf_cpu"] >= 50, "128 bands >= 25x": rows[2]["rtf_cpu"] >= 25},
