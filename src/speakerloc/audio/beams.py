@@ -397,7 +397,6 @@ class BeamBank:
             k_lo -= 1
         self._lag_range = (k_lo, k_hi)
         self._history: np.ndarray | None = None
-        self._buffers: dict = {}
         self._row_buffers: dict = {}
         #: Per-frame in-band energy of the last :meth:`process` call: mean square per ear, summed
         #: over bands, shape (frames,).
@@ -483,41 +482,6 @@ class BeamBank:
         self._history = bands[:, :, -h:].copy() if n_frames * n >= h else ext[:, :, -h:].copy()
         self.last_energy = energy
         return out
-
-    def _group_buffer(self, lo: int, hi: int, n_bands: int, n: int) -> np.ndarray:
-        """Buffer (2, hi - lo, 2L + n) for one frame of bands ``lo:hi`` (of ``n_bands``).
-
-        Its first ``2L`` samples hold these bands' history; the caller writes the frame's band
-        signals into ``[..., 2L:]`` (the gammatone writes there directly, no concatenation) and
-        then calls :meth:`_frame_rows_ext`. Per band the numbers are those of :meth:`process`
-        (bands are independent), so filtering and beams can run band group by band group and
-        keep the band signals in cache.
-        """
-        h = self.history_length
-        if self._history is None or self._history.shape[1] != n_bands:
-            self._history = np.zeros((2, n_bands, h))
-        key = (lo, hi, n)
-        ext = self._buffers.get(key)
-        if ext is None:
-            if len(self._buffers) > 64:
-                self._buffers.clear()
-            ext = self._buffers[key] = np.empty((2, hi - lo, h + n))
-        ext[:, :, :h] = self._history[:, lo:hi]
-        return ext
-
-    def _frame_rows_ext(self, ext: np.ndarray, lo: int, hi: int) -> tuple[np.ndarray, float]:
-        """Beam power (hi - lo, 2L+1) and in-band energy of the frame in ``ext`` (see
-        :meth:`_group_buffer`); advances the history of bands ``lo:hi``."""
-        L, h = self._L, self.history_length
-        p, e = _beam_power(ext[0], L, ext[1], 0, ext.shape[-1] - h, L)
-        self._history[:, lo:hi] = ext[:, :, -h:]
-        return p, 0.5 * float(e.sum())
-
-    def _frame_rows(self, bands: np.ndarray, lo: int, hi: int, n_bands: int) -> tuple[np.ndarray, float]:
-        """One frame (2, hi - lo, N) of bands ``lo:hi``: :meth:`_group_buffer` + :meth:`_frame_rows_ext`."""
-        ext = self._group_buffer(lo, hi, n_bands, bands.shape[-1])
-        ext[:, :, self.history_length :] = bands
-        return self._frame_rows_ext(ext, lo, hi)
 
     def _rows_buffer(self, lo: int, n: int) -> np.ndarray:
         """Time-major buffer (2, 2L + n, LANES) of the band group starting at band ``lo``: its
