@@ -21,10 +21,11 @@ import numpy as np
 import pytest
 from test_live_yarp import REPLAY_PEER, _write_replay, peer_python, stop_group
 
+from speakerloc.dataset import Dataset
+from speakerloc.errors import HeadLimitWarning
 from speakerloc.robot.base import ProtocolOnly
 from speakerloc.robot.sim import SimRobot
 from speakerloc.selfsup import collect as C
-from speakerloc.selfsup.dataset import Dataset
 
 pytestmark = pytest.mark.yarp
 
@@ -66,7 +67,7 @@ def sim_collection(tmp_path_factory):
     """The body branch on the simulator, with the CLI's defaults (config, seed 0, scripted)."""
     scene, pan0, tilt0 = C.collection_scene(SCENE_SEED, C.CollectConfig(sr=SR, scene_s=SECONDS + 4.0))
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+        warnings.simplefilter("ignore", HeadLimitWarning)  # a start pose at a neck limit
         body = RecordingBody(SimRobot(scene, head="icub", pan_deg=pan0, tilt_deg=tilt0))
     out = tmp_path_factory.mktemp("simcollect") / "d"
     res = C.collect(out, samples=2000, robot=body, config=C.CollectConfig(), policy="scripted", seed=0,
@@ -78,7 +79,7 @@ def test_collect_robot_yarp_on_a_real_peer_writes_the_same_dataset(yarp_env, sim
                                                                    monkeypatch):
     from typer.testing import CliRunner
 
-    import speakerloc.live as live
+    import speakerloc.robot.factory as factory
     from speakerloc.cli import app
 
     host, port, env, conf = yarp_env
@@ -93,8 +94,8 @@ def test_collect_robot_yarp_on_a_real_peer_writes_the_same_dataset(yarp_env, sim
     def detector(img):  # the frame's index -> the faces the simulator measured in it
         return faces[int(img[0, 0, 0]) + 256 * int(img[0, 0, 1])]
 
-    real = live.make_face_detector
-    monkeypatch.setattr(live, "make_face_detector", lambda kind="dlib", **kw: detector if kind == "dlib"
+    real = factory.make_face_detector
+    monkeypatch.setattr(factory, "make_face_detector", lambda kind="dlib", **kw: detector if kind == "dlib"
                         else real(kind, **kw))
     proc = subprocess.Popen([str(peer_python()), str(tmp_path / "replay_peer.py"), str(tmp_path / "replay.npz"),
                              "/icubCollect", str(log), "0.3"], env=env, stdout=subprocess.PIPE,
