@@ -184,11 +184,11 @@ def test_bad_inputs():
 
 
 @pytest.mark.parametrize(
-    ("n_bands", "head", "window_frames", "sharpness"),
-    [(64, "free", 12, 1.0), (128, "kemar", 5, 1.5), (7, "free", 1, 1.0)],
+    ("n_bands", "head", "window_frames", "sharpness", "sr"),
+    [(64, "free", 12, 1.0, SR), (128, "kemar", 5, 1.5, SR), (7, "free", 1, 1.0, SR), (32, "free", 12, 1.0, 16_000)],
 )
 def test_compiled_attention_equals_the_numpy_reference(kemar48, speech48, noise48, n_bands, head,
-                                                       window_frames, sharpness):
+                                                       window_frames, sharpness, sr):
     """The compiled path (gammatone recursion, direct cross-correlation, fused map step with its
     own exp/log and the sliding window in blocks) gives the plain numpy/scipy definition
     (``tests/attention_reference.py``) to 1e-9, on real speech with a turning head, frame after
@@ -197,14 +197,18 @@ def test_compiled_attention_equals_the_numpy_reference(kemar48, speech48, noise4
 
     rng = np.random.default_rng(7)
     hm = FreeFieldHead() if head == "free" else MeasuredHead.from_hrir(kemar48)
-    att = BayesianAzimuthMap(SR, head_model=hm, n_bands=n_bands, window_frames=window_frames,
+    att = BayesianAzimuthMap(sr, head_model=hm, n_bands=n_bands, window_frames=window_frames,
                              sharpness=sharpness)
-    n = att.frame_length
+    n48 = att.frame_length * (SR // sr)  # the frame at 48 kHz (the loop decimates 48 -> 16 kHz)
     n_frames = 20
     x = speech48[1]
     pans = np.linspace(-25.0, 40.0, n_frames)
-    y = render_head_track(x[active_start(x, rng, n=n_frames * n) :], kemar48, 30.0, pans, n)
+    y = render_head_track(x[active_start(x, rng, n=n_frames * n48) :], kemar48, 30.0, pans, n48)
     y = mix_at_snr(y, diffuse_noise(noise48, kemar48, y.shape[1], rng=rng), 10.0)
+    if sr != SR:
+        from scipy.signal import resample_poly
+
+        y = resample_poly(y, 1, SR // sr, axis=1)
     ref = reference_attend(y, att, pans)
     res = att.run(y, pans)
     assert np.max(np.abs(res.posterior - ref["posterior"])) <= 1e-9 * ref["posterior"].max()
