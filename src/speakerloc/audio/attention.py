@@ -14,16 +14,19 @@ the true source stays at the same world angle from frame to frame while its mirr
 by twice the turn, so the product over the window suppresses the mirror.
 
 Improvements over the lab's C++: filter state is kept across frames (streaming = batch), the
-beams are computed exactly by FFT cross-correlation with real samples across frame edges, the
+beams are computed exactly (direct cross-correlation) with real samples across frame edges, the
 salience is interpolated between lags (integer lags are ~2.4° apart near ±90°), the map is kept
 in the log domain, and a speech-activity / onset signal is produced per frame.
 
-Speed: each frame runs gammatone and beams band group by group (:data:`BAND_GROUP` bands), so
-that a group's band signals are still in cache when the beams read them; the recursion, the
-direct cross-correlation, the sparse Lanczos interpolation and the small map loops are compiled
-(numba), and nothing goes through BLAS (whose threads cost more than small products on a shared
-machine). ``benchmarks/attention.py`` measures it beside pyroomacoustics SRP-PHAT and says which
-stage limits it.
+Speed: each frame runs gammatone and beams band group by group (:data:`BAND_GROUP` bands, the
+kernels' SIMD width), time-major, so that a group's band signals are still in cache when the
+beams read them; the map step is one compiled pass over the bands (:func:`_map_frame`: Lanczos
+interpolation, its own vectorised log and exp, the world frame, a sliding-window sum in blocks,
+softmax and band mean) with no allocation but the returned arrays. Nothing goes through BLAS
+(whose threads cost more than small products on a shared machine). ``benchmarks/attention.py``
+measures it beside pyroomacoustics SRP-PHAT and says which stage limits it; the compiled path
+equals a plain numpy/scipy reference of the whole attention to 1e-9
+(``tests/attention_reference.py``).
 
 A one-frame, still-head estimate (:func:`estimate_azimuth`) sums the bands' log-likelihoods over
 the whole segment instead of averaging their normalised maps: on real HRIRs this measured more
@@ -39,17 +42,21 @@ learning for speaker localisation with the iCub humanoid robot", 2020 (Fig. 1 an
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 
 from ..config import FMAX_HZ, FMIN_HZ, FRAME_MS, N_BANDS, SR
 from ..errors import AudioInputError, InputError
-from .beams import BeamBank
-from .gammatone import GammatoneFilterbank
-from .headmodel import FreeFieldHead, HeadModel, mirror_to_front, wrap_deg
+from .beams import BeamBank, _rows_finish, _rows_xcorr
+from .gammatone import LANES, GammatoneFilterbank, _gammatone_cascade
+from .headmodel import FreeFieldHead, HeadModel, mirror_to_front
 from .io import validate_audio, validate_sr
 
 #: World azimuths of the map's 360 bins (deg, 1° apart, -180..179).
@@ -64,8 +71,8 @@ ACTIVITY_THRESHOLD_DB = 6.0
 FLOOR_RISE_DB = 0.5
 #: Energy (dB re full scale) below which a frame is never active (digital silence).
 SILENCE_DB = -100.0
-#: Bands filtered and beamed together per frame (small enough for their signals to stay in cache).
-BAND_GROUP = 32
+#: Bands filtered and beamed together per frame: the compiled kernels' SIMD row width.
+BAND_GROUP = LANES
 
 
 @dataclass(frozen=True)
@@ -182,16 +189,28 @@ def _check_pan(pan_deg, name: str = "pan_deg") -> float:
     return p
 
 
+def _wrap1(a: float) -> float:
+    """:func:`wrap_deg` of one float, without numpy's per-call overhead (the same numbers)."""
+    a = (float(a) + 180.0) % 360.0 - 180.0
+    return 180.0 if a == -180.0 else a
+
+
+def _mirror1(a: float) -> float:
+    """:func:`mirror_to_front` of one float (the same numbers)."""
+    a = _wrap1(a)
+    return 180.0 - a if a > 90.0 else (-180.0 - a if a < -90.0 else a)
+
+
 def _refine_peak(values: np.ndarray, i: int, *, circular: bool) -> float:
     """Sub-bin offset (in bins, within ±0.5) of a peak by a parabola through its neighbours."""
     n = values.size
     if not circular and (i == 0 or i == n - 1):
         return 0.0
-    a, b, c = values[(i - 1) % n], values[i], values[(i + 1) % n]
+    a, b, c = float(values[(i - 1) % n]), float(values[i]), float(values[(i + 1) % n])
     den = a - 2.0 * b + c
-    if not np.isfinite(den) or den >= 0:
+    if not math.isfinite(den) or den >= 0:
         return 0.0
-    return float(np.clip(0.5 * (a - c) / den, -0.5, 0.5))
+    return min(max(0.5 * (a - c) / den, -0.5), 0.5)
 
 
 def _front_preferring_argmax(post: np.ndarray, pan: float, *, rel_tol: float = 0.05) -> int:
@@ -199,63 +218,260 @@ def _front_preferring_argmax(post: np.ndarray, pan: float, *, rel_tol: float = 0
     (what a still or slowly turning head hears) gives way to the front one, where the camera can
     check it: the back wins only when it is ``rel_tol`` more probable than its mirror."""
     i = int(np.argmax(post))
-    ego = float(wrap_deg(MAP_AZIMUTH_DEG[i] - pan))
+    ego = _wrap1(MAP_AZIMUTH_DEG[i] - pan)
     if abs(ego) <= 90.0:
         return i
-    mirror_world = float(mirror_to_front(ego)) + pan
-    c = int(np.round(wrap_deg(mirror_world))) + 180
+    c = int(round(_wrap1(_mirror1(ego) + pan))) + 180
     near = (np.arange(c - 2, c + 3)) % post.size
     j = int(near[np.argmax(post[near])])
     return j if post[j] >= post[i] * (1.0 - rel_tol) else i
 
 
-@numba.njit(cache=True, boundscheck=False, nogil=True)
-def _window_sum(ring, first, count, acc):  # pragma: no cover - compiled
-    """Per band, the sum of the window's log-likelihoods (oldest first: the product of the
-    frames' likelihoods) minus its maximum. ``ring`` (W, bands, 360) holds ``count`` frames
-    from index ``first``; ``acc`` (bands, 360) is written."""
-    w_len, n_bands, k_len = ring.shape
-    for b in range(n_bands):
-        for k in range(k_len):
-            acc[b, k] = ring[first, b, k]
-        for i in range(1, count):
-            w = (first + i) % w_len
-            for k in range(k_len):
-                acc[b, k] += ring[w, b, k]
-        mx = acc[b, 0]
-        for k in range(1, k_len):
-            mx = max(mx, acc[b, k])
-        for k in range(k_len):
-            acc[b, k] -= mx
+@intrinsic
+def _f64_bits(typingctx, x):
+    """The IEEE-754 bits of a float64 as an int64 (a bit cast: vectorises)."""
+    sig = types.int64(types.float64)
+
+    def codegen(context, builder, signature, args):  # pragma: no cover - compile time
+        return builder.bitcast(args[0], ir.IntType(64))
+
+    return sig, codegen
 
 
-@numba.njit(cache=True, boundscheck=False, nogil=True)
-def _mean_of_normalised(pb, post):  # pragma: no cover - compiled
-    """``post = mean over bands of pb[b] / sum(pb[b])``, then normalised to sum 1."""
-    n_bands, k_len = pb.shape
-    for k in range(k_len):
-        post[k] = 0.0
-    for b in range(n_bands):
-        tot = 0.0
-        for k in range(k_len):
-            tot += pb[b, k]
-        for k in range(k_len):
-            post[k] += pb[b, k] / tot
-    tot = 0.0
-    for k in range(k_len):
-        post[k] /= n_bands
-        tot += post[k]
-    for k in range(k_len):
-        post[k] /= tot
+@intrinsic
+def _bits_f64(typingctx, i):
+    """The float64 whose IEEE-754 bits are the int64 ``i`` (a bit cast: vectorises)."""
+    sig = types.float64(types.int64)
+
+    def codegen(context, builder, signature, args):  # pragma: no cover - compile time
+        return builder.bitcast(args[0], ir.DoubleType())
+
+    return sig, codegen
 
 
-@numba.njit(cache=True, boundscheck=False, nogil=True)
-def _front_to_world(ll, i0, f, out):  # pragma: no cover - compiled
-    """``out[b, k] = ll[b, i0[k]] (1 - f[k]) + ll[b, i0[k] + 1] f[k]`` (linear interpolation)."""
-    n_bands = ll.shape[0]
-    for b in range(n_bands):
-        for k in range(i0.size):
-            out[b, k] = ll[b, i0[k]] * (1.0 - f[k]) + ll[b, i0[k] + 1] * f[k]
+_MAGIC = 6755399441055744.0  # 1.5 * 2**52: adding it rounds a double (|x| < 2**51) to an integer
+_MAGIC_BITS = 0x4338000000000000
+_LN2_HI = 6.93147180369123816490e-01  # fdlibm's split of ln 2 (the high part has trailing zeros)
+_LN2_LO = 1.90821492927058770002e-10
+_LOG2E = 1.44269504088896338700e00
+_SQRT2 = 1.4142135623730951
+
+
+@numba.njit(cache=True, inline="always")
+def _exp_nonpos(x):  # pragma: no cover - compiled
+    """``exp(x)`` for ``x <= 0`` to ~1 ulp, branch-free so that a loop of it vectorises; below
+    -708 it gives exp(-708) ~ 3e-308 instead of a subnormal or 0."""
+    x = max(x, -708.0)
+    t = x * _LOG2E + _MAGIC
+    k = t - _MAGIC
+    r = (x - k * _LN2_HI) - k * _LN2_LO  # |r| <= ln2 / 2
+    p = 1.0 / 6227020800.0
+    p = p * r + 1.0 / 479001600.0
+    p = p * r + 1.0 / 39916800.0
+    p = p * r + 1.0 / 3628800.0
+    p = p * r + 1.0 / 362880.0
+    p = p * r + 1.0 / 40320.0
+    p = p * r + 1.0 / 5040.0
+    p = p * r + 1.0 / 720.0
+    p = p * r + 1.0 / 120.0
+    p = p * r + 1.0 / 24.0
+    p = p * r + 1.0 / 6.0
+    p = p * r + 0.5
+    p = p * r + 1.0
+    p = p * r + 1.0
+    return p * _bits_f64((_f64_bits(t) - _MAGIC_BITS + 1023) << 52)
+
+
+@numba.njit(cache=True, inline="always")
+def _log_pos(v):  # pragma: no cover - compiled
+    """``log(v)`` for normal positive finite ``v`` to ~1 ulp, branch-free (vectorises)."""
+    bits = _f64_bits(v)
+    e = (bits >> 52) - 1023
+    m = _bits_f64((bits & 0x000FFFFFFFFFFFFF) | 0x3FF0000000000000)  # v = m 2^e, m in [1, 2)
+    big = m > _SQRT2
+    m = m * 0.5 if big else m
+    e = e + 1 if big else e
+    ef = _bits_f64(e + _MAGIC_BITS) - _MAGIC  # e as a float (exact)
+    f = m - 1.0
+    s = f / (2.0 + f)  # log m = 2 atanh s
+    z = s * s
+    r = 1.0 / 23.0
+    r = r * z + 1.0 / 21.0
+    r = r * z + 1.0 / 19.0
+    r = r * z + 1.0 / 17.0
+    r = r * z + 1.0 / 15.0
+    r = r * z + 1.0 / 13.0
+    r = r * z + 1.0 / 11.0
+    r = r * z + 1.0 / 9.0
+    r = r * z + 1.0 / 7.0
+    r = r * z + 1.0 / 5.0
+    r = r * z + 1.0 / 3.0
+    s2 = 2.0 * s
+    return ef * _LN2_HI + (s2 * (z * r) + ef * _LN2_LO + s2)
+
+
+@numba.njit(cache=True, fastmath={"contract"}, boundscheck=False, nogil=True, error_model="numpy")
+def _row_sum(x, nb):  # pragma: no cover - compiled
+    """``sum(x[:nb])`` with 4 partial sums (independent chains)."""
+    s0 = s1 = s2 = s3 = 0.0
+    b = 0
+    while b + 4 <= nb:
+        s0 += x[b]
+        s1 += x[b + 1]
+        s2 += x[b + 2]
+        s3 += x[b + 3]
+        b += 4
+    while b < nb:
+        s0 += x[b]
+        b += 1
+    return (s0 + s1) + (s2 + s3)
+
+
+@numba.njit(cache=True, fastmath={"contract"}, boundscheck=False, nogil=True, error_model="numpy")
+def _map_frame(power, tap0, taps, half_sharp, i0, frac, ring, prefix, slot, full, work,
+               llf, post):  # pragma: no cover - compiled
+    """One frame of the map, all bands at once (the SIMD lanes), no allocation.
+
+    Per band: the beam power (``power`` (bands, lags)) onto the front grid (the sparse Lanczos
+    taps: grid point ``g`` reads lags ``tap0[g] ..`` with weights ``taps[g]``), the
+    log-likelihood ``half_sharp * log(power + floor)``, linear interpolation into the room's
+    360 bins (``i0``, ``frac``) stored in ``ring[slot]``, the window's sum, softmax, and the mean
+    over bands into ``post``; ``llf`` gets the front log-likelihood summed over bands. Arrays
+    are (grid or bins, bands): every step runs along rows of bands.
+
+    The window's sum is a sliding-window sum in blocks of ``W`` frames (the ring's length):
+    ``prefix`` holds the sum of the current block's frames so far, and when a block is complete
+    its slots are turned into suffix sums in place, so that the window ending at slot ``o`` is
+    ``prefix + ring[o + 1]`` (``ring[o + 1]`` = the last block's frames ``o + 1 .. W - 1``, not
+    yet overwritten): about 3 additions per bin and frame instead of ``W``. ``full``: a whole
+    block came before this one. ``work``: scratch of at least ``(lags + 2 G + 362) * bands``.
+    """
+    nb, n_lags = power.shape
+    n_g, n_t = taps.shape
+    n_k = i0.size
+    w_len = ring.shape[0]
+    # scratch: power transposed (lags, nb), grid (G, nb), log-likelihood (G, nb), world (360,
+    # nb), and two rows of nb
+    o = 0
+    pt = work[o : o + n_lags * nb]
+    o += n_lags * nb
+    pg = work[o : o + n_g * nb]
+    o += n_g * nb
+    ll = work[o : o + n_g * nb]
+    o += n_g * nb
+    ac = work[o : o + n_k * nb]
+    o += n_k * nb
+    mx = work[o : o + nb]
+    o += nb
+    tot = work[o : o + nb]
+    for b in range(nb):
+        for j in range(n_lags):
+            pt[j * nb + b] = power[b, j]
+    # Lanczos interpolation onto the front grid, and each band's maximum
+    for b in range(nb):
+        mx[b] = 0.0
+    for g in range(n_g):
+        j0 = tap0[g]
+        row = pg[g * nb : (g + 1) * nb]
+        src = pt[j0 * nb : (j0 + n_t) * nb]
+        for b in range(nb):
+            a = 0.0
+            for j in range(n_t):
+                a += src[j * nb + b] * taps[g, j]
+            a = max(a, 0.0)
+            row[b] = a
+            mx[b] = max(mx[b], a)
+    for b in range(nb):
+        mx[b] = 1e-12 * mx[b] + 1e-300  # the floor: silence is flat, not -inf
+    for g in range(n_g):
+        src = pg[g * nb : (g + 1) * nb]
+        row = ll[g * nb : (g + 1) * nb]
+        for b in range(nb):
+            row[b] = half_sharp * _log_pos(src[b] + mx[b])
+        llf[g] = _row_sum(row, nb)
+    # into the room's frame (mirrored to the back), the window's sum, each band's maximum
+    rs_all = ring[slot]
+    suffix = full and slot + 1 < w_len
+    for b in range(nb):
+        mx[b] = -np.inf
+    for k in range(n_k):
+        i = i0[k]
+        f = frac[k]
+        lo_row = ll[i * nb : (i + 1) * nb]
+        hi_row = ll[(i + 1) * nb : (i + 2) * nb]
+        rs = rs_all[k]
+        pb = prefix[k]
+        arow = ac[k * nb : (k + 1) * nb]
+        for b in range(nb):
+            rs[b] = lo_row[b] * (1.0 - f) + hi_row[b] * f
+        if slot == 0:
+            for b in range(nb):
+                pb[b] = rs[b]
+        else:
+            for b in range(nb):
+                pb[b] += rs[b]
+        if suffix:
+            sb = ring[slot + 1, k]
+            for b in range(nb):
+                v = pb[b] + sb[b]
+                arow[b] = v
+                mx[b] = max(mx[b], v)
+        else:
+            for b in range(nb):
+                v = pb[b]
+                arow[b] = v
+                mx[b] = max(mx[b], v)
+    # softmax per band, mean over bands
+    for b in range(nb):
+        tot[b] = 0.0
+    for k in range(n_k):
+        arow = ac[k * nb : (k + 1) * nb]
+        for b in range(nb):
+            v = _exp_nonpos(arow[b] - mx[b])
+            arow[b] = v
+            tot[b] += v
+    for k in range(n_k):
+        arow = ac[k * nb : (k + 1) * nb]
+        for b in range(nb):
+            arow[b] = arow[b] / tot[b]
+        post[k] = _row_sum(arow, nb)
+    s = 0.0
+    for k in range(n_k):
+        post[k] /= nb
+        s += post[k]
+    for k in range(n_k):
+        post[k] /= s
+    if slot == w_len - 1:  # a block of the window is complete: its suffix sums, in place
+        for w in range(w_len - 2, 0, -1):
+            cur = ring[w]
+            nxt = ring[w + 1]
+            for k in range(n_k):
+                c = cur[k]
+                d = nxt[k]
+                for b in range(nb):
+                    c[b] += d[b]
+
+
+@numba.njit(cache=True, boundscheck=False, nogil=True, error_model="numpy")
+def _group_frame(x, gain, q, p1, p2, state, lo, nb, ext, rows, half, k_lo, k_hi,
+                 power, energy):  # pragma: no cover - compiled
+    """Gammatone and beams of bands ``lo .. lo + nb`` over one frame ``x`` (2, n) in one call:
+    filter into the time-major buffer ``ext`` (flat (2 * rows * LANES,), the first ``2 half``
+    rows of each ear the history), correlate, then the energies, the power (``power``
+    (nb, 2 half + 1), ``energy`` (nb,)) and the history for the next frame."""
+    n = x.shape[1]
+    m = 2 * half
+    W = LANES
+    lx = ext[: rows * W]
+    rx = ext[rows * W :]
+    _gammatone_cascade(x, 0, n, gain, q, p1, p2, state, lo, nb, ext, rows, m)
+    acc = np.zeros((m + 1) * W)
+    _rows_xcorr(lx, rx, nb, half, 0, n, k_lo, k_hi, acc)
+    _rows_finish(lx, rx, nb, n, half, k_lo, k_hi, acc, power, energy)
+    for c in range(2):
+        e = ext[c * rows * W : (c + 1) * rows * W]
+        for i in range(m * W):
+            e[i] = e[n * W + i]
 
 
 def _band_loglik(power_grid: np.ndarray, sharpness: float) -> np.ndarray:
@@ -324,6 +540,8 @@ class BayesianAzimuthMap:
         self.front_grid_deg = self.beams.grid_deg_values
         grid_step = self.front_grid_deg[1] - self.front_grid_deg[0]
         self._grid_step = float(grid_step)
+        nb, g = self.filterbank.n_bands, self.front_grid_deg.size
+        self._work = np.empty((self.beams.history_length + 1 + 2 * g + MAP_AZIMUTH_DEG.size + 2) * nb)
         self.reset()
 
     @classmethod
@@ -346,9 +564,9 @@ class BayesianAzimuthMap:
         """Start a new stream: filter state, beam history, window and noise floor forgotten."""
         self._gt_state = self.filterbank.initial_state(2)
         self.beams.reset()
-        # The window's per-band world log-likelihoods, a ring of (window_frames, bands, 360).
+        # The window's per-band world log-likelihoods, a ring of (window_frames, 360, bands)
+        # holding the current block's frames and the last block's suffix sums (see _map_frame).
         self._ring: np.ndarray | None = None
-        self._ring_first = self._ring_count = 0
         self._world_pan: float | None = None
         self._floor_db: float | None = None
         self._was_active = False
@@ -394,37 +612,39 @@ class BayesianAzimuthMap:
         whole-bank version). :meth:`update` and :meth:`run` both come through here.
         """
         nb = self.filterbank.n_bands
-        power = np.empty((nb, self.beams.history_length + 1))  # lags -L..L
-        energy = 0.0
+        bb = self.beams
+        power = np.empty((nb, bb.history_length + 1))  # lags -L..L
+        e = np.empty(nb)
+        n = frame.shape[1]
+        frame = np.ascontiguousarray(frame, dtype=np.float64)
         for lo in range(0, nb, BAND_GROUP):
             hi = min(nb, lo + BAND_GROUP)
-            ext = self.beams._group_buffer(lo, hi, nb, frame.shape[1])
-            self.filterbank._filter(frame, self._gt_state, lo, hi, out=ext[:, :, self.beams.history_length :])
-            power[lo:hi], e = self.beams._frame_rows_ext(ext, lo, hi)
-            energy += e
-        return power, energy
+            ext = bb._rows_buffer(lo, n)
+            _group_frame(frame, *self.filterbank._kernel_args, self._gt_state, lo, hi - lo, ext.reshape(-1),
+                         ext.shape[1], bb._L, *bb._lag_range, power[lo:hi], e[lo:hi])
+        return power, 0.5 * float(e.sum())
 
     def _step(self, power: np.ndarray, energy: float, pan: float, t: float) -> MapFrame:
-        ll = _band_loglik(self.beams.on_grid(power), self.sharpness)  # (bands, G) ego front
-        if self._ring is None or self._ring.shape[1] != ll.shape[0]:
-            self._ring = np.empty((self.window_frames, ll.shape[0], MAP_AZIMUTH_DEG.size))
-            self._acc = np.empty((ll.shape[0], MAP_AZIMUTH_DEG.size))
-        slot = (self._ring_first + self._ring_count) % self.window_frames
-        _front_to_world(ll, *self._world_index(pan), self._ring[slot])
-        if self._ring_count < self.window_frames:
-            self._ring_count += 1
-        else:
-            self._ring_first = (self._ring_first + 1) % self.window_frames
-        # Softmax per band over the 360 bins, then the mean over bands (numpy's exp is SIMD).
-        _window_sum(self._ring, self._ring_first, self._ring_count, self._acc)
-        np.exp(self._acc, out=self._acc)
+        n_bands = power.shape[0]
+        if self._ring is None or self._ring.shape[2] != n_bands:
+            self._ring = np.empty((self.window_frames, MAP_AZIMUTH_DEG.size, n_bands))
+            self._prefix = np.empty((MAP_AZIMUTH_DEG.size, n_bands))
+        w_len = self.window_frames
         post = np.empty(MAP_AZIMUTH_DEG.size)
-        _mean_of_normalised(self._acc, post)
+        llf = np.empty(self.front_grid_deg.size)  # ego front log-likelihood, summed over bands
+        _map_frame(
+            np.ascontiguousarray(power, dtype=np.float64), self.beams._tap0, self.beams._taps,
+            0.5 * self.sharpness, *self._world_index(pan), self._ring, self._prefix,
+            self._n_frames % w_len, self._n_frames >= w_len, self._work, llf, post,
+        )
         i = _front_preferring_argmax(post, pan)
-        world = float(wrap_deg(MAP_AZIMUTH_DEG[i] + _refine_peak(post, i, circular=True)))
-        near = (np.arange(-CONFIDENCE_HALF_WIDTH_DEG, CONFIDENCE_HALF_WIDTH_DEG + 1) + i) % post.size
-        conf = float(post[near].sum())
-        energy_db = float(10.0 * np.log10(energy + 1e-30))
+        world = _wrap1(MAP_AZIMUTH_DEG[i] + _refine_peak(post, i, circular=True))
+        hw = CONFIDENCE_HALF_WIDTH_DEG
+        if hw <= i < post.size - hw:
+            conf = float(post[i - hw : i + hw + 1].sum())
+        else:
+            conf = float(post[(np.arange(-hw, hw + 1) + i) % post.size].sum())
+        energy_db = 10.0 * math.log10(energy + 1e-30)
         if self._floor_db is None:
             self._floor_db = energy_db
         self._floor_db = min(energy_db, self._floor_db + self.floor_rise_db)
@@ -434,8 +654,8 @@ class BayesianAzimuthMap:
         self._n_frames += 1
         return MapFrame(
             t=t, pan_deg=pan, posterior=post, azimuth_world=world,
-            azimuth_ego=float(wrap_deg(world - pan)), confidence=conf, active=active, onset=onset,
-            energy_db=energy_db, loglik_front=ll.sum(axis=0),
+            azimuth_ego=_wrap1(world - pan), confidence=conf, active=active, onset=onset,
+            energy_db=energy_db, loglik_front=llf,
         )
 
     def _world_index(self, pan: float) -> tuple[np.ndarray, np.ndarray]:
@@ -447,12 +667,6 @@ class BayesianAzimuthMap:
             i0 = np.clip(np.floor(x).astype(np.int64), 0, self.front_grid_deg.size - 2)
             self._world_pan, self._world_i0f = pan, (i0, x - i0)
         return self._world_i0f
-
-    def _to_world(self, ll_front: np.ndarray, pan: float) -> np.ndarray:
-        """Ego front log-likelihood (bands, G) -> world (bands, 360), mirrored to the back."""
-        out = np.empty((ll_front.shape[0], MAP_AZIMUTH_DEG.size))
-        _front_to_world(np.ascontiguousarray(ll_front, dtype=np.float64), *self._world_index(pan), out)
-        return out
 
     def run(self, y, pan_deg=0.0, *, callback=None) -> AttentionResult:
         """Process a whole signal from a fresh stream; same numbers as :meth:`update` frame by frame.

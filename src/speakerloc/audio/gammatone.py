@@ -5,10 +5,14 @@ Each band is a 4th-order gammatone filter ``g(t) = t^3 exp(-2 pi b t) cos(2 pi f
 cascaded biquads (Slaney's impulse-invariant design) with their state carried between calls, so
 that a signal cut into frames of any length and processed frame by frame gives the same output
 as the whole signal processed at once (the Tata lab's C++ restarted the filters at every frame).
-Each band is normalised to unit gain at its centre frequency. The recursion is the direct form II
-transposed of :func:`scipy.signal.sosfilt` (same state convention), compiled with numba with the
-bands in the inner loop so that independent filters share SIMD lanes: about 4x faster than one
-``sosfilt`` call per band, which runs one latency-bound filter at a time.
+Each band is normalised to unit gain at its centre frequency. The recursion is compiled with
+numba: each section in direct form II with its numerator divided by its leading coefficient (3
+multiply-adds per section and sample; the four leading coefficients' product scales the output),
+the bands in SIMD lanes and four samples per pass over the bands with the state in registers.
+The state handed between calls is each section's ``w(n-1), w(n-2)``. The output equals
+:func:`scipy.signal.sosfilt` of :attr:`GammatoneFilterbank.sos` to ~1e-13 of the band's peak
+(``tests/test_gammatone.py``); about twice as fast as the direct-form-II-transposed kernel (bands
+inner, one sample per pass, state in memory) it replaced.
 
 References
 ----------
@@ -29,68 +33,131 @@ from .io import validate_audio, validate_sr
 
 #: Bandwidth factor of the 4th-order gammatone (its ERB then equals the auditory ERB).
 BANDWIDTH_FACTOR = 1.019
-#: Samples per chunk of the compiled recursion (its output is transposed chunk by chunk).
-_CHUNK = 64
+#: Bands per pass of the compiled recursion and the row width of its time-major output: a
+#: compile-time constant so that the compiler can prove rows apart and vectorise over bands.
+#: The attention filters and beams its bands in groups of this many.
+LANES = 16
+#: Samples per step of the recursion (unrolled by hand: state in registers for _STEP samples).
+_STEP = 4
 
 
-@numba.njit(cache=True, fastmath={"contract"}, boundscheck=False, nogil=True)
-def _gammatone_cascade(x, t, g0, b1, a1, a2, state, lo, out):  # pragma: no cover - compiled
-    """Run the 4-biquad gammatone cascades of bands ``lo .. lo + out.shape[1]`` over ``x``.
+@numba.njit(cache=True, fastmath={"contract"}, boundscheck=False, nogil=True, error_model="numpy")
+def _gammatone_cascade(x, i0, i1, gain, q, p1, p2, state, lo, nb, out, rows, row0):  # pragma: no cover - compiled
+    """Run the gammatone cascades of bands ``lo .. lo + nb`` (``nb <= LANES``) over ``x[:, i0:i1]``.
 
-    The direct-form-II-transposed recursion of :func:`scipy.signal.sosfilt`, specialised to
-    Slaney's sections (numerators ``[t, b1_s, 0]``, the same denominator ``[1, a1, a2]`` in all
-    four, the centre-frequency gain on section 0) and with the bands in the inner loop, so that
-    the compiler runs many independent filters in SIMD lanes (``sosfilt`` runs one filter at a
-    time, latency-bound).
+    Each band is four direct-form-II biquads ``w(n) = u(n) - p2 w(n-2) - p1 w(n-1)``,
+    ``y(n) = w(n) + q_s w(n-1)`` (Slaney's sections with their numerators divided by their
+    leading coefficient; the product of those, ``gain``, scales the last section's output):
+    3 multiply-adds per section and sample, the newest state last (the shortest dependency
+    chain). The bands are the SIMD lanes of the inner loop and 4 samples are done per pass over
+    the bands, so that a section's state stays in registers for those samples; the output is
+    time-major with rows of :data:`LANES` (band ``b`` of sample ``i0 + i`` of channel ``c`` at
+    ``out[(c * rows + row0 + i) * LANES + b]``), so that the lanes store straight into it.
 
-    x : (channels, n); t : sample period; g0 : (bands,) gain; b1 : (4, bands); a1, a2 :
-    (bands,); state : (bands, 4, channels, 2), advanced in place; out : (channels, nb, n).
+    x : (channels, n); gain : (bands,); q : (4, bands); p1, p2 : (bands,); state : (bands, 4,
+    channels, 2), ``[.., 0] = w(n-1)``, ``[.., 1] = w(n-2)``, advanced in place; out : flat
+    (channels * rows * LANES,).
     """
-    c_n, n = x.shape
-    nb = out.shape[1]
-    c0 = g0[lo : lo + nb] * t
-    b10 = b1[0, lo : lo + nb].copy()
-    b11 = b1[1, lo : lo + nb].copy()
-    b12 = b1[2, lo : lo + nb].copy()
-    b13 = b1[3, lo : lo + nb].copy()
-    p1, p2 = a1[lo : lo + nb].copy(), a2[lo : lo + nb].copy()
-    buf = np.empty((_CHUNK, nb))
-    z1 = np.empty((4, nb))
-    z2 = np.empty((4, nb))
+    c_n = x.shape[0]
+    n = i1 - i0
+    W = LANES
+    if out.size != c_n * rows * W or row0 + n > rows or nb > W or not 0 <= i0 <= i1 <= x.shape[1]:
+        # (also catches a cached compilation with another LANES than the buffer's)
+        raise ValueError("time-major gammatone buffer does not match the compiled row width")
+    # workspace rows: 0-3 w(n-1) of the sections, 4-7 w(n-2), 8 p1, 9 p2, 10-13 q, 14 gain
+    wk = np.empty(15 * W)
+    for b in range(nb):
+        k = lo + b
+        wk[8 * W + b] = p1[k]
+        wk[9 * W + b] = p2[k]
+        wk[14 * W + b] = gain[k]
+        for s in range(4):
+            wk[(10 + s) * W + b] = q[s, k]
     for c in range(c_n):
-        for s in range(4):
+        for b in range(nb):
+            for s in range(4):
+                wk[s * W + b] = state[lo + b, s, c, 0]
+                wk[(4 + s) * W + b] = state[lo + b, s, c, 1]
+        base = (c * rows + row0) * W
+        i = 0
+        while i + 4 <= n:
+            x0 = x[c, i0 + i]
+            x1 = x[c, i0 + i + 1]
+            x2 = x[c, i0 + i + 2]
+            x3 = x[c, i0 + i + 3]
+            ov = out[base + i * W : base + (i + 4) * W]
             for b in range(nb):
-                z1[s, b] = state[lo + b, s, c, 0]
-                z2[s, b] = state[lo + b, s, c, 1]
-        for n0 in range(0, n, _CHUNK):
-            m = min(_CHUNK, n - n0)
-            for i in range(m):
-                xv = x[c, n0 + i]
-                v = buf[i]
-                for b in range(nb):
-                    y = c0[b] * xv + z1[0, b]
-                    z1[0, b] = b10[b] * xv - p1[b] * y + z2[0, b]
-                    z2[0, b] = -p2[b] * y
-                    u = y
-                    y = t * u + z1[1, b]
-                    z1[1, b] = b11[b] * u - p1[b] * y + z2[1, b]
-                    z2[1, b] = -p2[b] * y
-                    u = y
-                    y = t * u + z1[2, b]
-                    z1[2, b] = b12[b] * u - p1[b] * y + z2[2, b]
-                    z2[2, b] = -p2[b] * y
-                    u = y
-                    y = t * u + z1[3, b]
-                    z1[3, b] = b13[b] * u - p1[b] * y + z2[3, b]
-                    z2[3, b] = -p2[b] * y
-                    v[b] = y
+                a1 = wk[8 * W + b]
+                a2 = wk[9 * W + b]
+                # section 0
+                qs, z, zz = wk[10 * W + b], wk[0 * W + b], wk[4 * W + b]
+                w = x0 - a2 * zz - a1 * z
+                u0 = w + qs * z
+                w, z, zz = x1 - a2 * z - a1 * w, w, z
+                u1 = w + qs * z
+                w, z, zz = x2 - a2 * z - a1 * w, w, z
+                u2 = w + qs * z
+                w, z, zz = x3 - a2 * z - a1 * w, w, z
+                u3 = w + qs * z
+                wk[0 * W + b], wk[4 * W + b] = w, z
+                # section 1
+                qs, z, zz = wk[11 * W + b], wk[1 * W + b], wk[5 * W + b]
+                w = u0 - a2 * zz - a1 * z
+                u0 = w + qs * z
+                w, z, zz = u1 - a2 * z - a1 * w, w, z
+                u1 = w + qs * z
+                w, z, zz = u2 - a2 * z - a1 * w, w, z
+                u2 = w + qs * z
+                w, z, zz = u3 - a2 * z - a1 * w, w, z
+                u3 = w + qs * z
+                wk[1 * W + b], wk[5 * W + b] = w, z
+                # section 2
+                qs, z, zz = wk[12 * W + b], wk[2 * W + b], wk[6 * W + b]
+                w = u0 - a2 * zz - a1 * z
+                u0 = w + qs * z
+                w, z, zz = u1 - a2 * z - a1 * w, w, z
+                u1 = w + qs * z
+                w, z, zz = u2 - a2 * z - a1 * w, w, z
+                u2 = w + qs * z
+                w, z, zz = u3 - a2 * z - a1 * w, w, z
+                u3 = w + qs * z
+                wk[2 * W + b], wk[6 * W + b] = w, z
+                # section 3
+                qs, z, zz = wk[13 * W + b], wk[3 * W + b], wk[7 * W + b]
+                w = u0 - a2 * zz - a1 * z
+                u0 = w + qs * z
+                w, z, zz = u1 - a2 * z - a1 * w, w, z
+                u1 = w + qs * z
+                w, z, zz = u2 - a2 * z - a1 * w, w, z
+                u2 = w + qs * z
+                w, z, zz = u3 - a2 * z - a1 * w, w, z
+                u3 = w + qs * z
+                wk[3 * W + b], wk[7 * W + b] = w, z
+                g = wk[14 * W + b]
+                ov[b] = g * u0
+                ov[W + b] = g * u1
+                ov[2 * W + b] = g * u2
+                ov[3 * W + b] = g * u3
+            i += 4
+        while i < n:  # the last n % 4 samples
+            xv = x[c, i0 + i]
+            ov = out[base + i * W : base + (i + 1) * W]
             for b in range(nb):
-                for i in range(m):
-                    out[c, b, n0 + i] = buf[i, b]
-        for s in range(4):
-            for b in range(nb):
-                state[lo + b, s, c, 0] = z1[s, b]
-                state[lo + b, s, c, 1] = z2[s, b]
+                a1 = wk[8 * W + b]
+                a2 = wk[9 * W + b]
+                u = xv
+                for s in range(4):
+                    z = wk[s * W + b]
+                    w = u - a2 * wk[(4 + s) * W + b] - a1 * z
+                    u = w + wk[(10 + s) * W + b] * z
+                    wk[(4 + s) * W + b] = z
+                    wk[s * W + b] = w
+                ov[b] = wk[14 * W + b] * u
+            i += 1
+        for b in range(nb):
+            for s in range(4):
+                state[lo + b, s, c, 0] = wk[s * W + b]
+                state[lo + b, s, c, 1] = wk[(4 + s) * W + b]
 
 
 def erb(f_hz):
@@ -218,8 +285,10 @@ class GammatoneFilterbank:
         if not (np.all(sos[:, :, 2] == 0) and np.all(sos[:, 1:, 0] == t)
                 and np.all(sos[:, :, 4] == sos[:, :1, 4]) and np.all(sos[:, :, 5] == sos[:, :1, 5])):
             raise RuntimeError("gammatone sections lost the structure the compiled recursion assumes")
+        # Each section's numerator divided by its leading coefficient; their product scales the output.
         self._kernel_args = (
-            t, sos[:, 0, 0] / t, np.ascontiguousarray(sos[:, :, 1].T), sos[:, 0, 4].copy(), sos[:, 0, 5].copy()
+            np.prod(sos[:, :, 0], axis=1), np.ascontiguousarray((sos[:, :, 1] / sos[:, :, 0]).T),
+            sos[:, 0, 4].copy(), sos[:, 0, 5].copy(),
         )
         self._state: np.ndarray | None = None
 
@@ -246,7 +315,8 @@ class GammatoneFilterbank:
         y : array_like, shape (channels, samples)
             Float audio at ``self.sr``.
         state : ndarray, shape (bands, 4, channels, 2), optional
-            The state returned by the previous call; ``None`` starts from silence.
+            The state returned by the previous call (each section's ``w(n-1), w(n-2)`` in
+            direct form II); ``None`` starts from silence.
 
         Returns
         -------
@@ -276,10 +346,26 @@ class GammatoneFilterbank:
         Returns ``out`` (channels, hi - lo, n), allocated if not given. Each band's numbers do
         not depend on which other bands are filtered in the same call (independent filters).
         """
+        c, n = y.shape
         if out is None:
-            out = np.empty((y.shape[0], hi - lo, y.shape[1]))
-        _gammatone_cascade(np.ascontiguousarray(y, dtype=np.float64), *self._kernel_args, state, lo, out)
+            out = np.empty((c, hi - lo, n))
+        y = np.ascontiguousarray(y, dtype=np.float64)
+        tmp = np.empty(c * n * LANES)
+        for g0 in range(lo, hi, LANES):
+            nb = min(LANES, hi - g0)
+            _gammatone_cascade(y, 0, n, *self._kernel_args, state, g0, nb, tmp, n, 0)
+            out[:, g0 - lo : g0 - lo + nb] = tmp.reshape(c, n, LANES)[:, :, :nb].transpose(0, 2, 1)
         return out
+
+    def _filter_rows(self, y: np.ndarray, state: np.ndarray, lo: int, hi: int, out: np.ndarray, row0: int) -> None:
+        """Bands ``lo:hi`` (at most :data:`LANES`) of checked audio ``y`` (channels, n), time-major,
+        into rows ``row0 .. row0 + n`` of ``out`` (channels, rows, LANES; C-contiguous float64):
+        ``out[c, row0 + i, b - lo]``. Advances ``state`` in place."""
+        if hi - lo > LANES or out.ndim != 3 or out.shape[2] != LANES or not out.flags.c_contiguous:
+            raise ValueError("time-major gammatone output needs (channels, rows, LANES) and at most LANES bands")
+        y = np.ascontiguousarray(y, dtype=np.float64)
+        _gammatone_cascade(y, 0, y.shape[1], *self._kernel_args, state, lo, hi - lo, out.reshape(-1),
+                           out.shape[1], int(row0))
 
     def stream(self, frame) -> np.ndarray:
         """Filter the next frame of a stream, keeping the state inside the object.
