@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import io
 import json
+import sys
 from pathlib import Path
 
 from ..atomic import write_bytes
@@ -154,6 +155,16 @@ def build_algo(cfg, env, *, seed=None, verbose: int = 0, n_steps: int | None = N
     """A fresh SB3 model of ``cfg`` (PPO or DQN, MLP ``cfg.net_arch``) on ``env``."""
     from stable_baselines3 import DQN, PPO
 
+    model = _build_algo(DQN, PPO, cfg, env, seed=seed, verbose=verbose, n_steps=n_steps,
+                        batch_size=batch_size, buffer_size=buffer_size)
+    # SB3's default logger makes an empty /tmp/SB3-<date> folder at every learn(); log to stdout only
+    from stable_baselines3.common.logger import HumanOutputFormat, Logger
+
+    model.set_logger(Logger(None, [HumanOutputFormat(sys.stdout)] if verbose else []))
+    return model
+
+
+def _build_algo(DQN, PPO, cfg, env, *, seed, verbose, n_steps, batch_size, buffer_size):
     policy_kwargs = {"net_arch": list(cfg.net_arch)}
     if cfg.algo == "ppo":
         return PPO("MlpPolicy", env, learning_rate=cfg.learning_rate,
