@@ -34,7 +34,7 @@ from rich.table import Table  # noqa: E402
 from speakerloc.atomic import write_text
 from speakerloc.audio.doa import GccPhat  # noqa: E402
 from speakerloc.robot.sim import SimRobot  # noqa: E402
-from speakerloc.world.scene import make_scene  # noqa: E402
+from speakerloc.world.random_scene import make_scene  # noqa: E402
 from speakerloc.world.voices import LEVEL_RMS  # noqa: E402
 
 READ_S = 0.5

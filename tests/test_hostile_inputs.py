@@ -103,7 +103,7 @@ def test_alpha_must_be_a_level_in_0_1(capsys):
 
 def test_library_refuses_a_nan_snr():
     from speakerloc.selfsup.collect import CollectConfig
-    from speakerloc.world.scene import make_scene
+    from speakerloc.world.random_scene import make_scene
 
     with pytest.raises(InputError, match="snr_db must be a finite"):
         make_scene(1, duration_s=2.0, seed=0, snr_db=float("nan"))

@@ -44,7 +44,7 @@ from speakerloc.robot.yarp import YarpRobot
 from speakerloc.robot.yarp.bottle import Vocab
 from speakerloc.robot.yarp.messages import Stamp
 from speakerloc.robot.yarp.transport import StreamItem, StreamReader, Transport
-from speakerloc.world.scene import make_scene
+from speakerloc.world.random_scene import make_scene
 
 PROTOCOL = {"read", "move", "step_head", "head", "close", "camera", "limits"}
 STEPS = 25

@@ -24,7 +24,7 @@ from speakerloc.robot.yarp import YarpRobot
 from speakerloc.robot.yarp.bottle import Vocab
 from speakerloc.robot.yarp.messages import Stamp, format_envelope, parse_envelope, sound_start_time
 from speakerloc.robot.yarp.transport import StreamItem, StreamReader, Transport
-from speakerloc.world.scene import make_scene
+from speakerloc.world.random_scene import make_scene
 
 STEPS = 25
 

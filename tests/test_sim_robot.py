@@ -12,7 +12,7 @@ from speakerloc.errors import InputError, RobotError
 from speakerloc.robot.base import Observation, Robot
 from speakerloc.robot.sim import GroundTruth, SimRobot
 from speakerloc.world.head import HeadLimitWarning
-from speakerloc.world.scene import make_scene
+from speakerloc.world.random_scene import make_scene
 from speakerloc.world.voices import LEVEL_RMS, available_clips
 
 GRID = [p for p in available_clips() if p.parent.name == "grid"]

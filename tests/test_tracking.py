@@ -115,7 +115,7 @@ def test_live_loop_with_the_track_controller_logs_tracks_and_draws_them(tmp_path
 
     from speakerloc.live import make_controller, run_live
     from speakerloc.robot.sim import SimRobot
-    from speakerloc.world.scene import make_scene
+    from speakerloc.world.random_scene import make_scene
 
     scene = make_scene(1, duration_s=4.0, seed=3, rt60_s=0.3, snr_db=20.0)
     with warnings.catch_warnings():

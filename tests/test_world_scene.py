@@ -9,7 +9,8 @@ from speakerloc.audio.headmodel import wrap_deg
 from speakerloc.data import data_path
 from speakerloc.errors import AudioInputError, InputError
 from speakerloc.robot.sim import SimRobot
-from speakerloc.world.scene import Person, Room, Scene, draw_turns, make_scene
+from speakerloc.world.random_scene import make_scene
+from speakerloc.world.scene import Person, Room, Scene, draw_turns
 from speakerloc.world.voices import LEVEL_RMS, available_clips, load_talker, load_voice, voiced_span
 
 GRID = [p for p in available_clips() if p.parent.name == "grid"]

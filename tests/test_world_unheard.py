@@ -11,7 +11,8 @@ import pytest
 from speakerloc.cli import main
 from speakerloc.errors import InputError
 from speakerloc.robot.sim import SimRobot
-from speakerloc.world.scene import WHISPER_DB, Person, make_scene
+from speakerloc.world.random_scene import make_scene
+from speakerloc.world.scene import WHISPER_DB, Person
 from speakerloc.world.voices import available_clips, load_talker
 
 GRID = [p for p in available_clips() if p.parent.name == "grid"]

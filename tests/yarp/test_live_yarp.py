@@ -37,7 +37,7 @@ from speakerloc.robot.sim import SimRobot
 from speakerloc.robot.yarp.bottle import Vocab
 from speakerloc.robot.yarp.messages import Stamp
 from speakerloc.robot.yarp.transport import StreamItem, StreamReader, Transport
-from speakerloc.world.scene import make_scene
+from speakerloc.world.random_scene import make_scene
 
 pytestmark = pytest.mark.yarp
 ROOT = Path(__file__).resolve().parents[2]

@@ -30,7 +30,7 @@ from ._options import (
 )
 from ._pantrack import pan_commands, parse_pan_track  # noqa: F401 - parse_pan_track: as before
 
-_SCENE = "speakerloc.world.scene:make_scene"
+_SCENE = "speakerloc.world.random_scene:make_scene"
 
 
 def _write_text(path: Path, text: str) -> None:
@@ -78,7 +78,7 @@ def simulate(
 
     from ..robot.sim import SimRobot
     from ..world.camera import Camera
-    from ..world.scene import make_scene
+    from ..world.random_scene import make_scene
 
     try:
         size = tuple(float(v) for v in room.split(","))

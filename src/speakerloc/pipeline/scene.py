@@ -11,7 +11,7 @@ from ..audio.io import load_audio, save_audio
 from ..report.scene import plot_scene
 from ..robot.sim import SimRobot
 from ..world.head import HeadKinematics
-from ..world.scene import make_scene
+from ..world.random_scene import make_scene
 from .config import DemoConfig
 from .context import Bars, RunContext, StageResult
 

@@ -34,7 +34,7 @@ import numpy as np
 from ..errors import InputError
 from ..vision.grid import centre_cells
 from ..world.camera import Camera
-from ..world.scene import head_rotation, vector_direction
+from ..world.geometry import head_rotation, vector_direction
 from .env import EnvConfig, SpeakerEnv
 from .fast import FastWorld
 from .full import FullWorld, tap_factory

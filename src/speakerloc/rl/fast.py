@@ -25,7 +25,7 @@ from ..config import CameraConfig, HeadConfig
 from ..perception import Percept, nearest_centre_face
 from ..vision.grid import face_grid
 from ..world.camera import Camera
-from ..world.scene import direction_vector, head_rotation, vector_direction
+from ..world.geometry import direction_vector, head_rotation, vector_direction
 from .env import EnvConfig
 from .errormodel import NONE, ErrorModel, TalkerKey, load_default, talk_fraction
 from .scenario import EpisodeSpec

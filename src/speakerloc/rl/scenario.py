@@ -35,7 +35,8 @@ from ..angles import wrap_deg
 from ..config import HeadConfig
 from ..data import noise_files, speech_files
 from ..errors import InputError
-from ..world.scene import Person, Room, Scene, Turn, _spread_azimuths, draw_turns
+from ..world.random_scene import spread_azimuths
+from ..world.scene import Person, Room, Scene, Turn, draw_turns
 from ..world.voices import available_clips, load_noise, load_talker, load_voice
 
 
@@ -172,7 +173,7 @@ def draw_episode(seed: int, cfg: ScenarioConfig | str = "train", *, pan_limits=N
     n_silent = int(rng.random() < cfg.p_silent_face)
     n_radio = int(rng.random() < cfg.p_radio)
     n_faces = n_talk + n_silent
-    az = _spread_azimuths(n_faces, rng, span=cfg.span_deg, min_sep=cfg.min_separation_deg)
+    az = spread_azimuths(n_faces, rng, span=cfg.span_deg, min_sep=cfg.min_separation_deg)
     az = [az[k] for k in rng.permutation(n_faces)]
     people = [
         PersonSpec(float(az[k]), float(rng.uniform(-5.0, 8.0)), float(rng.uniform(1.0, 2.0)),

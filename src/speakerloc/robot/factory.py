@@ -8,6 +8,9 @@ import warnings
 from ..config import CameraConfig, HeadConfig
 from ..errors import HeadLimitWarning, InputError
 from ..vision.streaming import make_face_detector
+from ..world.random_scene import make_scene
+from .sim import SimRobot
+from .yarp import YarpRobot
 
 __all__ = ["ROBOTS", "make_robot"]
 
@@ -29,7 +32,7 @@ def make_robot(kind: str, *, prefix: str = "/icub", seed: int = 0, scene=None, d
     prefix : str
         YARP: robot port prefix (``/icub``, ``/icubSim``).
     seed : int
-        Sim: seed of the default scene (:func:`speakerloc.world.scene.make_scene`).
+        Sim: seed of the default scene (:func:`speakerloc.world.random_scene.make_scene`).
     scene : Scene, optional
         Sim: a ready scene (then ``duration_s``, ``n_people``, ``rt60_s``, ``snr_db`` are unused).
     duration_s : float
@@ -62,8 +65,6 @@ def make_robot(kind: str, *, prefix: str = "/icub", seed: int = 0, scene=None, d
         (a RobotError) The YARP network or the robot's ports are not there.
     """
     if kind == "sim":
-        from ..world.scene import make_scene
-        from .sim import SimRobot
 
         if scene is None:
             if not (math.isfinite(duration_s) and duration_s > 0):
@@ -75,7 +76,6 @@ def make_robot(kind: str, *, prefix: str = "/icub", seed: int = 0, scene=None, d
             return SimRobot(scene, head=head, render_audio=render_audio, camera=camera, limits=limits,
                             pan_deg=pan_deg, tilt_deg=tilt_deg)
     if kind == "yarp":
-        from .yarp import YarpRobot
 
         return YarpRobot(prefix, transport=transport, host=host, port=port, timeout=timeout, limits=limits,
                          camera=camera, face_detector=make_face_detector(face_detector), **yarp_options)

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..angles import wrap_deg
 from ..config import CameraConfig
-from ..world.scene import direction_vector, head_rotation, vector_direction
+from ..world.geometry import direction_vector, head_rotation, vector_direction
 
 __all__ = ["box_direction", "relative_direction", "mean_direction", "pose_at"]
 

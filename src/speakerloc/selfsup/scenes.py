@@ -15,8 +15,8 @@ import numpy as np
 from ..config import AttentionConfig
 from ..errors import HeadLimitWarning
 from ..robot.sim import SimRobot
-from ..world.acoustics import room_absorption
-from ..world.scene import make_scene
+from ..world.random_scene import make_scene
+from ..world.renderer import room_absorption
 from .collector import SceneResult, collect_scene
 from .config import SCENE_T_STRIDE, CollectConfig
 from .controllers import make_controller

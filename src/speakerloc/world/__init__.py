@@ -1,8 +1,13 @@
 """The virtual environment: a room of real voices and real faces around a simulated iCub head.
 
-- :mod:`~speakerloc.world.scene`: room, people, turns (:func:`make_scene`, :class:`Scene`).
+- :mod:`~speakerloc.world.scene`: room, people, turns (:class:`Scene`);
+  :mod:`~speakerloc.world.random_scene`: a scene drawn from a seed (:func:`make_scene`);
+  :mod:`~speakerloc.world.geometry`: the head's rotation, directions and unit vectors.
 - :mod:`~speakerloc.world.voices`: real talkers (clip audio + measured mouth track), voices, noise.
-- :mod:`~speakerloc.world.acoustics`: binaural rendering for a moving head (:func:`make_renderer`).
+- :mod:`~speakerloc.world.acoustics`: binaural rendering for a moving head (:func:`make_renderer`,
+  the mixer :class:`SceneAudio`); the heads: :mod:`~speakerloc.world.renderer` (the base class),
+  :mod:`~speakerloc.world.freefield` (the iCub's pair in a room), :mod:`~speakerloc.world.measured`
+  (SOFA sets).
 - :mod:`~speakerloc.world.head`: neck limits and speed (:class:`HeadKinematics`).
 - :mod:`~speakerloc.world.camera`: pinhole projection of faces (:class:`Camera`).
 - :mod:`~speakerloc.world.roomset`: the iCub's pair in a room as an HRIR set, for scoring localisers
@@ -24,7 +29,8 @@ from .acoustics import (
 )
 from .camera import Camera
 from .head import HeadKinematics, HeadLimitWarning, clamp_pose
-from .scene import Person, Room, Scene, SceneState, Turn, make_scene
+from .random_scene import make_scene
+from .scene import Person, Room, Scene, SceneState, Turn
 from .voices import Talker, load_noise, load_talker, load_voice
 
 __all__ = [

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..audio.hrir import HRIRSet
-from .acoustics import FreeFieldRoomRenderer
+from .freefield import FreeFieldRoomRenderer
 from .scene import Person, Room, Scene
 
 __all__ = ["icub_room_set"]

@@ -29,8 +29,13 @@ from pathlib import Path
 
 import numpy as np
 
+from ..audio.io import load_audio
 from ..config import SR
+from ..data import av_clips
 from ..errors import AudioInputError, DataNotFoundError, InputError
+from ..vision.mouth import mouth_area as lm_area
+from ..vision.tracks import cached_face_tracks
+from ..vision.video import read_audio
 
 #: RMS (full scale) of every voice over its voiced stretch, before distance attenuation.
 LEVEL_RMS = 0.03
@@ -310,7 +315,6 @@ def listener_track(area: np.ndarray, landmarks: np.ndarray | None, runs: list[tu
     listen_landmarks : ndarray, shape (m, 68, 2) or None
         ``mouth_area`` of these landmarks equals ``listen_area`` where the landmarks are given.
     """
-    from ..vision.mouth import mouth_area as lm_area
 
     if not runs:
         raise InputError("a listener track needs at least one quiet run of the clip")
@@ -395,7 +399,6 @@ def load_voice(path, *, sr: int = SR) -> Talker:
     sr : int
         Output rate (Hz).
     """
-    from ..audio.io import load_audio
 
     path = Path(path)
     y, sr = load_audio(path, sr=sr, channels=1)
@@ -439,15 +442,6 @@ def load_talker(path, *, sr: int = SR, cache_dir=None) -> Talker:
     InputError
         No face with a measurable mouth in the clip.
     """
-    from ..vision.video import read_audio
-
-    try:
-        from ..vision.tracks import cached_face_tracks
-    except ImportError as exc:  # the vision issue's face tracker is not installed in this tree
-        raise InputError(
-            "speakerloc.vision.cached_face_tracks is not available: mouth tracks of real clips "
-            "need the face-landmark module"
-        ) from exc
 
     path = Path(path)
     if not path.exists():
@@ -503,7 +497,6 @@ def load_talker(path, *, sr: int = SR, cache_dir=None) -> Talker:
 @lru_cache(maxsize=8)
 def load_noise(path, *, sr: int = SR) -> np.ndarray:
     """A real noise recording, mono at ``sr``, RMS 1 (for the diffuse background)."""
-    from ..audio.io import load_audio
 
     y, sr = load_audio(Path(path), sr=sr, channels=1)
     y = y[0]
@@ -515,7 +508,6 @@ def load_noise(path, *, sr: int = SR) -> np.ndarray:
 
 def available_clips() -> list[Path]:
     """The real talking-face clips, GRID first (short, frontal, fastest to track), then the rest."""
-    from ..data import av_clips
 
     clips = av_clips()
     return sorted(clips, key=lambda p: (p.parent.name != "grid", p.parent.name, p.name))
