@@ -33,7 +33,7 @@ from speakerloc.audio.io import load_audio
 from speakerloc.data import data_path, noise_files, portable_path, speech_files
 from speakerloc.dataset import Dataset, render_dataset
 from speakerloc.errors import SofaConventionWarning
-from speakerloc.localiser import Localiser, TrainConfig, train
+from speakerloc.localiser import DeepLocaliser, LocaliserTrainConfig, train
 
 torch.set_num_threads(1)
 
@@ -71,7 +71,7 @@ def _dataset(path: Path, hr, files, noise, *, seconds, directions, seed, console
     return Dataset.open(path)
 
 
-def _timing(loc: Localiser, x: np.ndarray, repeats: int) -> dict:
+def _timing(loc: DeepLocaliser, x: np.ndarray, repeats: int) -> dict:
     """ms per 0.5 s segment: features, network forward (batch of one), and the whole locate()."""
     feats, net, full = [], [], []
     for i in range(repeats):
@@ -94,13 +94,13 @@ def _timing(loc: Localiser, x: np.ndarray, repeats: int) -> dict:
 
 def _run(name, train_ds, test_ds, args, console, *, model_path: Path) -> dict:
     if args.model and name == "voices":
-        loc = Localiser.load(args.model)
+        loc = DeepLocaliser.load(args.model)
         train_info = loc.info["result"]
     else:
-        cfg = TrainConfig(dataset=str(train_ds.path), out=str(model_path), epochs=args.epochs,
+        cfg = LocaliserTrainConfig(dataset=str(train_ds.path), out=str(model_path), epochs=args.epochs,
                           seed=args.seed, progress=True, command=" ".join(["python", *sys.argv]))
         r = train(cfg)
-        loc = Localiser.load(r.model_path)
+        loc = DeepLocaliser.load(r.model_path)
         train_info = loc.info["result"]
     scores = loc.evaluate(test_ds)
     x = test_ds.arrays(stop=min(len(test_ds), 64))["x"]

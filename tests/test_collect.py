@@ -58,7 +58,7 @@ def scene_run():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", HeadLimitWarning)  # a start pose at a neck limit
         robot = SimRobot(scene, head="icub", pan_deg=pan0, tilt_deg=tilt0)
-    ctl, ecfg = C.make_controller("scripted")
+    ctl, ecfg = C.make_collection_controller("scripted")
     _no_truth(mp)
     try:
         res = C.collect_scene(robot, ctl, config=CFG, env_config=ecfg, rng=0)
@@ -129,7 +129,7 @@ def test_the_state_machine_goes_through_its_named_states(scene_run):
         assert b in allowed[a], (a, b)
     assert states.count(S.CAPTURE) == res.onsets >= 2           # onsets are heard in IDLE only
     assert {S.SEEK, S.CONFIRM, S.EXPLORE} <= set(states)
-    step_s = C.make_controller("scripted")[1].step_s
+    step_s = C.make_collection_controller("scripted")[1].step_s
     confirm_steps = math.ceil(CFG.confirm_s / step_s - 1e-9)
     labelled_at = []
     for (t0, a), (t1, b) in zip(res.states, res.states[1:], strict=False):
@@ -155,8 +155,8 @@ def test_the_attention_is_recorded_and_a_resume_with_another_is_refused(tmp_path
     assert r["attention"] == att == C.read_log(out)["attention"]
     assert Dataset.open(out, "r").metadata.config["attention"] == att
     other = AttentionConfig(n_bands=16)
-    real = C.make_controller
-    monkeypatch.setattr(C, "make_controller", lambda spec, seed=0: (real(spec, seed=seed)[0], EnvConfig(attention=other)))
+    real = C.make_collection_controller
+    monkeypatch.setattr(C, "make_collection_controller", lambda spec, seed=0: (real(spec, seed=seed)[0], EnvConfig(attention=other)))
     with pytest.raises(InputError, match="collected with the attention") as e:
         C.collect(out, samples=10_000, seed=5, resume=True, max_scenes=1)
     assert "'n_bands': 32" in str(e.value) and "'n_bands': 16" in str(e.value)   # names both
@@ -201,7 +201,7 @@ def test_bad_collect_arguments(tmp_path):
     with pytest.raises(InputError, match="already exists"):
         C.collect(tmp_path / "exists", samples=5)
     with pytest.raises(InputError, match="policy"):
-        C.make_controller("no/such/policy.zip")
+        C.make_collection_controller("no/such/policy.zip")
 
 
 def test_held_out_voices_never_enter_a_collection_scene():

@@ -172,7 +172,7 @@ def test_a_glance_stopped_by_a_watchdog_does_not_stall_the_collector():
     short. The collector re-sends them, then gives up; it keeps hearing onsets either way."""
     sim = _sim(13)
     body = WatchdogBody(sim)
-    ctl, ecfg = C.make_controller("scripted")
+    ctl, ecfg = C.make_collection_controller("scripted")
     res = C.collect_scene(body, ctl, config=SCENE_CFG, env_config=ecfg, rng=0, max_seconds=19.8)
     assert body.watchdog_stops >= 2                        # the watchdog did cut glances short
     assert res.onsets >= 3 and len(res.labelled) > 0, (res.onsets, res.dropped)

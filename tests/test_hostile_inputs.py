@@ -67,9 +67,9 @@ def test_localise_goes_on_over_a_silent_lead_in(lead_in_wav, capsys):
 
 
 def test_silent_chunk_numbers_count_from_the_start(lead_in_wav):
-    from speakerloc.localiser import Localiser
+    from speakerloc.localiser import DeepLocaliser
 
-    loc = Localiser.load("model:cortex")
+    loc = DeepLocaliser.load("model:cortex")
     y = load_audio(lead_in_wav, sr=loc.sr)[0]
     x = np.stack([y[:, -8000:]] * 300)
     x[270] = 0.0  # in the second batch of 256

@@ -24,7 +24,7 @@ import torch
 
 from speakerloc.cli import main
 from speakerloc.errors import ModelFileError, UnsafeModelFileError
-from speakerloc.localiser.infer import Localiser
+from speakerloc.localiser.infer import DeepLocaliser
 from speakerloc.rl.policy import PolicyController, default_model_dir
 from speakerloc.rl.policyfile import load_algo, read_policy, save_policy
 from speakerloc.rl.train import TrainConfig, make_fast_env
@@ -138,7 +138,7 @@ def test_a_pickle_inside_a_torch_file_is_refused(tmp_path):
     buf = io.BytesIO()
     torch.save({"meta_json": "{}", "params": {"policy": _Touch(marker)}}, buf)
     p.write_bytes(buf.getvalue())
-    for load in (read_policy, Localiser.load):
+    for load in (read_policy, DeepLocaliser.load):
         with pytest.raises(ModelFileError, match="not a readable"):
             load(p)
     assert not marker.exists()
@@ -229,7 +229,7 @@ def test_broken_localiser_files_are_typed_errors(tmp_path, capsys):
     for case, (p, msg) in _broken_cases(SHIPPED_LOC, tmp_path, state_key="state_dict").items():
         before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
         with pytest.raises(ModelFileError, match=msg):
-            Localiser.load(p)
+            DeepLocaliser.load(p)
         # nothing was unpacked: the peak memory did not grow by the bomb's 40 MB
         assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before < 20_000, case
         rc = main(["localise", str(wav), "--localiser", str(p)])
@@ -290,6 +290,6 @@ def test_fuzzed_model_files_give_typed_errors_only(fuzz_seeds, tmp_path_factory,
         if which == "policy":
             load_algo(p)
         else:
-            Localiser.load(p)
+            DeepLocaliser.load(p)
     except InputError:  # ModelFileError, UnsafeModelFileError, ModelMismatchError
         pass

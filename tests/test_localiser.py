@@ -40,20 +40,20 @@ def datasets(tmp_path_factory, surrey48, noise48):
 
 @pytest.fixture(scope="module")
 def trained(datasets):
-    from speakerloc.localiser import TrainConfig, train
+    from speakerloc.localiser import LocaliserTrainConfig, train
 
     root, train_ds, _ = datasets
-    cfg = TrainConfig(dataset=str(train_ds.path), out=str(root / "tiny.pt"), epochs=6, batch_size=64,
+    cfg = LocaliserTrainConfig(dataset=str(train_ds.path), out=str(root / "tiny.pt"), epochs=6, batch_size=64,
                       lr=3e-3, augment_copies=1, n_bands=16, n_lags=41, conv_channels=(16, 16),
                       cue_hidden=16, hidden=48, progress=False, seed=0)
     return train(cfg)
 
 
 def test_tiny_model_localises_unheard_voices(datasets, trained):
-    from speakerloc.localiser import Localiser
+    from speakerloc.localiser import DeepLocaliser
 
     _, train_ds, test_ds = datasets
-    loc = Localiser.load(trained.model_path)
+    loc = DeepLocaliser.load(trained.model_path)
     scores = loc.evaluate(test_ds)
     assert scores["n"] >= 200
     # chance is ~60°, the classic GCC-PHAT baseline on this set is ~2°
@@ -66,10 +66,10 @@ def test_tiny_model_localises_unheard_voices(datasets, trained):
 
 
 def test_model_file_records_how_it_was_made(datasets, trained):
-    from speakerloc.localiser import Localiser
+    from speakerloc.localiser import DeepLocaliser
 
     _, train_ds, _ = datasets
-    loc = Localiser.load(trained.model_path)
+    loc = DeepLocaliser.load(trained.model_path)
     info = loc.info
     assert (loc.sr, loc.head, loc.mic_distance_m) == (48_000, "UniS_Anechoic_BRIR_48k.sofa", 0.15)
     assert info["dataset"]["hash"] == train_ds.content_hash()
@@ -85,16 +85,16 @@ def test_model_file_records_how_it_was_made(datasets, trained):
 
 
 def test_locate_resamples_and_localise_tracks_a_moving_source(datasets, trained):
-    from speakerloc.localiser import Localiser
+    from speakerloc.localiser import DeepLocaliser
 
     _, _, test_ds = datasets
-    loc = Localiser.load(trained.model_path)
+    loc = DeepLocaliser.load(trained.model_path)
     a = test_ds.arrays()
     right = int(np.flatnonzero(a["azimuth_deg"] == -60)[0])
     left = int(np.flatnonzero(a["azimuth_deg"] == 45)[0])
     e48 = loc.locate(a["x"][right], 48_000)
     e16 = loc.locate(resample(a["x"][right], 48_000, 16_000), 16_000)
-    assert abs(e48.azimuth_deg + 60) < 10 and abs(e16.azimuth_deg - e48.azimuth_deg) < 5
+    assert abs(e48.azimuth_ego_deg + 60) < 10 and abs(e16.azimuth_ego_deg - e48.azimuth_ego_deg) < 5
     assert 0 <= e48.confidence <= 1
     y = np.concatenate([a["x"][right], a["x"][right + 1], a["x"][left], a["x"][left + 1]], axis=1)
     tr = loc.localise(y, 48_000, hop_s=0.5, win_s=0.5)
@@ -105,9 +105,9 @@ def test_locate_resamples_and_localise_tracks_a_moving_source(datasets, trained)
 
 def test_model_refuses_datasets_of_another_rate_or_head(tmp_path, datasets, trained, noise48):
     from speakerloc.audio.hrir import load_sofa
-    from speakerloc.localiser import Localiser
+    from speakerloc.localiser import DeepLocaliser
 
-    loc = Localiser.load(trained.model_path)
+    loc = DeepLocaliser.load(trained.model_path)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SofaConventionWarning)  # the Surrey set's sign correction is expected
         hr16 = load_sofa(data_path("brir", "UniS_Anechoic_BRIR_16k.sofa"))
@@ -127,9 +127,9 @@ def test_model_refuses_datasets_of_another_rate_or_head(tmp_path, datasets, trai
 
 
 def test_bad_audio_and_bad_model_files(tmp_path, datasets, trained):
-    from speakerloc.localiser import Localiser
+    from speakerloc.localiser import DeepLocaliser
 
-    loc = Localiser.load(trained.model_path)
+    loc = DeepLocaliser.load(trained.model_path)
     _, _, test_ds = datasets
     x = test_ds.arrays(stop=1)["x"][0].astype(np.float64)
     bad = x.copy()
@@ -147,11 +147,11 @@ def test_bad_audio_and_bad_model_files(tmp_path, datasets, trained):
     with pytest.raises(InputError, match="win_s and hop_s must be > 0"):
         loc.localise(x, 48_000, hop_s=0)
     with pytest.raises(InputError, match="does not exist"):
-        Localiser.load(tmp_path / "none.pt")
+        DeepLocaliser.load(tmp_path / "none.pt")
     junk = tmp_path / "junk.pt"
     junk.write_bytes(b"not a model")
     with pytest.raises(InputError, match="not a speakerloc localiser model"):
-        Localiser.load(junk)
+        DeepLocaliser.load(junk)
     with pytest.raises(InputError, match="above Nyquist"):
         FeatureConfig(sr=16_000, fmax_hz=9_000)
     with pytest.raises(AudioInputError, match="need audio at 48000 Hz"):
@@ -207,7 +207,7 @@ def test_training_never_reads_the_truth_group(tmp_path, datasets):
     """Two datasets equal but for their simulator truth give bit-identical models (same seed)."""
     import torch
 
-    from speakerloc.localiser import Localiser, TrainConfig, train
+    from speakerloc.localiser import DeepLocaliser, LocaliserTrainConfig, train
 
     _, train_ds, _ = datasets
     a = train_ds.arrays(stop=160)
@@ -219,11 +219,11 @@ def test_training_never_reads_the_truth_group(tmp_path, datasets):
             ds.extend(a["x"], a["azimuth_deg"], a["elevation_deg"], pan_deg=0, tilt_deg=0, t=a["t"],
                       truth={"azimuth_deg": truth_az, "speaker_id": np.full(160, 1),
                              "labelled_id": np.full(160, k)})
-        cfg = TrainConfig(dataset=str(tmp_path / f"d{k}"), out=str(tmp_path / f"m{k}.pt"), epochs=1,
+        cfg = LocaliserTrainConfig(dataset=str(tmp_path / f"d{k}"), out=str(tmp_path / f"m{k}.pt"), epochs=1,
                           augment_copies=1, n_bands=8, n_lags=21, conv_channels=(8,), cue_hidden=8,
                           hidden=16, progress=False, seed=3)
         train(cfg)
-        models.append(Localiser.load(cfg.out))
+        models.append(DeepLocaliser.load(cfg.out))
     assert Dataset.open(tmp_path / "d1").quality()["label_mae_deg"] > 30  # the truths do differ
     assert models[0].info["dataset"]["hash"] == models[1].info["dataset"]["hash"]
     for (k, v0), v1 in zip(models[0].net.state_dict().items(), models[1].net.state_dict().values(), strict=True):
@@ -255,11 +255,11 @@ TINY = dict(epochs=6, batch_size=64, lr=3e-3, augment_copies=1, n_bands=16, n_la
 def test_ensemble_averages_its_members_posteriors(datasets, trained):
     import torch
 
-    from speakerloc.localiser import Localiser, TrainConfig, train
+    from speakerloc.localiser import DeepLocaliser, LocaliserTrainConfig, train
 
     root, train_ds, test_ds = datasets
-    r = train(TrainConfig(dataset=str(train_ds.path), out=str(root / "ens.pt"), members=3, **TINY))
-    loc = Localiser.load(r.model_path)
+    r = train(LocaliserTrainConfig(dataset=str(train_ds.path), out=str(root / "ens.pt"), members=3, **TINY))
+    loc = DeepLocaliser.load(r.model_path)
     assert loc.info["net"]["members"] == 3 and len(loc.net.members) == 3
     w = [m.az_head.weight for m in loc.net.members]
     assert not torch.equal(w[0], w[1])  # own initialisation each
@@ -276,7 +276,7 @@ def test_ensemble_averages_its_members_posteriors(datasets, trained):
 
 def test_label_cleaning_drops_the_wrong_labels(tmp_path, datasets):
     """A fifth of the labels moved 40-80° (wrong-person labels): the cleaning pass finds them."""
-    from speakerloc.localiser import Localiser, TrainConfig, train
+    from speakerloc.localiser import DeepLocaliser, LocaliserTrainConfig, train
 
     _, train_ds, test_ds = datasets
     a = train_ds.arrays()
@@ -290,14 +290,14 @@ def test_label_cleaning_drops_the_wrong_labels(tmp_path, datasets):
                         label_source="self-supervised", commit_every=10_000, fsync=False) as ds:
         ds.extend(a["x"], az, a["elevation_deg"], pan_deg=0, tilt_deg=0, t=a["t"])
     common = dict(dataset=str(tmp_path / "noisy"), **TINY)
-    plain = train(TrainConfig(out=str(tmp_path / "plain.pt"), **common))
-    assert Localiser.load(plain.model_path).info["cleaning"] is None
+    plain = train(LocaliserTrainConfig(out=str(tmp_path / "plain.pt"), **common))
+    assert DeepLocaliser.load(plain.model_path).info["cleaning"] is None
     with pytest.raises(InputError, match="clean_deg must be > 0"):
-        train(TrainConfig(out=str(tmp_path / "bad.pt"), clean_deg=0.0, **common))
+        train(LocaliserTrainConfig(out=str(tmp_path / "bad.pt"), clean_deg=0.0, **common))
     with pytest.raises(InputError, match="members must be an integer >= 1"):
-        train(TrainConfig(out=str(tmp_path / "bad.pt"), members=0, **common))
-    clean = train(TrainConfig(out=str(tmp_path / "clean.pt"), clean_deg=15.0, **common))
-    info = Localiser.load(clean.model_path).info["cleaning"]
+        train(LocaliserTrainConfig(out=str(tmp_path / "bad.pt"), members=0, **common))
+    clean = train(LocaliserTrainConfig(out=str(tmp_path / "clean.pt"), clean_deg=15.0, **common))
+    info = DeepLocaliser.load(clean.model_path).info["cleaning"]
     dropped = np.zeros(n, bool)
     dropped[info["dropped_indices"]] = True
     assert info["n_dropped"] == dropped.sum()
@@ -306,7 +306,7 @@ def test_label_cleaning_drops_the_wrong_labels(tmp_path, datasets):
     assert recall > 0.8 and precision > 0.8, (recall, precision)
     # the refit on the kept labels still localises the unheard voices (the soft-target loss is
     # already fairly robust to a fifth of wrong labels on this easy set, so no gain is asserted)
-    assert Localiser.load(clean.model_path).evaluate(test_ds)["mae_deg"] < 5.0
+    assert DeepLocaliser.load(clean.model_path).evaluate(test_ds)["mae_deg"] < 5.0
     assert clean.curve != plain.curve
 
 

@@ -15,7 +15,7 @@ import pytest
 
 from speakerloc.errors import SofaConventionWarning
 from speakerloc.evaluation import evaluate_localisation
-from speakerloc.localiser import Localiser
+from speakerloc.localiser import DeepLocaliser
 from speakerloc.selfsup import collect as C
 from speakerloc.selfsup.defaults import default_model_dir
 
@@ -48,7 +48,7 @@ def test_shipped_cortex_model_on_the_real_surrey_set(surrey_scores):
 
 def test_shipped_models_record_their_self_supervised_training():
     for name in ("cortex", "icub"):
-        info = Localiser.load(f"model:{name}").info
+        info = DeepLocaliser.load(f"model:{name}").info
         assert info["dataset"]["label_source"] == "self-supervised", name
         assert info["net"]["members"] >= 1
         assert info["sr"] == 16_000

@@ -17,8 +17,8 @@ from ._app import app
 from ._checks import check_writable
 from ._options import FromConfig, json_option, localiser_option, quiet_option
 
-_TRAIN = "speakerloc.localiser.train:TrainConfig"
-_LOCALISE = "speakerloc.localiser.infer:Localiser.localise_file"
+_TRAIN = "speakerloc.localiser.train:LocaliserTrainConfig"
+_LOCALISE = "speakerloc.localiser.infer:DeepLocaliser.localise_file"
 _RENDER = "speakerloc.selfsup.dataset:render_dataset"
 
 
@@ -51,12 +51,12 @@ def train_localiser(
 ) -> None:
     """Train the deep localiser on a dataset's labels (never on its truth group)."""
     # torch: not at `speakerloc --help`
-    from ..localiser.train import TrainConfig, check_config, train
+    from ..localiser.train import LocaliserTrainConfig, check_config, train
 
     if out.suffix != ".pt":
         raise InputError(f"--out must end in .pt, got {out}")
     check_writable(out, "--out")
-    cfg = TrainConfig(dataset=str(dataset), out=str(out), seed=seed, epochs=epochs, batch_size=batch_size,
+    cfg = LocaliserTrainConfig(dataset=str(dataset), out=str(out), seed=seed, epochs=epochs, batch_size=batch_size,
                       lr=lr, augment_copies=augment_copies, members=members, sigma_az_deg=sigma_az,
                       clean_deg=clean,
                       val_fraction=val_fraction,
@@ -91,9 +91,9 @@ def localise(
 ) -> None:
     """Azimuth and elevation over time from a binaural recording (any sample rate)."""
     # torch: not at `speakerloc --help`
-    from ..localiser.infer import SILENT_REASON, Localiser
+    from ..localiser.infer import SILENT_REASON, DeepLocaliser
 
-    loc = Localiser.load(model)
+    loc = DeepLocaliser.load(model)
     track = loc.localise_file(file, hop_s=hop, win_s=window)
     if as_json:
         typer.echo(json.dumps({"file": str(file), "model": str(model), "sr_model": loc.sr,

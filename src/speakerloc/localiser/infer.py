@@ -48,20 +48,6 @@ torch.set_num_threads(1)
 _MAX_MODEL_BYTES = 512 << 20
 
 
-@dataclass(frozen=True)
-class Estimate:
-    """One direction estimate: azimuth (deg, positive left, (-180, 180]), elevation (deg, up),
-    confidence (posterior mass within 10° of the azimuth, in [0, 1])."""
-
-    azimuth_deg: float
-    elevation_deg: float
-    confidence: float
-
-    def to_dict(self) -> dict:
-        return {"azimuth_deg": self.azimuth_deg, "elevation_deg": self.elevation_deg,
-                "confidence": self.confidence}
-
-
 #: Why a window has no estimate (:attr:`Track.defined` False).
 SILENT_REASON = "silent in one ear (digital silence): no interaural cue can be measured"
 
@@ -108,7 +94,7 @@ class Track:
         return out
 
 
-class Localiser:
+class DeepLocaliser:
     """A trained deep localiser (see :mod:`speakerloc.localiser.train`).
 
     Build with :meth:`load`. Attributes: ``sr`` (Hz), ``head`` (name), ``mic_distance_m``,
@@ -130,11 +116,11 @@ class Localiser:
         return self.net.n_params()
 
     def __repr__(self) -> str:
-        return (f"Localiser({str(self.path) if self.path else ''!r}, sr={self.sr}, head={self.head!r}, "
+        return (f"DeepLocaliser({str(self.path) if self.path else ''!r}, sr={self.sr}, head={self.head!r}, "
                 f"params={self.n_params})")
 
     @classmethod
-    def load(cls, path) -> Localiser:
+    def load(cls, path) -> DeepLocaliser:
         """Load a model file written by :func:`speakerloc.localiser.train.train`, or a shipped
         model by name (``"cortex"``, ``"model:icub"``).
 
@@ -256,15 +242,18 @@ class Localiser:
             out["posterior"] = cat(post)
         return out
 
-    def locate(self, y, sr: int, *, head: str | None = None) -> Estimate:
-        """Direction of the sound in one binaural chunk ``y`` (2, n) at ``sr`` (any rate).
+    def locate(self, y, sr: int, *, head: str | None = None) -> doa.Estimate:
+        """Direction of the sound in one binaural chunk ``y`` (2, n) at ``sr`` (any rate): the
+        :class:`speakerloc.audio.doa.Estimate` of every localiser, full-circle (``front_only``
+        False), with an elevation and a confidence (posterior mass within 10° of the azimuth).
 
         ``head`` (optional): the head the audio was recorded with; refused when it is not the model's.
         """
         self.check_compatible(head=head)
         y = self._prepare(y, sr)
         r = self.locate_batch(y[None])
-        return Estimate(float(r["azimuth_deg"][0]), float(r["elevation_deg"][0]), float(r["confidence"][0]))
+        return doa.Estimate(azimuth_ego_deg=float(r["azimuth_deg"][0]), confidence=float(r["confidence"][0]),
+                            elevation_deg=float(r["elevation_deg"][0]), front_only=False)
 
     def localise(self, y, sr: int, *, hop_s: float = 0.25, win_s: float = 0.5,
                  head: str | None = None) -> Track:
@@ -371,7 +360,7 @@ def _check_window(win_s, hop_s) -> None:
         raise InputError(f"window {win_s:g} s is longer than the {MAX_WINDOW_S:g} s allowed")
 
 
-#: Longest analysis window (s) :meth:`Localiser.localise` takes (memory: 256 windows per batch).
+#: Longest analysis window (s) :meth:`DeepLocaliser.localise` takes (memory: 256 windows per batch).
 MAX_WINDOW_S = 10.0
 
 
@@ -412,7 +401,7 @@ class ModelMethod(doa.Localiser):
     def __init__(self, path, *, head_model=None, sr=None, **options):
         if options:
             raise InputError(f"model:{path} takes no options, got {sorted(options)}")
-        self.model = Localiser.load(path)
+        self.model = DeepLocaliser.load(path)
         super().__init__(head_model=head_model, sr=self.model.sr if sr is None else sr)
         self.name = f"model:{path}"
         src = getattr(self.head_model, "source", "")

@@ -1,6 +1,6 @@
 """Train the deep localiser on a dataset's labels (one file, top to bottom, CleanRL style).
 
-Every hyper-parameter is a field of :class:`TrainConfig`. :func:`train` reads the dataset, makes
+Every hyper-parameter is a field of :class:`LocaliserTrainConfig`. :func:`train` reads the dataset, makes
 features (the chunk itself plus ``augment_copies`` noisy, re-levelled copies of it: augmentation
 is done once, before training, so an epoch costs only the network), splits off the most recent
 ``val_fraction`` of samples in collection order for validation (overlapping windows of one
@@ -61,7 +61,7 @@ MODEL_VERSION = 2
 
 
 @dataclass
-class TrainConfig:
+class LocaliserTrainConfig:
     """Every knob of a training run (saved in the model file)."""
 
     dataset: str = ""
@@ -130,7 +130,7 @@ _RANGES = (
 )
 
 
-def check_config(cfg: TrainConfig) -> None:
+def check_config(cfg: LocaliserTrainConfig) -> None:
     """Refuse non-finite or out-of-range numbers before any work (a NaN learning rate used to
     train for the whole run, then fail saving a ``None`` state).
 
@@ -173,7 +173,7 @@ def check_config(cfg: TrainConfig) -> None:
             bad(name, v, "a (low, high) pair of finite dB values with low <= high")
 
 
-def augment(x: np.ndarray, rng: np.random.Generator, cfg: TrainConfig) -> np.ndarray:
+def augment(x: np.ndarray, rng: np.random.Generator, cfg: LocaliserTrainConfig) -> np.ndarray:
     """Noise and level augmentation of chunks (N, 2, n).
 
     Each chunk gets a random gain (dB uniform in ``aug_gain_db``) and additive binaural noise at
@@ -199,7 +199,7 @@ def augment(x: np.ndarray, rng: np.random.Generator, cfg: TrainConfig) -> np.nda
     return (gain * (x + noise)).astype(np.float32)
 
 
-def _features_of(ds: Dataset, fx: FeatureExtractor, cfg: TrainConfig, rng, n: int, progress):
+def _features_of(ds: Dataset, fx: FeatureExtractor, cfg: LocaliserTrainConfig, rng, n: int, progress):
     """Features of the first ``n`` samples: the chunk, then ``augment_copies`` augmented copies."""
     gcc, cues, az, el, idx = [], [], [], [], []
     for blk in ds.iter_batches(128, fields=("x", "azimuth_deg", "elevation_deg"), stop=n):
@@ -226,7 +226,7 @@ def _progress(enabled: bool, total: int, description: str):
     return bar, (lambda n=1: bar.advance(task, n)), (lambda s: bar.update(task, info=s))
 
 
-def train(cfg: TrainConfig) -> TrainResult:
+def train(cfg: LocaliserTrainConfig) -> TrainResult:
     """Train a localiser on ``cfg.dataset`` and write ``cfg.out`` (+ curve JSON/PNG beside it)."""
     check_config(cfg)
     # 1. seeds: Python, numpy, torch; one thread (the machine is shared; inference is one core)

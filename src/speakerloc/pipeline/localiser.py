@@ -18,8 +18,7 @@ import numpy as np
 from ..audio.headmodel import FreeFieldHead
 from ..errors import InputError, SpeakerlocError
 from ..evaluation import EvaluationResult, evaluate_localisation
-from ..localiser import Localiser
-from ..localiser import TrainConfig as LocaliserTrainConfig
+from ..localiser import DeepLocaliser, LocaliserTrainConfig
 from ..localiser import train as train_localiser
 from ..report.localisation import plot_error_by_azimuth
 from ..rl.bypass import BypassController, evaluate_with_bypass
@@ -58,7 +57,7 @@ def stage_localiser(cfg: DemoConfig, out: Path, ctx: RunContext) -> StageResult:
         time_limit_s=cfg.localiser_time_limit_s, progress=False, augment_copies=cfg.localiser_augment_copies,
         sigma_az_deg=cfg.localiser_sigma_az_deg, command=f"speakerloc demo ({cfg.preset} preset)"))
     upd(1)
-    loc = Localiser.load(model_path)
+    loc = DeepLocaliser.load(model_path)
     # held-out voices: speech recordings never used in collection (only the clips' voices are)
     voices = test_speech_files()
     if cfg.eval_voices is not None:
@@ -74,7 +73,7 @@ def stage_localiser(cfg: DemoConfig, out: Path, ctx: RunContext) -> StageResult:
     if cfg.compare_shipped:
         with contextlib.suppress(SpeakerlocError):
             path = default_model_path("icub")
-            Localiser.load(path)  # a shipped model this version cannot read is left out, not fatal
+            DeepLocaliser.load(path)  # a shipped model this version cannot read is left out, not fatal
             shipped = path
             methods.append(f"model:{shipped}")
             names[f"model:{shipped}"] = "localiser (shipped, model:icub)"

@@ -29,7 +29,7 @@ import numpy as np
 
 from ..config import HeadConfig
 from ..errors import InputError
-from ..localiser.infer import Localiser
+from ..localiser.infer import DeepLocaliser
 from ..localiser.shipped import resolve_model
 from .baselines import LEFT, NOTHING, RIGHT, _toward_nearest_face
 from .env import EnvConfig
@@ -67,7 +67,7 @@ class BypassController:
         if not (math.isfinite(chunk_s) and 0.05 <= chunk_s <= 5.0):
             raise InputError(f"chunk_s must be in [0.05, 5] s, got {chunk_s!r}")
         self.path = resolve_model(model)
-        self.localiser = Localiser.load(self.path)
+        self.localiser = DeepLocaliser.load(self.path)
         self.chunk_s = float(chunk_s)
         self.pan_step_deg = float(pan_step_deg if pan_step_deg is not None else EnvConfig().pan_step_deg)
         self.min_confidence = float(min_confidence)
@@ -129,9 +129,9 @@ class BypassController:
             if r is None:
                 return NOTHING
             est, pan = r
-            target = float(np.clip(pan + est.azimuth_deg, self.limits.yaw_min_deg, self.limits.yaw_max_deg))
+            target = float(np.clip(pan + est.azimuth_ego_deg, self.limits.yaw_min_deg, self.limits.yaw_max_deg))
             self._target = target
-            self.estimates.append({"t": self._t_end, "azimuth_ego_deg": est.azimuth_deg, "pan_deg": pan,
+            self.estimates.append({"t": self._t_end, "azimuth_ego_deg": est.azimuth_ego_deg, "pan_deg": pan,
                                    "target_pan_deg": target, "confidence": est.confidence})
         if self._target is not None:
             d = self._target - float(percept.head[0])

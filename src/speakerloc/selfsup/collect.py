@@ -40,7 +40,7 @@ from .collector import (
     collect_scene,
 )
 from .config import LOG_NAME, SCENE_T_STRIDE, CollectConfig
-from .controllers import make_controller
+from .controllers import make_collection_controller
 from .geometry import box_direction, relative_direction
 from .quality import label_quality
 from .scenes import (
@@ -64,7 +64,7 @@ from .voices import (
 __all__ = [
     "TRAIN_CLIPS", "TEST_CLIPS", "TEST_SPEECH", "training_clips", "test_clips", "test_speech_files",
     "check_training_voices", "CollectConfig", "Collector", "CollectorState", "Evidence", "SceneResult",
-    "box_direction", "relative_direction", "collection_scene", "collect_scene", "collect", "make_controller",
+    "box_direction", "relative_direction", "collection_scene", "collect_scene", "collect", "make_collection_controller",
     "run_scene", "scene_task", "head_name", "read_log", "SCENE_T_STRIDE", "LOG_NAME", "DROP_REASONS",
     "DROPPED_AFTER_KEEP", "NO_TRUTH_REASON", "KIND", "body_head_name",
 ]
@@ -376,7 +376,7 @@ def collect(
         src.check(policy=policy)
     elif out.exists() and not overwrite:
         raise InputError(f"{out} already exists; pass --resume to continue it or --overwrite to replace it")
-    controller, ecfg = make_controller(policy, seed=seed)  # a bad policy fails before anything moves
+    controller, ecfg = make_collection_controller(policy, seed=seed)  # a bad policy fails before anything moves
     if attention is not None:
         ecfg = replace(ecfg, attention=attention)
     attention = ecfg.attention

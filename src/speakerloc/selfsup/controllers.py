@@ -9,10 +9,10 @@ from ..rl.baselines import controllers
 from ..rl.env import EnvConfig
 from ..rl.policy import PolicyController
 
-__all__ = ["make_controller"]
+__all__ = ["make_collection_controller"]
 
 
-def make_controller(spec: str = "scripted", *, seed: int = 0):
+def make_collection_controller(spec: str = "scripted", *, seed: int = 0):
     """A controller from a name (``"scripted"``, ``"random"``) or a trained policy's path.
 
     Returns

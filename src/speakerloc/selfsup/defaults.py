@@ -259,7 +259,7 @@ def write_recipe(out: Path, *, results: Path | None = None, dest: Path | None = 
     size, training result, the commands the build ran, the summed collection counts, the label
     quality of its training set (against the simulator's truth) and, when ``results`` (the
     JSON of ``benchmarks/selfsup.py``) exists, the measured evaluation."""
-    from ..localiser.infer import Localiser
+    from ..localiser.infer import DeepLocaliser
     from .dataset import Dataset
 
     out = Path(out)
@@ -271,7 +271,7 @@ def write_recipe(out: Path, *, results: Path | None = None, dest: Path | None = 
         cmds = out / f"{name}.commands.json"
         if not cmds.is_file():
             continue
-        loc = Localiser.load(mdir / f"{name}.pt")
+        loc = DeepLocaliser.load(mdir / f"{name}.pt")
         counts = {"onsets": 0, "kept": 0, "labelled": 0, "scenes": 0, "seconds": 0.0, "dropped": {}}
         for seed, _, _ in RECIPES[name]["collect"]:
             log = json.loads((out / f"{name}-s{seed}" / "collect.json").read_text())

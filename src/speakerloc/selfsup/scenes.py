@@ -19,7 +19,7 @@ from ..world.random_scene import make_scene
 from ..world.renderer import room_absorption
 from .collector import SceneResult, collect_scene
 from .config import SCENE_T_STRIDE, CollectConfig
-from .controllers import make_controller
+from .controllers import make_collection_controller
 from .quality import attach_truth
 from .voices import check_training_voices, training_clips
 
@@ -100,7 +100,7 @@ def scene_task(item) -> tuple:
     key = (spec["policy"], spec["seed"])
     if key not in _WORKER_CONTROLLERS:
         _WORKER_CONTROLLERS.clear()
-        _WORKER_CONTROLLERS[key] = make_controller(spec["policy"], seed=spec["seed"])
+        _WORKER_CONTROLLERS[key] = make_collection_controller(spec["policy"], seed=spec["seed"])
     controller, ecfg = _WORKER_CONTROLLERS[key]
     if spec.get("attention") is not None:
         ecfg = replace(ecfg, attention=AttentionConfig.from_dict(spec["attention"]))
