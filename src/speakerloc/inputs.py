@@ -8,6 +8,7 @@ opens the path.
 
 from __future__ import annotations
 
+import math
 import os
 import stat
 from pathlib import Path
@@ -47,3 +48,14 @@ def input_file(path, *, what: str, expected: str, error: type[InputError] = Inpu
             else "a socket" if stat.S_ISSOCK(mode) else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode)
             else "not a regular file")
     raise error(f"{what} {p} is {kind}; expected {expected} (a regular file)")
+
+
+def finite_number(value, name: str, *, unit: str = "degrees") -> float:
+    """``value`` as a finite float; an :class:`InputError` naming ``name`` (and ``unit``) otherwise."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be a number of {unit}, got {value!r}") from exc
+    if not math.isfinite(v):
+        raise InputError(f"{name} must be finite, got {v}")
+    return v

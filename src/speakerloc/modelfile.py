@@ -78,7 +78,7 @@ def load_weights(path, *, what: str, max_bytes: int = 256 << 20):
     ------
     ModelFileError, UnsafeModelFileError
     """
-    import torch
+    import torch  # lazy: about 1 s to import; this base module is imported by parts that never read a model
 
     path = Path(path)
     if not path.is_file():
@@ -99,7 +99,7 @@ def check_state_dict(state, expected: dict, *, path, what: str) -> None:
     ModelFileError
         Naming the first missing/extra key, wrong shape or non-finite tensor.
     """
-    import torch
+    import torch  # lazy: about 1 s to import; this base module is imported by parts that never read a model
 
     if not isinstance(state, dict):
         raise ModelFileError(f"{path}: the {what}'s weights are a {type(state).__name__}, expected a dict")

@@ -25,6 +25,12 @@ import os
 from collections.abc import Callable, Iterable, Iterator
 
 from .errors import InputError, SpeakerlocError
+from .rl.baselines import ScriptedController
+from .rl.bypass import BypassController
+from .rl.env import with_sync
+from .rl.evaluate import evaluate, merge
+from .rl.policy import PolicyController
+from .selfsup.collect import collect
 
 
 class ParallelError(SpeakerlocError):
@@ -48,7 +54,7 @@ def _ray(workers: int, address: str | None):
         # (read when ray is imported): keep our own workers on loopback.
         os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
     try:
-        import ray
+        import ray  # lazy: slow to import; only a parallel run needs it (see the module docstring)
     except ImportError as exc:  # pragma: no cover - ray is a dependency
         raise ParallelError("parallel runs need ray (pip install ray)") from exc
     if ray.is_initialized():
@@ -162,7 +168,6 @@ def collect_parallel(out, *, workers: int, address: str | None = None, retries: 
     ``collect`` writes serially for the same seed. ``retries``: runs of a scene after its worker
     died (see :func:`ray_map`).
     """
-    from .selfsup.collect import collect
 
     _check_workers(workers)
     if kw.get("robot", "sim") != "sim":
@@ -180,7 +185,6 @@ _WORKER_CONTROLLERS: dict = {}
 def _episode_task(item) -> dict:
     """Evaluate the controllers of ``spec`` on one episode (records kept, for :func:`merge`)."""
     episode, spec = item
-    from .rl.evaluate import evaluate
 
     key = repr(sorted((k, v) for k, v in spec.items() if k in ("names", "model", "bypass", "sync")))
     if key not in _WORKER_CONTROLLERS:
@@ -197,8 +201,6 @@ def build_controllers(spec: dict) -> tuple[dict, object]:
     """Controllers ``{name: controller}`` and the policy's env config from a picklable spec:
     ``names`` (policy, scripted, bypass), ``model`` (policy path or None), ``bypass`` (model spec),
     ``sync`` (the perception's who-is-talking measure; default the policy's own)."""
-    from .rl.baselines import ScriptedController
-    from .rl.policy import PolicyController
 
     pc = PolicyController(spec.get("model"))
     out: dict = {}
@@ -208,14 +210,11 @@ def build_controllers(spec: dict) -> tuple[dict, object]:
         elif n == "scripted":
             out[n] = ScriptedController()
         elif n == "bypass":
-            from .rl.bypass import BypassController
-
             out[n] = BypassController(spec["bypass"], pan_step_deg=pc.env_config.pan_step_deg)
         else:
             raise InputError(f"controller {n!r} cannot be evaluated in parallel (expected policy, scripted, bypass)")
     if spec.get("sync") is None:
         return out, pc.env_config
-    from .rl.env import with_sync
 
     return out, with_sync(pc.env_config, spec["sync"])
 
@@ -230,7 +229,6 @@ def evaluate_parallel(spec: dict, *, episodes: int, seed: int, workers: int, add
 
     Returns the merged ``{name: metrics}`` with every controller's per-episode ``records``.
     """
-    from .rl.evaluate import merge
 
     if "random" in spec["names"]:
         raise InputError("the random controller's generator runs across episodes; evaluate it serially "

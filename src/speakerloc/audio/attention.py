@@ -49,6 +49,7 @@ import numpy as np
 
 from ..config import FMAX_HZ, FMIN_HZ, FRAME_MS, N_BANDS, SR
 from ..errors import AudioInputError, InputError
+from ..inputs import finite_number
 from .attention_kernels import group_frame, map_frame
 from .attention_result import AttentionResult, MapFrame
 from .beams import BeamBank
@@ -70,16 +71,6 @@ FLOOR_RISE_DB = 0.5
 SILENCE_DB = -100.0
 #: Bands filtered and beamed together per frame: the compiled kernels' SIMD row width.
 BAND_GROUP = LANES
-
-
-def _check_pan(pan_deg, name: str = "pan_deg") -> float:
-    try:
-        p = float(pan_deg)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be a number of degrees, got {pan_deg!r}") from exc
-    if not np.isfinite(p):
-        raise InputError(f"{name} must be finite, got {p}")
-    return p
 
 
 def _wrap1(a: float) -> float:
@@ -245,7 +236,7 @@ class BayesianAzimuthMap:
                 f"frame has {frame.shape[1]} samples, expected exactly {self.frame_length} "
                 f"({self.frame_ms:g} ms at {self.sr} Hz)"
             )
-        pan = _check_pan(pan_deg)
+        pan = finite_number(pan_deg, "pan_deg")
         power, energy = self._frame_power(frame)
         if t is None:
             t = (self._n_frames + 0.5) * self.frame_length / self.sr
@@ -420,7 +411,7 @@ def _frame_length(frame_ms, sr: int, beams: BeamBank) -> int:
 def _pan_per_frame(pan_deg, n_frames: int) -> np.ndarray:
     p = np.asarray(pan_deg, dtype=np.float64) if not isinstance(pan_deg, (int, float)) else None
     if p is None or p.ndim == 0:
-        return np.full(n_frames, _check_pan(pan_deg))
+        return np.full(n_frames, finite_number(pan_deg, "pan_deg"))
     if p.ndim != 1 or p.size != n_frames:
         raise InputError(f"pan_deg must be a number or one value per frame ({n_frames}), got shape {p.shape}")
     if not np.all(np.isfinite(p)):

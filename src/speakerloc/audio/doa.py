@@ -59,6 +59,7 @@ import numpy as np
 
 from ..config import SPEED_OF_SOUND, SR
 from ..errors import AudioInputError, InputError
+from . import attention
 from .headmodel import FreeFieldHead, HeadModel, mirror_to_front, wrap_deg
 from .io import validate_audio, validate_sr
 
@@ -406,7 +407,7 @@ class _PyroomacousticsDoa(Localiser):
 
     def _doa_for(self, sr: int):
         if sr not in self._doa:
-            import pyroomacoustics as pra
+            import pyroomacoustics as pra  # lazy: 0.26 s to import, needed by srp-phat/music only
 
             d = self.mic_distance_m / 2
             mics = np.array([[0.0, 0.0], [d, -d]])  # columns: left (+y), right (-y)
@@ -441,7 +442,7 @@ class _PyroomacousticsDoa(Localiser):
         return np.asarray(doa.grid.values, dtype=np.float64)
 
     def _locate(self, y, sr, pan_deg):
-        import pyroomacoustics as pra
+        import pyroomacoustics as pra  # lazy: 0.26 s to import, needed by srp-phat/music only
 
         if y.shape[1] < 2 * self.nfft:
             raise AudioInputError(
@@ -510,12 +511,6 @@ class BayesMap(Localiser):
         self.options = options
 
     def _locate(self, y, sr, pan_deg):
-        try:
-            from . import attention
-        except ImportError as exc:  # the module is written by another part of the project
-            raise InputError(
-                f"the 'bayes' localiser needs speakerloc.audio.attention, which cannot be imported: {exc}"
-            ) from exc
         try:
             az = attention.estimate_azimuth(y, sr, head_model=self.head_model, **self.options)
         except TypeError as exc:

@@ -22,6 +22,7 @@ import numpy as np
 from ..angles import mirror_to_front, wrap_deg  # noqa: F401  (re-exported: the historical home)
 from ..config import MIC_DISTANCE_M, SPEED_OF_SOUND
 from ..errors import HeadModelError
+from .hrir import interaural_delays, load_sofa
 
 
 class HeadModel:
@@ -139,7 +140,6 @@ class MeasuredHead(HeadModel):
     @classmethod
     def from_hrir(cls, hrirs) -> MeasuredHead:
         """Build from an :class:`speakerloc.audio.hrir.HRIRSet` (its horizontal plane, front)."""
-        from .hrir import interaural_delays
 
         sub = hrirs.horizontal_front()
         return cls(sub.azimuth_deg, interaural_delays(sub.ir, sub.sr), source=sub.name)
@@ -147,7 +147,6 @@ class MeasuredHead(HeadModel):
     @classmethod
     def from_sofa(cls, path) -> MeasuredHead:
         """Build from a SOFA HRIR/BRIR file's own interaural delays."""
-        from .hrir import load_sofa
 
         return cls.from_hrir(load_sofa(path))
 

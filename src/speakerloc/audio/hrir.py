@@ -181,7 +181,7 @@ def load_sofa(path, *, check_sign: bool = True) -> HRIRSet:
     HeadModelError
         The file is missing, unreadable, or not a two-receiver impulse-response set.
     """
-    import sofar
+    import sofar  # lazy: 0.14 s to import, needed only to read a SOFA file
 
     path = input_file(path, what="SOFA file", expected="a .sofa HRIR/BRIR set", error=HeadModelError)
     if not _is_hdf5(path):

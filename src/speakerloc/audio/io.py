@@ -11,8 +11,10 @@ from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
+import soundfile as sf
 from scipy import signal
 
+from ..atomic import atomic_path
 from ..config import SR
 from ..errors import AudioInputError
 from ..inputs import input_file
@@ -138,7 +140,6 @@ def load_audio(
     y : ndarray, shape (channels, samples)
     sr : int
     """
-    import soundfile as sf
 
     path = input_file(path, what="audio file", expected="a WAV or FLAC file", error=AudioInputError)
     try:
@@ -187,7 +188,6 @@ def audio_info(path, *, channels: int | None = None) -> AudioInfo:
     AudioInputError
         Missing, a FIFO or directory, unreadable, empty, an unsupported rate or channel count.
     """
-    import soundfile as sf
 
     path = input_file(path, what="audio file", expected="a WAV or FLAC file", error=AudioInputError)
     try:
@@ -238,7 +238,6 @@ def iter_audio_blocks(path, *, sr: int | None = None, block_s: float = 10.0,
     AudioInputError
         Unreadable file, or NaN/inf samples (raised at the block holding them).
     """
-    import soundfile as sf
 
     info = audio_info(path) if info is None else info
     sr_out = info.sr if sr is None else validate_sr(sr)
@@ -281,9 +280,7 @@ def iter_audio_blocks(path, *, sr: int | None = None, block_s: float = 10.0,
 
 def save_audio(path, y, sr: int) -> Path:
     """Write ``(channels, samples)`` float audio as 24-bit PCM WAV, atomically."""
-    import soundfile as sf
 
-    from ..atomic import atomic_path
 
     y = validate_audio(y, sr, channels=None)
     path = Path(path)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy import signal
+from scipy.spatial import cKDTree
 
 from ..errors import AudioInputError
 from .hrir import HRIRSet
@@ -70,7 +71,6 @@ def diffuse_field_spectra(hrirs: HRIRSet, freqs_hz) -> tuple[np.ndarray, np.ndar
     cross : ndarray, shape (bins,), complex
         Cross-spectrum E[L R*] between the ears.
     """
-    from scipy.spatial import cKDTree
 
     az, el = np.deg2rad(hrirs.azimuth_deg), np.deg2rad(hrirs.elevation_deg)
     v = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=-1)

@@ -27,6 +27,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import soundfile as sf
 from scipy import signal
 
 from ..atomic import atomic_path, write_json
@@ -120,8 +121,6 @@ class AttendedVoice:
         self.sr_in: int | None = None
 
     def _open(self, sr: int) -> None:
-        import soundfile as sf
-
         self.sr_in = int(sr)
         factor = self.sr_in // OUT_SR if self.sr_in % OUT_SR == 0 else 1
         self._dec = _Decimator(factor)

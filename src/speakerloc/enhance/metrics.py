@@ -19,7 +19,10 @@ from __future__ import annotations
 import re
 from functools import lru_cache
 
+import jiwer
 import numpy as np
+from pocketsphinx import Decoder
+from pystoi import stoi as _stoi
 
 from ..audio.io import resample, validate_audio, validate_sr
 from ..errors import AudioInputError
@@ -41,7 +44,7 @@ def _pair(ref, est, name: str) -> tuple[np.ndarray, np.ndarray]:
 
 def si_sdr(ref, est) -> float:
     """SI-SDR (dB) of ``est`` against ``ref`` (both mono, same length), by ``fast_bss_eval``."""
-    import fast_bss_eval
+    import fast_bss_eval  # lazy: 1.3 s to import (it loads torch), needed by si_sdr only
 
     r, e = _pair(ref, est, "SI-SDR")
     return float(fast_bss_eval.si_sdr(r[None, :], e[None, :], zero_mean=True)[0])
@@ -49,7 +52,6 @@ def si_sdr(ref, est) -> float:
 
 def stoi(ref, est, sr: int) -> float:
     """STOI (0..1) of ``est`` against the clean ``ref`` (``pystoi``, resampled to 10 kHz inside)."""
-    from pystoi import stoi as _stoi
 
     r, e = _pair(ref, est, "STOI")
     return float(_stoi(r, e, validate_sr(sr), extended=False))
@@ -82,8 +84,6 @@ ASR_SR = 16_000
 
 @lru_cache(maxsize=1)
 def _decoder():
-    from pocketsphinx import Decoder
-
     return Decoder(samprate=ASR_SR, loglevel="FATAL")
 
 
@@ -111,7 +111,6 @@ def normalise_text(s: str) -> str:
 
 def wer(reference: str, hypothesis: str) -> float:
     """Word error rate of ``hypothesis`` against ``reference`` (``jiwer``), after :func:`normalise_text`."""
-    import jiwer
 
     r, h = normalise_text(reference), normalise_text(hypothesis)
     if not r:

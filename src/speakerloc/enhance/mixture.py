@@ -12,8 +12,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import signal
 
+from ..data import noise_files
 from ..errors import InputError
+from ..world.acoustics import SceneAudio, make_renderer
+from ..world.scene import Person, Room, Scene
+from ..world.voices import load_noise, load_voice
 
 #: Reflections (ms after the direct path) kept in the early target image.
 EARLY_MS = 50.0
@@ -86,9 +91,6 @@ def two_talker_mixture(
     duration_s : float, optional
         Length (s); default the target's voiced length plus 0.3 s.
     """
-    from ..world.acoustics import SceneAudio, make_renderer
-    from ..world.scene import Person, Room, Scene
-    from ..world.voices import load_voice
 
     if abs(float(target_azimuth) - float(interferer_azimuth)) < 1e-9:
         raise InputError("target and interferer must come from different directions")
@@ -102,9 +104,6 @@ def two_talker_mixture(
     )
     noise, offsets = (), ()
     if snr_db is not None:
-        from ..data import noise_files
-        from ..world.voices import load_noise
-
         rng = np.random.default_rng(seed)
         noise = tuple(load_noise(p, sr=sr) for p in noise_files())
         r = int(rng.integers(0, len(noise)))
@@ -144,7 +143,6 @@ def two_talker_mixture(
 
 def _early_image(dry: np.ndarray, h: np.ndarray, sr: int) -> np.ndarray:
     """``dry`` through the response ``h`` (2, taps) cut :data:`EARLY_MS` ms after its direct path."""
-    from scipy import signal
 
     env = np.max(np.abs(h), axis=0)
     t0 = int(np.argmax(env >= 0.1 * env.max()))

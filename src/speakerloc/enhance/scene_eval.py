@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..audio.headmodel import wrap_deg
+from ..world.acoustics import SceneAudio, make_renderer
 from .attended import OUT_SR, _Decimator
 from .core import EnhanceConfig, enhance
 from .metrics import si_sdr
@@ -46,7 +47,6 @@ def score_in_scene(scene, out, ears, sr_out: int, head_track, steer_t, steer_az,
     sr_in : int
         The scene's rate (the images are rendered there, then decimated like the ears).
     """
-    from ..world.acoustics import SceneAudio, make_renderer
 
     n = out.size
     factor = sr_in // sr_out

@@ -65,7 +65,6 @@ def make_robot(kind: str, *, prefix: str = "/icub", seed: int = 0, scene=None, d
         (a RobotError) The YARP network or the robot's ports are not there.
     """
     if kind == "sim":
-
         if scene is None:
             if not (math.isfinite(duration_s) and duration_s > 0):
                 raise InputError(f"duration_s must be a positive number of seconds, got {duration_s!r}")
@@ -76,7 +75,6 @@ def make_robot(kind: str, *, prefix: str = "/icub", seed: int = 0, scene=None, d
             return SimRobot(scene, head=head, render_audio=render_audio, camera=camera, limits=limits,
                             pan_deg=pan_deg, tilt_deg=tilt_deg)
     if kind == "yarp":
-
         return YarpRobot(prefix, transport=transport, host=host, port=port, timeout=timeout, limits=limits,
                          camera=camera, face_detector=make_face_detector(face_detector), **yarp_options)
     raise InputError(f"robot {kind!r}: expected one of {ROBOTS}")

@@ -23,6 +23,7 @@ import math
 
 import numpy as np
 
+from ..audio.headmodel import FreeFieldHead
 from ..config import CameraConfig, HeadConfig
 from ..errors import InputError, RobotError
 from ..world.acoustics import Renderer, SceneAudio, make_renderer
@@ -179,8 +180,6 @@ class SimRobot:
     def head_model(self):
         """ITD model of the simulated head (free-field pair or the measured set's own ITDs)."""
         if self._renderer is None:
-            from ..audio.headmodel import FreeFieldHead
-
             return FreeFieldHead()
         return self._renderer.head_model()
 

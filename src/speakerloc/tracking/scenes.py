@@ -18,6 +18,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import signal
 
+from ..audio.attention import BayesianAzimuthMap
+from ..audio.multisource import TRACKING_THRESHOLD, MultiSourceMap
+from ..audio.render import diffuse_noise, mix_at_snr
 from ..errors import InputError
 from .metrics import identity_switches, ospa
 from .tracker import TalkerTracker
@@ -95,7 +98,6 @@ def render_scene(scene: Scene, hrirs, speech, noise, *, rng=0, block: int = 1024
     -------
     ndarray, shape (2, samples), channel 0 = left.
     """
-    from ..audio.render import diffuse_noise, mix_at_snr
 
     if len(speech) < len(scene.talkers):
         raise InputError(f"need one speech recording per talker ({len(scene.talkers)}), got {len(speech)}")
@@ -168,8 +170,6 @@ def track_audio(y, sr: int, pan_at, *, head_model=None, method: str = "multi", n
     progress : callable, optional
         ``progress(done, total)`` in frames.
     """
-    from ..audio.attention import BayesianAzimuthMap
-    from ..audio.multisource import TRACKING_THRESHOLD, MultiSourceMap
 
     tr = tracker if tracker is not None else TalkerTracker()
     tr.reset()

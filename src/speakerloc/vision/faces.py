@@ -21,6 +21,8 @@ import importlib.util
 from functools import lru_cache
 from pathlib import Path
 
+import cv2
+import dlib
 import numpy as np
 
 from ..errors import InputError, VideoInputError
@@ -56,7 +58,6 @@ def letterbox(img: np.ndarray, size: tuple[int, int], *, pad_value: int = 0):
         ``(x, y)`` of the input's top-left corner in the output. A point ``p`` of the input is at
         ``p * scale + offset`` in the output.
     """
-    import cv2
 
     tw, th = int(size[0]), int(size[1])
     if tw <= 0 or th <= 0:
@@ -138,8 +139,6 @@ class DlibBackend(FaceBackend):
         return [first] if second <= 1.25 * first else [first, second]
 
     def detect(self, img: np.ndarray) -> np.ndarray:
-        import cv2
-
         gray = img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
         h, w = gray.shape
         for height in self.detect_heights(h):
@@ -161,14 +160,11 @@ class DlibBackend(FaceBackend):
         return b[np.argsort(-b[:, 2] * b[:, 3])]
 
     def landmarks(self, img: np.ndarray, box) -> np.ndarray:
-        import dlib
-
         x, y, w, h = (float(v) for v in box)
         s = self.landmark_width / w if self.landmark_width and w < self.landmark_width else 1.0
         if s > 1.0:
             # dlib returns integer pixel positions: on a small face the inner lips open by a few
             # pixels only, so predict on an upscaled crop and map back for sub-pixel precision
-            import cv2
 
             m = 0.3 * max(w, h)
             H, W = img.shape[:2]
@@ -191,8 +187,6 @@ class DlibBackend(FaceBackend):
 
 @lru_cache(maxsize=1)
 def _dlib_models():
-    import dlib
-
     return dlib.get_frontal_face_detector(), dlib.shape_predictor(str(model_path()))
 
 

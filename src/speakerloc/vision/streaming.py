@@ -9,10 +9,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import cv2
 import numpy as np
 
 from ..errors import InputError
+from .faces import make_backend
 from .frames import Face
+from .mouth import inter_ocular, mouth_area
+from .tracks import TrackState, box_iou, match_detections
 
 __all__ = ["StreamingFaceTracker", "make_face_detector"]
 
@@ -46,8 +50,6 @@ class StreamingFaceTracker:
     """
 
     def __init__(self, backend="dlib", *, detect_every: int = 5, max_faces: int = 8, max_missed: int = 3):
-        from .faces import make_backend
-
         for name, v, lo in (("detect_every", detect_every, 1), ("max_faces", max_faces, 1),
                             ("max_missed", max_missed, 0)):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
@@ -73,10 +75,7 @@ class StreamingFaceTracker:
         InputError
             Not an ``(H, W, 3)`` uint8 image.
         """
-        import cv2
 
-        from .mouth import inter_ocular, mouth_area
-        from .tracks import TrackState, box_iou, match_detections
 
         rgb = np.asarray(image)
         if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:

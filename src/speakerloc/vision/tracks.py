@@ -20,12 +20,14 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from ..atomic import atomic_path
 from ..errors import InputError, VideoInputError
 from .faces import DETECT_HEIGHT, FaceBackend, make_backend
 from .mouth import inter_ocular, mouth_area
+from .video import iter_frames, probe
 
 #: Bumped whenever the extraction changes its output; part of the cache key.
 EXTRACTOR_VERSION = "2"
@@ -262,7 +264,6 @@ def track_faces(
     -------
     FaceTracks
     """
-    import cv2
 
     if int(detect_every) < 1:
         raise InputError(f"detect_every must be >= 1, got {detect_every}")
@@ -385,7 +386,6 @@ def extract_face_tracks(
     VideoInputError
         Missing, unreadable or corrupt file; no video frame.
     """
-    from .video import iter_frames, probe
 
     info = probe(video_path)
     return track_faces(

@@ -14,10 +14,13 @@ from __future__ import annotations
 import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
 
+from ..atomic import atomic_path
+from ..audio.io import load_audio, resample, validate_audio
 from ..errors import AudioInputError, TruncatedInputWarning, VideoInputError
 from ..inputs import input_file
 
@@ -56,7 +59,7 @@ class VideoInfo:
 
 
 def _open(path):
-    import av
+    import av  # lazy: 0.05 s to import, needed only to open a video (world imports this module)
 
     path = input_file(path, what="video file", expected="a video file, e.g. .mp4/.mpg", error=VideoInputError)
     try:
@@ -213,7 +216,6 @@ def read_audio(path, *, sr: int | None = None) -> tuple[np.ndarray, int, float]:
     VideoInputError
         The file cannot be opened at all.
     """
-    from ..audio.io import load_audio, resample, validate_audio
 
     path = Path(path)
     if path.suffix.lower() in {".wav", ".flac", ".ogg"}:
@@ -320,7 +322,6 @@ def strip_audio(src, dst) -> Path:
 
     Useful to build a "video without audio" input. Written atomically (:mod:`speakerloc.atomic`).
     """
-    from ..atomic import atomic_path
 
     dst = Path(dst)
     _, frames = read_frames(src)
@@ -344,9 +345,8 @@ def write_video(
     MPEG-4 Part 2 video (``mpeg4``, no extra codec needed) and AAC audio. Not atomic by itself;
     callers that need it write through :func:`speakerloc.atomic.atomic_path`.
     """
-    from fractions import Fraction
 
-    import av
+    import av  # lazy: 0.05 s to import, needed only to open a video (world imports this module)
 
     frames = np.asarray(frames)
     if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:

@@ -20,18 +20,9 @@ import numpy as np
 
 from ..config import HeadConfig
 from ..errors import HeadLimitWarning, InputError
+from ..inputs import finite_number
 
 __all__ = ["HeadKinematics", "HeadLimitWarning", "clamp_pose"]
-
-
-def _finite(name: str, value) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be a number of degrees, got {value!r}") from exc
-    if not math.isfinite(v):
-        raise InputError(f"{name} must be finite, got {v}")
-    return v
 
 
 def validate_limits(limits: HeadConfig) -> HeadConfig:
@@ -53,8 +44,8 @@ def validate_limits(limits: HeadConfig) -> HeadConfig:
 
 def clamp_pose(pan_deg: float, tilt_deg: float, limits: HeadConfig, *, warn: bool = True) -> tuple[float, float]:
     """Clamp a pose to the neck limits; warn (:class:`HeadLimitWarning`) when it had to."""
-    pan = _finite("pan_deg", pan_deg)
-    tilt = _finite("tilt_deg", tilt_deg)
+    pan = finite_number(pan_deg, "pan_deg")
+    tilt = finite_number(tilt_deg, "tilt_deg")
     cp = min(max(pan, limits.yaw_min_deg), limits.yaw_max_deg)
     ct = min(max(tilt, limits.pitch_min_deg), limits.pitch_max_deg)
     if warn and (cp != pan or ct != tilt):
@@ -122,7 +113,7 @@ class HeadKinematics:
 
         ``t`` must not be earlier than the previous command. Returns the clamped target.
         """
-        t = _finite("t", t)
+        t = finite_number(t, "t", unit="seconds")
         if t < self._t[0] or (len(self._t) > 1 and t < self._command_t):
             raise InputError(f"head command at t={t:.3f} s is earlier than the previous command")
         target = clamp_pose(pan_deg, tilt_deg, self.limits)

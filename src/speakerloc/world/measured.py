@@ -25,7 +25,6 @@ from .scene import Scene
 
 @lru_cache(maxsize=8)
 def _load_sofa_cached(path: str, sr: int) -> HRIRSet:
-
     with warnings.catch_warnings():
         # Surrey's clockwise labels are corrected by load_sofa; the warning is for humans
         warnings.simplefilter("ignore", SofaConventionWarning)
