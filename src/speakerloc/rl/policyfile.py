@@ -157,7 +157,7 @@ def build_algo(cfg, env, *, seed=None, verbose: int = 0, n_steps: int | None = N
 
     model = _build_algo(DQN, PPO, cfg, env, seed=seed, verbose=verbose, n_steps=n_steps,
                         batch_size=batch_size, buffer_size=buffer_size)
-    # SB3's default logger makes an empty /tmp/SB3-<date> folder at every learn(); log to stdout only
+    # SB3's default logger makes an empty SB3-<date> folder in the temp dir at every learn(); log to stdout only
     from stable_baselines3.common.logger import HumanOutputFormat, Logger
 
     model.set_logger(Logger(None, [HumanOutputFormat(sys.stdout)] if verbose else []))
