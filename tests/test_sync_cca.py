@@ -20,6 +20,7 @@ from speakerloc.sync.evaluate import (
     pool,
     run_teacher,
     score,
+    unseen_voice_fpr,
 )
 from speakerloc.sync.features import band_envelopes, mouth_features
 from speakerloc.sync.model import SyncModel, default_model, sync_lag_curve
@@ -50,7 +51,7 @@ def test_heldout_lrs2_composites_beat_the_paper(clips):
         paper.append(score(sc, run_teacher(sc, "paper")))
     s, p = pool(sync), pool(paper)
     assert s["n_talk"] >= 30
-    # measured: ranked 0.825 vs 0.80, named 0.40 vs 0.25, wrong 0 vs 0
+    # measured: ranked 0.80 vs 0.80, named 0.45 vs 0.25, wrong 0 vs 0
     assert s["ranked_right"] >= 0.8 and s["ranked_right"] >= p["ranked_right"], (s, p)
     assert s["named_right"] >= p["named_right"] + 0.1 and s["named_wrong"] <= 0.03, (s, p)
 
@@ -62,6 +63,15 @@ def test_calibrated_on_mismatched_heldout_pairs(clips):
     res = mismatched_fpr(vox, default_model(), hop_s=1.0)
     assert res["n"] >= 250
     assert res["sync"] <= 0.05, res  # measured 0.015
+
+
+def test_decision_rarely_names_a_face_for_an_unseen_voice(clips):
+    """Two VoxCeleb2 faces, both moving, while a third VoxCeleb2 clip's voice talks: the sequential
+    decision (GRID-tuned defaults) names one of the faces in <= 5 % of the reads."""
+    vox = [c for k, c in clips.items() if k.startswith("voxceleb2/")]
+    res = unseen_voice_fpr(vox, default_model(), n_scenes=4, seed=5)
+    assert res["n"] >= 60
+    assert res["named"] <= 0.05, res  # measured 0.010
 
 
 def test_lag_tracker_finds_a_known_offset(clips):
@@ -80,7 +90,7 @@ def test_lag_tracker_finds_a_known_offset(clips):
 
 
 def test_hmm_names_a_steady_talker_and_nobody_in_silence():
-    hmm = SpeakerHMM(hop_s=0.2, window_s=2.0)
+    hmm = SpeakerHMM(hop_s=0.2)  # over the default 1 s evidence windows
     d = None
     for _ in range(30):
         d = hmm.update({1: 2.0, 2: 0.1})

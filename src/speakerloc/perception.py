@@ -339,7 +339,7 @@ class Perception:
         if self.sync == "cca":
             from .sync.decision import SpeakerHMM
 
-            self._hmm = SpeakerHMM(window_s=self.window_s)
+            self._hmm = SpeakerHMM(window_s=self._evidence_s())
         self._was_active = False
         self._last = None
 
@@ -471,6 +471,7 @@ class Perception:
 
         rc: dict[int, tuple[float, bool]] = {}
         z: dict[int, float | None] = {}
+        ew = self._evidence_s()
         y = np.concatenate(list(self._audio), axis=1) if self._audio else np.zeros((2, 0))
         ok_audio = y.shape[1] >= int(0.25 * self._env_sr) and bool(np.any(y))
         envs = None
@@ -493,10 +494,18 @@ class Perception:
                 feats = mouth_features(bt, np.stack(list(buf.lm)))
             else:
                 feats = area_features(bt, np.fromiter(buf.a, float))
+            # the evidence window (the last EVIDENCE_WINDOW_S of the buffer): less smeared
+            # across a turn change; the decision integrates the windows
+            keep = bt >= t_end - ew - 1e-9
+            if keep.sum() < 10:
+                rc[tid] = (0.0, False)
+                z[tid] = None
+                continue
+            bt, feats = bt[keep], feats[keep]
             tr = self._lags.get(tid)
             if tr is None:
                 tr = self._lags[tid] = LagTracker(max_lag_s=self.max_lag_s, prior_lag_s=self.lag_s,
-                                                  holdout_s=self.window_s)
+                                                  holdout_s=ew)
             lag = self.lag_s
             if self.max_lag_s > 0:
                 lag = tr.update(t_end, *sync_lag_curve(self._sync_model, bt, feats, envs[k], rate, e0, tr.lags))
@@ -505,6 +514,12 @@ class Perception:
             z[tid] = z_score(res.r, res.n_eff) if res.defined else None
         speaker = self._hmm.update(z, dt=None if self._last is None else max(1e-3, t_end - self._last.t))
         return rc, speaker
+
+    def _evidence_s(self) -> float:
+        """The ``"cca"`` synchrony window (s): the decision's, within the R_corr window."""
+        from .sync.decision import EVIDENCE_WINDOW_S
+
+        return min(self.window_s, EVIDENCE_WINDOW_S)
 
     def _itd_model(self):
         if self._head_model is None:

@@ -28,14 +28,22 @@ import numpy as np
 from ..errors import InputError
 
 #: Mean z of a talking face in a window, the mean turn length (s), the confidence to name a
-#: face, and the evidence gain (tempering ``gain * hop / window``). Chosen on 2- and 3-face
-#: composites of clips of the held-out families with a model fitted on GRID (``benchmarks/mouth.py``):
-#: gain 2 doubles the named-right rate of gain 1 at < 1 % wrong faces; gain 4 names more but
-#: wrong faces reach 1-4 %.
+#: face, the evidence gain (tempering ``gain * hop / window``) and the synchrony window the
+#: evidence is computed over (s). Tuned on the training family only (``benchmarks/mouth.py
+#: --teacher``): GRID's clips in two halves, 2- and 3-face composites of one half scored with a
+#: model fitted on the other, the setting naming the most right faces among those naming no wrong
+#: one (the same search picks each fold's setting in the benchmark). Held out (LRS2, retalking,
+#: VoxCeleb2 composites, GRID-fitted model) the 1 s evidence names the right face in 0.42 / 0.14 of
+#: the 2 s windows (2 / 3 faces) against 0.28 / 0.11 with the same decision over 2 s windows, at 0
+#: wrong, and the delay after a turn change drops from 4.1 / 5.1 to 3.0 / 4.5 s: a 1 s window is
+#: less smeared across a turn change, and the forward filter integrates the rest. Settings tuned
+#: in-sample (the model fitted on the same clips) named more on the training family but 4.5 % wrong
+#: faces on held-out 3-face composites.
 MU = 1.5
 TURN_S = 4.0
 CONFIDENCE = 0.9
 GAIN = 2.0
+EVIDENCE_WINDOW_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -80,7 +88,7 @@ class SpeakerHMM:
         Multiplies the tempering ``hop / window`` (1 = count each window's samples once).
     """
 
-    def __init__(self, *, hop_s: float = 0.2, window_s: float = 2.0, mu: float = MU, turn_s: float = TURN_S,
+    def __init__(self, *, hop_s: float = 0.2, window_s: float = EVIDENCE_WINDOW_S, mu: float = MU, turn_s: float = TURN_S,
                  confidence: float = CONFIDENCE, gain: float = GAIN):
         for k, v in (("hop_s", hop_s), ("window_s", window_s), ("mu", mu), ("turn_s", turn_s)):
             if not (math.isfinite(v) and v > 0):

@@ -12,13 +12,17 @@ acoustics, head model and diffuse noise at a given RT60 and SNR, each face at it
 
 - ``"paper"``: the paper's R_corr, lag 0, independent windows (:func:`~speakerloc.sync.r_corr_env`),
   named = largest r with calibrated p < 0.05;
-- ``"sync"``: the canonical-correlation synchrony (:mod:`~speakerloc.sync.model`) at each face's
-  tracked lag (:class:`~speakerloc.sync.LagTracker`), on the beam steered at the face when the
-  audio is binaural, then the :class:`~speakerloc.sync.decision.SpeakerHMM`;
+- ``"lagged"``: the same at each face's tracked lag (no holdout; Perception's default);
+- ``"sync"``: the canonical-correlation synchrony (:mod:`~speakerloc.sync.model`) over 1 s windows
+  (:data:`~speakerloc.sync.decision.EVIDENCE_WINDOW_S`) at each face's tracked lag
+  (:class:`~speakerloc.sync.LagTracker`, held out one window), on the beam steered at the face
+  when the audio is binaural, then the :class:`~speakerloc.sync.decision.SpeakerHMM`;
 
 and :func:`score` reads the answers at the end of 2 s windows tiling each turn: right face
-named, wrong face named, right face ranked first, "nobody" in the gaps, and the delay from a turn
-change to the first right answer.
+named, wrong face named, right face ranked first (by the window's synchrony, and by the
+decision's posterior), "nobody" in the gaps, and the delay from a turn change to the first right
+answer. :func:`mismatched_fpr` and :func:`unseen_voice_fpr` measure the calibration on
+non-matching audio (per window, and of the decision).
 """
 
 from __future__ import annotations
@@ -30,10 +34,10 @@ import numpy as np
 
 from ..audio.envelope import hilbert_envelope
 from ..errors import InputError
-from .decision import SpeakerHMM, z_score
+from .decision import EVIDENCE_WINDOW_S, SpeakerHMM, z_score
 from .features import band_envelopes, mouth_features
 from .model import SyncModel, fit_sync_model, sync_lag_curve, sync_window
-from .paper import LagTracker, estimate_lag, r_corr_env
+from .paper import LagTracker, estimate_lag, lag_curve, r_corr_env
 
 SR = 16_000
 FPS = 25.0
@@ -235,48 +239,73 @@ def binaural(scene: AVScene, *, rt60_s: float, snr_db: float | None, distance_m:
 @dataclass
 class Trace:
     """Per step of a replay: ``t`` (s), ``who`` (face named or None), ``best`` (the face ranked first
-    by this window's synchrony), ``conf`` (the decision's confidence)."""
+    by this window's synchrony), ``conf`` (the decision's confidence), ``ranked`` (the face the
+    decision ranks first, its posterior's maximum over the faces; the window's ``best`` for the
+    paper's teachers)."""
 
     t: list = field(default_factory=list)
     who: list = field(default_factory=list)
     best: list = field(default_factory=list)
     conf: list = field(default_factory=list)
+    ranked: list = field(default_factory=list)
 
 
 def run_teacher(scene: AVScene, method: str, *, model: SyncModel | None = None, window_s: float = 2.0,
                 hop_s: float = 0.2, alpha: float = 0.05, beam: bool = True, hmm: SpeakerHMM | None = None,
-                track_lag: bool = True, mu: float | None = None) -> Trace:
-    """Replay ``scene`` in steps of ``hop_s`` and record each step's answer (module docstring)."""
-    if method not in ("paper", "sync"):
-        raise InputError(f"method must be 'paper' or 'sync', got {method!r}")
+                track_lag: bool = True, mu: float | None = None, evidence_s: float = EVIDENCE_WINDOW_S,
+                lag_holdout_s: float = EVIDENCE_WINDOW_S) -> Trace:
+    """Replay ``scene`` in steps of ``hop_s`` and record each step's answer (module docstring).
+
+    ``window_s`` is the paper's window; the ``"sync"`` teacher's evidence is computed over
+    ``evidence_s`` (s) and integrated by the decision (its answers are still read at the ends of
+    the 2 s scoring windows). ``lag_holdout_s`` is the lag trackers' holdout for ``"sync"``.
+    """
+    if method not in ("paper", "lagged", "sync"):
+        raise InputError(f"method must be 'paper', 'lagged' or 'sync', got {method!r}")
     tr = Trace()
     K = len(scene.feats)
     t_end = scene.audio.shape[1] / scene.sr
     steps = np.arange(hop_s, t_end + 1e-9, hop_s)
-    if method == "paper":
+    if method in ("paper", "lagged"):
         env, rate, off = hilbert_envelope(scene.audio, scene.sr)
+        # "lagged": Perception's default, each face's lag followed without a holdout
+        trackers = [LagTracker() for _ in range(K)]
         for te in steps:
+            sel = (scene.times >= te - window_s - 1e-9) & (scene.times < te - 1e-9)
+            lags = [0.0] * K
+            if method == "lagged" and sel.sum() >= 10:
+                lags = [trackers[k].update(te, *lag_curve(scene.times[sel], scene.area[k][sel], env, rate, off,
+                                                          trackers[k].lags)) for k in range(K)]
             if te < window_s - 1e-9:
                 continue
-            sel = (scene.times >= te - window_s - 1e-9) & (scene.times < te - 1e-9)
-            rs = [r_corr_env(scene.times[sel], scene.area[k][sel], env, rate, off) for k in range(K)]
+            rs = [r_corr_env(scene.times[sel], scene.area[k][sel], env, rate, off, lag_s=lags[k]) for k in range(K)]
             best = max(range(K), key=lambda k: rs[k].r if rs[k].defined else -np.inf)
             named = best if rs[best].defined and rs[best].r > 0 and rs[best].p_calibrated < alpha else None
             tr.t.append(float(te))
             tr.who.append(named)
             tr.best.append(best if rs[best].defined else None)
             tr.conf.append(1.0 - rs[best].p_calibrated)
+            tr.ranked.append(tr.best[-1])
         return tr
     if model is None:
         raise InputError("method 'sync' needs a SyncModel")
-    steps_z = sync_evidence(scene, model, window_s=window_s, hop_s=hop_s, beam=beam, track_lag=track_lag)
-    hmm = hmm if hmm is not None else SpeakerHMM(hop_s=hop_s, window_s=window_s, **({"mu": mu} if mu else {}))
+    steps_z = sync_evidence(scene, model, window_s=evidence_s, hop_s=hop_s, beam=beam, track_lag=track_lag,
+                            lag_holdout_s=lag_holdout_s)
+    hmm = hmm if hmm is not None else SpeakerHMM(hop_s=hop_s, window_s=evidence_s, **({"mu": mu} if mu else {}))
     return decide(steps_z, hmm, window_s=window_s)
 
 
-def sync_evidence(scene: AVScene, model: SyncModel, *, window_s: float = 2.0, hop_s: float = 0.2,
-                  beam: bool = True, track_lag: bool = True) -> list:
-    """``[(t, {face: z or None}), ...]``: each step's synchrony z of every face (tracked lag, beam)."""
+def sync_evidence(scene: AVScene, model: SyncModel, *, window_s: float = EVIDENCE_WINDOW_S, hop_s: float = 0.2,
+                  beam: bool = True, track_lag: bool = True, lag_holdout_s: float = EVIDENCE_WINDOW_S) -> list:
+    """``[(t, {face: z or None}), ...]``: each step's synchrony z of every face (tracked lag, beam).
+
+    Each face's lag tracker takes a window's curve only once the window has passed
+    (``lag_holdout_s`` = the window), so the z read at the tracked lag keeps the null of a single
+    lag. Taking every curve at once (0) ranks the right face first a little more often on the
+    held-out composites (0.84 vs 0.79 of the 1 s windows), but with it a decision (mu 1, gain 4,
+    turns of 2 s) named a face while an unseen voice talked in 6 % of the reads on GRID and 6-8 %
+    on the other families, against 3 % held out (:func:`unseen_voice_fpr`).
+    """
     K = len(scene.feats)
     t_end = scene.audio.shape[1] / scene.sr
     envs = []
@@ -285,7 +314,7 @@ def sync_evidence(scene: AVScene, model: SyncModel, *, window_s: float = 2.0, ho
         if beam and scene.binaural:
             itd = float(scene.meta["head_model"].itd(scene.azimuths[k]))
         envs.append(band_envelopes(scene.audio, scene.sr, itd_s=itd))
-    trackers = [LagTracker(holdout_s=window_s) for _ in range(K)]
+    trackers = [LagTracker(holdout_s=lag_holdout_s) for _ in range(K)]
     out = []
     for te in np.arange(hop_s, t_end + 1e-9, hop_s):
         sel = (scene.times >= te - window_s - 1e-9) & (scene.times < te - 1e-9)
@@ -319,6 +348,7 @@ def decide(steps_z: list, hmm: SpeakerHMM, *, window_s: float = 2.0) -> Trace:
         zz = {k: v for k, v in z.items() if v is not None}
         tr.best.append(max(zz, key=zz.get) if zz else None)
         tr.conf.append(d.confidence)
+        tr.ranked.append(d.best)
     return tr
 
 
@@ -328,14 +358,15 @@ def score(scene: AVScene, trace: Trace, *, eval_s: float = 2.0) -> dict:
     Returns
     -------
     dict
-        ``named_right``, ``named_wrong``, ``undecided``, ``ranked_right`` (fractions of the talk
-        windows), ``nobody_right`` (fraction of gap windows answered "nobody"), ``delays`` (s,
-        from each turn change to the first step naming the right face; the turn's length when it
-        never did), ``n_talk``, ``n_gap``.
+        ``named_right``, ``named_wrong``, ``undecided``, ``ranked_right`` (the window's synchrony),
+        ``ranked_decision`` (the decision's posterior) (fractions of the talk windows),
+        ``nobody_right`` (fraction of gap windows answered "nobody"), ``delays`` (s, from each
+        turn change to the first step naming the right face; the turn's length when it never
+        did), ``n_talk``, ``n_gap``.
     """
     t = np.asarray(trace.t)
-    out = {"right": 0, "wrong": 0, "undecided": 0, "ranked": 0, "n_talk": 0, "gap_right": 0, "n_gap": 0,
-           "delays": []}
+    out = {"right": 0, "wrong": 0, "undecided": 0, "ranked": 0, "ranked_d": 0, "n_talk": 0, "gap_right": 0,
+           "n_gap": 0, "delays": []}
     for a, b, k in scene.turns:
         n_win = int(math.floor((b - a) / eval_s + 1e-9))
         for w in range(n_win):
@@ -353,13 +384,15 @@ def score(scene: AVScene, trace: Trace, *, eval_s: float = 2.0) -> dict:
             out["wrong"] += who is not None and who != k
             out["undecided"] += who is None
             out["ranked"] += best == k
+            out["ranked_d"] += (trace.ranked[i] if trace.ranked else best) == k
         if k >= 0 and a > 0:
             sel = np.flatnonzero((t >= a) & (t < b))
             hit = [t[i] - a for i in sel if trace.who[i] == k]
             out["delays"].append(float(hit[0]) if hit else float(b - a))
     nt = max(out["n_talk"], 1)
     return {"named_right": out["right"] / nt, "named_wrong": out["wrong"] / nt, "undecided": out["undecided"] / nt,
-            "ranked_right": out["ranked"] / nt, "nobody_right": out["gap_right"] / max(out["n_gap"], 1),
+            "ranked_right": out["ranked"] / nt, "ranked_decision": out["ranked_d"] / nt,
+            "nobody_right": out["gap_right"] / max(out["n_gap"], 1),
             "delays": out["delays"], "n_talk": out["n_talk"], "n_gap": out["n_gap"]}
 
 
@@ -368,7 +401,7 @@ def pool(scores: list[dict]) -> dict:
     nt = sum(s["n_talk"] for s in scores)
     ng = sum(s["n_gap"] for s in scores)
     out = {k: sum(s[k] * s["n_talk"] for s in scores) / max(nt, 1)
-           for k in ("named_right", "named_wrong", "undecided", "ranked_right")}
+           for k in ("named_right", "named_wrong", "undecided", "ranked_right", "ranked_decision")}
     out["nobody_right"] = sum(s["nobody_right"] * s["n_gap"] for s in scores) / max(ng, 1)
     d = [x for s in scores for x in s["delays"]]
     out["median_delay_s"] = float(np.median(d)) if d else float("nan")
@@ -408,3 +441,33 @@ def mismatched_fpr(clips, model: SyncModel, *, window_s: float = 2.0, hop_s: flo
                 hits["sync"] += res.significant(alpha)
                 hits["paper"] += pr.significant(alpha)
     return {"sync": hits["sync"] / max(n, 1), "paper": hits["paper"] / max(n, 1), "n": n}
+
+
+def unseen_voice_fpr(clips, model: SyncModel, *, n_faces: int = 2, n_scenes: int = 6, seed: int = 0,
+                     hop_s: float = 0.2, read_s: float = 1.0, hmm_kw=None,
+                     lag_holdout_s: float = EVIDENCE_WINDOW_S) -> dict:
+    """How often the decision names a face while the voice heard belongs to none of them.
+
+    Each scene shows ``n_faces`` clips side by side (all moving) and plays the audio of another
+    clip (turns of that unseen talker with one silence, as :func:`composite`); the answer is read
+    every ``read_s`` seconds from 2 s on. Returns ``{"named": fraction of reads naming a face,
+    "n": reads}``: the false-fire rate of the sequential decision on non-matching audio.
+    """
+    rng = np.random.default_rng(seed)
+    named = n = 0
+    for _ in range(n_scenes):
+        idx = rng.choice(len(clips), n_faces + 1, replace=False)
+        cs = [clips[i] for i in idx]
+        turns = [(a, b, -1 if k < 0 else n_faces) for a, b, k in
+                 make_turns(2, n_turns=4, turn_s=(4, 8), gap_s=3.0, rng=rng)]
+        sc = composite(cs, turns, rng=rng)
+        seen = AVScene(sc.times, sc.feats[:n_faces], sc.area[:n_faces], sc.audio, sc.sr, tuple(turns),
+                       sc.azimuths[:n_faces], sc.names[:n_faces], meta=sc.meta)
+        tr = decide(sync_evidence(seen, model, hop_s=hop_s, lag_holdout_s=lag_holdout_s),
+                    SpeakerHMM(hop_s=hop_s, **(hmm_kw or {})))
+        t = np.asarray(tr.t)
+        for te in np.arange(2.0, t[-1] + 1e-9, read_s):
+            i = int(np.argmin(np.abs(t - te)))
+            n += 1
+            named += tr.who[i] is not None
+    return {"named": named / max(n, 1), "n": n}
