@@ -15,15 +15,22 @@ Writes benchmarks/results/mouth.json.
 
     python benchmarks/mouth.py --teacher [--quick]
 
-The who-is-talking teacher of issue 12 (``speakerloc.sync``: CCA synchrony at the tracked lag,
-beam at the face, HMM decision) against the paper's R_corr (2 s and 10 s windows, lag 0), on
-scenes made of the shared clips' measured mouth tracks (:mod:`speakerloc.sync.evaluate`):
-6. cross-family: fitted on one family, 2- and 3-face composites of the other families (every face
-   moving, audio taking turns of 4-8 s, one 3 s silence); answers read at the end of 2 s windows
-   tiling each turn;
+The who-is-talking teacher of issue 12 (``speakerloc.sync``: CCA synchrony over 1 s windows at the
+tracked lag, beam at the face, HMM decision) against its previous setting (2 s windows, "sync v1"),
+Perception's default ``lagged`` (the paper's R_corr at each face's tracked lag, named at calibrated
+p < 0.05) and the paper's R_corr (2 s and 10 s windows, lag 0), on scenes made of the shared clips'
+measured mouth tracks (:mod:`speakerloc.sync.evaluate`):
+6. cross-family: the CCA fitted on one family, the decision's priors tuned on that family only
+   (its clips in two halves, composites of one half scored with a model fitted on the other; the
+   setting naming the most right faces among those naming no wrong one), then 2- and 3-face
+   composites of the other families (every face moving, audio taking turns of 4-8 s, one 3 s
+   silence); answers read at the end of 2 s windows tiling each turn; "ranked right" by the
+   window's synchrony and by the decision's posterior;
 7. the same held-out scenes through the robot's ears (world renderer, RT60 0.3/0.6 s, SNR 10/0 dB),
-   model fitted on GRID (the shipped one), with and without the beam;
-8. calibration: mismatched (face, other clip's audio) pairs of each held-out family, nominal 5 %.
+   model fitted and decision tuned on GRID (the shipped ones), with and without the beam;
+8. calibration: mismatched (face, other clip's audio) pairs of each held-out family, nominal 5 %,
+   2 s and 1 s windows; and how often the decision names a face while a voice none of the visible
+   faces makes is heard.
 Writes benchmarks/results/mouth_teacher.json.
 """
 
@@ -71,16 +78,41 @@ def speed(clips, console):
 
 def _row(d: dict) -> list[str]:
     return [f"{d['named_right']:.2f}", f"{d['named_wrong']:.3f}", f"{d['undecided']:.2f}", f"{d['ranked_right']:.2f}",
-            f"{d['nobody_right']:.2f}", f"{d['median_delay_s']:.1f}", str(d["n_talk"])]
+            f"{d['ranked_decision']:.2f}", f"{d['nobody_right']:.2f}", f"{d['median_delay_s']:.1f}", str(d["n_talk"])]
 
 
-_COLS = ("named right", "named wrong", "undecided", "ranked right", "nobody in gaps", "median delay (s)", "windows")
+_COLS = ("named right", "named wrong", "undecided", "ranked right (window)", "ranked right (decision)",
+         "nobody in gaps", "median delay (s)", "windows")
+#: The decision settings searched when tuning on a training family (gain, mu, turn_s, confidence).
+_TUNE_GRID = [(g, mu, turn, conf) for g in (2.0, 4.0, 8.0) for mu in (1.0, 1.5, 2.0) for turn in (2.0, 4.0, 8.0)
+              for conf in (0.9, 0.95)]
+
+
+def tune_decision(sets):
+    """The decision setting with the most right faces named among those naming no wrong one.
+
+    ``sets`` is ``[(scenes, model), ...]``: composites of the training family's clips, each set
+    scored with a model fitted on the *other* clips of that family (two halves, swapped), so that
+    the synchrony the decision is tuned on is as out-of-sample as it will be on a new family."""
+    from speakerloc.sync.decision import SpeakerHMM
+    from speakerloc.sync.evaluate import decide, pool, score, sync_evidence
+
+    evs = [(sc, sync_evidence(sc, m)) for scenes, m in sets for sc in scenes]
+    best = None
+    for g, mu, turn, conf in _TUNE_GRID:
+        p = pool([score(sc, decide(ev, SpeakerHMM(gain=g, mu=mu, turn_s=turn, confidence=conf), window_s=2.0))
+                  for sc, ev in evs])
+        key = (p["named_wrong"] <= 0.0, p["named_right"], -p["median_delay_s"])
+        if best is None or key > best[0]:
+            best = (key, dict(gain=g, mu=mu, turn_s=turn, confidence=conf), p)
+    return best[1], best[2]
 
 
 def teacher(args, console) -> None:
     """Sections 6-8 of the module docstring."""
     import warnings
 
+    from speakerloc.sync.decision import SpeakerHMM
     from speakerloc.sync.evaluate import (
         binaural,
         composite,
@@ -91,6 +123,7 @@ def teacher(args, console) -> None:
         pool,
         run_teacher,
         score,
+        unseen_voice_fpr,
     )
     from speakerloc.sync.model import default_model
 
@@ -99,65 +132,97 @@ def teacher(args, console) -> None:
     clips = [load_clip(p) for p in av_clips()]
     fams = sorted({c.family for c in clips})
     n_sc = 2 if args.quick else 3
-    out = {"cross_family": {}, "binaural": {}, "calibration": {}}
-    methods = (("sync", {}), ("paper 2 s", {"window_s": 2.0}), ("paper 10 s", {"window_s": 10.0}))
+    out = {"cross_family": {}, "binaural": {}, "calibration": {}, "tuned": {}}
 
-    def scenes_of(test, k_faces, rng):
+    def v1(sc, model):
+        # the decision as it was before this tuning: 2 s evidence held out 2 s, mu 1.5, gain 2, turns of 4 s
+        return run_teacher(sc, "sync", model=model, evidence_s=2.0, lag_holdout_s=2.0,
+                           hmm=SpeakerHMM(window_s=2.0, mu=1.5, gain=2.0, turn_s=4.0))
+
+    def methods(model, hmm_kw):
+        return (("sync", lambda sc: run_teacher(sc, "sync", model=model, hmm=SpeakerHMM(**hmm_kw))),
+                ("sync v1 (before)", lambda sc: v1(sc, model)),
+                ("lagged 2 s", lambda sc: run_teacher(sc, "lagged", window_s=2.0)),
+                ("paper 2 s", lambda sc: run_teacher(sc, "paper", window_s=2.0)),
+                ("paper 10 s", lambda sc: run_teacher(sc, "paper", window_s=10.0)))
+
+    def scenes_of(test, k_faces, rng, n=n_sc):
         res = []
-        for _ in range(n_sc):
+        for _ in range(n):
             cs = [test[i] for i in rng.choice(len(test), k_faces, replace=False)]
             res.append(composite(cs, make_turns(k_faces, n_turns=6, turn_s=(4, 8), gap_s=3.0, rng=rng), rng=rng))
         return res
 
     for tune in fams:
-        model = fit_on([c for c in clips if c.family == tune], fitted_on=(tune,))
+        own = [c for c in clips if c.family == tune]
+        model = fit_on(own, fitted_on=(tune,))
+        # the decision is tuned on the training family only: its clips in two halves, composites of
+        # one half scored with a model fitted on the other
+        rng_t = np.random.default_rng(7)
+        order = rng_t.permutation(len(own))
+        halves = [[own[i] for i in order[: len(own) // 2]], [own[i] for i in order[len(own) // 2:]]]
+        sets = [([sc for k in (2, 3) if len(h) >= k for sc in scenes_of(h, k, rng_t, n=6)],
+                 fit_on(other, fitted_on=(tune,))) for h, other in (halves, halves[::-1])]
+        hmm_kw, p_train = tune_decision(sets)
+        out["tuned"][tune] = {"decision": hmm_kw, "train": p_train}
+        console.print(f"  tuned on {tune}: {hmm_kw} (training-family composites: {p_train})")
         test = [c for c in clips if c.family != tune]
         rng = np.random.default_rng(12)
         for k in (2, 3):
             scs = scenes_of(test, k, rng)
-            for name, kw in methods:
-                meth = "sync" if name == "sync" else "paper"
-                res = [score(sc, run_teacher(sc, meth, model=model, **kw)) for sc in scs]
-                out["cross_family"][f"{tune}|{k}|{name}"] = pool(res)
+            for name, fn in methods(model, hmm_kw):
+                out["cross_family"][f"{tune}|{k}|{name}"] = pool([score(sc, fn(sc)) for sc in scs])
             console.print(f"  tuned on {tune}, {k} faces: {out['cross_family'][f'{tune}|{k}|sync']}")
     model = default_model()
+    grid_kw = out["tuned"].get("grid", {}).get("decision", {})
     rng = np.random.default_rng(13)
     test = [c for c in clips if c.family != "grid"]
     mono = scenes_of(test, 2, rng)
     for rt60 in (0.3, 0.6):
         for snr in (10.0, 0.0):
             bs = [binaural(sc, rt60_s=rt60, snr_db=snr, seed=i) for i, sc in enumerate(mono)]
-            for name, kw in (("sync + beam", {"beam": True}), ("sync, ear mix", {"beam": False}),
-                             ("paper 2 s", {"window_s": 2.0}), ("paper 10 s", {"window_s": 10.0})):
-                meth = "sync" if name.startswith("sync") else "paper"
-                res = [score(b, run_teacher(b, meth, model=model, **kw)) for b in bs]
-                out["binaural"][f"{rt60}|{snr}|{name}"] = pool(res)
+            for name, fn in (("sync + beam", lambda b: run_teacher(b, "sync", model=model, hmm=SpeakerHMM(**grid_kw))),
+                             ("sync, ear mix", lambda b: run_teacher(b, "sync", model=model, beam=False,
+                                                                     hmm=SpeakerHMM(**grid_kw))),
+                             ("sync v1 (before)", lambda b: v1(b, model)),
+                             ("lagged 2 s", lambda b: run_teacher(b, "lagged", window_s=2.0)),
+                             ("paper 2 s", lambda b: run_teacher(b, "paper", window_s=2.0)),
+                             ("paper 10 s", lambda b: run_teacher(b, "paper", window_s=10.0))):
+                out["binaural"][f"{rt60}|{snr}|{name}"] = pool([score(b, fn(b)) for b in bs])
             console.print(f"  binaural RT60 {rt60} SNR {snr}: {out['binaural'][f'{rt60}|{snr}|sync + beam']}")
+    out["binaural_decision"] = {"shipped": "grid-tuned defaults", "grid_tuned_here": grid_kw}
     for fam in fams:
         if fam == "grid":
             continue
-        out["calibration"][fam] = mismatched_fpr([c for c in clips if c.family == fam], model, hop_s=1.0)
+        fc = [c for c in clips if c.family == fam]
+        cal = mismatched_fpr(fc, model, hop_s=1.0)
+        cal1 = mismatched_fpr(fc, model, window_s=1.0, hop_s=1.0)
+        cal["sync_1s"] = cal1["sync"]
+        cal["decision_unseen_voice"] = unseen_voice_fpr(fc, model, n_scenes=4 if args.quick else 6, seed=5,
+                                                        hmm_kw=grid_kw)["named"]
+        out["calibration"][fam] = cal
     out["cpu_s"] = time.process_time() - t_cpu
 
-    t = Table(title="who is talking, cross-family (fitted on one family, scenes of the others), 2 s windows")
-    for c in ("fitted on", "faces", "teacher", *_COLS):
+    t = Table(title="who is talking, cross-family (tuned on one family, scenes of the others), answers at 2 s windows")
+    for c in ("tuned on", "faces", "teacher", *_COLS):
         t.add_column(c, justify="right")
     for key, d in out["cross_family"].items():
         tune, k, name = key.split("|")
         t.add_row(tune, k, name, *_row(d))
     console.print(t)
-    t = Table(title="held-out 2-face scenes through the robot's ears (model fitted on GRID), 2 s windows")
+    t = Table(title="held-out 2-face scenes through the robot's ears (model and decision tuned on GRID), 2 s windows")
     for c in ("RT60 (s)", "SNR (dB)", "teacher", *_COLS):
         t.add_column(c, justify="right")
     for key, d in out["binaural"].items():
         rt, snr, name = key.split("|")
         t.add_row(rt, snr, name, *_row(d))
     console.print(t)
-    t = Table(title="calibration: face vs. another clip's audio, held-out families, nominal 5 %, 2 s windows")
-    for c in ("family", "windows", "FPR sync (tracked lag, held out)", "FPR paper (lag 0)"):
+    t = Table(title="calibration on held-out families (GRID model): face vs. another clip's audio, nominal 5 %")
+    for c in ("family", "windows", "FPR sync 2 s", "FPR sync 1 s", "FPR paper 2 s", "decision names a face, unseen voice"):
         t.add_column(c, justify="right")
     for fam, d in out["calibration"].items():
-        t.add_row(fam, str(d["n"]), f"{d['sync']:.3f}", f"{d['paper']:.3f}")
+        t.add_row(fam, str(d["n"]), f"{d['sync']:.3f}", f"{d['sync_1s']:.3f}", f"{d['paper']:.3f}",
+                  f"{d['decision_unseen_voice']:.3f}")
     console.print(t)
     path = Path(__file__).resolve().parent / "results" / "mouth_teacher.json"
     path.parent.mkdir(parents=True, exist_ok=True)
