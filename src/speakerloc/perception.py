@@ -242,10 +242,11 @@ class Perception:
         broadband envelope, min-p ear) at each face's tracked lag. ``"paper"``: the same at the
         fixed ``lag_s`` (the paper's R_corr; ``max_lag_s`` is ignored). ``"cca"``: the canonical correlation of eight mouth
         features (from the landmarks; the mouth area alone when a body sends none) with band
-        envelopes of a beam steered at each face (:mod:`speakerloc.sync.model`), at each face's
-        tracked lag (estimated on earlier windows, so the p stays calibrated), then the
+        envelopes of a beam steered at each face (:mod:`speakerloc.sync.model`) over the last
+        :data:`~speakerloc.sync.decision.EVIDENCE_WINDOW_S` (1 s; at most ``window_s``), at each
+        face's tracked lag (estimated on earlier windows, so the p stays calibrated), then the
         sequential decision :class:`~speakerloc.sync.decision.SpeakerHMM` (``Percept.speaker``);
-        R_corr is the synchrony r.
+        R_corr is the synchrony r of that window.
     sync_model : SyncModel, optional
         The projections for ``"cca"`` (default: the shipped one, :func:`speakerloc.sync.model.default_model`).
     attention : AttentionConfig
