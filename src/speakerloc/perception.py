@@ -242,10 +242,11 @@ class Perception:
         broadband envelope, min-p ear) at each face's tracked lag. ``"paper"``: the same at the
         fixed ``lag_s`` (the paper's R_corr; ``max_lag_s`` is ignored). ``"cca"``: the canonical correlation of eight mouth
         features (from the landmarks; the mouth area alone when a body sends none) with band
-        envelopes of a beam steered at each face (:mod:`speakerloc.sync.model`), at each face's
-        tracked lag (estimated on earlier windows, so the p stays calibrated), then the
+        envelopes of a beam steered at each face (:mod:`speakerloc.sync.model`) over the last
+        :data:`~speakerloc.sync.decision.EVIDENCE_WINDOW_S` (1 s; at most ``window_s``), at each
+        face's tracked lag (estimated on earlier windows, so the p stays calibrated), then the
         sequential decision :class:`~speakerloc.sync.decision.SpeakerHMM` (``Percept.speaker``);
-        R_corr is the synchrony r.
+        R_corr is the synchrony r of that window.
     sync_model : SyncModel, optional
         The projections for ``"cca"`` (default: the shipped one, :func:`speakerloc.sync.model.default_model`).
     attention : AttentionConfig
@@ -339,7 +340,7 @@ class Perception:
         if self.sync == "cca":
             from .sync.decision import SpeakerHMM
 
-            self._hmm = SpeakerHMM(window_s=self.window_s)
+            self._hmm = SpeakerHMM(window_s=self._evidence_s())
         self._was_active = False
         self._last = None
 
@@ -471,6 +472,7 @@ class Perception:
 
         rc: dict[int, tuple[float, bool]] = {}
         z: dict[int, float | None] = {}
+        ew = self._evidence_s()
         y = np.concatenate(list(self._audio), axis=1) if self._audio else np.zeros((2, 0))
         ok_audio = y.shape[1] >= int(0.25 * self._env_sr) and bool(np.any(y))
         envs = None
@@ -493,10 +495,18 @@ class Perception:
                 feats = mouth_features(bt, np.stack(list(buf.lm)))
             else:
                 feats = area_features(bt, np.fromiter(buf.a, float))
+            # the evidence window (the last EVIDENCE_WINDOW_S of the buffer): less smeared
+            # across a turn change; the decision integrates the windows
+            keep = bt >= t_end - ew - 1e-9
+            if keep.sum() < 10:
+                rc[tid] = (0.0, False)
+                z[tid] = None
+                continue
+            bt, feats = bt[keep], feats[keep]
             tr = self._lags.get(tid)
             if tr is None:
                 tr = self._lags[tid] = LagTracker(max_lag_s=self.max_lag_s, prior_lag_s=self.lag_s,
-                                                  holdout_s=self.window_s)
+                                                  holdout_s=ew)
             lag = self.lag_s
             if self.max_lag_s > 0:
                 lag = tr.update(t_end, *sync_lag_curve(self._sync_model, bt, feats, envs[k], rate, e0, tr.lags))
@@ -505,6 +515,12 @@ class Perception:
             z[tid] = z_score(res.r, res.n_eff) if res.defined else None
         speaker = self._hmm.update(z, dt=None if self._last is None else max(1e-3, t_end - self._last.t))
         return rc, speaker
+
+    def _evidence_s(self) -> float:
+        """The ``"cca"`` synchrony window (s): the decision's, within the R_corr window."""
+        from .sync.decision import EVIDENCE_WINDOW_S
+
+        return min(self.window_s, EVIDENCE_WINDOW_S)
 
     def _itd_model(self):
         if self._head_model is None:
