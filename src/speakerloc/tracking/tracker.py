@@ -41,6 +41,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from ..errors import InputError
+from ..inputs import finite_number
 
 __all__ = ["Track", "Detection", "TalkerTracker", "GATE_CHI2"]
 
@@ -276,12 +277,7 @@ class TalkerTracker:
         list of Track
             The confirmed tracks, by id.
         """
-        try:
-            t = float(t)
-        except (TypeError, ValueError) as exc:
-            raise InputError(f"t must be a time in seconds, got {t!r}") from exc
-        if not math.isfinite(t):
-            raise InputError(f"t must be finite, got {t}")
+        t = finite_number(t, "t", unit="seconds")
         if self._t is not None and t < self._t - 1e-9:
             raise InputError(f"frames must come in time order: t={t} after t={self._t}")
         if not math.isfinite(float(pan_deg)):
