@@ -67,9 +67,9 @@ def test_localise_goes_on_over_a_silent_lead_in(lead_in_wav, capsys):
 
 
 def test_silent_chunk_numbers_count_from_the_start(lead_in_wav):
-    from speakerloc.localiser import Localiser
+    from speakerloc.localiser import DeepLocaliser
 
-    loc = Localiser.load("model:cortex")
+    loc = DeepLocaliser.load("model:cortex")
     y = load_audio(lead_in_wav, sr=loc.sr)[0]
     x = np.stack([y[:, -8000:]] * 300)
     x[270] = 0.0  # in the second batch of 256
@@ -103,7 +103,7 @@ def test_alpha_must_be_a_level_in_0_1(capsys):
 
 def test_library_refuses_a_nan_snr():
     from speakerloc.selfsup.collect import CollectConfig
-    from speakerloc.world.scene import make_scene
+    from speakerloc.world.random_scene import make_scene
 
     with pytest.raises(InputError, match="snr_db must be a finite"):
         make_scene(1, duration_s=2.0, seed=0, snr_db=float("nan"))
