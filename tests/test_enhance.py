@@ -170,7 +170,8 @@ def test_live_writer_at_48k_equals_offline_enhancement_of_the_decimated_ears(tmp
 
     from scipy import signal
 
-    from speakerloc.enhance.attended import AttendedVoice, _Decimator
+    from speakerloc.audio.streaming import StreamDecimator
+    from speakerloc.enhance.attended import AttendedVoice
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -190,8 +191,8 @@ def test_live_writer_at_48k_equals_offline_enhancement_of_the_decimated_ears(tmp
     assert info["sr"] == 16_000 and info["seconds"] == 2.0 and set(info["steered_from"]) == {"map", "none"}
     y, sr = sf.read(tmp_path / "attended.wav")
     assert sr == 16_000 and not list(tmp_path.glob(TMP_GLOB))
-    dec = _Decimator(3)
-    x16 = signal.lfilter(dec.b, 1.0, mx.mix, axis=-1)[:, ::3]
+    dec = StreamDecimator(3, taps_per_phase=24)
+    x16 = signal.lfilter(dec.h, 1.0, mx.mix, axis=-1)[:, ::3]
     ref = enhance(x16, 16_000, azimuth_ego=AZ_T)
     # the file keeps the ears' clock (the filter's 24 ms latency is not in it)
     assert y.size == ref.size == 32_000

@@ -7,12 +7,12 @@ import warnings
 import numpy as np
 import pytest
 
+from speakerloc.audio.streaming import StreamDecimator
 from speakerloc.config import CameraConfig
 from speakerloc.errors import InputError
 from speakerloc.perception import (
     Percept,
     Perception,
-    _Decimator,
     front_if_ambiguous,
     nearest_centre_face,
 )
@@ -97,8 +97,8 @@ def test_nearest_centre_face():
 
 def test_decimator_streams_like_batch(rng):
     y = rng.standard_normal((2, 9600 * 3))
-    whole = _Decimator(3)(y)
-    d = _Decimator(3)
+    whole = StreamDecimator(3)(y)
+    d = StreamDecimator(3)
     parts = np.concatenate([d(y[:, :7001]), d(y[:, 7001:15000]), d(y[:, 15000:])], axis=1)
     assert parts.shape == whole.shape and np.allclose(parts, whole)
 

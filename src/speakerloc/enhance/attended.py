@@ -28,34 +28,16 @@ from pathlib import Path
 
 import numpy as np
 import soundfile as sf
-from scipy import signal
 
 from ..atomic import atomic_path, write_json
 from ..audio.headmodel import wrap_deg
+from ..audio.streaming import StreamDecimator
 from ..errors import InputError
 from .core import EnhanceConfig, Enhancer
 
 SOURCES = ("auto", "track", "map", "fixation")
 #: Output rate (Hz) when the input rate is a whole multiple of it.
 OUT_SR = 16_000
-
-
-class _Decimator:
-    """Stateful low-pass + integer decimation of a (2, n) stream."""
-
-    def __init__(self, factor: int):
-        self.factor = int(factor)
-        self.b = signal.firwin(24 * self.factor + 1, 0.9 / self.factor)
-        self.zi = np.zeros((2, self.b.size - 1))
-        self.phase = 0
-
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        if self.factor == 1:
-            return x
-        y, self.zi = signal.lfilter(self.b, 1.0, x, axis=-1, zi=self.zi)
-        out = y[:, self.phase :: self.factor]
-        self.phase = (self.phase - x.shape[1]) % self.factor
-        return out
 
 
 def attended_azimuth(percept, *, source: str = "auto", tracks=None) -> tuple[float | None, str]:
@@ -112,7 +94,7 @@ class AttendedVoice:
         self.head, self.config, self.source = head, config or EnhanceConfig(), source
         self._tracks = tracks
         self._enh: Enhancer | None = None
-        self._dec: _Decimator | None = None
+        self._dec: StreamDecimator | None = None
         self._file = None
         self._az = 0.0
         self._steer: list[tuple[float, float, str]] = []
@@ -123,7 +105,7 @@ class AttendedVoice:
     def _open(self, sr: int) -> None:
         self.sr_in = int(sr)
         factor = self.sr_in // OUT_SR if self.sr_in % OUT_SR == 0 else 1
-        self._dec = _Decimator(factor)
+        self._dec = StreamDecimator(factor, taps_per_phase=24)
         self._enh = Enhancer(self.sr_in // factor, head=self.head, config=self.config)
         # the file keeps the ears' clock: its sample k is ear sample k enhanced (the filter's
         # latency is dropped from its start, and flushed at the end)

@@ -13,8 +13,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..audio.headmodel import wrap_deg
+from ..audio.streaming import StreamDecimator
 from ..world.acoustics import SceneAudio, make_renderer
-from .attended import OUT_SR, _Decimator
+from .attended import OUT_SR
 from .core import EnhanceConfig, enhance
 from .metrics import si_sdr
 
@@ -25,7 +26,7 @@ def enhance_scene(y, sr: int, steer_t, steer_az, *, head="icub", config: Enhance
     """Decimate the ears to 16 kHz (when ``sr`` is a multiple) and enhance towards ``steer_az`` (deg,
     head frame) over ``steer_t`` (s). Returns ``(mono, sr_out, ears_at_sr_out)``."""
     factor = sr // OUT_SR if sr % OUT_SR == 0 else 1
-    dec = _Decimator(factor)
+    dec = StreamDecimator(factor, taps_per_phase=24)
     x = dec(np.asarray(y, dtype=np.float64))
     sr_out = sr // factor
     return enhance(x, sr_out, azimuth_ego=steer_az, times=steer_t, head=head, config=config), sr_out, x
@@ -63,7 +64,7 @@ def score_in_scene(scene, out, ears, sr_out: int, head_track, steer_t, steer_az,
             images.append(None)
             continue
         img = sa.render_source(i, 0, n * factor, pose)
-        images.append(_Decimator(factor)(img)[:, :n])
+        images.append(StreamDecimator(factor, taps_per_phase=24)(img)[:, :n])
     seg = int(SEGMENT_S * sr_out)
     rows = []
     for s in range(0, n - seg + 1, seg):

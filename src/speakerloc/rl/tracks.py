@@ -33,9 +33,9 @@ import numpy as np
 
 from ..angles import angle_diff_deg, wrap_deg
 from ..audio.multisource import DEFAULT_THRESHOLD, MultiSourceMap
+from ..audio.streaming import StreamDecimator
 from ..config import ATTENTION, AttentionConfig, CameraConfig, HeadConfig
 from ..errors import InputError
-from ..perception import _Decimator
 from ..tracking import TalkerTracker
 from ..vision.grid import centre_cells
 from .baselines import DOWN, LEFT, NOTHING, RIGHT, UP, _toward_nearest_face
@@ -135,7 +135,7 @@ class TrackController:
         if sr % self.attention_sr:
             raise InputError(f"attention_sr {self.attention_sr} Hz must divide the audio rate {sr} Hz")
         self._sr = sr
-        self._dec = _Decimator(sr // self.attention_sr)
+        self._dec = StreamDecimator(sr // self.attention_sr)
         self._ms = MultiSourceMap(self.attention_sr, head_model=self.head_model, n_bands=self.n_bands,
                                   fmin=self.attention.fmin_hz, fmax=self.attention.fmax_hz, window_s=0.3, threshold=DEFAULT_THRESHOLD if self.threshold is None else self.threshold)
         self._buf = np.zeros((2, 0))
