@@ -72,10 +72,12 @@ class AttentionConfig:
     models all build their :class:`~speakerloc.audio.attention.BayesianAzimuthMap` from this (see
     ``BayesianAzimuthMap.from_config``) and write it to their ``config.json``.
 
-    The full iCub setting (48 kHz, 64 bands) runs at about 20x real time on one core; decimated to
-    16 kHz with 32 bands (still 380-7800 Hz, ITD beams with sub-lag interpolation) it runs about 6x
-    faster, which is what makes hundreds of full-fidelity episodes affordable. The five fuzzy
-    labels are 30 degrees wide, far coarser than either setting's resolution.
+    The full iCub setting (48 kHz, 64 bands) runs at about 60x real time on one core
+    (``benchmarks/attention.py``); decimated to 16 kHz with 32 bands (still 380-7800 Hz, ITD beams
+    with sub-lag interpolation) it costs several times less, which is what makes hundreds of
+    full-fidelity episodes affordable. The five fuzzy labels are 30 degrees wide, far coarser than
+    either setting's resolution (the demo's map: 68 % of frames within 10 degrees at 16 kHz/32
+    bands, 76 % at 48 kHz/64; README).
 
     Attributes
     ----------
