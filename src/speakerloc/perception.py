@@ -33,12 +33,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import fuzzy
 from .audio.envelope import CUTOFF_HZ, ENV_RATE, hilbert_envelope
+from .audio.headmodel import MeasuredHead, make_head_model
 from .audio.streaming import ChunkedAttention, StreamDecimator
 from .config import ATTENTION, AttentionConfig, CameraConfig
 from .errors import InputError
+from .fuzzy import LOCATIONS
 from .robot.base import Observation
-from .sync import TRACK_MAX_LAG_S, LagTracker, lag_curve
+from .sync import TRACK_MAX_LAG_S, LagTracker, lag_curve, r_corr_env
+from .sync.decision import EVIDENCE_WINDOW_S, SpeakerHMM, z_score
+from .sync.features import area_features, band_envelopes_multi, mouth_features
+from .sync.model import default_model, sync_lag_curve, sync_window
 from .vision.grid import GRID, centre_cells, face_grid
 
 #: Who-is-talking measures of :class:`Perception` (``sync=``); the first is the default.
@@ -120,7 +126,6 @@ class Percept:
     @property
     def label(self) -> str | None:
         """The fuzzy location's name, or None when ``location`` is all zeros."""
-        from .fuzzy import LOCATIONS
 
         k = np.flatnonzero(self.location)
         return LOCATIONS[int(k[0])] if k.size else None
@@ -286,8 +291,6 @@ class Perception:
             self.max_lag_s = 0.0
         self._sync_model = sync_model
         if sync == "cca" and sync_model is None:
-            from .sync.model import default_model
-
             self._sync_model = default_model()
         self._head_model = head_model
         if not isinstance(attention, AttentionConfig):
@@ -339,8 +342,6 @@ class Perception:
         self._lags: dict[int, LagTracker] = {}
         self._hmm = None
         if self.sync == "cca":
-            from .sync.decision import SpeakerHMM
-
             self._hmm = SpeakerHMM(window_s=self._evidence_s())
         self._was_active = False
         self._last = None
@@ -382,7 +383,6 @@ class Perception:
         InputError
             Not an Observation, or audio at another sample rate than ``sr``.
         """
-        from .sync import r_corr_env
 
         if not isinstance(obs, Observation):
             raise InputError(f"expected a speakerloc.robot.Observation, got {type(obs).__name__}")
@@ -467,9 +467,6 @@ class Perception:
 
     def _cca(self, faces, camera, t_end: float, obs):
         """Synchrony r of every face (beam at its direction, tracked lag) and the decision."""
-        from .sync.decision import z_score
-        from .sync.features import area_features, band_envelopes_multi, mouth_features
-        from .sync.model import sync_lag_curve, sync_window
 
         rc: dict[int, tuple[float, bool]] = {}
         z: dict[int, float | None] = {}
@@ -519,14 +516,11 @@ class Perception:
 
     def _evidence_s(self) -> float:
         """The ``"cca"`` synchrony window (s): the decision's, within the R_corr window."""
-        from .sync.decision import EVIDENCE_WINDOW_S
 
         return min(self.window_s, EVIDENCE_WINDOW_S)
 
     def _itd_model(self):
         if self._head_model is None:
-            from .audio.headmodel import make_head_model
-
             self._head_model = make_head_model()
         return self._head_model
 
@@ -537,7 +531,6 @@ class Perception:
 
 
 def _one_hot(azimuth_ego: float) -> np.ndarray:
-    from . import fuzzy
 
     return np.asarray(fuzzy.one_hot(azimuth_ego), dtype=np.float32).reshape(5)
 
@@ -553,7 +546,6 @@ def body_head_model(attention: AttentionConfig, robot=None):
     InputError
         ``"measured"`` is asked for but the body has no measured ears.
     """
-    from .audio.headmodel import MeasuredHead, make_head_model
 
     own = robot.head_model() if robot is not None and hasattr(robot, "head_model") else None
     name = attention.head_model

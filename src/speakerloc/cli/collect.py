@@ -38,7 +38,7 @@ def _check_resume(ctx, out: Path, given: dict) -> None:
     """``--resume`` continues with the stored settings: an option given on the command line with
     another value than the stored one is refused, with the difference (it was silently ignored)."""
     # SciPy and h5py: not at `speakerloc --help`
-    from ..selfsup.dataset import Dataset
+    from ..dataset import Dataset
 
     explicit = {k: v for k, v in given.items()
                 if getattr(ctx.get_parameter_source(k), "name", "") in ("COMMANDLINE", "ENVIRONMENT")}

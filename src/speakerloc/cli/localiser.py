@@ -19,12 +19,12 @@ from ._options import FromConfig, json_option, localiser_option, quiet_option
 
 _TRAIN = "speakerloc.localiser.train:LocaliserTrainConfig"
 _LOCALISE = "speakerloc.localiser.infer:DeepLocaliser.localise_file"
-_RENDER = "speakerloc.selfsup.dataset:render_dataset"
+_RENDER = "speakerloc.dataset.render:render_dataset"
 
 
 @app.command("train-localiser")
 def train_localiser(
-    dataset: Path = typer.Argument(..., help="Dataset folder (speakerloc.selfsup.dataset)."),
+    dataset: Path = typer.Argument(..., help="Dataset folder (speakerloc.dataset)."),
     out: Path = typer.Option(..., "--out", "-o", help="Model file to write (.pt); curve JSON/PNG go beside it."),
     epochs: int = typer.Option(FromConfig(f"{_TRAIN}.epochs"), "--epochs", min=1, help="Training epochs."),
     seed: int = typer.Option(FromConfig(f"{_TRAIN}.seed"), "--seed", help="Random seed (numpy, torch, augmentation)."),
@@ -143,7 +143,7 @@ def render_dataset_cmd(
 
     from ..audio.hrir import load_sofa
     from ..audio.io import load_audio
-    from ..selfsup.dataset import render_dataset
+    from ..dataset import render_dataset
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SofaConventionWarning)  # the Surrey sign correction is expected

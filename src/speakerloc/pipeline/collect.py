@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..dataset import Dataset
 from ..parallel import collect_parallel
 from ..report.selfsup import plot_label_errors
 from ..rl.policy import default_model_dir
 from ..selfsup.collect import CollectConfig, collect
-from ..selfsup.dataset import Dataset
 from .config import DemoConfig
 from .context import RunContext, StageResult
 from .fmt import deg, pct

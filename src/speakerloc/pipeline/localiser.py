@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..audio.headmodel import FreeFieldHead
+from ..dataset import Dataset
 from ..errors import InputError, SpeakerlocError
 from ..evaluation import EvaluationResult, evaluate_localisation
 from ..localiser import DeepLocaliser, LocaliserTrainConfig
@@ -25,7 +26,6 @@ from ..rl.bypass import BypassController, evaluate_with_bypass
 from ..rl.evaluate import summarise
 from ..rl.policy import PolicyController
 from ..selfsup.collect import test_speech_files
-from ..selfsup.dataset import Dataset
 from ..selfsup.defaults import default_model_path, merge_datasets
 from ..world.roomset import icub_room_set
 from .config import DemoConfig

@@ -42,6 +42,8 @@ from ..errors import InputError
 __all__ = ["MODEL_NAMES", "default_model_dir", "default_model_path", "resolve_model", "merge_datasets",
            "truth_labelled", "RECIPES", "build", "write_recipe", "command_line", "run_command"]
 
+from ..dataset import Dataset
+from ..localiser.infer import DeepLocaliser
 from ..localiser.shipped import MODEL_NAMES, default_model_dir, default_model_path, resolve_model
 
 # ---------------------------------------------------------------------------------------------
@@ -58,7 +60,6 @@ def merge_datasets(sources, out, *, mirror: bool = False, overwrite: bool = Fals
     the label coverage symmetric. Each mirrored batch sits next to its original, so that a split
     by collection order keeps them on the same side.
     """
-    from .dataset import Dataset
 
     srcs = [Dataset.open(Path(s), "r") for s in sources]
     if not srcs:
@@ -103,7 +104,6 @@ def truth_labelled(source, out, *, overwrite: bool = False):
 
     Samples without a true talker (nobody spoke during the chunk) are left out.
     """
-    from .dataset import Dataset
 
     src = Dataset.open(Path(source), "r")
     m = src.metadata
@@ -186,7 +186,6 @@ def _train(dataset: Path, model: Path, flags: list[str], log: list[str], *, dry_
     """``speakerloc train-localiser``, unless ``model`` was already made by this very command
     from this very data (same command line, same dataset content hash): a build interrupted
     after a long training resumes without redoing it."""
-    from .dataset import Dataset
 
     args = ["train-localiser", str(dataset), "--out", str(model), *flags, "--json"]
     sidecar = model.with_suffix(".json")
@@ -259,8 +258,6 @@ def write_recipe(out: Path, *, results: Path | None = None, dest: Path | None = 
     size, training result, the commands the build ran, the summed collection counts, the label
     quality of its training set (against the simulator's truth) and, when ``results`` (the
     JSON of ``benchmarks/selfsup.py``) exists, the measured evaluation."""
-    from ..localiser.infer import DeepLocaliser
-    from .dataset import Dataset
 
     out = Path(out)
     mdir = default_model_dir()

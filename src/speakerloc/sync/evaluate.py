@@ -33,9 +33,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..audio.envelope import hilbert_envelope
+from ..config import SR as WORLD_SR
+from ..data import noise_files
 from ..errors import InputError
+from ..world.acoustics import SceneAudio, make_renderer
+from ..world.scene import Person, Room, Scene, Turn
+from ..world.voices import load_noise, load_talker
 from .decision import EVIDENCE_WINDOW_S, SpeakerHMM, z_score
-from .features import band_envelopes, mouth_features
+from .features import band_envelopes, mouth_features, sample_at
 from .model import SyncModel, fit_sync_model, sync_lag_curve, sync_window
 from .paper import LagTracker, estimate_lag, lag_curve, r_corr_env
 
@@ -73,8 +78,6 @@ def load_clip(path, *, sr: int = SR, cache_dir=None) -> Clip:
     """A clip of ``shared/data/av`` via :func:`speakerloc.world.voices.load_talker` (cached tracks)."""
     from pathlib import Path
 
-    from ..world.voices import load_talker
-
     path = Path(path)
     tal = load_talker(path, sr=sr, cache_dir=cache_dir)
     if tal.landmarks is None:
@@ -98,7 +101,6 @@ def fit_on(clips, *, fitted_on=()) -> SyncModel:
     The lag of each clip is first found with the paper's measure, then refined with the model
     fitted at those lags (one round); no label other than "this audio goes with this face".
     """
-    from .features import sample_at
 
     def pairs(lags):
         out = []
@@ -202,19 +204,11 @@ def binaural(scene: AVScene, *, rt60_s: float, snr_db: float | None, distance_m:
     """
     from scipy import signal
 
-    from ..config import SR as WORLD_SR
-    from ..data import noise_files
-    from ..world.acoustics import SceneAudio, make_renderer
-    from ..world.scene import Person, Room, Scene, Turn
-    from ..world.voices import load_noise
-
     clips, phases = scene.meta["clips"], scene.meta["phases"]
     people = []
     for k, c in enumerate(clips):
         tal = c.talker
         if tal.sr != WORLD_SR:
-            from ..world.voices import load_talker
-
             tal = load_talker(tal.source, sr=WORLD_SR)
         people.append(Person(f"{c.name}#{k}", float(scene.azimuths[k]), 0.0, distance_m, tal, True, "turns"))
     turns = tuple(Turn(int(k), float(a), float(b), float(phases[k] + a)) for a, b, k in scene.turns if k >= 0)

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import DataNotFoundError, InputError
 from .features import AREA_ONLY, MOUTH_FEATURES, N_BANDS, sample_at
 from .paper import (
     DETREND_HZ,
@@ -118,8 +118,6 @@ class SyncModel:
     def load(cls, path) -> SyncModel:
         path = Path(path)
         if not path.exists():
-            from ..errors import DataNotFoundError
-
             raise DataNotFoundError(f"sync model {path} does not exist")
         return cls.from_dict(json.loads(path.read_text()))
 

@@ -32,8 +32,11 @@ from pathlib import Path
 import numpy as np
 
 from ..config import SR, CameraConfig
+from ..data import av_clips, noise_files
 from ..errors import InputError
+from .acoustics import SceneAudio, make_renderer
 from .scene import Person, Room, Scene, Turn, draw_turns
+from .voices import load_noise, load_talker
 
 #: Largest |azimuth| (deg) of a face: inside the default camera's half field of view (35.5°)
 #: with room for the face's width.
@@ -217,9 +220,6 @@ def render_composite(
     InputError
         Not 2 or 3 clips, the same clip twice, a face out of view, bad turns or levels.
     """
-    from ..data import noise_files
-    from .acoustics import SceneAudio, make_renderer
-    from .voices import load_noise, load_talker
 
     clips = [Path(c) for c in clips]
     if len(clips) not in (2, 3):
@@ -347,7 +347,6 @@ def evaluation_set(
     InputError
         Unknown family, or fewer clips than faces.
     """
-    from ..data import av_clips
 
     fams = [str(f) for f in families]
     bad = [f for f in fams if f not in FAMILIES]
