@@ -59,7 +59,6 @@ import numpy as np
 
 from ..config import SPEED_OF_SOUND, SR
 from ..errors import AudioInputError, InputError
-from . import attention
 from .headmodel import FreeFieldHead, HeadModel, mirror_to_front, wrap_deg
 from .io import validate_audio, validate_sr
 
@@ -511,6 +510,10 @@ class BayesMap(Localiser):
         self.options = options
 
     def _locate(self, y, sr, pan_deg):
+        # lazy: the attention's compiled kernels bring numba (about 60 MB and 0.4 s), which the
+        # other localisers of this registry (and `localise` with a deep model) never need
+        from . import attention
+
         try:
             az = attention.estimate_azimuth(y, sr, head_model=self.head_model, **self.options)
         except TypeError as exc:
