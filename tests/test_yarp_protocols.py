@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 import pytest
-from yarp_bytes import f64, i32, s
+from yarp_bytes import accept_handshake, f64, i32, read_frame, s
 
 from speakerloc.robot.yarp import carrier, messages
 from speakerloc.robot.yarp.bottle import Vocab, decode, encode, vocab32
@@ -252,26 +252,12 @@ class AckOnlyBoard:
         self.seen: list[bytes] = []
         threading.Thread(target=self._run, daemon=True).start()
 
-    def _recv(self, c, n):
-        b = b""
-        while len(b) < n:
-            chunk = c.recv(n - len(b))
-            if not chunk:
-                raise OSError("closed")
-            b += chunk
-        return b
-
     def _run(self):
         try:
             c, _ = self.sock.accept()
-            self._recv(c, 8)
-            self._recv(c, struct.unpack("<i", self._recv(c, 4))[0])
-            c.sendall(carrier.yarp_number(1))
+            accept_handshake(c)
             while True:
-                assert self._recv(c, 8) == b"YA\x0a\0\0\0RP"
-                info = self._recv(c, 10)
-                lens = struct.unpack(f"<{info[0] + info[1]}i", self._recv(c, 4 * (info[0] + info[1])))
-                self.seen.append(self._recv(c, sum(lens)))
+                self.seen.append(read_frame(c))
                 c.sendall((self.reply or b"") + carrier.ack())
         except OSError:
             pass

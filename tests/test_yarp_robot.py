@@ -18,6 +18,7 @@ import warnings
 import av
 import numpy as np
 import pytest
+from yarp_bytes import accept_handshake, read_frame, recv_exact
 
 from speakerloc.audio.io import load_audio
 from speakerloc.config import HeadConfig
@@ -348,16 +349,6 @@ def test_no_audio_is_a_timeout_not_a_hang():
 
 
 # ------------------------------------------------ pure client end to end, raw sockets (faults)
-def _recv(c, n):
-    b = b""
-    while len(b) < n:
-        chunk = c.recv(n - len(b))
-        if not chunk:
-            raise OSError("closed")
-        b += chunk
-    return b
-
-
 class RawICub:
     """Hand-written name server + ports on 127.0.0.1, for the pure client's fault paths."""
 
@@ -414,20 +405,13 @@ class RawICub:
 
     @staticmethod
     def _accept_reader(c):
-        _recv(c, 8)
-        n = struct.unpack("<i", _recv(c, 4))[0]
-        _recv(c, n)
-        c.sendall(carrier.yarp_number(1))
-        assert _recv(c, 8) == b"YA\x0a\0\0\0RP"
-        info = _recv(c, 10)
-        lens = struct.unpack(f"<{info[0] + info[1]}i", _recv(c, 4 * (info[0] + info[1])))
-        body = _recv(c, sum(lens))
-        return body
+        accept_handshake(c)
+        return read_frame(c)
 
     def _send(self, c, payload, t):
         env = carrier.port_command_text(f"D {messages.format_envelope(Stamp(0, t))}")
         c.sendall(carrier.frame([env, payload]))
-        _recv(c, 8)                                          # the client's acknowledgement
+        recv_exact(c, 8)                                          # the client's acknowledgement
 
     def _state(self, c):
         self._accept_reader(c)
@@ -456,15 +440,15 @@ class RawICub:
         time.sleep(30)
 
     def _rpc(self, c):
-        _recv(c, 8)
-        n = struct.unpack("<i", _recv(c, 4))[0]
-        _recv(c, n)
+        recv_exact(c, 8)
+        n = struct.unpack("<i", recv_exact(c, 4))[0]
+        recv_exact(c, n)
         c.sendall(carrier.yarp_number(1))
         while True:
-            assert _recv(c, 8) == b"YA\x0a\0\0\0RP"
-            info = _recv(c, 10)
-            lens = struct.unpack(f"<{info[0] + info[1]}i", _recv(c, 4 * (info[0] + info[1])))
-            m = carrier.split_message(_recv(c, sum(lens)))
+            assert recv_exact(c, 8) == b"YA\x0a\0\0\0RP"
+            info = recv_exact(c, 10)
+            lens = struct.unpack(f"<{info[0] + info[1]}i", recv_exact(c, 4 * (info[0] + info[1])))
+            m = carrier.split_message(recv_exact(c, sum(lens)))
             cmd = decode(m.payload)
             self.rpc_seen.append(cmd)
             if cmd[:2] == [Vocab("get"), Vocab("axes")]:      # as RPCMessagesParser answers

@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 import pytest
-from yarp_bytes import i32, s
+from yarp_bytes import accept_handshake, i32, read_frame, s
 
 from speakerloc.errors import AudioInputError, InputError, RobotError
 from speakerloc.robot.yarp import bottle, carrier, messages
@@ -267,31 +267,11 @@ class RawServer:
             c.close()
 
 
-def recv_exact(c, n):
-    b = b""
-    while len(b) < n:
-        chunk = c.recv(n - len(b))
-        if not chunk:
-            raise OSError("closed")
-        b += chunk
-    return b
-
-
 def yarp_handshake(c):
     """Server side of the tcp carrier handshake; returns the announced sender name."""
-    header = recv_exact(c, 8)
+    header, name = accept_handshake(c, reply=10002)
     assert header == carrier.tcp_header(ack=True)
-    n = struct.unpack("<i", recv_exact(c, 4))[0]
-    name = recv_exact(c, n)
-    c.sendall(carrier.yarp_number(10002))
-    return name.rstrip(b"\0").decode()
-
-
-def read_frame(c):
-    assert recv_exact(c, 8) == b"YA\x0a\0\0\0RP"
-    info = recv_exact(c, 10)
-    lens = struct.unpack(f"<{info[0] + info[1]}i", recv_exact(c, 4 * (info[0] + info[1])))
-    return recv_exact(c, sum(lens))
+    return name
 
 
 def free_port():
