@@ -283,10 +283,8 @@ class BayesianAzimuthMap:
         else:
             conf = float(post[(np.arange(-hw, hw + 1) + i) % post.size].sum())
         energy_db = 10.0 * math.log10(energy + 1e-30)
-        if self._floor_db is None:
-            self._floor_db = energy_db
-        self._floor_db = min(energy_db, self._floor_db + self.floor_rise_db)
-        active = bool(energy_db > SILENCE_DB and energy_db > self._floor_db + self.activity_threshold_db)
+        active, self._floor_db = speech_activity(energy_db, self._floor_db, threshold_db=self.activity_threshold_db,
+                                                 rise_db=self.floor_rise_db)
         onset = active and not self._was_active
         self._was_active = active
         self._n_frames += 1
@@ -466,6 +464,18 @@ def _cached_filterbank(sr: int, n_bands: int, fmin: float, fmax: float) -> Gamma
 
 
 _BEAM_CACHE: dict = {}
+
+
+def speech_activity(energy_db: float, floor_db: float | None, *, threshold_db: float = ACTIVITY_THRESHOLD_DB,
+                    rise_db: float = FLOOR_RISE_DB) -> tuple[bool, float]:
+    """One frame of the attention's speech-activity test: ``(active, new floor)``.
+
+    The noise floor (dB) follows the frame energy down at once and rises at most ``rise_db`` per
+    frame; the frame is active when its energy is above :data:`SILENCE_DB` and above the floor by
+    ``threshold_db``. ``floor_db`` is ``None`` before the first frame.
+    """
+    floor = min(energy_db, (energy_db if floor_db is None else floor_db) + rise_db)
+    return bool(energy_db > SILENCE_DB and energy_db > floor + threshold_db), floor
 
 
 def _cached_beams(sr: int, head_model: HeadModel) -> BeamBank:

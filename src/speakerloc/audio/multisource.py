@@ -37,9 +37,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import FMAX_HZ, FMIN_HZ, N_BANDS, SR
+from ..config import FMAX_HZ, FMIN_HZ, FRAME_MS, N_BANDS, SR
 from ..errors import AudioInputError, InputError
-from .attention import MAP_AZIMUTH_DEG, BayesianAzimuthMap, _pan_per_frame
+from .attention import (
+    ACTIVITY_THRESHOLD_DB,
+    FLOOR_RISE_DB,
+    MAP_AZIMUTH_DEG,
+    BayesianAzimuthMap,
+    _pan_per_frame,
+    speech_activity,
+)
 from .headmodel import HeadModel, mirror_to_front, wrap_deg
 from .io import validate_audio
 
@@ -273,7 +280,7 @@ class MultiSourceMap:
         threshold: float = DEFAULT_THRESHOLD,
         min_separation_deg: float = 15.0,
         max_sources: int = 6,
-        activity_threshold_db: float = 6.0,
+        activity_threshold_db: float = ACTIVITY_THRESHOLD_DB,
     ):
         # The Bayesian map's own front end (gammatone + beams, their state kept across frames).
         self._att = BayesianAzimuthMap(sr, head_model=head_model, n_bands=n_bands, fmin=fmin, fmax=fmax,
@@ -350,10 +357,10 @@ class MultiSourceMap:
         self._ring.append(w)
         self._sum += w
         e_db = float(10.0 * np.log10(energy + 1e-30))
-        if self._floor_db is None:
-            self._floor_db = e_db
-        self._floor_db = min(e_db, self._floor_db + 0.5 * self.frame_s / 0.085)  # 0.5 dB per 85 ms
-        self._act.append(bool(e_db > -100.0 and e_db > self._floor_db + self.activity_threshold_db))
+        # the map's floor rise is per 85 ms frame: the same rate per second at this frame length
+        active, self._floor_db = speech_activity(e_db, self._floor_db, threshold_db=self.activity_threshold_db,
+                                                 rise_db=FLOOR_RISE_DB * self.frame_s / (FRAME_MS / 1000.0))
+        self._act.append(active)
         self._n += 1
         m = self._sum / len(self._ring)
         peaks = find_sources(m, pan, threshold=self.threshold, min_separation_deg=self.min_separation_deg,
