@@ -108,6 +108,16 @@ def tune_decision(sets):
     return best[1], best[2]
 
 
+def _teacher_table(title: str, heads: tuple[str, str], rows: dict) -> Table:
+    """One row per ``"A|B|teacher"`` key of ``rows``: the two conditions, the teacher, its scores."""
+    t = Table(title=title)
+    for c in (*heads, "teacher", *_COLS):
+        t.add_column(c, justify="right")
+    for key, d in rows.items():
+        t.add_row(*key.split("|"), *_row(d))
+    return t
+
+
 def teacher(args, console) -> None:
     """Sections 6-8 of the module docstring."""
     import warnings
@@ -203,20 +213,10 @@ def teacher(args, console) -> None:
         out["calibration"][fam] = cal
     out["cpu_s"] = time.process_time() - t_cpu
 
-    t = Table(title="who is talking, cross-family (tuned on one family, scenes of the others), answers at 2 s windows")
-    for c in ("tuned on", "faces", "teacher", *_COLS):
-        t.add_column(c, justify="right")
-    for key, d in out["cross_family"].items():
-        tune, k, name = key.split("|")
-        t.add_row(tune, k, name, *_row(d))
-    console.print(t)
-    t = Table(title="held-out 2-face scenes through the robot's ears (model and decision tuned on GRID), 2 s windows")
-    for c in ("RT60 (s)", "SNR (dB)", "teacher", *_COLS):
-        t.add_column(c, justify="right")
-    for key, d in out["binaural"].items():
-        rt, snr, name = key.split("|")
-        t.add_row(rt, snr, name, *_row(d))
-    console.print(t)
+    console.print(_teacher_table("who is talking, cross-family (tuned on one family, scenes of the others), "
+                                 "answers at 2 s windows", ("tuned on", "faces"), out["cross_family"]))
+    console.print(_teacher_table("held-out 2-face scenes through the robot's ears (model and decision tuned on "
+                                 "GRID), 2 s windows", ("RT60 (s)", "SNR (dB)"), out["binaural"]))
     t = Table(title="calibration on held-out families (GRID model): face vs. another clip's audio, nominal 5 %")
     for c in ("family", "windows", "FPR sync 2 s", "FPR sync 1 s", "FPR paper 2 s", "decision names a face, unseen voice"):
         t.add_column(c, justify="right")
