@@ -9,7 +9,12 @@ Three tables (``--parts loc,track,turn``):
   10° (one-to-one matching) of the mixture map's peaks (:mod:`speakerloc.audio.multisource`,
   count not given) beside pyroomacoustics SRP-PHAT and NormMUSIC given the true ``num_src`` (their
   top-``num_src`` spectral peaks). The detection threshold is calibrated on NH898 alone (one-talker
-  segments, 10 % of them with a false peak); the other heads and rooms are held out.
+  segments, 10 % of them with a false peak); the other heads and rooms are held out. Beside them,
+  the deep multi-source localiser (:mod:`speakerloc.localiser.multisource`, count not given,
+  its threshold calibrated when it was trained on its own validation mixtures) on the conditions
+  whose ears are the model's (the shipped ``multi-icub`` model: the iCub's free-field pair, i.e.
+  the two rooms); it was trained on mixtures of self-labelled chunks collected by the simulated
+  robot (GRID voices, never the shared speech used here).
 - **track**: synthetic-from-real scenes (KEMAR, real speech, 10 dB noise): two or three talkers
   taking turns with overlaps, one walking, while the head turns; OSPA (c = 30°, p = 1) over time
   and identity switches per minute of :class:`speakerloc.tracking.TalkerTracker` fed with the
@@ -20,7 +25,7 @@ Three tables (``--parts loc,track,turn``):
   controller and the localiser bypass, on the same full-fidelity episodes
   (:func:`speakerloc.rl.evaluate.evaluate`).
 
-    python benchmarks/multi.py [--quick] [--parts loc,track,turn]
+    python benchmarks/multi.py [--quick] [--parts loc,track,turn] [--multi-model PATH]
 
 Prints the tables and writes ``benchmarks/results/multi.json``.
 """
@@ -83,6 +88,8 @@ TUNE = "NH898"
 class _HeadCondition:
     """A measured head: HRIR convolution, the head's own diffuse-field noise."""
 
+    model_head = None  # no multi-source model is trained on these ears
+
     def __init__(self, name, parts):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -101,6 +108,8 @@ class _HeadCondition:
 
 class _RoomCondition:
     """The iCub's free-field pair in a pyroomacoustics shoebox (image sources + ray-free Sabine)."""
+
+    model_head = "icub-free-field"  # the head name of datasets the simulated iCub collects
 
     def __init__(self, name, rt60):
         import pyroomacoustics as pra
@@ -202,11 +211,21 @@ def _top_k(spectrum, k):
     return [float(SPECTRUM_GRID_DEG[i]) for i in idx]
 
 
-def run_loc(console, speech, noise, quick):
+def run_loc(console, speech, noise, quick, multi_model=None):
     n_mix = 8 if quick else 30
+    deep = None
+    if multi_model is not None:
+        from speakerloc.localiser.multisource import MultiSourceLocaliser
+
+        deep = MultiSourceLocaliser.load(multi_model)
     conds = [_HeadCondition(n, p) for n, p in HEADS.items()] + [_RoomCondition(n, r) for n, r in ROOMS.items()]
     out = {"config": {"segment_s": SEGMENT_S, "snr_db": SNR_DB, "tol_deg": TOL_DEG, "min_separation_deg": MIN_SEP_DEG,
-                      "mixtures_per_cell": n_mix, "tuned_on": TUNE, "false_alarm_rate": FALSE_ALARM}}
+                      "mixtures_per_cell": n_mix, "tuned_on": TUNE, "false_alarm_rate": FALSE_ALARM,
+                      "deep_model": None if deep is None else {
+                          "file": Path(multi_model).name, "head": deep.head, "sr": deep.sr,
+                          "threshold": round(deep.threshold, 3), "calibrated_on": deep.info["detection"]["calibrated_on"],
+                          "datasets": [d["path"] for d in deep.info["datasets"]],
+                          "train_command": deep.info["train"]["command"]}}}
     # calibration: one-talker segments of the tuning head, the strongest false peak's score
     tune = conds[0]
     false_scores = []
@@ -220,7 +239,8 @@ def run_loc(console, speech, noise, quick):
                   f"({FALSE_ALARM:.0%} of segments with a false peak)")
     table = Table(title=f"{SEGMENT_S:g} s segments, {SNR_DB:g} dB diffuse noise: P / R / F1 within {TOL_DEG:g}°")
     for col in ("condition", "talkers", f"mixture map, thr {thr:.2f} (calibrated)",
-                f"mixture map, thr {DEFAULT_THRESHOLD:.2f} (default)", "SRP-PHAT, num_src", "MUSIC, num_src", "n"):
+                f"mixture map, thr {DEFAULT_THRESHOLD:.2f} (default)", "deep multi-source", "SRP-PHAT, num_src",
+                "MUSIC, num_src", "n"):
         table.add_column(col)
     res = {}
     for cond in conds:
@@ -228,7 +248,10 @@ def run_loc(console, speech, noise, quick):
         music = make_localiser("music", head_model=cond.head, sr=SR)
         res[cond.name] = {}
         for k in (1, 2, 3):
+            use_deep = deep is not None and cond.model_head == deep.head
             rows = {"map": [], "map_default": [], "srp-phat": [], "music": []}
+            if use_deep:
+                rows["deep"] = []
             t_cpu = dict.fromkeys(rows, 0.0)
             for az, y in mixtures(cond, speech, noise, k, n_mix, seed=k):
                 c0 = time.process_time()
@@ -237,6 +260,11 @@ def run_loc(console, speech, noise, quick):
                 for key, th in (("map", thr), ("map_default", DEFAULT_THRESHOLD)):
                     est = [p.azimuth_ego for p in peaks if p.score >= th]
                     rows[key].append((_match(est, az), len(est), k))
+                if use_deep:
+                    c0 = time.process_time()
+                    est = [p.azimuth_deg for p in deep.locate(y, SR)]
+                    t_cpu["deep"] += time.process_time() - c0
+                    rows["deep"].append((_match(est, az), len(est), k))
                 for name, loc in (("srp-phat", srp), ("music", music)):
                     c0 = time.process_time()
                     e = _top_k(loc.locate(y, SR).spectrum, k)
@@ -247,7 +275,8 @@ def run_loc(console, speech, noise, quick):
             res[cond.name][str(k)] = cell
             fmt = lambda c: f"{c['precision']:.2f} / {c['recall']:.2f} / {c['f1']:.2f}"  # noqa: E731
             held = "" if cond.name != TUNE else " (tuning)"
-            table.add_row(cond.name + held, str(k), fmt(cell["map"]), fmt(cell["map_default"]), fmt(cell["srp-phat"]),
+            table.add_row(cond.name + held, str(k), fmt(cell["map"]), fmt(cell["map_default"]),
+                          fmt(cell["deep"]) if "deep" in cell else "—", fmt(cell["srp-phat"]),
                           fmt(cell["music"]), str(cell["map"]["segments"]))
         table.add_section()
     console.print(table)
@@ -392,9 +421,17 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="fewer mixtures and episodes")
     ap.add_argument("--parts", default="loc,track,turn", help="comma-separated: loc, track, turn")
     ap.add_argument("--episodes", type=int, default=10, help="full-fidelity episodes of the turn table")
+    ap.add_argument("--multi-model", default=None,
+                    help="multi-source localiser file for the loc table's deep column (default: the shipped "
+                         "multi-icub model when installed; 'none': no deep column)")
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "multi.json")
     args = ap.parse_args()
     parts = [p.strip() for p in args.parts.split(",") if p.strip()]
+    if args.multi_model is None:
+        from speakerloc.localiser.multisource import default_multi_model_path
+
+        shipped = default_multi_model_path()
+        args.multi_model = str(shipped) if shipped.is_file() else None
     console = Console(width=max(Console().width, 130))
     prev = json.loads(args.out.read_text()) if args.out.exists() else {}
     out = dict(prev)
@@ -402,7 +439,8 @@ def main() -> int:
     if "loc" in parts:
         speech, noise = load_data(args.quick)
     if "loc" in parts:
-        out["localisation"] = run_loc(console, speech, noise, args.quick)
+        out["localisation"] = run_loc(console, speech, noise, args.quick,
+                                      multi_model=None if args.multi_model in (None, "none") else args.multi_model)
     if "track" in parts:
         out["tracking"] = run_track(console, args.quick)
     if "turn" in parts:

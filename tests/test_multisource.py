@@ -60,3 +60,23 @@ def test_calibrate_threshold_meets_the_false_alarm_rate_and_rejects_bad_input():
     with pytest.raises(InputError, match="shape"):
         find_sources(np.ones(10))
     assert MAP_AZIMUTH_DEG.size == 360
+
+
+def test_band_gate_zero_is_the_streaming_maps_mean_and_the_gate_lowers_the_floor(kemar48, speech48, noise48):
+    from speakerloc.audio.multisource import MultiSourceMap
+
+    head = MeasuredHead.from_hrir(kemar48)
+    y = _mixture(kemar48, speech48, noise48, (20.0, -40.0, 60.0), seed=3)
+    _, m0 = localise_sources(y, 48_000, head_model=head, band_gate=0.0)
+    ms = MultiSourceMap(48_000, head_model=head, window_s=0.5)
+    assert np.allclose(m0, ms.run(y, 0.0)[-1].map, atol=1e-9)
+    # the band-frames of the speech gaps carry the noise floor: the gated map's floor sits lower
+    # under its maximum
+    floors = []
+    for gate in (0.0, 0.5):
+        _, m = localise_sources(y, 48_000, head_model=head, band_gate=gate)
+        front = m[np.abs(MAP_AZIMUTH_DEG) <= 90]
+        floors.append(np.median(front) / front.max())
+    assert floors[1] < floors[0] - 0.02, floors
+    with pytest.raises(InputError, match="band_gate"):
+        localise_sources(y, 48_000, head_model=head, band_gate=1.0)

@@ -52,7 +52,7 @@ from .io import validate_audio
 
 __all__ = [
     "Peak", "SourceFrame", "MultiSourceMap", "find_sources", "calibrate_threshold", "DEFAULT_THRESHOLD",
-    "TRACKING_THRESHOLD",
+    "TRACKING_THRESHOLD", "BAND_GATE",
     "localise_sources",
 ]
 
@@ -70,6 +70,13 @@ TRACKING_THRESHOLD = 0.79
 MULTI_FRAME_MS = 20.0
 #: Default exponent of the normalised salience.
 EXPONENT = 3.0
+#: Segment read-out (:func:`localise_sources`): of each band, only the band-frames whose beam power
+#: reaches this quantile of that band's over the segment are averaged. A band-frame in a gap of
+#: the speech reads the diffuse noise and the reverberant tail, which lifts the map's floor and
+#: the false peaks' relative height. Chosen on the tuning head (NH898 mixtures of 1-3 talkers,
+#: threshold re-calibrated to the same 10 % false-peak rate): 0 (all band-frames) F1 0.87 / 0.68
+#: for 2 / 3 talkers, 0.3 0.87 / 0.72, **0.5 0.88 / 0.73**, 0.7 0.84 / 0.67.
+BAND_GATE = 0.5
 #: Front/back peaks within this angle (deg) of each other's mirror image are one pair.
 MIRROR_TOL_DEG = 6.0
 #: A back peak beats its front mirror only when it is this much higher (relative).
@@ -395,7 +402,8 @@ class MultiSourceMap:
 
 def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, threshold: float = DEFAULT_THRESHOLD,
                      n_bands: int = N_BANDS, exponent: float = EXPONENT, min_separation_deg: float = 15.0,
-                     max_sources: int = 6, front_only: bool = True) -> tuple[list[Peak], np.ndarray]:
+                     max_sources: int = 6, front_only: bool = True,
+                     band_gate: float = BAND_GATE) -> tuple[list[Peak], np.ndarray]:
     """Source hypotheses of a still-head segment (e.g. 0.5 s): the mixture map over all its frames.
 
     Parameters
@@ -404,6 +412,10 @@ def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, thresho
     sr : int
     front_only : bool
         Fold onto the front hemifield (a still head cannot tell front from back).
+    band_gate : float
+        In [0, 1): of each band, only the band-frames whose beam power reaches this quantile of the
+        band's over the segment enter the map (:data:`BAND_GATE`; 0: every band-frame, the
+        streaming :class:`MultiSourceMap`'s mean).
 
     Returns
     -------
@@ -412,10 +424,25 @@ def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, thresho
     map : ndarray, shape (360,)
     """
     y = validate_audio(y, sr, channels=2, name="audio")
+    if not (isinstance(band_gate, (int, float)) and math.isfinite(band_gate) and 0.0 <= band_gate < 1.0):
+        raise InputError(f"band_gate must be in [0, 1), got {band_gate!r}")
     ms = MultiSourceMap(sr, head_model=head_model, n_bands=n_bands, exponent=exponent,
                         window_s=max(y.shape[1] / sr, MULTI_FRAME_MS / 1000.0), threshold=threshold,
                         min_separation_deg=min_separation_deg, max_sources=max_sources)
-    last = ms.run(y, 0.0)[-1]
-    peaks = find_sources(last.map, 0.0, threshold=threshold, min_separation_deg=min_separation_deg,
+    n = ms.frame_length
+    n_frames = y.shape[1] // n
+    if n_frames < 1:
+        raise AudioInputError(f"audio has {y.shape[1]} samples, shorter than one frame of {n}")
+    ms.reset()
+    y = np.ascontiguousarray(y[:, : n_frames * n])
+    # per band-frame normalised salience on the front grid: (frames, bands, G)
+    p = np.stack([ms._att.beams.on_grid(ms._att._frame_power(y[:, j * n : (j + 1) * n])[0])
+                  for j in range(n_frames)])
+    top = p.max(axis=-1)  # (frames, bands): the band-frame's beam power
+    sal = (p / np.where(top > 0, top, 1.0)[..., None]) ** ms.exponent
+    keep = top >= np.quantile(top, band_gate, axis=0, keepdims=True) if band_gate > 0 else np.ones_like(top, bool)
+    curve = (sal * keep[..., None]).sum(axis=(0, 1)) / max(int(keep.sum()), 1)
+    world = ms._to_world(curve, 0.0)
+    peaks = find_sources(world, 0.0, threshold=threshold, min_separation_deg=min_separation_deg,
                          max_sources=max_sources, front_only=front_only)
-    return peaks, last.map
+    return peaks, world

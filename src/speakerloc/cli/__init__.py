@@ -21,6 +21,7 @@ from . import enhance  # noqa: F401,E402
 from . import evaluate  # noqa: F401,E402
 from . import localiser  # noqa: F401,E402
 from . import models  # noqa: F401,E402
+from . import multisource  # noqa: F401,E402
 from . import policy  # noqa: F401,E402
 from . import run  # noqa: F401,E402
 from . import simulate  # noqa: F401,E402
