@@ -176,3 +176,19 @@ def test_cli_train_and_localise_sources(tmp_path, data, trained, capsys):
     assert main(["localise-sources", str(tmp_path / "missing.wav"), "--localiser", str(model)]) == 2
     assert main(["train-multi-localiser", str(tmp_path), "--out", str(tmp_path / "x.pt")]) == 2
     assert "not a speakerloc dataset" in capsys.readouterr().err
+
+
+def test_mixtures_swap_ears_with_the_label_and_keep_talkers_apart():
+    from speakerloc.localiser.multisource import build_mixtures
+
+    rng = np.random.default_rng(0)
+    a = rng.standard_normal(800)
+    # chunk 0 at +30° (louder left), chunk 1 at -50° (louder right)
+    x = np.stack([np.stack([a, 0.5 * a]), np.stack([0.5 * a[::-1], a[::-1]])])
+    mix, lab = build_mixtures(x, np.array([30.0, -50.0]), 400, rng, weights=(1.0,), swap_ears=True)
+    left_louder = np.mean(mix[:, 0] ** 2, axis=1) > np.mean(mix[:, 1] ** 2, axis=1)
+    # a label on the left (positive) always comes with the louder left ear, swapped or not
+    assert np.array_equal(left_louder, lab[:, 0] > 0)
+    assert set(np.round(lab[:, 0])) == {30.0, -30.0, 50.0, -50.0}
+    mix, lab = build_mixtures(x, np.array([30.0, -50.0]), 50, rng, weights=(0.0, 1.0), min_separation_deg=60.0)
+    assert np.all(np.abs(lab[:, 0] - lab[:, 1]) >= 60.0)

@@ -33,6 +33,11 @@ def train_multi_localiser(
                                      help="Keep front and back apart (a head with pinna cues); default: fold onto the front."),
     time_limit: float = typer.Option(FromConfig(f"{_CFG}.time_limit_s"), "--time-limit",
                                      help="Stop training after this many seconds."),
+    no_cues: bool = typer.Option(False, "--no-cues",
+                                 help="GCC only: the level / spectral-shape cues zeroed (a free-field pair has no head shadow)."),
+    no_swap: bool = typer.Option(False, "--no-swap", help="Do not swap the ears (label negated) of mixed chunks (an asymmetric head)."),
+    remix_every: int = typer.Option(FromConfig(f"{_CFG}.remix_every"), "--remix-every", min=0,
+                                    help="Fresh training mixtures every N epochs (0: one set)."),
     init_from: str = typer.Option(None, "--init-from",
                                   help="Start from a single-source localiser of the same head and features "
                                        "(model:icub or a train-localiser file)."),
@@ -50,7 +55,8 @@ def train_multi_localiser(
     cfg = MultiTrainConfig(datasets=tuple(str(d) for d in datasets), out=str(out), n_mixtures=mixtures,
                            max_talkers=k, talker_weights=weights, epochs=epochs, seed=seed, lr=lr,
                            false_alarm_rate=false_alarm, front_only=not full_circle, time_limit_s=time_limit,
-                           init_from=init_from,
+                           init_from=init_from, use_cues=not no_cues, swap_ears=not no_swap,
+                           remix_every=remix_every,
                            progress=not (quiet or as_json), command="speakerloc " + " ".join(sys.argv[1:]))
     check_multi_config(cfg)
     r = train_multi(cfg)

@@ -92,6 +92,17 @@ class MultiTrainConfig:
     min_separation_deg: float = 20.0  # of the labels mixed (folded when front_only)
     level_spread_db: float = 3.0      # each talker's level: unit RMS times ±this (uniform, dB)
     front_only: bool = True
+    # label-preserving variations of each chunk taken into a mixture: the ears swapped with the
+    # label negated (a left-right symmetric head: twice the directions the labels cover), and a
+    # circular time shift (another overlap of the talkers in time and frequency)
+    swap_ears: bool = True
+    circular_shift: bool = True
+    # the per-band level / spectral-shape / coherence cues as inputs; off: zeros (a free-field
+    # pair has no head shadow, and a voice's spectral shape lets a network trained on few
+    # collected onsets remember them instead of their directions)
+    use_cues: bool = True
+    # fresh training mixtures (and features) every this many epochs (0: one set for the whole run)
+    remix_every: int = 0
     # optimisation
     epochs: int = 30
     batch_size: int = 128
@@ -169,6 +180,8 @@ def check_multi_config(cfg: MultiTrainConfig) -> None:
         v = getattr(cfg, name)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
             bad(name, v, f"a finite number in [{lo:g}, {hi:g}]")
+    if isinstance(cfg.remix_every, bool) or not isinstance(cfg.remix_every, (int, np.integer)) or cfg.remix_every < 0:
+        bad("remix_every", cfg.remix_every, "an integer >= 0")
     for name in ("val_fraction", "false_alarm_rate"):
         v = getattr(cfg, name)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and 0 < v < 1):
@@ -185,7 +198,8 @@ def check_multi_config(cfg: MultiTrainConfig) -> None:
 
 def build_mixtures(x: np.ndarray, az_deg: np.ndarray, n: int, rng: np.random.Generator, *,
                    weights=(0.2, 0.4, 0.4), min_separation_deg: float = 20.0, level_spread_db: float = 3.0,
-                   front_only: bool = True, max_tries: int = 50):
+                   front_only: bool = True, swap_ears: bool = False, circular_shift: bool = False,
+                   max_tries: int = 50):
     """``n`` mixtures of 1..len(weights) single-talker chunks whose labels are apart.
 
     Parameters
@@ -201,6 +215,10 @@ def build_mixtures(x: np.ndarray, az_deg: np.ndarray, n: int, rng: np.random.Gen
         Labels of one mixture at least this far apart (after folding when ``front_only``).
     level_spread_db : float
         Each talker at unit RMS times a gain uniform in ±this (dB).
+    swap_ears : bool
+        Half of the chunks taken with the ears swapped and the label negated (a symmetric head).
+    circular_shift : bool
+        Each chunk taken circularly shifted in time by a random offset.
 
     Returns
     -------
@@ -222,18 +240,22 @@ def build_mixtures(x: np.ndarray, az_deg: np.ndarray, n: int, rng: np.random.Gen
     labels = np.full((n, w.size), np.nan)
     for i in range(n):
         k = int(rng.choice(w.size, p=w)) + 1
-        picks: list[int] = []
+        picks: list[tuple[int, float]] = []
         for _ in range(max_tries * k):
             j = int(usable[rng.integers(usable.size)])
-            if all(abs(float(wrap_deg(lab[j] - lab[p]))) >= min_separation_deg for p in picks):
-                picks.append(j)
+            sign = -1.0 if swap_ears and rng.random() < 0.5 else 1.0
+            if all(abs(float(wrap_deg(sign * lab[j] - sign_p * lab[p]))) >= min_separation_deg for p, sign_p in picks):
+                picks.append((j, sign))
                 if len(picks) == k:
                     break
         y = np.zeros((2, x.shape[2]))
-        for t, j in enumerate(picks):
+        for t, (j, sign) in enumerate(picks):
             g = 10 ** (rng.uniform(-level_spread_db, level_spread_db) / 20.0)
-            y += x[j] * (g / rms[j])
-            labels[i, t] = lab[j]
+            c = x[j, ::-1] if sign < 0 else x[j]
+            if circular_shift:
+                c = np.roll(c, int(rng.integers(x.shape[2])), axis=-1)
+            y += c * (g / rms[j])
+            labels[i, t] = float(wrap_deg(sign * lab[j]))
         out[i] = 0.1 * y
     return out, labels
 
@@ -357,15 +379,18 @@ def _features(fx: FeatureExtractor, mix: np.ndarray):
     return f.gcc, f.cues
 
 
-def _mixture_features(fx, x, az, n, rng, cfg, advance):
+def _mixture_features(fx, x, az, n, rng, cfg, advance, *, augment: bool = True):
     """Features and labels of ``n`` mixtures, made and featurised in blocks (bounded memory)."""
     gcc, cues, labels = [], [], []
     block = 512
     for s in range(0, n, block):
         m, lab = build_mixtures(x, az, min(block, n - s), rng, weights=cfg.talker_weights,
                                 min_separation_deg=cfg.min_separation_deg, level_spread_db=cfg.level_spread_db,
-                                front_only=cfg.front_only)
+                                front_only=cfg.front_only, swap_ears=cfg.swap_ears and augment,
+                                circular_shift=cfg.circular_shift and augment)
         g, c = _features(fx, m)
+        if not cfg.use_cues:
+            c = np.zeros_like(c)
         gcc.append(g)
         cues.append(c)
         labels.append(lab)
@@ -422,7 +447,8 @@ def train_multi(cfg: MultiTrainConfig) -> MultiTrainResult:
     bar, advance, _ = _progress(cfg.progress, cfg.n_mixtures + n_val, "mixtures → features")
     with bar:
         g_tr, c_tr, l_tr = _mixture_features(fx, x_tr, az_tr, cfg.n_mixtures, rng, cfg, advance)
-        g_va, c_va, l_va = _mixture_features(fx, x_va, az_va, n_val, rng, cfg, advance)
+        # validation mixtures as recorded: no swapped ears, no shifts
+        g_va, c_va, l_va = _mixture_features(fx, x_va, az_va, n_val, rng, cfg, advance, augment=False)
     t_tr = torch.from_numpy(multi_target(l_tr, ncfg, cfg.sigma_az_deg))
     t_va = torch.from_numpy(multi_target(l_va, ncfg, cfg.sigma_az_deg))
     g_tr, c_tr = torch.from_numpy(g_tr), torch.from_numpy(c_tr)
@@ -445,6 +471,10 @@ def train_multi(cfg: MultiTrainConfig) -> MultiTrainResult:
     bar, advance, info = _progress(cfg.progress, cfg.epochs, "training (multi-source)")
     with bar:
         for epoch in range(1, cfg.epochs + 1):
+            if cfg.remix_every and epoch > 1 and (epoch - 1) % cfg.remix_every == 0:
+                g, c, lab = _mixture_features(fx, x_tr, az_tr, cfg.n_mixtures, rng, cfg, lambda n: None)
+                g_tr, c_tr = torch.from_numpy(g), torch.from_numpy(c)
+                t_tr = torch.from_numpy(multi_target(lab, ncfg, cfg.sigma_az_deg))
             net.train()
             perm = torch.from_numpy(rng.permutation(g_tr.shape[0]))
             tot, cnt = 0.0, 0
@@ -491,6 +521,7 @@ def train_multi(cfg: MultiTrainConfig) -> MultiTrainResult:
         "features": fcfg.to_dict(), "net": ncfg.to_dict(),
         "detection": {"threshold": thr, "false_alarm_rate": cfg.false_alarm_rate, "tol_deg": cfg.tol_deg,
                       "min_separation_deg": cfg.peak_separation_deg, "front_only": cfg.front_only,
+                      "use_cues": cfg.use_cues,
                       "calibrated_on": f"{n_val} validation mixtures (self-labels of the last "
                                        f"{cfg.val_fraction:.0%} of each dataset)"},
         "train": _jsonable(asdict(cfg)),
@@ -551,6 +582,7 @@ class MultiSourceLocaliser:
         self.threshold = float(det["threshold"])
         self.front_only = bool(det["front_only"])
         self.min_separation_deg = float(det["min_separation_deg"])
+        self.use_cues = bool(det.get("use_cues", True))
 
     def __repr__(self) -> str:
         return f"MultiSourceLocaliser({str(self.path or '')!r}, sr={self.sr}, head={self.head!r}, thr={self.threshold:.3f})"
@@ -617,7 +649,8 @@ class MultiSourceLocaliser:
         if sr != self.sr:
             x = resample(x, sr, self.sr)
         f = self.features.batched(np.asarray(x, np.float32), batch_size=128)
-        return _sigmoid_map(self.net, f.gcc, f.cues, front_only=self.front_only)
+        cues = f.cues if self.use_cues else np.zeros_like(f.cues)
+        return _sigmoid_map(self.net, f.gcc, cues, front_only=self.front_only)
 
     def locate(self, y, sr: int, *, threshold: float | None = None, max_sources: int = 6) -> list[SourcePeak]:
         """Talkers in one binaural chunk ``y`` (2, n) at ``sr`` (any rate), strongest first.
