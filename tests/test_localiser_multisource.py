@@ -192,3 +192,43 @@ def test_mixtures_swap_ears_with_the_label_and_keep_talkers_apart():
     assert set(np.round(lab[:, 0])) == {30.0, -30.0, 50.0, -50.0}
     mix, lab = build_mixtures(x, np.array([30.0, -50.0]), 50, rng, weights=(0.0, 1.0), min_separation_deg=60.0)
     assert np.all(np.abs(lab[:, 0] - lab[:, 1]) >= 60.0)
+
+
+def test_shipped_multi_icub_model_is_self_supervised_and_hears_two_free_field_talkers():
+    """``model:multi-icub`` (trained on self-labelled chunks of the simulated iCub, GRID voices)
+    on two talkers of the held-out shared speech at free-field delays of the iCub's pair."""
+    from speakerloc.localiser.multisource import (
+        MultiSourceLocaliser,
+        default_multi_model_path,
+        match_count,
+    )
+    from speakerloc.selfsup import collect as C
+
+    assert default_multi_model_path().is_file(), "the shipped model:multi-icub is missing"
+    loc = MultiSourceLocaliser.load("model:multi-icub")
+    info = loc.info
+    assert loc.head == "icub-free-field" and loc.sr == SR and 0.0 < loc.threshold < 1.0
+    assert {d["label_source"] for d in info["datasets"]} == {"self-supervised"}
+    assert info["init_from"]["label_source"] == "self-supervised"
+    rng = np.random.default_rng(0)
+    voices = [load_audio(f, sr=SR, channels=1)[0][0] for f in C.test_speech_files()[:6]]
+    f = np.fft.rfftfreq(SR // 2, 1 / SR)
+    tp = ne = 0
+    for _ in range(20):
+        az = rng.choice(np.arange(-80, 81, 5), size=2, replace=False)
+        while abs(az[0] - az[1]) < 30:
+            az = rng.choice(np.arange(-80, 81, 5), size=2, replace=False)
+        y = np.zeros((2, SR // 2))
+        for a, v in zip(az, rng.choice(len(voices), size=2, replace=False), strict=True):
+            s = rng.integers(0, voices[v].size - SR)
+            spec = np.fft.rfft(voices[v][s : s + SR // 2])
+            itd = 0.145 * np.sin(np.deg2rad(a)) / 343.0  # the left ear leads a source on the left
+            p = np.stack([np.fft.irfft(spec * np.exp(2j * np.pi * f * itd / 2), n=SR // 2),
+                          np.fft.irfft(spec * np.exp(-2j * np.pi * f * itd / 2), n=SR // 2)])
+            y += p / np.sqrt(np.mean(p**2))
+        y += 0.3 * rng.standard_normal(y.shape)
+        est = [q.azimuth_deg for q in loc.locate(y, SR)]
+        tp += match_count(est, [float(a) for a in az], 10.0)
+        ne += len(est)
+    # one peak per mixture would recall at most half of the 40 talkers
+    assert tp / 40 > 0.5 and tp / ne >= 0.75, (tp, ne)
