@@ -57,10 +57,10 @@ __all__ = [
 ]
 
 #: Relative-height threshold of a detection: the best F1 of a sweep on MIT KEMAR mixtures of 1-3
-#: talkers (0.5 s, 10 dB). ``benchmarks/multi.py`` also calibrates one to a false-alarm rate
-#: (:func:`calibrate_threshold`, 10 % of one-talker NH898 segments with a false peak: 0.65 on 60
-#: segments, 0.79 on the quick run's 16; fewer false peaks, lower recall) and reports both on
-#: held-out heads and rooms.
+#: talkers (0.5 s, 10 dB; the map before :data:`BAND_GATE`). ``benchmarks/multi.py`` also
+#: calibrates one to a false-alarm rate (:func:`calibrate_threshold`, 10 % of one-talker NH898
+#: segments with a false peak: 0.61 on 60 segments with the band gate, 0.65 without; fewer false
+#: peaks, lower recall) and reports both on held-out heads and rooms.
 DEFAULT_THRESHOLD = 0.45
 #: The threshold the tracker takes: ``benchmarks/multi.py --quick``'s calibration to a 10 %
 #: false-alarm rate on 16 one-talker NH898 segments (0.5 s, 10 dB); a false detection costs the
