@@ -80,3 +80,21 @@ def test_band_gate_zero_is_the_streaming_maps_mean_and_the_gate_lowers_the_floor
     assert floors[1] < floors[0] - 0.02, floors
     with pytest.raises(InputError, match="band_gate"):
         localise_sources(y, 48_000, head_model=head, band_gate=1.0)
+
+
+def test_prominence_score_ranks_a_free_standing_low_peak_above_a_shoulder():
+    az = MAP_AZIMUTH_DEG
+    bump = lambda c, w, h: h * np.exp(-0.5 * ((az - c) / w) ** 2)  # noqa: E731
+    # a talker at 0°, a shoulder of it at 18° (high, barely separated), a weak talker at 60°
+    m = 0.1 + bump(0.0, 6.0, 1.0) + bump(18.0, 5.0, 0.55) + bump(60.0, 5.0, 0.3)
+    by_height = {round(p.azimuth_world): p.score for p in find_sources(m, threshold=0.0, score="height")}
+    by_prom = {round(p.azimuth_world): p.score for p in find_sources(m, threshold=0.0, score="prominence")}
+    assert by_height[18] > by_height[60]
+    assert by_prom[60] > by_prom[18] + 0.1
+    assert by_prom[0] == pytest.approx(1.0)
+    # a threshold between them keeps the two talkers and drops the shoulder
+    kept = [round(p.azimuth_world) for p in find_sources(m, threshold=0.5 * (by_prom[60] + by_prom[18]),
+                                                       score="prominence")]
+    assert kept == [0, 60]
+    with pytest.raises(InputError, match="score"):
+        find_sources(m, score="area")

@@ -52,7 +52,7 @@ from .io import validate_audio
 
 __all__ = [
     "Peak", "SourceFrame", "MultiSourceMap", "find_sources", "calibrate_threshold", "DEFAULT_THRESHOLD",
-    "TRACKING_THRESHOLD", "BAND_GATE",
+    "TRACKING_THRESHOLD", "BAND_GATE", "SEGMENT_SCORE",
     "localise_sources",
 ]
 
@@ -77,6 +77,13 @@ EXPONENT = 3.0
 #: threshold re-calibrated to the same 10 % false-peak rate): 0 (all band-frames) F1 0.87 / 0.68
 #: for 2 / 3 talkers, 0.3 0.87 / 0.72, **0.5 0.88 / 0.73**, 0.7 0.84 / 0.67.
 BAND_GATE = 0.5
+#: Score of a peak in the segment read-out (:func:`localise_sources`): ``"prominence"``, its height
+#: above the higher of the two saddles that separate it from a higher peak, over ``max - median``
+#: (clipped to 1), rather than ``"height"``, its own height over the same span. A one-talker map's
+#: false peaks are mostly shoulders of the true one, high but barely separated from it; a third
+#: talker's peak is low but stands free. Chosen on NH898 alone (gated map, threshold re-calibrated
+#: to 10 % false peaks): F1 2 / 3 talkers 0.88 / 0.73 by height, 0.86 / **0.84** by prominence.
+SEGMENT_SCORE = "prominence"
 #: Front/back peaks within this angle (deg) of each other's mirror image are one pair.
 MIRROR_TOL_DEG = 6.0
 #: A back peak beats its front mirror only when it is this much higher (relative).
@@ -147,6 +154,7 @@ def find_sources(
     min_separation_deg: float = 15.0,
     max_sources: int = 6,
     front_only: bool = False,
+    score: str = "height",
 ) -> list[Peak]:
     """Source hypotheses of a world-frame azimuth map: its peaks above a relative-height threshold.
 
@@ -165,10 +173,14 @@ def find_sources(
         At most this many peaks, strongest first.
     front_only : bool
         Fold every peak onto the front hemifield (a still head, scored against front truths).
+    score : {"height", "prominence"}
+        What the threshold is applied to: ``(peak - median) / (max - median)``, or the peak's
+        prominence (height above the higher saddle towards a higher peak, on the circle) over the
+        same span, clipped to 1 (:data:`SEGMENT_SCORE`).
 
     Returns
     -------
-    list of Peak, strongest first.
+    list of Peak, strongest first (by height); ``Peak.score`` is the chosen score.
     """
     m = np.asarray(world_map, dtype=np.float64)
     if m.shape != (MAP_AZIMUTH_DEG.size,):
@@ -179,6 +191,8 @@ def find_sources(
         raise InputError(f"threshold must be in [0, 1], got {threshold!r}")
     if not (np.isfinite(min_separation_deg) and min_separation_deg >= 0):
         raise InputError(f"min_separation_deg must be >= 0, got {min_separation_deg!r}")
+    if score not in ("height", "prominence"):
+        raise InputError(f"score must be 'height' or 'prominence', got {score!r}")
     pan = float(pan_deg)
     floor, top = float(np.median(m)), float(np.max(m))
     if top - floor <= 1e-12 * max(top, 1e-300):
@@ -186,34 +200,53 @@ def find_sources(
     left, right = np.roll(m, 1), np.roll(m, -1)
     idx = np.flatnonzero((m >= left) & (m > right))
     idx = idx[np.argsort(-m[idx], kind="stable")]
-    kept: list[tuple[float, float, float]] = []  # (world, ego, height)
+    span = top - floor
+    if score == "prominence":
+        rel = dict(zip(idx.tolist(), np.minimum(1.0, _circular_prominence(m, idx) / span).tolist(), strict=True))
+    else:
+        rel = {int(i): (float(m[i]) - floor) / span for i in idx}
+    kept: list[tuple[float, float, float, float]] = []  # (world, ego, height, score)
     for i in idx:
         h = float(m[i])
-        score = (h - floor) / (top - floor)
-        if score < threshold:
-            break
+        sc = rel[int(i)]
+        if sc < threshold:
+            if score == "height":
+                break  # heights are sorted: no later peak reaches it
+            continue
         world = float(wrap_deg(MAP_AZIMUTH_DEG[i] + _refine(m, int(i))))
         ego = float(wrap_deg(world - pan))
         if front_only and abs(ego) > 90.0:
             ego = float(mirror_to_front(ego))
             world = float(wrap_deg(ego + pan))
-        if any(abs(float(wrap_deg(world - w))) < min_separation_deg for w, _, _ in kept):
+        if any(abs(float(wrap_deg(world - w))) < min_separation_deg for w, _, _, _ in kept):
             continue
         # the mirror image of a peak already kept (front/back pair): keep one of the two
         mirror = float(wrap_deg(float(mirror_to_front(ego)) + pan)) if abs(ego) > 90.0 else \
             float(wrap_deg((180.0 - ego if ego >= 0 else -180.0 - ego) + pan))
-        pair = [k for k, (w, _, _) in enumerate(kept) if abs(float(wrap_deg(w - mirror))) <= MIRROR_TOL_DEG]
+        pair = [k for k, (w, _, _, _) in enumerate(kept) if abs(float(wrap_deg(w - mirror))) <= MIRROR_TOL_DEG]
         if pair:
             k = pair[0]
-            w_k, e_k, h_k = kept[k]
+            w_k, e_k, h_k, _ = kept[k]
             # a front peak nearly tied with a stronger back one takes its place
             if abs(ego) <= 90.0 < abs(e_k) and h >= h_k * (1.0 - MIRROR_REL_TOL):
-                kept[k] = (world, ego, h)
+                kept[k] = (world, ego, h, sc)
             continue
-        kept.append((world, ego, h))
+        kept.append((world, ego, h, sc))
         if len(kept) >= max_sources:
             break
-    return [Peak(w, e, (h - floor) / (top - floor), h) for w, e, h in kept]
+    return [Peak(w, e, sc, h) for w, e, h, sc in kept]
+
+
+def _circular_prominence(m: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Topographic prominence of the peaks ``idx`` of a circular map ``m``."""
+    from scipy.signal import peak_prominences
+
+    if idx.size == 0:
+        return np.zeros(0)
+    n = m.size
+    r = int(np.argmin(m))
+    x = np.append(np.roll(m, -r), m[r])  # cut the circle at its minimum: no saddle is lost
+    return peak_prominences(x, (idx - r) % n)[0]
 
 
 def calibrate_threshold(false_scores, *, false_alarm_rate: float = 0.1) -> float:
@@ -403,7 +436,7 @@ class MultiSourceMap:
 def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, threshold: float = DEFAULT_THRESHOLD,
                      n_bands: int = N_BANDS, exponent: float = EXPONENT, min_separation_deg: float = 15.0,
                      max_sources: int = 6, front_only: bool = True,
-                     band_gate: float = BAND_GATE) -> tuple[list[Peak], np.ndarray]:
+                     band_gate: float = BAND_GATE, score: str = SEGMENT_SCORE) -> tuple[list[Peak], np.ndarray]:
     """Source hypotheses of a still-head segment (e.g. 0.5 s): the mixture map over all its frames.
 
     Parameters
@@ -416,6 +449,8 @@ def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, thresho
         In [0, 1): of each band, only the band-frames whose beam power reaches this quantile of the
         band's over the segment enter the map (:data:`BAND_GATE`; 0: every band-frame, the
         streaming :class:`MultiSourceMap`'s mean).
+    score : {"prominence", "height"}
+        The peaks' score the threshold applies to (:func:`find_sources`, :data:`SEGMENT_SCORE`).
 
     Returns
     -------
@@ -444,5 +479,5 @@ def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, thresho
     curve = (sal * keep[..., None]).sum(axis=(0, 1)) / max(int(keep.sum()), 1)
     world = ms._to_world(curve, 0.0)
     peaks = find_sources(world, 0.0, threshold=threshold, min_separation_deg=min_separation_deg,
-                         max_sources=max_sources, front_only=front_only)
+                         max_sources=max_sources, front_only=front_only, score=score)
     return peaks, world
