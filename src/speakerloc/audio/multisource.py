@@ -17,7 +17,10 @@ moves and fades. :func:`find_sources` keeps, of a front/back pair of peaks, the 
 front one when they nearly tie, as a still head hears them: the camera can check the front).
 
 Detections: the peaks of the window's map whose *relative height*
-``(peak - median) / (max - median)`` reaches a threshold, at least ``min_separation_deg`` apart.
+``(peak - median) / (max - median)`` reaches a threshold, at least ``min_separation_deg`` apart
+(the streaming map); the still-head segment read-out :func:`localise_sources` scores peaks by their
+*prominence* over the same span instead, and leaves each band's quieter band-frames out
+(:data:`SEGMENT_SCORE`, :data:`BAND_GATE`).
 The threshold is calibrated on held-out data to a false-alarm rate (:func:`calibrate_threshold`;
 ``benchmarks/multi.py`` does it on one-talker frames of one head and reports on the others); the
 count of sources is never fixed.
