@@ -20,12 +20,14 @@ from speakerloc.rl.scenario import EpisodeSpec, PersonSpec, build_scene
 from speakerloc.robot.sim import SimRobot
 
 
-@pytest.fixture(scope="module")
-def run():
-    """A real talker at +25° world and a silent face at -20°, head still at pan 0, 4 s.
+@pytest.fixture(scope="module", params=["lagged", "cca"])
+def run(request):
+    """A real talker at +25° world and a silent face at -20°, head still at pan 0, 4 s, perceived
+    with each who-is-talking measure.
 
-    Seed 0 draws clip lrs2/00016, whose mouth-envelope correlation over 1.6 s windows is clear
-    (most windows r > 0.2); on some other clips it is near zero at this window length.
+    Seed 0 draws clip lrs2/00024 for the talker, whose audio runs ~0.28 s behind its video (its
+    own lag, measured on the clip alone) and whose mouth-envelope correlation is among the
+    weakest of the shared clips (r 0.32 over 2 s windows at that lag).
     """
     people = (PersonSpec(25.0, 0.0, 1.4, "turns", True), PersonSpec(-20.0, 0.0, 1.4, "silent", True))
     spec = EpisodeSpec(seed=0, duration_s=4.2, people=people, turns=((0, 0.2, 4.2),), pan0_deg=0.0,
@@ -34,13 +36,16 @@ def run():
         warnings.simplefilter("ignore")
         scene = build_scene(spec)
         robot = SimRobot(scene, pan_deg=0.0)
-    perc = Perception(robot.sr, head_model=robot.head_model())
-    out = [perc.update(robot.read(0.2)) for _ in range(20)]
-    return out, robot
+    perc = Perception(robot.sr, head_model=robot.head_model(), sync=request.param)
+    out, lags = [], []
+    for _ in range(20):
+        out.append(perc.update(robot.read(0.2)))
+        lags.append(perc.lags.get(0))
+    return out, robot, lags, scene
 
 
 def test_location_and_map_follow_the_talker(run):
-    ps, _ = run
+    ps = run[0]
     late = [p for p in ps if p.t >= 1.2]
     assert all(isinstance(p, Percept) and p.map.shape == (360,) for p in late)
     assert all(abs(p.map.sum() - 1.0) < 1e-6 for p in late)
@@ -54,21 +59,35 @@ def test_location_and_map_follow_the_talker(run):
 
 
 def test_face_grid_centre_and_r_corr(run):
-    ps, _ = run
+    ps = run[0]
     p = ps[-1]
     # both faces are in view (±35.5°), neither at the centre
     assert {tid for tid, _ in p.faces} == {0, 1}
     assert p.face_grid.shape == (6, 8) and p.face_grid.sum() >= 2
     assert p.centre_face in (0, 1) and not p.centred
-    talk = [p.r_corr[0][0] for p in ps if p.t >= 2.0 and p.r_corr.get(0, (0, False))[1]]
-    silent = [p.r_corr[1][0] for p in ps if p.t >= 2.0 and p.r_corr.get(1, (0, False))[1]]
+    t_from = 2.0
+    if ps[-1].speaker is not None:
+        # "cca" reads r at a lag estimated on earlier windows only (its p stays calibrated): r
+        # means something once the talker's lag is found, the clip's own lag (the paper's lag
+        # search over the whole clip, alone), which must happen within 3 s of talk
+        from speakerloc.sync.evaluate import clip_lag, load_clip
+
+        talker = next(pp for pp in run[3].people if pp.name.endswith("#0"))
+        own = clip_lag(load_clip(talker.talker.source), max_lag_s=0.6)
+        found = [p.t for p, lag in zip(ps, run[2], strict=True) if lag is not None and abs(lag - own) <= 0.05]
+        assert found and found[0] <= 3.0 and all(abs(lag - own) <= 0.05 for lag in run[2][-5:]), (own, run[2])
+        t_from = found[0]
+        # and the decision ranks the talker above the silent face
+        assert ps[-1].speaker.posterior[0] > ps[-1].speaker.posterior[1] + 0.2, ps[-1].speaker
+    talk = [p.r_corr[0][0] for p in ps if p.t >= t_from and p.r_corr.get(0, (0, False))[1]]
+    silent = [p.r_corr[1][0] for p in ps if p.t >= t_from and p.r_corr.get(1, (0, False))[1]]
     assert len(talk) >= 5
     # a silent face's mouth may not move at all (undefined R_corr); when defined, it is lower
     assert np.mean(talk) > 0.15 and (not silent or np.mean(talk) > np.mean(silent) + 0.1), (talk, silent)
 
 
 def test_onset_flag_once_per_speech_start(run):
-    ps, _ = run
+    ps = run[0]
     onsets = [p.t for p in ps if p.speech_onset]
     assert 1 <= len(onsets) <= 3 and onsets[0] <= 1.2
 
@@ -103,8 +122,7 @@ def test_decimator_streams_like_batch(rng):
     assert parts.shape == whole.shape and np.allclose(parts, whole)
 
 
-def test_bad_inputs(run):
-    _, robot = run
+def test_bad_inputs():
     with pytest.raises(InputError, match="expected a speakerloc.robot.Observation"):
         Perception(48_000).update("audio")
     with pytest.raises(InputError, match="sr must be a positive integer"):

@@ -42,7 +42,7 @@ from .errors import InputError
 from .fuzzy import LOCATIONS
 from .robot.base import Observation
 from .sync import TRACK_MAX_LAG_S, LagTracker, lag_curve, r_corr_env
-from .sync.decision import EVIDENCE_WINDOW_S, SpeakerHMM, z_score
+from .sync.decision import EVIDENCE_WINDOW_S, LAG_WINDOW_S, SYNC_MAX_LAG_S, SpeakerHMM, z_score
 from .sync.features import area_features, band_envelopes_multi, mouth_features
 from .sync.model import default_model, sync_lag_curve, sync_window
 from .vision.grid import GRID, centre_cells, face_grid
@@ -237,12 +237,14 @@ class Perception:
     lag_s : float
         Audio-video lag (s) applied in R_corr (positive = audio late): the prior of every face's
         lag tracker, or the fixed lag when ``max_lag_s`` is 0.
-    max_lag_s : float
+    max_lag_s : float, optional
         Each face track's lag is followed within ``lag_s ± max_lag_s`` (s) by a
         :class:`~speakerloc.sync.LagTracker` (its r-vs-lag curve accumulated over the windows),
         and R_corr is read at that lag. Real recordings and a robot's camera and microphones
         carry offsets of about 100 ms, at which the lag-0 correlation of a talking face is
-        negative. 0 = the paper's R_corr at the fixed ``lag_s``.
+        negative. 0 = the paper's R_corr at the fixed ``lag_s``. Default:
+        :data:`~speakerloc.sync.TRACK_MAX_LAG_S` (0.3 s), and for ``"cca"``
+        :data:`~speakerloc.sync.decision.SYNC_MAX_LAG_S` (0.4 s).
     sync : {"lagged", "cca", "paper"}
         Who-is-talking measure. ``"lagged"`` (default): the paper's R_corr (mouth area vs. the
         broadband envelope, min-p ear) at each face's tracked lag. ``"paper"``: the same at the
@@ -250,7 +252,9 @@ class Perception:
         features (from the landmarks; the mouth area alone when a body sends none) with band
         envelopes of a beam steered at each face (:mod:`speakerloc.sync.model`) over the last
         :data:`~speakerloc.sync.decision.EVIDENCE_WINDOW_S` (1 s; at most ``window_s``), at each
-        face's tracked lag (estimated on earlier windows, so the p stays calibrated), then the
+        face's tracked lag (its r-vs-lag curves over the last
+        :data:`~speakerloc.sync.decision.LAG_WINDOW_S`, 1.6 s, at most ``window_s``, joining the
+        estimate one evidence window later, so the p stays calibrated), then the
         sequential decision :class:`~speakerloc.sync.decision.SpeakerHMM` (``Percept.speaker``);
         R_corr is the synchrony r of that window.
     sync_model : SyncModel, optional
@@ -270,7 +274,7 @@ class Perception:
 
     def __init__(self, sr: int, *, head_model=None, camera: CameraConfig | None = None,
                  grid: tuple[int, int] = GRID, window_s: float = CORR_WINDOW_S, lag_s: float = 0.0,
-                 max_lag_s: float = TRACK_MAX_LAG_S, sync: str = "lagged", sync_model=None,
+                 max_lag_s: float | None = None, sync: str = "lagged", sync_model=None,
                  attention: AttentionConfig = ATTENTION, attention_map=None):
         if not (isinstance(sr, (int, np.integer)) and sr > 0):
             raise InputError(f"sr must be a positive integer (Hz), got {sr!r}")
@@ -281,6 +285,8 @@ class Perception:
         self.grid = tuple(grid)
         self.window_s = float(window_s)
         self.lag_s = float(lag_s)
+        if max_lag_s is None:
+            max_lag_s = SYNC_MAX_LAG_S if sync == "cca" else TRACK_MAX_LAG_S
         if not (math.isfinite(max_lag_s) and 0.0 <= max_lag_s <= 1.0):
             raise InputError(f"max_lag_s must be in [0, 1] s, got {max_lag_s!r}")
         self.max_lag_s = float(max_lag_s)
@@ -493,21 +499,26 @@ class Perception:
                 feats = mouth_features(bt, np.stack(list(buf.lm)))
             else:
                 feats = area_features(bt, np.fromiter(buf.a, float))
+            lsel = bt >= t_end - LAG_WINDOW_S - 1e-9
             # the evidence window (the last EVIDENCE_WINDOW_S of the buffer): less smeared
             # across a turn change; the decision integrates the windows
-            keep = bt >= t_end - ew - 1e-9
-            if keep.sum() < 10:
-                rc[tid] = (0.0, False)
-                z[tid] = None
-                continue
-            bt, feats = bt[keep], feats[keep]
             tr = self._lags.get(tid)
             if tr is None:
                 tr = self._lags[tid] = LagTracker(max_lag_s=self.max_lag_s, prior_lag_s=self.lag_s,
                                                   holdout_s=ew)
             lag = self.lag_s
             if self.max_lag_s > 0:
-                lag = tr.update(t_end, *sync_lag_curve(self._sync_model, bt, feats, envs[k], rate, e0, tr.lags))
+                # the lag curve over the last LAG_WINDOW_S of the buffer: the longer window's curve has one
+                # clear peak where a 1 s window's repeats with the syllable rhythm; held out for
+                # the evidence window, so no sample of the window it is read on went into it
+                lag = tr.update(t_end, *sync_lag_curve(self._sync_model, bt[lsel], feats[lsel], envs[k], rate, e0,
+                                                       tr.lags))
+            keep = bt >= t_end - ew - 1e-9
+            if keep.sum() < 10:
+                rc[tid] = (0.0, False)
+                z[tid] = None
+                continue
+            bt, feats = bt[keep], feats[keep]
             res = sync_window(self._sync_model, bt, feats, envs[k], rate, e0, lag_s=lag)
             rc[tid] = (float(res.r), bool(res.defined))
             z[tid] = z_score(res.r, res.n_eff) if res.defined else None
@@ -523,6 +534,11 @@ class Perception:
         if self._head_model is None:
             self._head_model = make_head_model()
         return self._head_model
+
+    @property
+    def lags(self) -> dict:
+        """``track_id -> lag (s)``: each face's tracked audio-video lag (the prior until found)."""
+        return {tid: float(tr.lag_s) for tid, tr in self._lags.items()}
 
     @property
     def last(self) -> Percept | None:

@@ -44,6 +44,16 @@ TURN_S = 4.0
 CONFIDENCE = 0.9
 GAIN = 2.0
 EVIDENCE_WINDOW_S = 1.0
+#: The lag search of the decision's trackers (s, each side of the prior lag) and the window (s)
+#: each step's r-vs-lag curve is computed over (held out one evidence window, so no sample of the
+#: window a lag is read on went into its estimate). Real clips sit up to ~0.3 s out of sync
+#: (LRS2 00024 +0.28 s, retalking face4 -0.5 s); a ±0.3 s search leaves the true peak at its
+#: edge, where the tracker settled on the syllable-rhythm side peak 0.4 s away (the perception
+#: scene of lrs2/00024: -0.12 s). Over 1 s windows the curve repeats with the syllable rhythm
+#: and the 0.4 s of the window's end that the widest lag cannot be compared on leaves 0.6 s;
+#: over 1.6 s the true peak stands out (the same scene: +0.28 s, found 2.6 s after the talk began).
+SYNC_MAX_LAG_S = 0.4
+LAG_WINDOW_S = 1.6
 
 
 @dataclass(frozen=True)

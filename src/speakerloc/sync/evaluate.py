@@ -39,7 +39,7 @@ from ..errors import InputError
 from ..world.acoustics import SceneAudio, make_renderer
 from ..world.scene import Person, Room, Scene, Turn
 from ..world.voices import load_noise, load_talker
-from .decision import EVIDENCE_WINDOW_S, SpeakerHMM, z_score
+from .decision import EVIDENCE_WINDOW_S, LAG_WINDOW_S, SYNC_MAX_LAG_S, SpeakerHMM, z_score
 from .features import band_envelopes, mouth_features, sample_at
 from .model import SyncModel, fit_sync_model, sync_lag_curve, sync_window
 from .paper import LagTracker, estimate_lag, lag_curve, r_corr_env
@@ -290,7 +290,8 @@ def run_teacher(scene: AVScene, method: str, *, model: SyncModel | None = None, 
 
 
 def sync_evidence(scene: AVScene, model: SyncModel, *, window_s: float = EVIDENCE_WINDOW_S, hop_s: float = 0.2,
-                  beam: bool = True, track_lag: bool = True, lag_holdout_s: float = EVIDENCE_WINDOW_S) -> list:
+                  beam: bool = True, track_lag: bool = True, lag_holdout_s: float = EVIDENCE_WINDOW_S,
+                  lag_window_s: float = LAG_WINDOW_S, max_lag_s: float = SYNC_MAX_LAG_S) -> list:
     """``[(t, {face: z or None}), ...]``: each step's synchrony z of every face (tracked lag, beam).
 
     Each face's lag tracker takes a window's curve only once the window has passed
@@ -298,7 +299,10 @@ def sync_evidence(scene: AVScene, model: SyncModel, *, window_s: float = EVIDENC
     lag. Taking every curve at once (0) ranks the right face first a little more often on the
     held-out composites (0.84 vs 0.79 of the 1 s windows), but with it a decision (mu 1, gain 4,
     turns of 2 s) named a face while an unseen voice talked in 6 % of the reads on GRID and 6-8 %
-    on the other families, against 3 % held out (:func:`unseen_voice_fpr`).
+    on the other families, against 3 % held out (:func:`unseen_voice_fpr`). Each lag curve is
+    computed over the last ``lag_window_s`` seconds, lags within ``±max_lag_s``
+    (:data:`~speakerloc.sync.decision.LAG_WINDOW_S`, :data:`~speakerloc.sync.decision.SYNC_MAX_LAG_S`;
+    Perception's ``"cca"`` mode does the same).
     """
     K = len(scene.feats)
     t_end = scene.audio.shape[1] / scene.sr
@@ -308,10 +312,11 @@ def sync_evidence(scene: AVScene, model: SyncModel, *, window_s: float = EVIDENC
         if beam and scene.binaural:
             itd = float(scene.meta["head_model"].itd(scene.azimuths[k]))
         envs.append(band_envelopes(scene.audio, scene.sr, itd_s=itd))
-    trackers = [LagTracker(holdout_s=lag_holdout_s) for _ in range(K)]
+    trackers = [LagTracker(holdout_s=lag_holdout_s, max_lag_s=max_lag_s) for _ in range(K)]
     out = []
     for te in np.arange(hop_s, t_end + 1e-9, hop_s):
         sel = (scene.times >= te - window_s - 1e-9) & (scene.times < te - 1e-9)
+        lsel = (scene.times >= te - max(window_s, lag_window_s) - 1e-9) & (scene.times < te - 1e-9)
         if sel.sum() < 10:
             continue
         z = {}
@@ -319,7 +324,7 @@ def sync_evidence(scene: AVScene, model: SyncModel, *, window_s: float = EVIDENC
             e, rate, e0 = envs[k]
             lag = 0.0
             if track_lag:
-                lag = trackers[k].update(te, *sync_lag_curve(model, scene.times[sel], scene.feats[k][sel], e, rate,
+                lag = trackers[k].update(te, *sync_lag_curve(model, scene.times[lsel], scene.feats[k][lsel], e, rate,
                                                              e0, trackers[k].lags))
             res = sync_window(model, scene.times[sel], scene.feats[k][sel], e, rate, e0, lag_s=lag)
             z[k] = z_score(res.r, res.n_eff) if res.defined else None
@@ -404,13 +409,16 @@ def pool(scores: list[dict]) -> dict:
 
 
 def mismatched_fpr(clips, model: SyncModel, *, window_s: float = 2.0, hop_s: float = 1.0, alpha: float = 0.05,
-                   track_lag: bool = True) -> dict:
+                   track_lag: bool = True, max_lag_s: float = SYNC_MAX_LAG_S,
+                   lag_window_s: float | None = None) -> dict:
     """Fraction of windows where a face is declared in sync (p < alpha, r > 0) with another clip's audio.
 
     Every ordered pair (face of clip i, audio of clip j != i), both looped to a common 10 s, at
     the lag each face's tracker settles on over the pair (the honest case: the tracker searches
-    ±300 ms on the wrong audio as well). Returns ``{"sync": fpr, "paper": fpr, "n": windows}``.
+    ``±max_lag_s`` on the wrong audio as well, its curves over ``lag_window_s``, default the
+    window, held out one window). Returns ``{"sync": fpr, "paper": fpr, "n": windows}``.
     """
+    lw = window_s if lag_window_s is None else max(window_s, float(lag_window_s))
     dur = 10.0
     times = np.arange(int(dur * FPS)) / FPS
     hits = {"sync": 0, "paper": 0}
@@ -424,10 +432,11 @@ def mismatched_fpr(clips, model: SyncModel, *, window_s: float = 2.0, hop_s: flo
             y = cj.audio[np.arange(int(dur * cj.sr)) % cj.audio.size][None]
             e, rate, e0 = band_envelopes(y, cj.sr)
             env, er, eo = hilbert_envelope(y, cj.sr)
-            tracker = LagTracker(holdout_s=window_s)
+            tracker = LagTracker(holdout_s=window_s, max_lag_s=max_lag_s)
             for te in np.arange(window_s, dur + 1e-9, hop_s):
                 sel = (times >= te - window_s - 1e-9) & (times < te - 1e-9)
-                lag = tracker.update(te, *sync_lag_curve(model, times[sel], fi[sel], e, rate, e0, tracker.lags)) \
+                lsel = (times >= te - lw - 1e-9) & (times < te - 1e-9)
+                lag = tracker.update(te, *sync_lag_curve(model, times[lsel], fi[lsel], e, rate, e0, tracker.lags)) \
                     if track_lag else 0.0
                 res = sync_window(model, times[sel], fi[sel], e, rate, e0, lag_s=lag)
                 pr = r_corr_env(times[sel], ai[sel], env, er, eo)
