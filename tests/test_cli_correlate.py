@@ -27,7 +27,7 @@ def test_json_layout_and_report(capsys, tmp_path, monkeypatch):
     rc, out, _ = _run(capsys, clip, "--window", "5", "--hop", "2.5", "--json", "--report", tmp_path / "rep")
     assert rc == 0
     d = json.loads(out)
-    assert set(d) == {"mouth_rate_hz", "faces", "active"}
+    assert set(d) == {"mouth_rate_hz", "sync", "faces", "active"} and d["sync"] == "lagged"
     assert abs(d["mouth_rate_hz"] - 25.0) < 0.1
     (face,) = d["faces"]
     assert set(face) == KEYS and len(face["box"]) == 4
@@ -78,3 +78,23 @@ def test_no_face_is_reported_not_crashed(capsys, tmp_path, monkeypatch):
     assert rc == 0
     d = json.loads(out)
     assert d["faces"] == [] and all(a["face"] is None for a in d["active"])
+
+
+def test_sync_cca_names_the_face_with_its_own_voice_only(capsys, tmp_path, monkeypatch):
+    """``--sync cca``: the loop's decision names lrs2/00019's face in most 2 s windows with its own
+    audio (measured 5 of 8) and in none with another clip's voice (lrs2/00016)."""
+    monkeypatch.setenv("SPEAKERLOC_CACHE", str(tmp_path / "cache"))
+    clip = data_path("av", "lrs2", "00019.mp4")
+    rc, out, _ = _run(capsys, clip, "--window", "2", "--hop", "1", "--sync", "cca", "--json")
+    assert rc == 0
+    d = json.loads(out)
+    assert d["sync"] == "cca" and len(d["active"]) >= 7
+    own = [a["face"] for a in d["active"]]
+    assert own.count(0) >= 0.5 * len(own) and set(own) <= {0, None}, own
+    y, sr, _ = read_audio(data_path("av", "lrs2", "00016.mp4"))
+    sf.write(tmp_path / "other.wav", y.T[: int(10 * sr)], sr)
+    rc, out, _ = _run(capsys, clip, "--window", "2", "--hop", "1", "--sync", "cca", "--json",
+                      "--audio", tmp_path / "other.wav")
+    assert rc == 0
+    other = [a["face"] for a in json.loads(out)["active"]]
+    assert other.count(0) <= 1, other

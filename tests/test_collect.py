@@ -176,6 +176,58 @@ def test_the_attention_is_recorded_and_a_resume_with_another_is_refused(tmp_path
         C.collect(out2, samples=10_000, seed=5, resume=True, max_scenes=1)
 
 
+def test_the_sync_measure_is_recorded_and_a_resume_with_another_is_refused(tmp_path):
+    out = tmp_path / "d"
+    cfg = C.CollectConfig(scene_s=8.0, n_talkers=(2, 2), turn_s=(3.0, 5.0), consistency_deg=None)
+    r = C.collect(out, samples=10_000, head="icub", config=cfg, seed=5, max_scenes=1, sync="cca")
+    assert r["sync"] == "cca" == C.read_log(out)["sync"] == Dataset.open(out, "r").metadata.config["sync"]
+    with pytest.raises(InputError, match="--sync cca, not lagged"):
+        C.collect(out, samples=10_000, seed=5, resume=True, max_scenes=1, sync="lagged")
+    # without one, a resume goes on with the stored measure
+    assert C.collect(out, samples=10_000, seed=5, resume=True, max_scenes=1)["sync"] == "cca"
+    with pytest.raises(InputError, match="--sync 'x'"):
+        C.collect(tmp_path / "x", samples=10_000, head="icub", config=cfg, seed=5, max_scenes=1, sync="x")
+
+
+@pytest.fixture(scope="module")
+def gated_runs():
+    """The same collection scenes (scripted head, truth locked away) gated by the paper's lagged
+    R_corr test and by the cca decision."""
+    mp = pytest.MonkeyPatch()
+    out = {}
+    try:
+        _no_truth(mp)
+        for sync in ("lagged", "cca"):
+            labelled, wrong = 0, 0
+            for seed in (21, 22, 23):
+                scene, pan0, tilt0 = C.collection_scene(seed, CFG)
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", HeadLimitWarning)
+                    robot = SimRobot(scene, head="icub", pan_deg=pan0, tilt_deg=tilt0)
+                ctl, ecfg = C.make_collection_controller("scripted")
+                res = C.collect_scene(robot, ctl, config=CFG, env_config=replace(ecfg, sync=sync), rng=0)
+                mp.undo()
+                truth = attach_truth(robot, res.labelled, sr=CFG.sr)
+                _no_truth(mp)
+                labelled += len(res.labelled)
+                if res.labelled:
+                    wrong += int(np.sum(np.asarray(truth["speaker_id"]) != np.asarray(truth["labelled_id"])))
+            out[sync] = (labelled, wrong)
+    finally:
+        mp.undo()
+    return out
+
+
+def test_the_cca_decision_gates_more_fixations_without_more_wrong_people(gated_runs):
+    """The collector's fixation gate with ``sync="cca"`` is the decision naming the centred face:
+    on the same three 20 s scenes it confirms far more fixations than the lagged R_corr test
+    (measured 19 labels against 5), none of the wrong person (``benchmarks/teacher_downstream.py``
+    over 30 scenes of 40 s: wrong person 3.7 % against 14.7 %)."""
+    (n_lag, w_lag), (n_cca, w_cca) = gated_runs["lagged"], gated_runs["cca"]
+    assert n_cca >= 2 * max(n_lag, 1), gated_runs
+    assert w_cca <= 0.1 * n_cca and w_cca / n_cca <= w_lag / max(n_lag, 1) + 0.05, gated_runs
+
+
 # ------------------------------------------------------------------------------- bad input
 
 

@@ -128,6 +128,33 @@ def test_episodes_are_seeded_and_cover_the_hard_cases():
     assert np.mean(np.array(changes) >= 1) > 0.9
 
 
+def test_with_the_decision_r_corr_is_the_posterior_and_success_is_being_named():
+    """The "cca" perception's Percept carries the decision: the centred face's R_corr is its
+    posterior of talking, and it counts as a perceived talker only when the decision names it."""
+    from speakerloc.perception import Percept
+    from speakerloc.rl.env import centred_corr, centred_talks, reward
+    from speakerloc.sync.decision import Decision
+
+    cfg = EnvConfig()
+
+    def percept(decision, r=0.6):
+        return Percept(t=1.0, map=None, azimuth_world=None, azimuth_ego=None, location=np.zeros(5, np.float32),
+                       face_grid=np.zeros((6, 8), np.uint8), head=(0.0, 0.0), r_corr={3: (r, True), 4: (0.0, True)},
+                       centre_face=3, centred=True, faces=(), speaker=decision)
+
+    named = percept(Decision(3, 3, 0.95, 0.03, {3: 0.95, 4: 0.02}))
+    other = percept(Decision(4, 4, 0.92, 0.02, {3: 0.06, 4: 0.92}))
+    unsure = percept(Decision(None, 3, 0.6, 0.4, {3: 0.5, 4: 0.1}))
+    assert centred_corr(named) == (True, pytest.approx(0.95)) and centred_talks(named, cfg)
+    # a high synchrony r does not make the face the talker when the decision names another
+    assert centred_corr(other) == (True, pytest.approx(0.06)) and not centred_talks(other, cfg)
+    assert not centred_talks(unsure, cfg)
+    assert reward(named, False, cfg) > reward(unsure, False, cfg) > reward(other, False, cfg)
+    # without a decision (the paper's measures), R_corr and success are the r
+    assert centred_corr(percept(None)) == (True, pytest.approx(0.6)) and centred_talks(percept(None), cfg)
+    assert not centred_talks(percept(None, r=0.1), cfg)
+
+
 def test_bad_inputs():
     with pytest.raises(InputError, match="action must be an integer in 0..4"):
         action_delta(5, EnvConfig())

@@ -120,7 +120,7 @@ def make_controller(policy: str | os.PathLike | None = "default", *, localiser=N
 
 def _record(k: int, percept, action: int, wall_s: float) -> dict:
     centred, rc = centred_corr(percept)
-    return {
+    rec = {
         "step": k, "t": round(float(percept.t), 6), "wall_s": round(wall_s, 4),
         "pan": round(float(percept.head[0]), 4), "tilt": round(float(percept.head[1]), 4),
         "label": percept.label if percept.speech_active else None,
@@ -133,6 +133,11 @@ def _record(k: int, percept, action: int, wall_s: float) -> dict:
         "centred_r_corr": round(float(rc), 4) if centred else None,
         "action": int(action), "action_name": ACTIONS[int(action)],
     }
+    d = getattr(percept, "speaker", None)
+    if d is not None:  # the "cca" perception's decision: who talks (None: nobody or not sure)
+        rec["speaker"] = {"who": d.who, "confidence": round(float(d.confidence), 4),
+                          "nobody": round(float(d.nobody), 4)}
+    return rec
 
 
 @contextlib.contextmanager

@@ -16,6 +16,7 @@ from ._options import (
     FromConfig,
     Gate,
     Robot,
+    Sync,
     YarpOptions,
     _show_range,
     attention_given,
@@ -25,6 +26,7 @@ from ._options import (
     quiet_option,
     resolve_head,
     robot_option,
+    sync_option,
     talker_range,
     talkers_option,
     yarp_options,
@@ -104,6 +106,7 @@ def collect_cmd(
                                 "dataset is the serial one for the same seed)."),
     address: str = typer.Option(None, "--address", help="With --workers: the Ray cluster to join (ray start "
                                 "--head prints it) [default: a local Ray]."),
+    sync: Sync = sync_option(),
     as_json: bool = json_option("the counts and the label quality"),
     quiet: bool = quiet_option(),
     attention: AttentionConfig = None,
@@ -117,7 +120,7 @@ def collect_cmd(
     # the collector runs the loop (SciPy, Gymnasium, torch): not at `speakerloc --help`
     from ..selfsup.collect import CollectConfig, collect
 
-    robot, explore, gate = robot.value, explore.value, gate.value
+    robot, explore, gate, sync = robot.value, explore.value, gate.value, sync.value
     if robot != "sim" and (workers > 1 or address is not None):
         raise InputError("--workers and --address spread simulated scenes; a body (--robot yarp) collects serially")
     if seconds is not None and not seconds > 0:
@@ -132,6 +135,10 @@ def collect_cmd(
                         max_label_azimuth_deg=max_label_azimuth, explore_mode=explore, **gate_kw)
     # the policy's own attention unless the --attention-* options say otherwise
     extra = {"attention": attention} if attention_given(ctx) else {}
+    # the fixation gate's measure; a resume without --sync goes on with the stored one
+    sync_given = getattr(ctx.get_parameter_source("sync"), "name", "") in ("COMMANDLINE", "ENVIRONMENT")
+    if sync_given or not resume:
+        extra["sync"] = sync
     if resume and overwrite:
         raise InputError("--resume and --overwrite exclude each other")
     if resume:

@@ -11,7 +11,7 @@ import typer
 from ..atomic import write_json
 from ..errors import AudioInputError, InputError
 from ._app import app
-from ._options import FromConfig, json_option, quiet_option
+from ._options import FromConfig, Sync, json_option, quiet_option, sync_option
 
 _ANALYSE = "speakerloc.cli.correlate:analyse"
 
@@ -27,8 +27,16 @@ def analyse(
     detect_every: int = 5,
     use_cache: bool = True,
     progress=None,
+    sync: str = "lagged",
 ) -> dict:
-    """Everything ``correlate`` prints, as a dict (the ``--json`` layout plus a few extras under ``_``)."""
+    """Everything ``correlate`` prints, as a dict (the ``--json`` layout plus a few extras under ``_``).
+
+    ``sync`` says who is talking per window: ``"lagged"`` (the paper's R_corr at each face's lag,
+    searched within ``±max_lag_s`` over the clip), ``"paper"`` (the same at lag 0) or ``"cca"``
+    (the loop's decision, :mod:`speakerloc.sync.decision`: the synchrony of the mouth features
+    with the band envelopes over 1 s windows at each face's tracked lag, read at each window's
+    end). The per-face table is the paper's R_corr in every case.
+    """
     # SciPy's signal tools and OpenCV: not at `speakerloc --help`
     from ..audio.envelope import hilbert_envelope
     from ..sync import active_speaker, correlate_windows, estimate_lag, windows
@@ -38,6 +46,10 @@ def analyse(
         raise InputError(f"--window and --hop must be > 0 and --max-lag >= 0, got {window_s}, {hop_s}, {max_lag_s}")
     if not (isinstance(alpha, (int, float)) and 0.0 < alpha < 1.0):  # NaN fails too
         raise InputError(f"--alpha {alpha}: expected a significance level in (0, 1), e.g. 0.05")
+    if sync not in ("lagged", "paper", "cca"):
+        raise InputError(f"--sync {sync!r}: expected one of lagged, paper, cca")
+    if sync == "paper":
+        max_lag_s = 0.0
     probe(video)  # a clear VideoInputError before anything slow
     y, sr, t0 = read_audio(audio if audio is not None else video)
     if use_cache:
@@ -93,16 +105,44 @@ def analyse(
             ],
         })
     active = []
+    decision = _decide(ft, y, sr, t0) if sync == "cca" and ft.tracks else None
     for wi, (a, b) in enumerate(edges):
+        if decision is not None:
+            t, who = decision
+            i = int(np.argmin(np.abs(t - b))) if t.size else -1
+            k = None if i < 0 or who[i] is None else int(who[i])
+            active.append({"t0": round(a, 3), "t1": round(b, 3), "face": k})
+            continue
         res = [per_face[tr.track_id][wi].result for tr in ft.tracks]
         k = active_speaker(res, alpha=alpha)
         active.append({"t0": round(a, 3), "t1": round(b, 3),
                        "face": ft.tracks[k].track_id if k is not None else None})
     if not ft.tracks:
         notes.append("no face found in the video")
-    return {"mouth_rate_hz": round(ft.fps, 3), "faces": faces, "active": active,
+    return {"mouth_rate_hz": round(ft.fps, 3), "sync": sync, "faces": faces, "active": active,
             "_": {"tracks": ft, "per_face": per_face, "env": env, "env_rate": env_rate,
                   "env_t0": env_t0, "notes": notes}}
+
+
+def _decide(ft, y, sr: int, t0: float):
+    """The ``"cca"`` decision replayed over a video's face tracks: (step times (s), track id named or None)."""
+    from ..sync.decision import SpeakerHMM
+    from ..sync.evaluate import AVScene, decide, sync_evidence
+    from ..sync.features import area_features, mouth_features
+    from ..sync.model import default_model
+
+    feats, area = [], []
+    for tr in ft.tracks:
+        lm = np.asarray(tr.landmarks, float)
+        f = mouth_features(tr.t, lm) if lm.ndim == 3 and lm.shape[1:] == (68, 2) else area_features(tr.t, tr.mouth_area)
+        feats.append(f)
+        area.append(np.asarray(tr.mouth_area, float))
+    # the scenes' clock starts with the audio: shift the video times onto it
+    scene = AVScene(np.asarray(ft.times, float) - t0, feats, area, np.asarray(y, float), int(sr), (), (),
+                    tuple(str(tr.track_id) for tr in ft.tracks))
+    trace = decide(sync_evidence(scene, default_model()), SpeakerHMM(), window_s=0.0)
+    ids = [tr.track_id for tr in ft.tracks]
+    return np.asarray(trace.t) + t0, [None if w is None else ids[w] for w in trace.who]
 
 
 @app.command("correlate")
@@ -119,6 +159,7 @@ def correlate_cmd(
     detect_every: int = typer.Option(FromConfig(f"{_ANALYSE}(detect_every)"), "--detect-every",
                                      help="Run the face detector every N frames."),
     no_cache: bool = typer.Option(False, "--no-cache", help="Do not read or write the face-track cache."),
+    sync: Sync = sync_option(),
     as_json: bool = json_option(help_text="Print JSON instead of tables."),
     quiet: bool = quiet_option(),
     report: Path = typer.Option(None, "--report", help="Write figures (PNG) into this folder."),
@@ -137,7 +178,7 @@ def correlate_cmd(
             prog.update(task, completed=done, total=total)
 
         out = analyse(video, audio=audio, window_s=window, hop_s=hop, max_lag_s=max_lag, alpha=alpha,
-                      detect_every=detect_every, use_cache=not no_cache, progress=progress)
+                      detect_every=detect_every, use_cache=not no_cache, progress=progress, sync=sync.value)
     extra = out.pop("_")
     if report is not None:
         _write_report(report, video, out, extra)
@@ -157,7 +198,8 @@ def correlate_cmd(
         tab.add_row(str(f["id"]), " ".join(f"{v:.0f}" for v in f["box"]), mr,
                     f"{100 * f['frac_significant']:.0f}", f"{1000 * f['lag_s']:+.0f}", str(len(f["windows"])))
     out_c.print(tab)
-    act = Table(title="active face per window (calibrated p < alpha)")
+    act = Table(title="active face per window (" + ("the sequential decision at the window's end)"
+                                                    if out["sync"] == "cca" else "calibrated p < alpha)"))
     act.add_column("t0 (s)", justify="right")
     act.add_column("t1 (s)", justify="right")
     act.add_column("face", justify="right")

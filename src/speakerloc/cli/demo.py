@@ -13,11 +13,13 @@ from ..errors import InputError
 from ._app import app
 from ._options import (
     FromConfig,
+    Sync,
     attention_given,
     attention_options,
     json_option,
     quiet_option,
     runs_option,
+    sync_option,
 )
 
 
@@ -39,6 +41,7 @@ def demo_cmd(
                                     help="Also open the report in headless Chromium and save report.png."),
     as_json: bool = json_option(help_text="Print metrics.json to stdout at the end."),
     quiet: bool = quiet_option(),
+    sync: Sync = sync_option(),
     attention: AttentionConfig = None,
 ) -> None:
     """Build a scene, show the audio attention and who is talking, evaluate the head policy
@@ -54,7 +57,7 @@ def demo_cmd(
         # a reproduced run is the file's configuration: a preset or seed beside it would be
         # silently dropped, so say so instead (only --name may rename the run folder)
         # by name: typer ships its own copy of click, whose ParameterSource is another enum
-        given = [f"--{p}" for p in ("quick", "train", "seed")
+        given = [f"--{p}" for p in ("quick", "train", "seed", "sync")
                  if getattr(ctx.get_parameter_source(p), "name", "") == "COMMANDLINE"]
         if attention_given(ctx):
             given.append("--attention-*")
@@ -81,6 +84,7 @@ def demo_cmd(
         if name is not None:
             kw["name"] = name
         kw["attention"] = attention
+        kw["sync"] = sync.value
         cfg = DemoConfig.quick(**kw) if quick else DemoConfig.full(**kw)
     want = None if stages is None else [s.strip() for s in stages.split(",") if s.strip()]
     progress = not quiet and not as_json and sys.stderr.isatty()

@@ -30,7 +30,7 @@ def stage_collect(cfg: DemoConfig, out: Path, ctx: RunContext) -> StageResult:
             upd(min(ev["n"], cfg.collect_samples))
 
     kw = dict(samples=cfg.collect_samples, head="icub", config=ccfg, policy=policy, seed=cfg.seed,
-              overwrite=True, max_scenes=cfg.collect_max_scenes, progress=progress, attention=att)
+              overwrite=True, max_scenes=cfg.collect_max_scenes, progress=progress, attention=att, sync=cfg.sync)
     if cfg.collect_workers > 1:
         r = collect_parallel(out / "dataset", workers=cfg.collect_workers, **kw)
     else:
@@ -46,7 +46,7 @@ def stage_collect(cfg: DemoConfig, out: Path, ctx: RunContext) -> StageResult:
     m = {"samples": r["samples"], "scenes": r["scenes"], "simulated_seconds": r["simulated_seconds"],
          "onsets": r["onsets"], "labelled": r["labelled"], "dropped": r["dropped"],
          "dropped_by_reason": r["dropped_by_reason"], "policy": policy, "head": r["head"], "sr": r["sr"],
-         "attention": att.to_dict(), "quality": q, "labels_per_simulated_minute": round(60.0 * r["samples"] / max(r["simulated_seconds"], 1e-9), 2)}
+         "attention": att.to_dict(), "sync": r["sync"], "quality": q, "labels_per_simulated_minute": round(60.0 * r["samples"] / max(r["simulated_seconds"], 1e-9), 2)}
     ctx.objects["dataset"] = out / "dataset"
     text = (f"The policy drove the simulated head through {r['scenes']} scenes "
             f"({r['simulated_seconds']:.0f} s, training voices only). Each speech onset's binaural "

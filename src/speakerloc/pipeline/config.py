@@ -36,6 +36,9 @@ class DemoConfig:
     # sync (R_corr windows)
     corr_window_s: float = 2.0
     corr_hop_s: float = 0.5
+    # who is talking in the policy's episodes, the collection's fixation gate and the bypass
+    # (EnvConfig.sync: lagged | paper | cca); the sync stage reports the paper's R_corr and cca
+    sync: str = "lagged"
     # policy
     train_policy: bool = False
     policy_steps: int = 250_000
@@ -82,6 +85,8 @@ class DemoConfig:
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise InputError(f"{k} must be a positive integer, got {v!r}")
+        if self.sync not in ("lagged", "paper", "cca"):
+            raise InputError(f"sync must be lagged, paper or cca, got {self.sync!r}")
         if self.collect_explore not in ("away", "random", "edges"):
             raise InputError(f"collect_explore must be away, random or edges, got {self.collect_explore!r}")
         if not (isinstance(self.localiser_sigma_az_deg, (int, float)) and self.localiser_sigma_az_deg > 0):

@@ -26,8 +26,8 @@ __all__ = ["env_config", "policy_dir", "stage_policy"]
 
 
 def env_config(cfg: DemoConfig, controller: PolicyController) -> EnvConfig:
-    """The environment of the run's episodes: the policy's own, with the demo's attention."""
-    return replace(controller.env_config, attention=cfg.attention)
+    """The environment of the run's episodes: the policy's own, with the demo's attention and who-is-talking measure."""
+    return replace(controller.env_config, attention=cfg.attention, sync=cfg.sync)
 
 
 def _learning_curve_fig(src_dir: Path, out: Path) -> Path | None:

@@ -6,12 +6,18 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy import signal
 
 from ..audio.envelope import hilbert_envelope
 from ..config import CameraConfig
 from ..errors import InputError, SpeakerlocError
 from ..report.sync import plot_annotated_frame, plot_mouth_envelope, plot_r_windows
 from ..sync import active_speaker, correlate_windows
+from ..sync.decision import SpeakerHMM
+from ..sync.evaluate import SR as EVAL_SR
+from ..sync.evaluate import AVScene, decide, sync_evidence
+from ..sync.features import area_features, mouth_features
+from ..sync.model import default_model
 from ..vision import cached_face_tracks, read_av
 from .config import DemoConfig
 from .context import RunContext, StageResult
@@ -51,6 +57,42 @@ def _annotated_clip_frame(out: Path, talker, name: str) -> tuple[Path, dict]:
     p = plot_annotated_frame(out / "fig3_annotated_frame.png", img, [tr], k,
                              title=f"{name}: {src.parent.name}/{src.name}, frame {k} (t = {tr.t[k]:.2f} s)")
     return p, {"clip": f"{src.parent.name}/{src.name}", "frame": k, "coverage": round(tr.coverage, 3)}
+
+
+def decision_windows(scene, faces, y, sr: int, truth, ends) -> dict:
+    """The ``"cca"`` decision (:mod:`speakerloc.sync.decision`) over the scene's faces, read at the
+    end of each window: right face named, wrong face named, right face ranked first by the
+    posterior, over the single-talker windows (``truth``: (centre, talker or -1) per window).
+
+    The faces' mouth features come from the scene's landmarks (the camera's), the audio is both
+    ears averaged (the head turns during the scene, so no beam is steered), at 16 kHz.
+    """
+    fps = CameraConfig().fps
+    t = np.arange(0.0, scene.duration_s - 1.0 / fps, 1.0 / fps)
+    feats, area = [], []
+    for i in faces:
+        a, lm = scene.mouth_sample(i, t)
+        feats.append(mouth_features(t, lm) if lm is not None else area_features(t, a))
+        area.append(a)
+    y16 = signal.resample_poly(np.asarray(y, float), EVAL_SR, int(sr), axis=-1) if int(sr) != EVAL_SR else y
+    av = AVScene(t, feats, area, np.asarray(y16, float), EVAL_SR, (), (), tuple(str(i) for i in faces))
+    tr = decide(sync_evidence(av, default_model()), SpeakerHMM(), window_s=0.0)
+    tt = np.asarray(tr.t)
+    right = wrong = ranked = n = 0
+    for (_, talker), e in zip(truth, ends, strict=True):
+        if talker < 0 or not tt.size:
+            continue
+        i = int(np.argmin(np.abs(tt - e)))
+        if abs(tt[i] - e) > 0.11:
+            continue
+        n += 1
+        who = None if tr.who[i] is None else faces[tr.who[i]]
+        best = None if tr.ranked[i] is None else faces[tr.ranked[i]]
+        right += who == talker
+        wrong += who is not None and who != talker
+        ranked += best == talker
+    return {"single_talker_windows": n, "named_right": round(right / n, 4) if n else None,
+            "named_wrong": round(wrong / n, 4) if n else None, "ranked_right": round(ranked / n, 4) if n else None}
 
 
 def stage_sync(cfg: DemoConfig, out: Path, ctx: RunContext) -> StageResult:
@@ -95,7 +137,8 @@ def stage_sync(cfg: DemoConfig, out: Path, ctx: RunContext) -> StageResult:
     m = {"faces": len(faces), "windows": len(ws), "single_talker_windows": n_single,
          "active_speaker_accuracy": round(hits / n_single, 4) if n_single else None,
          "significant_and_right": round(sig_hits / n_single, 4) if n_single else None,
-         "chance": round(1.0 / len(faces), 4), "window_s": cfg.corr_window_s}
+         "chance": round(1.0 / len(faces), 4), "window_s": cfg.corr_window_s, "sync": cfg.sync}
+    m["decision"] = decision_windows(scene, faces, y, sr, truth, [w.t1 for w in ws])
     try:
         f3, info = _annotated_clip_frame(out, scene.people[faces[0]].talker, names[faces[0]])
         figs.append(("Fig. 3: a real camera frame of the first talker's clip with the face box and the "
@@ -106,9 +149,13 @@ def stage_sync(cfg: DemoConfig, out: Path, ctx: RunContext) -> StageResult:
         m["annotated_frame"] = {"error": str(exc)}
     figs += [("Fig. 4: mouth area over the speech envelope, one panel per face", f4),
              ("Fig. 5: R_corr per face over time; the squares mark each window's true talker", f5)]
+    d = m["decision"]
     text = (f"In {n_single} windows with one talker, the face whose mouth correlates best with the "
             f"envelope is the talker in {pct(m['active_speaker_accuracy'])} (chance "
             f"{pct(m['chance'])}); with the calibrated test at p < 0.05 required, "
             f"{pct(m['significant_and_right'])} are both significant and right. Both ears hear every "
-            "talker, the room and the noise: the envelope is the mixture's.")
+            "talker, the room and the noise: the envelope is the mixture's. The loop's sequential "
+            "decision (--sync cca: mouth features against band envelopes at each face's tracked lag) "
+            f"names the talker at the window's end in {pct(d['named_right'])}, a wrong face in "
+            f"{pct(d['named_wrong'])}, and ranks it first in {pct(d['ranked_right'])}.")
     return StageResult("sync", m, figs, text)

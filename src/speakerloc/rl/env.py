@@ -24,7 +24,11 @@ senses): when a face is centred, ``r_face`` plus ``corr_weight * R_corr`` of tha
 r over the last ``corr_window_s`` seconds, from :mod:`speakerloc.sync`; 0 when undefined);
 otherwise ``-step_cost``; every move costs ``move_cost`` more. R_corr is *not* clipped at 0: a
 silent face's r is noise around 0, and clipping would turn that noise into a positive reward for
-staring at the wrong face.
+staring at the wrong face. With the ``"cca"`` perception (``EnvConfig.sync``), whose Percept
+carries the sequential decision of who is talking (:mod:`speakerloc.sync.decision`), R_corr of
+the centred face is the decision's posterior that this face talks (0..1: it integrates the
+calibrated synchrony of the windows and says "nobody" when no face goes with the sound), and the
+centred face counts as a perceived talker when the decision names it (:func:`centred_talks`).
 
 Shaping: an earlier version paid R on every step of an episode that *ended* on fixation, and the
 agent learned to avoid ending it. Here the task is *continuing*: fixation never terminates the
@@ -210,11 +214,30 @@ def _scale(v: float, lo: float, hi: float) -> float:
 
 
 def centred_corr(percept) -> tuple[bool, float]:
-    """(a face is centred, R_corr of that face — 0.0 when undefined)."""
+    """(a face is centred, R_corr of that face — 0.0 when undefined).
+
+    With a decision in the Percept (``Percept.speaker``, the ``"cca"`` perception), R_corr is
+    the decision's posterior that the centred face talks.
+    """
     if not percept.centred or percept.centre_face is None:
         return False, 0.0
+    d = getattr(percept, "speaker", None)
+    if d is not None:
+        return True, float(np.clip(d.posterior.get(percept.centre_face, 0.0), 0.0, 1.0))
     r, defined = percept.r_corr.get(percept.centre_face, (0.0, False))
     return True, (float(np.clip(r, -1.0, 1.0)) if defined else 0.0)
+
+
+def centred_talks(percept, cfg: EnvConfig) -> bool:
+    """Is a centred face perceived as the talker? The decision names it (``"cca"``), or its
+    R_corr is at least ``cfg.success_r`` (the paper's measures)."""
+    centred, r = centred_corr(percept)
+    if not centred:
+        return False
+    d = getattr(percept, "speaker", None)
+    if d is not None:
+        return d.who == percept.centre_face
+    return r >= cfg.success_r
 
 
 def reward(percept, moved: bool, cfg: EnvConfig) -> float:
@@ -302,7 +325,7 @@ class SpeakerEnv(gym.Env):
         self._steps += 1
         r = reward(self.percept, a != 0, self.config)
         centred, rc = centred_corr(self.percept)
-        if centred and rc >= self.config.success_r:
+        if centred_talks(self.percept, self.config):
             self._success = True
         truncated = self._steps >= self._max_steps
         info = {"t": self.percept.t, "is_success": self._success, "centred": centred, "r_corr": rc}

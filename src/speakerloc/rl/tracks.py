@@ -184,7 +184,11 @@ class TrackController:
         for fid, box in percept.faces:
             az, el = face_azimuth_ego(box, cam)
             faces.append((fid, az + pan, el))
-        talking = {fid: bool(d and r > 0.3) for fid, (r, d) in dict(percept.r_corr).items()}
+        dec = getattr(percept, "speaker", None)
+        if dec is not None:  # the "cca" perception's decision names the talker (or nobody)
+            talking = {fid: fid == dec.who for fid, _ in percept.faces}
+        else:
+            talking = {fid: bool(d and r > 0.3) for fid, (r, d) in dict(percept.r_corr).items()}
         self.tracker.join_faces(faces, talking)
         tracks = self.tracker.tracks
         # leaky count of each track's recent detections: the talker heard most now

@@ -29,6 +29,7 @@ from ..atomic import write_json
 from ..config import MIC_DISTANCE_M, AttentionConfig
 from ..dataset import Dataset, read_metadata
 from ..errors import InputError
+from ..rl.env import with_sync
 from ..robot.factory import make_robot
 from .collector import (
     DROP_REASONS,
@@ -146,7 +147,7 @@ class _Scenes:
             # is committed as one shard, so the dataset is the serial one and a lost worker loses
             # only its uncommitted scene.
             spec = {"seed": int(seed), "config": config.to_dict(), "policy": str(policy), "head": str(self.head),
-                    "attention": env_config.attention.to_dict()}
+                    "attention": env_config.attention.to_dict(), "sync": env_config.sync}
             return self.scene_map(scene_task, ((j, spec) for j in ks))
         return (run_scene(j, seed=seed, config=config, head=self.head, controller=controller,
                           env_config=env_config, robot_factory=self.robot_factory, progress=self.progress)
@@ -292,6 +293,7 @@ def collect(
     scene_map=None,
     yarp_options: dict | None = None,
     attention: AttentionConfig | None = None,
+    sync: str | None = None,
 ) -> dict:
     """Collect ``samples`` self-labelled samples into the dataset ``out`` (simulated scenes or a body).
 
@@ -348,10 +350,17 @@ def collect(
         the serial one for the same seed. Not with ``policy="random"`` (its generator runs
         across scenes). Default: serial, in this process.
 
+    sync : {"lagged", "cca", "paper"}, optional
+        The perception's who-is-talking measure, hence the fixation gate (``"cca"``: the
+        sequential decision names the centred face; otherwise the calibrated R_corr test of
+        :class:`~speakerloc.selfsup.collector.Collector`); default the controller's own
+        (:class:`~speakerloc.rl.env.EnvConfig` ``sync``). Recorded like the attention; a resume
+        with another is refused.
+
     Returns
     -------
     dict
-        Counts (onsets, kept, labelled, dropped by reason, scenes or segments), the attention,
+        Counts (onsets, kept, labelled, dropped by reason, scenes or segments), the attention, ``sync``,
         label quality (:func:`speakerloc.selfsup.quality.label_quality`; null with its reason on a
         body) and where the dataset is.
     """
@@ -373,15 +382,23 @@ def collect(
         stored = _stored(out, src.name)
         config = CollectConfig.from_dict(stored["collect"])
         seed, policy = int(stored["seed"]), str(stored["policy"])
+        if sync is None:
+            sync = str(stored.get("sync", "lagged"))
         src.check(policy=policy)
     elif out.exists() and not overwrite:
         raise InputError(f"{out} already exists; pass --resume to continue it or --overwrite to replace it")
     controller, ecfg = make_collection_controller(policy, seed=seed)  # a bad policy fails before anything moves
     if attention is not None:
         ecfg = replace(ecfg, attention=attention)
+    if sync is not None:
+        ecfg = with_sync(ecfg, sync)
     attention = ecfg.attention
     if stored is not None:
         _check_attention(out, stored, attention, policy)
+        # datasets collected before the measure was recorded ran the paper's lagged R_corr gate
+        if stored.get("sync", "lagged") != ecfg.sync:
+            raise InputError(f"--resume: {out} was collected with --sync {stored.get('sync', 'lagged')}, "
+                             f"not {ecfg.sync}: the labels would mix two teachers; collect into a new folder")
     src.connect()  # the body, once the settings are known to be good
     ds = None
     interrupted, error = False, None
@@ -411,7 +428,7 @@ def collect(
                     dropped[key] += v
                 k += 1
                 write_json(out / LOG_NAME, {**counts, "dropped": dropped, "seconds": seconds_done["total"],
-                                            **src.log(k), "attention": attention.to_dict()})
+                                            **src.log(k), "attention": attention.to_dict(), "sync": ecfg.sync})
                 if progress is not None:
                     progress({"scene": k, "n": len(ds)})
                 if r.error is not None:
@@ -435,7 +452,8 @@ def collect(
     return {"dataset": str(out), **src.ident, "head": src.name,
             "sr": config.sr, "samples": len(Dataset.open(out, "r")), **counts,
             "dropped": int(sum(dropped.values())), "dropped_by_reason": dropped,
-            **src.summary(seconds_done, error, interrupted), "attention": attention.to_dict(), "quality": q}
+            **src.summary(seconds_done, error, interrupted), "attention": attention.to_dict(), "sync": ecfg.sync,
+            "quality": q}
 
 
 def _open_dataset(out: Path, src, *, resume: bool, overwrite: bool, config: CollectConfig, seed: int, policy: str,
@@ -445,7 +463,7 @@ def _open_dataset(out: Path, src, *, resume: bool, overwrite: bool, config: Coll
         return Dataset.open(out, "a", commit_every=1 << 30, fsync=src.fsync), read_log(out), config
     config, extra = src.open(config, seed, env_config)
     cfg_json = {"kind": KIND, "collect": config.to_dict(), "seed": int(seed), "policy": str(policy), **extra,
-                "attention": env_config.attention.to_dict(), "voices": _voices()}
+                "attention": env_config.attention.to_dict(), "sync": env_config.sync, "voices": _voices()}
     ds = Dataset.create(out, sr=config.sr, head=src.name, mic_distance_m=src.mic_distance_m,
                         label_source="self-supervised", config=cfg_json,
                         n_samples=int(round(config.chunk_s * config.sr)), commit_every=1 << 30, fsync=src.fsync,

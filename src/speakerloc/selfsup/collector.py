@@ -11,7 +11,9 @@ step's Observation into a Percept. The :class:`Collector` is in one of the
              apart) is kept with the head pose at its recording time.
 ``SEEK``     the controller turns the head, looking for the talker's face.
 ``CONFIRM``  a face is centred in the image and its speech–mouth correlation is significant at
-             the calibrated level ``alpha`` of :mod:`speakerloc.sync`; held for ``confirm_s``
+             the calibrated level ``alpha`` of :mod:`speakerloc.sync` (with the perception's
+             ``sync="cca"``: the sequential decision names that face, ``Percept.speaker``,
+             :mod:`speakerloc.sync.decision`); held for ``confirm_s``
              seconds (the same face, significant on every step), the face is *fixated* and the
              kept evidence is labelled with its direction relative to the head pose at
              recording time. A step that breaks the fixation goes back to ``SEEK``. Evidence
@@ -208,9 +210,12 @@ class Collector:
                           CollectorState.EXPLORE: self._explore}
 
     def _build_perception(self, sr: int) -> Perception:
-        # The collector needs the attention (onsets, L) and the face boxes; the Percept's own R_corr
-        # is not used (the calibrated test is done here), so its window is kept minimal.
-        return Perception.for_body(int(sr), robot=self.robot, env_config=self.ecfg, window_s=0.4)
+        # The collector needs the attention (onsets, L) and the face boxes; with the paper's
+        # measures the Percept's own R_corr is not used (the calibrated test is done here), so
+        # its window is kept minimal. The "cca" decision is the gate itself: its window is the
+        # env's (the lag curves need 1.6 s).
+        window = None if self.ecfg.sync == "cca" else 0.4
+        return Perception.for_body(int(sr), robot=self.robot, env_config=self.ecfg, window_s=window)
 
     # ------------------------------------------------------------------------------ the run
     def run(self, *, max_seconds: float | None = None, progress=None) -> SceneResult:
@@ -373,7 +378,8 @@ class Collector:
 
     def _fixation_sample(self, s: _Step):
         """World direction (az, el) of the centred face on this step when it may confirm the
-        evidence (inside the image, R_corr significant since the evidence began), else None."""
+        evidence (inside the image, and R_corr significant since the evidence began or, with the
+        ``"cca"`` perception, the decision naming that face), else None."""
         p, obs, camera = s.percept, s.obs, self.camera
         if not (p.centred and p.centre_face is not None and obs.frames):
             return None
@@ -383,9 +389,15 @@ class Collector:
             face.box[0] + face.box[2] < camera.width and face.box[1] + face.box[3] < camera.height
         if not inside:
             return None
-        r = self.sig.test(p.centre_face, self.ring, s.t_end, since=self.capture_t0 + self.cfg.min_evidence_lead_s)
-        if r is None or not r.significant(self.cfg.alpha):
-            return None
+        if p.speaker is not None:
+            # the decision: calibrated over its windows, "nobody" when no face goes with the sound
+            if p.speaker.who != p.centre_face:
+                return None
+        else:
+            r = self.sig.test(p.centre_face, self.ring, s.t_end,
+                              since=self.capture_t0 + self.cfg.min_evidence_lead_s)
+            if r is None or not r.significant(self.cfg.alpha):
+                return None
         return relative_direction(*box_direction(face.box, camera), pose_at(obs, last.t), (0.0, 0.0))
 
     def _label(self, az_w: float, el_w: float) -> None:

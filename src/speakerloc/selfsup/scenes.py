@@ -104,5 +104,7 @@ def scene_task(item) -> tuple:
     controller, ecfg = _WORKER_CONTROLLERS[key]
     if spec.get("attention") is not None:
         ecfg = replace(ecfg, attention=AttentionConfig.from_dict(spec["attention"]))
+    if spec.get("sync") is not None:
+        ecfg = replace(ecfg, sync=str(spec["sync"]))
     return run_scene(int(k), seed=spec["seed"], config=CollectConfig.from_dict(spec["config"]), head=spec["head"],
                      controller=controller, env_config=ecfg)
