@@ -27,7 +27,7 @@ def test_json_layout_and_report(capsys, tmp_path, monkeypatch):
     rc, out, _ = _run(capsys, clip, "--window", "5", "--hop", "2.5", "--json", "--report", tmp_path / "rep")
     assert rc == 0
     d = json.loads(out)
-    assert set(d) == {"mouth_rate_hz", "sync", "faces", "active"} and d["sync"] == "lagged"
+    assert set(d) == {"mouth_rate_hz", "sync", "faces", "active"} and d["sync"] == "cca"  # the default
     assert abs(d["mouth_rate_hz"] - 25.0) < 0.1
     (face,) = d["faces"]
     assert set(face) == KEYS and len(face["box"]) == 4

@@ -59,8 +59,12 @@ def body_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("body") / "d"
     sim = _sim()
     body = ProtocolBody(sim)
+    # the body branch, not the teacher, is tested here: the paper's lagged R_corr gate confirms
+    # within these 8 s segments; the cca decision needs each face's lag (~3 s of talk) and a
+    # confident posterior first, and on this scene labelled none in 19 s of 8 s segments (10
+    # chunks end_of_run), 3 in one 19 s segment
     res = C.collect(out, samples=10_000, robot=body, config=CFG, policy="scripted", seed=1,
-                    seconds=19.0, segment_s=8.0)
+                    seconds=19.0, segment_s=8.0, sync="lagged")
     return out, sim, body, res
 
 

@@ -71,8 +71,12 @@ def _worst(a, b):
     return worst, n_def
 
 
-def test_r_corr_is_the_same_with_stamps_through_yarp_text(observations):
+@pytest.mark.parametrize("sync", ["lagged", "cca"])
+def test_r_corr_is_the_same_with_stamps_through_yarp_text(observations, sync):
+    # "cca": a mouth sample plus a lag on the 20 ms grid falls on the envelope's last frame, where
+    # an ulp kept or dropped it from the lag curve and the tracked lag went another way (0.33)
     _, cfg = make_controller("default")
+    cfg = dataclasses.replace(cfg, sync=sync)
     yarp_obs = [_as_yarp_sends_it(o) for o in observations]
     moved = [o.audio.t0 != y.audio.t0 for o, y in zip(observations, yarp_obs, strict=True)]
     assert sum(moved) >= 3  # the text envelope does move the chunk starts by an ulp

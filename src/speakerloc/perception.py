@@ -42,13 +42,20 @@ from .errors import InputError
 from .fuzzy import LOCATIONS
 from .robot.base import Observation
 from .sync import TRACK_MAX_LAG_S, LagTracker, lag_curve, r_corr_env
-from .sync.decision import EVIDENCE_WINDOW_S, LAG_WINDOW_S, SYNC_MAX_LAG_S, SpeakerHMM, z_score
+from .sync.decision import (
+    EVIDENCE_WINDOW_S,
+    LAG_SWITCH_Z,
+    LAG_WINDOW_S,
+    SYNC_MAX_LAG_S,
+    SpeakerHMM,
+    z_score,
+)
 from .sync.features import area_features, band_envelopes_multi, mouth_features
 from .sync.model import default_model, sync_lag_curve, sync_window
 from .vision.grid import GRID, centre_cells, face_grid
 
 #: Who-is-talking measures of :class:`Perception` (``sync=``); the first is the default.
-SYNC_METHODS = ("lagged", "cca", "paper")
+SYNC_METHODS = ("cca", "lagged", "paper")
 
 #: Speech counts as active for this long (s) after the attention's last active frame.
 ACTIVITY_HOLD_S = 0.5
@@ -246,9 +253,9 @@ class Perception:
         :data:`~speakerloc.sync.TRACK_MAX_LAG_S` (0.3 s), and for ``"cca"``
         :data:`~speakerloc.sync.decision.SYNC_MAX_LAG_S` (0.4 s).
     sync : {"lagged", "cca", "paper"}
-        Who-is-talking measure. ``"lagged"`` (default): the paper's R_corr (mouth area vs. the
+        Who-is-talking measure. ``"lagged"``: the paper's R_corr (mouth area vs. the
         broadband envelope, min-p ear) at each face's tracked lag. ``"paper"``: the same at the
-        fixed ``lag_s`` (the paper's R_corr; ``max_lag_s`` is ignored). ``"cca"``: the canonical correlation of eight mouth
+        fixed ``lag_s`` (the paper's R_corr; ``max_lag_s`` is ignored). ``"cca"`` (default): the canonical correlation of eight mouth
         features (from the landmarks; the mouth area alone when a body sends none) with band
         envelopes of a beam steered at each face (:mod:`speakerloc.sync.model`) over the last
         :data:`~speakerloc.sync.decision.EVIDENCE_WINDOW_S` (1 s; at most ``window_s``), at each
@@ -274,7 +281,7 @@ class Perception:
 
     def __init__(self, sr: int, *, head_model=None, camera: CameraConfig | None = None,
                  grid: tuple[int, int] = GRID, window_s: float = CORR_WINDOW_S, lag_s: float = 0.0,
-                 max_lag_s: float | None = None, sync: str = "lagged", sync_model=None,
+                 max_lag_s: float | None = None, sync: str = "cca", sync_model=None,
                  attention: AttentionConfig = ATTENTION, attention_map=None):
         if not (isinstance(sr, (int, np.integer)) and sr > 0):
             raise InputError(f"sr must be a positive integer (Hz), got {sr!r}")
@@ -334,7 +341,7 @@ class Perception:
             window_s = getattr(env_config, "corr_window_s", CORR_WINDOW_S)
         return cls(int(sr), head_model=body_head_model(att, robot), camera=camera,
                    grid=tuple(getattr(env_config, "grid", GRID)), window_s=float(window_s),
-                   sync=getattr(env_config, "sync", "lagged"), attention=att)
+                   sync=getattr(env_config, "sync", SYNC_METHODS[0]), attention=att)
 
     def reset(self) -> None:
         """Forget everything (a new episode)."""
@@ -505,7 +512,7 @@ class Perception:
             tr = self._lags.get(tid)
             if tr is None:
                 tr = self._lags[tid] = LagTracker(max_lag_s=self.max_lag_s, prior_lag_s=self.lag_s,
-                                                  holdout_s=ew)
+                                                  holdout_s=ew, switch_z=LAG_SWITCH_Z)
             lag = self.lag_s
             if self.max_lag_s > 0:
                 # the lag curve over the last LAG_WINDOW_S of the buffer: the longer window's curve has one

@@ -263,9 +263,9 @@ def talkers_option(default: FromConfig, what: str = "Sim: talking faces in the s
 
 def sync_option():
     return typer.Option(FromConfig("speakerloc.rl.env:EnvConfig.sync"), "--sync",
-                        help="Who-is-talking measure: lagged (the paper's R_corr at each face's tracked "
-                             "audio-video lag) | paper (the paper's R_corr, lag 0) | cca (mouth features vs. "
-                             "beamed band envelopes + sequential decision).")
+                        help="Who-is-talking measure: cca (mouth features vs. beamed band envelopes + "
+                             "sequential decision) | lagged (the paper's R_corr at each face's tracked "
+                             "audio-video lag) | paper (the paper's R_corr, lag 0).")
 
 
 def robot_option(help_text: str = "Body: sim (a simulated scene) | yarp (the iCub over YARP)."):

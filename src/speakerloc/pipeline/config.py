@@ -38,7 +38,7 @@ class DemoConfig:
     corr_hop_s: float = 0.5
     # who is talking in the policy's episodes, the collection's fixation gate and the bypass
     # (EnvConfig.sync: lagged | paper | cca); the sync stage reports the paper's R_corr and cca
-    sync: str = "lagged"
+    sync: str = "cca"
     # policy
     train_policy: bool = False
     policy_steps: int = 250_000

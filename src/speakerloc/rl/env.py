@@ -102,7 +102,11 @@ class EnvConfig:
         Append the centred face's R_corr to O_t (see the module docstring).
     sync : str
         Who-is-talking measure of the perception (:class:`~speakerloc.perception.Perception`'s
-        ``sync``: ``"lagged"``, ``"paper"`` or ``"cca"``).
+        ``sync``: ``"cca"``, the default, ``"lagged"`` or ``"paper"``). ``"cca"`` became the
+        default when it proved the better teacher downstream (``benchmarks/teacher_downstream.py``:
+        the collection's wrong-person labels 14.7 -> 3.7 %, labels per simulated minute 8.2 ->
+        13.4, the shipped policy's success and re-fixation unchanged); policies saved before keep
+        the measure they were trained with unless a command's ``--sync`` says otherwise.
     attention : AttentionConfig
         The audio attention of the perception (:class:`speakerloc.config.AttentionConfig`), saved
         with every policy and written to every run's ``config.json``.
@@ -120,7 +124,7 @@ class EnvConfig:
     corr_window_s: float = CORR_WINDOW_S
     success_r: float = 0.2
     observe_corr: bool = True
-    sync: str = "lagged"
+    sync: str = "cca"
     attention: AttentionConfig = ATTENTION
 
     def __post_init__(self):
@@ -146,6 +150,8 @@ class EnvConfig:
             d["grid"] = tuple(d["grid"])
         # policies saved before the attention was recorded ran the loop's default one
         d["attention"] = AttentionConfig.from_dict(d.get("attention"))
+        # and those saved before the measure was recorded were trained with the paper's R_corr
+        d.setdefault("sync", "lagged")
         return cls(**d)
 
 

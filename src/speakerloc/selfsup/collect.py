@@ -212,13 +212,17 @@ class _Body:
     def results(self, k: int, *, controller, env_config, config, seed: int, policy: str):
         self.done = 0.0  # robot seconds in this session
         step_s = float(env_config.step_s)
+        perception = None
         while True:
             seg = self.segment_s if self.seconds is None else min(self.segment_s, self.seconds - self.done)
             if seg < step_s - 1e-9:
                 return
-            r = collect_scene(self.robot, controller, config=config, env_config=env_config, rng=scene_rng(seed, k),
-                              max_seconds=seg,
-                              progress=(lambda s: self.progress({"seconds": s})) if self.progress else None)
+            # one stream: the perception (the faces' lags, the decision) goes on across segments
+            col = Collector(self.robot, controller, config=config, env_config=env_config, perception=perception,
+                            rng=scene_rng(seed, k), keep_perception=True)
+            r = col.run(max_seconds=seg,
+                        progress=(lambda s: self.progress({"seconds": s})) if self.progress else None)
+            perception = col.perception
             self.done += r.seconds
             k += 1
             yield r, None

@@ -168,10 +168,13 @@ class Collector:
     t_offset : float
         Added to every recording time (the collection clock, see
         :data:`~speakerloc.selfsup.config.SCENE_T_STRIDE`).
+    keep_perception : bool
+        Do not reset a given ``perception``: the body's stream goes on from an earlier run (a
+        segment of a long collection), so its faces' lags and the decision carry over.
     """
 
     def __init__(self, robot, controller, *, config: CollectConfig = CollectConfig(), env_config=None,
-                 perception=None, rng=None, t_offset: float = 0.0):
+                 perception=None, rng=None, t_offset: float = 0.0, keep_perception: bool = False):
         cfg = self.cfg = config
         self.robot, self.controller = robot, controller
         self.ecfg = env_config if env_config is not None else EnvConfig()
@@ -182,7 +185,7 @@ class Collector:
         if perception is None and getattr(robot, "sr", None):
             perception = self._build_perception(int(robot.sr))
         # else: a real body's rate is known only from its stream; built at the first Observation
-        if perception is not None:
+        if perception is not None and not keep_perception:
             perception.reset()
         self.perception = perception
         controller.reset()

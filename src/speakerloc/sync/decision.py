@@ -54,6 +54,10 @@ EVIDENCE_WINDOW_S = 1.0
 #: over 1.6 s the true peak stands out (the same scene: +0.28 s, found 2.6 s after the talk began).
 SYNC_MAX_LAG_S = 0.4
 LAG_WINDOW_S = 1.6
+#: The decision's lag trackers move to another peak of a face's r-vs-lag curve only when it
+#: beats the followed one by this much mean Fisher z (:class:`~speakerloc.sync.LagTracker`
+#: ``switch_z``): the side peaks of the syllable rhythm otherwise take the lag away now and then.
+LAG_SWITCH_Z = 0.05
 
 
 @dataclass(frozen=True)

@@ -39,7 +39,14 @@ from ..errors import InputError
 from ..world.acoustics import SceneAudio, make_renderer
 from ..world.scene import Person, Room, Scene, Turn
 from ..world.voices import load_noise, load_talker
-from .decision import EVIDENCE_WINDOW_S, LAG_WINDOW_S, SYNC_MAX_LAG_S, SpeakerHMM, z_score
+from .decision import (
+    EVIDENCE_WINDOW_S,
+    LAG_SWITCH_Z,
+    LAG_WINDOW_S,
+    SYNC_MAX_LAG_S,
+    SpeakerHMM,
+    z_score,
+)
 from .features import band_envelopes, mouth_features, sample_at
 from .model import SyncModel, fit_sync_model, sync_lag_curve, sync_window
 from .paper import LagTracker, estimate_lag, lag_curve, r_corr_env
@@ -312,7 +319,7 @@ def sync_evidence(scene: AVScene, model: SyncModel, *, window_s: float = EVIDENC
         if beam and scene.binaural:
             itd = float(scene.meta["head_model"].itd(scene.azimuths[k]))
         envs.append(band_envelopes(scene.audio, scene.sr, itd_s=itd))
-    trackers = [LagTracker(holdout_s=lag_holdout_s, max_lag_s=max_lag_s) for _ in range(K)]
+    trackers = [LagTracker(holdout_s=lag_holdout_s, max_lag_s=max_lag_s, switch_z=LAG_SWITCH_Z) for _ in range(K)]
     out = []
     for te in np.arange(hop_s, t_end + 1e-9, hop_s):
         sel = (scene.times >= te - window_s - 1e-9) & (scene.times < te - 1e-9)
@@ -432,7 +439,7 @@ def mismatched_fpr(clips, model: SyncModel, *, window_s: float = 2.0, hop_s: flo
             y = cj.audio[np.arange(int(dur * cj.sr)) % cj.audio.size][None]
             e, rate, e0 = band_envelopes(y, cj.sr)
             env, er, eo = hilbert_envelope(y, cj.sr)
-            tracker = LagTracker(holdout_s=window_s, max_lag_s=max_lag_s)
+            tracker = LagTracker(holdout_s=window_s, max_lag_s=max_lag_s, switch_z=LAG_SWITCH_Z)
             for te in np.arange(window_s, dur + 1e-9, hop_s):
                 sel = (times >= te - window_s - 1e-9) & (times < te - 1e-9)
                 lsel = (times >= te - lw - 1e-9) & (times < te - 1e-9)

@@ -216,7 +216,10 @@ def sample_at(times, env: np.ndarray, rate: float, env_t0: float) -> np.ndarray:
     """Linear interpolation of ``env`` (k, m) at ``times`` (n,) -> (n, k); NaN outside."""
     times = np.asarray(times, dtype=np.float64)
     x = (times - env_t0) * rate
-    i0 = np.floor(x).astype(np.int64)
+    # a time an ulp either side of an envelope frame is that frame: at 25 frames/s and 100 Hz
+    # envelopes, mouth samples (+ a lag on the 20 ms grid) fall on frames, and at the envelope's
+    # last frame a floor() decided by rounding kept or dropped the sample (the YARP text stamps)
+    i0 = np.floor(x + 1e-6).astype(np.int64)
     ok = (i0 >= 0) & (i0 + 1 < env.shape[1])
     i0c = np.clip(i0, 0, env.shape[1] - 2)
     w = (x - i0c)[:, None]

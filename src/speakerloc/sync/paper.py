@@ -574,6 +574,12 @@ class LagTracker:
         Lag (s) returned until some evidence has been accumulated.
     min_weight : float
         Accumulated weight (effective samples) before the curve's peak is trusted.
+    switch_z : float
+        Hysteresis: once a peak is followed, the lag moves to another peak of the curve only when
+        that one's mean Fisher z is higher by this much. Speech has a syllable rhythm, so a
+        face's curve has side peaks ~0.4 s from the true lag that chance lifts past it now and
+        then (lrs2/00024 in the perception scene: +0.28 s, its own lag, and -0.13 s); a lag is a
+        property of the recording chain and does not jump. 0 = always the highest peak.
     holdout_s : float
         A window's curve joins the sum only once it is this old (s), so the lag returned for
         a window was estimated on *earlier* data. With ``holdout_s`` >= the window length, the
@@ -586,7 +592,7 @@ class LagTracker:
 
     def __init__(self, *, max_lag_s: float = TRACK_MAX_LAG_S, step_s: float = TRACK_LAG_STEP_S,
                  tau_s: float = TRACK_TAU_S, prior_lag_s: float = 0.0, min_weight: float = 30.0,
-                 holdout_s: float = 0.0):
+                 holdout_s: float = 0.0, switch_z: float = 0.0):
         if not (max_lag_s >= 0 and step_s > 0 and tau_s > 0):
             raise InputError(f"max_lag_s >= 0, step_s > 0 and tau_s > 0 expected, got {max_lag_s}, {step_s}, {tau_s}")
         n_half = int(np.floor(max_lag_s / step_s + 1e-9))
@@ -595,6 +601,8 @@ class LagTracker:
         self.prior_lag_s = float(prior_lag_s)
         self.min_weight = float(min_weight)
         self.holdout_s = float(holdout_s)
+        self.switch_z = float(switch_z)
+        self._peak: int | None = None
         self._z = np.zeros(self.lags.size)
         self._w = 0.0
         self._t = None
@@ -614,6 +622,16 @@ class LagTracker:
             self._t = tc if self._t is None else max(self._t, tc)
             self._z += z
             self._w += w
+        if self._w >= self.min_weight and self.lags.size > 1:
+            c = self.curve
+            i = int(np.argmax(c))
+            if self._peak is not None and self.switch_z > 0:
+                # the followed peak, wherever it drifted (a local maximum within two steps)
+                lo, hi = max(0, self._peak - 2), min(c.size, self._peak + 3)
+                j = lo + int(np.argmax(c[lo:hi]))
+                if c[i] - c[j] < self.switch_z:
+                    i = j
+            self._peak = i
         return self.lag_s
 
     @property
@@ -632,7 +650,7 @@ class LagTracker:
         if self._w < self.min_weight or self.lags.size == 1:
             return self.prior_lag_s
         c = self.curve
-        i = int(np.argmax(c))
+        i = int(np.argmax(c)) if self._peak is None else self._peak
         best = float(self.lags[i])
         if 0 < i < c.size - 1:
             y0, y1, y2 = c[i - 1 : i + 2]
