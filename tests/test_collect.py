@@ -222,7 +222,7 @@ def test_the_cca_decision_gates_more_fixations_without_more_wrong_people(gated_r
     """The collector's fixation gate with ``sync="cca"`` is the decision naming the centred face:
     on the same three 20 s scenes it confirms far more fixations than the lagged R_corr test
     (measured 19 labels against 5), none of the wrong person (``benchmarks/teacher_downstream.py``
-    over 30 scenes of 40 s: wrong person 3.7 % against 14.7 %)."""
+    over 30 scenes of 40 s: wrong person 3.9 % against 14.7 %)."""
     (n_lag, w_lag), (n_cca, w_cca) = gated_runs["lagged"], gated_runs["cca"]
     assert n_cca >= 2 * max(n_lag, 1), gated_runs
     assert w_cca <= 0.1 * n_cca and w_cca / n_cca <= w_lag / max(n_lag, 1) + 0.05, gated_runs

@@ -104,8 +104,8 @@ class EnvConfig:
         Who-is-talking measure of the perception (:class:`~speakerloc.perception.Perception`'s
         ``sync``: ``"cca"``, the default, ``"lagged"`` or ``"paper"``). ``"cca"`` became the
         default when it proved the better teacher downstream (``benchmarks/teacher_downstream.py``:
-        the collection's wrong-person labels 14.7 -> 3.7 %, labels per simulated minute 8.2 ->
-        13.4, the shipped policy's success and re-fixation unchanged); policies saved before keep
+        the collection's wrong-person labels 14.7 -> 3.9 %, labels per simulated minute 8.2 ->
+        12.8, the shipped policy's success and re-fixation unchanged); policies saved before keep
         the measure they were trained with unless a command's ``--sync`` says otherwise.
     attention : AttentionConfig
         The audio attention of the perception (:class:`speakerloc.config.AttentionConfig`), saved
