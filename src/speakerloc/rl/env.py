@@ -24,7 +24,11 @@ senses): when a face is centred, ``r_face`` plus ``corr_weight * R_corr`` of tha
 r over the last ``corr_window_s`` seconds, from :mod:`speakerloc.sync`; 0 when undefined);
 otherwise ``-step_cost``; every move costs ``move_cost`` more. R_corr is *not* clipped at 0: a
 silent face's r is noise around 0, and clipping would turn that noise into a positive reward for
-staring at the wrong face.
+staring at the wrong face. With the ``"cca"`` perception (``EnvConfig.sync``), whose Percept
+carries the sequential decision of who is talking (:mod:`speakerloc.sync.decision`), R_corr of
+the centred face is the decision's posterior that this face talks (0..1: it integrates the
+calibrated synchrony of the windows and says "nobody" when no face goes with the sound), and the
+centred face counts as a perceived talker when the decision names it (:func:`centred_talks`).
 
 Shaping: an earlier version paid R on every step of an episode that *ended* on fixation, and the
 agent learned to avoid ending it. Here the task is *continuing*: fixation never terminates the
@@ -98,7 +102,11 @@ class EnvConfig:
         Append the centred face's R_corr to O_t (see the module docstring).
     sync : str
         Who-is-talking measure of the perception (:class:`~speakerloc.perception.Perception`'s
-        ``sync``: ``"lagged"``, ``"paper"`` or ``"cca"``).
+        ``sync``: ``"cca"``, the default, ``"lagged"`` or ``"paper"``). ``"cca"`` became the
+        default when it proved the better teacher downstream (``benchmarks/teacher_downstream.py``:
+        the collection's wrong-person labels 14.7 -> 3.9 %, labels per simulated minute 8.2 ->
+        12.8, the shipped policy's success and re-fixation unchanged); policies saved before keep
+        the measure they were trained with unless a command's ``--sync`` says otherwise.
     attention : AttentionConfig
         The audio attention of the perception (:class:`speakerloc.config.AttentionConfig`), saved
         with every policy and written to every run's ``config.json``.
@@ -116,7 +124,7 @@ class EnvConfig:
     corr_window_s: float = CORR_WINDOW_S
     success_r: float = 0.2
     observe_corr: bool = True
-    sync: str = "lagged"
+    sync: str = "cca"
     attention: AttentionConfig = ATTENTION
 
     def __post_init__(self):
@@ -142,6 +150,8 @@ class EnvConfig:
             d["grid"] = tuple(d["grid"])
         # policies saved before the attention was recorded ran the loop's default one
         d["attention"] = AttentionConfig.from_dict(d.get("attention"))
+        # and those saved before the measure was recorded were trained with the paper's R_corr
+        d.setdefault("sync", "lagged")
         return cls(**d)
 
 
@@ -210,11 +220,30 @@ def _scale(v: float, lo: float, hi: float) -> float:
 
 
 def centred_corr(percept) -> tuple[bool, float]:
-    """(a face is centred, R_corr of that face — 0.0 when undefined)."""
+    """(a face is centred, R_corr of that face — 0.0 when undefined).
+
+    With a decision in the Percept (``Percept.speaker``, the ``"cca"`` perception), R_corr is
+    the decision's posterior that the centred face talks.
+    """
     if not percept.centred or percept.centre_face is None:
         return False, 0.0
+    d = getattr(percept, "speaker", None)
+    if d is not None:
+        return True, float(np.clip(d.posterior.get(percept.centre_face, 0.0), 0.0, 1.0))
     r, defined = percept.r_corr.get(percept.centre_face, (0.0, False))
     return True, (float(np.clip(r, -1.0, 1.0)) if defined else 0.0)
+
+
+def centred_talks(percept, cfg: EnvConfig) -> bool:
+    """Is a centred face perceived as the talker? The decision names it (``"cca"``), or its
+    R_corr is at least ``cfg.success_r`` (the paper's measures)."""
+    centred, r = centred_corr(percept)
+    if not centred:
+        return False
+    d = getattr(percept, "speaker", None)
+    if d is not None:
+        return d.who == percept.centre_face
+    return r >= cfg.success_r
 
 
 def reward(percept, moved: bool, cfg: EnvConfig) -> float:
@@ -302,7 +331,7 @@ class SpeakerEnv(gym.Env):
         self._steps += 1
         r = reward(self.percept, a != 0, self.config)
         centred, rc = centred_corr(self.percept)
-        if centred and rc >= self.config.success_r:
+        if centred_talks(self.percept, self.config):
             self._success = True
         truncated = self._steps >= self._max_steps
         info = {"t": self.percept.t, "is_success": self._success, "centred": centred, "r_corr": rc}
