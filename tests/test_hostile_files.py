@@ -133,8 +133,10 @@ def test_disk_full_during_collect_is_one_sentence():
     r = in_child(f"""
         import sys
         from speakerloc.cli import main
+        # the lagged gate labels within one 10 s scene; the cca gate needs a few seconds of evidence
+        # per face and labels nothing this short, and this test is about the disk, not the teacher
         sys.exit(main(["collect", "--out", {str(d)!r}, "--samples", "4", "--scene-seconds", "10",
-                       "--max-scenes", "1", "--quiet"]))
+                       "--max-scenes", "1", "--sync", "lagged", "--quiet"]))
     """, fsize=200_000)
     err = r.stderr.strip().splitlines()
     assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
