@@ -6,10 +6,16 @@ room with RT60 0.3 s, plus a diffuse field of real noise at 10 dB SNR, at 16 kHz
 steered by the true target direction (the ideal tracker; ``speakerloc enhance --track`` takes a
 real one):
 
-* ours: ``mask`` (binaural time-frequency mask from the head's own interaural cues), ``mvdr``
+* ours: ``learned`` (the default: the mask of a small causal network reading the interaural
+  evidence relative to the target direction, :mod:`speakerloc.enhance.learned`, trained by
+  ``speakerloc make-models enhance`` on self-made mixtures of the tuning head, room and voices
+  only, plus bare microphone pairs of other spacings than the iCub's), ``learned-mvdr`` (that
+  mask's target and noise covariances → Souden's MVDR → the mask), ``mask`` (binaural
+  time-frequency mask from the head's own interaural cues, its grid tuned below), ``mvdr``
   (that mask weighting the noise covariance of an MVDR steered by the head's RTF, then the mask
   as post-filter), ``ds`` (delay-and-sum on the head's RTF + the mask);
-* an oracle bound: MVDR on the head's RTF given the true interferer+noise covariance;
+* oracle bounds: MVDR on the head's RTF given the true interferer+noise covariance, and the
+  ideal ratio mask on the reference ear (the ceiling of any mask on one ear);
 * pyroomacoustics' ``Beamformer`` on a free-field pair with the head's ITD range: delay-and-sum
   (``far_field_weights``) and time-domain MVDR (``rake_mvdr_filters``, given the true interferer
   direction too: more than ours gets).
@@ -141,6 +147,22 @@ def oracle_mvdr(mx, az, head, ref: int) -> np.ndarray:
     return np.pad(y[:n], (0, max(0, n - y.size)))
 
 
+def ideal_ratio_mask(mx, ref: int) -> np.ndarray:
+    """The reference ear through the ideal ratio mask ``(|S|²/(|S|²+|N|²))^½`` of its early target
+    image ``S`` against everything else ``N`` (late reverberation, the other talker, noise): what
+    a mask on one ear can do at best here (an oracle ceiling: it needs the answer)."""
+    from scipy import signal
+
+    N = 512
+    kw = dict(fs=mx.sr, nperseg=N, noverlap=3 * N // 4, window="hann")
+    X = signal.stft(mx.mix[ref], **kw)[2]
+    S = signal.stft(mx.target_early[ref], **kw)[2]
+    m = np.sqrt(np.abs(S) ** 2 / (np.abs(S) ** 2 + np.abs(X - S) ** 2 + 1e-20))
+    y = signal.istft(m * X, **kw)[1]
+    n = mx.mix.shape[1]
+    return np.pad(y[:n], (0, max(0, n - y.size)))
+
+
 def score(mx, y, ref: int) -> dict:
     """SI-SDR (early, reverberant) and STOI of one output, and the better ear's."""
     ya = align(mx.target_early[ref], y, mx.sr)
@@ -168,7 +190,7 @@ def tune(kemar, grid, quick: bool) -> tuple[dict, list]:
                                         duration_s=5.0))
     rows = []
     for g in grid:
-        cfg = EnhanceConfig(**g)
+        cfg = EnhanceConfig(method="mask", **g)
         gains = []
         for mx in mixes:
             ref = 0 if mx.target_azimuth >= 0 else 1
@@ -200,6 +222,9 @@ def main() -> int:
 
     prompts = read_prompts()
     methods = {
+        # the learned mask's own inputs come from the default direction mask it was trained with
+        "ours learned": EnhanceConfig(method="learned"),
+        "ours learned-mvdr": EnhanceConfig(method="learned-mvdr"),
         "ours mask": EnhanceConfig(method="mask", **best),
         "ours mvdr": EnhanceConfig(method="mvdr", **best),
         "ours ds+mask": EnhanceConfig(method="ds", **best),
@@ -235,6 +260,7 @@ def main() -> int:
             outs["pra MVDR"] = pra_mvdr(mx.mix, SR, a, b, R, float(np.mean(mx.noise**2)))
             cpu["pra MVDR"] += time.process_time() - t
             outs["MVDR, true noise covariance (oracle bound)"] = oracle_mvdr(mx, a, head, ref)
+            outs["ideal ratio mask (oracle ceiling)"] = ideal_ratio_mask(mx, ref)
             for name, y in outs.items():
                 row["methods"][name] = score(mx, y, ref)
             if not args.quick:
@@ -243,13 +269,16 @@ def main() -> int:
                 row["wer"] = {
                     "clean (dry target)": wer(text, transcribe(mx.target_dry, SR)),
                     "better ear": wer(text, transcribe(mx.mix[base["better_ear"]], SR)),
+                    "ours learned": wer(text, transcribe(outs["ours learned"], SR)),
+                    "ours learned-mvdr": wer(text, transcribe(outs["ours learned-mvdr"], SR)),
                     "ours mask": wer(text, transcribe(outs["ours mask"], SR)),
                     "ours mvdr": wer(text, transcribe(outs["ours mvdr"], SR)),
                     "pra MVDR": wer(text, transcribe(outs["pra MVDR"], SR)),
                 }
             rows.append(row)
             print(f"  {hname}: {tv} vs {iv} at {a:+.0f}/{b:+.0f}° {dist:.1f} m: better ear "
-                  f"{base['si_sdr_early']:+.1f} dB, ours mask "
+                  f"{base['si_sdr_early']:+.1f} dB, ours learned "
+                  f"{row['methods']['ours learned']['si_sdr_early']:+.1f} dB, mask "
                   f"{row['methods']['ours mask']['si_sdr_early']:+.1f} dB", flush=True)
         results[hname] = rows
 

@@ -64,9 +64,9 @@ def test_steered_at_the_target_beats_the_better_ear(which, request, nh898_path):
     head = nh898_path if which == "nh898" else "icub"
     y = enhance(mx.mix, mx.sr, azimuth_ego=AZ_T, head=head)
     assert y.shape == (mx.mix.shape[1],)
-    # measured: +3.7 dB (NH898) and +3.2 dB (iCub) on this mixture
-    assert _gain(mx, y) >= 2.0
-    # the gain is spatial: steered at the interferer, the target is lost (measured -21.7 / -9.1 dB)
+    # measured with the default (learned) mask: +5.5 dB (NH898) and +4.5 dB (iCub) on this mixture
+    assert _gain(mx, y) >= 3.0
+    # the gain is spatial: steered at the interferer, the target is lost (measured -18.8 / -7.5 dB)
     wrong = enhance(mx.mix, mx.sr, azimuth_ego=AZ_I, head=head)
     assert _gain(mx, wrong) <= -4.0
     # and the intelligibility index agrees
@@ -152,7 +152,7 @@ def test_cli_help_json_and_errors(capsys, tmp_path, mix_icub):
     out = tmp_path / "attended.wav"
     assert main(["enhance", str(wav), "--track", str(tracks), "--out", str(out), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
-    assert doc["steer"]["track_id"] == 4 and doc["method"] == "mask" and doc["latency_ms"] == 24.0
+    assert doc["steer"]["track_id"] == 4 and doc["method"] == "learned" and doc["latency_ms"] == 24.0
     y, sr = sf.read(out)
     assert sr == mix_icub.sr and y.shape == (mix_icub.mix.shape[1],)
     assert _gain(mix_icub, y) >= 2.0  # the file holds the enhanced voice (24-bit)

@@ -210,7 +210,7 @@ Sync = _choices("Sync", ("lagged", "paper", "cca"))
 Status = _choices("Status", ("auto", "live", "lines", "none"))
 AttendFrom = _choices("AttendFrom", ("auto", "track", "map", "fixation"))
 #: Spatial filters of the attended voice (``speakerloc.enhance``).
-EnhanceMethod = _choices("EnhanceMethod", ("mask", "mvdr", "ds"))
+EnhanceMethod = _choices("EnhanceMethod", ("learned", "learned-mvdr", "mask", "mvdr", "ds"))
 Fidelity = _choices("Fidelity", ("full", "fast"))
 #: Episode presets (``speakerloc.rl.scenario.PRESETS``).
 Scenario = _choices("Scenario", ("eval", "train", "hard"))

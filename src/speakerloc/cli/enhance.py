@@ -22,7 +22,7 @@ def run_enhance(
     azimuth: float | None = None,
     track: Path | None = None,
     track_id: int | None = None,
-    method: str = "mask",
+    method: str | None = None,
     head: str = "icub",
     progress=None,
 ) -> dict:
@@ -35,7 +35,7 @@ def run_enhance(
 
     if (azimuth is None) == (track is None):
         raise InputError("give exactly one of --azimuth DEG or --track tracks.json")
-    cfg = EnhanceConfig(method=value(method))
+    cfg = EnhanceConfig() if method is None else EnhanceConfig(method=value(method))
     y, sr = load_audio(file, sr=None)
     if y.shape[0] != 2:
         raise AudioInputError(
@@ -73,7 +73,7 @@ def enhance_cmd(
     track_id: int = typer.Option(None, "--track-id", help="Which track of the file (default: the one talking most)."),
     out: Path = typer.Option(Path("attended.wav"), "--out", help="Output mono WAV (24-bit, input rate)."),
     method: EnhanceMethod = typer.Option(FromConfig("speakerloc.enhance.core:EnhanceConfig.method"), "--method",
-                                         help="The spatial filter: mask | mvdr | ds."),
+                                         help="The spatial filter: learned (a learned mask) | learned-mvdr | mask | mvdr | ds."),
     head: str = typer.Option("icub", "--head", help="icub | free-field | spherical | PATH.sofa (whose transfer functions steer)."),
     json_out: bool = json_option("what was done"),
     quiet: bool = quiet_option(),

@@ -2,8 +2,9 @@
 
 ``make-models localiser cortex|icub`` collects, merges, labels and trains a shipped deep
 localiser (:data:`speakerloc.selfsup.defaults.RECIPES`); ``make-models policy`` measures the
-attention error model and trains the default head policy; ``merge``, ``truth-labels`` and
-``recipe`` are the recipe's own steps. ``--dry-run`` prints the commands and runs none.
+attention error model and trains the default head policy; ``make-models enhance`` trains the
+attended voice's learned mask; ``merge``, ``truth-labels`` and ``recipe`` are the recipe's own
+steps. ``--dry-run`` prints the commands and runs none.
 """
 
 from __future__ import annotations
@@ -124,3 +125,33 @@ def recipe_cmd(
     from ..selfsup.defaults import write_recipe
 
     print(f"wrote {write_recipe(out, results=results)}")
+
+
+@models_app.command("enhance")
+def enhance_cmd(
+    out: Path = typer.Option(Path("runs/enhance-mask"), "--out", help="Folder of the trained model "
+                                                                     "(mask.pt, config.json)."),
+    install: bool = typer.Option(False, "--install", help="Copy the model into the package's models/enhance/ "
+                                                          "(the default of `speakerloc enhance`)."),
+    n_train: int = typer.Option(300, "--n-train", min=1, help="Training mixtures on the KEMAR head (4 s each)."),
+    n_free_field: int = typer.Option(150, "--n-free-field", min=0, help="More heard by bare pairs of other "
+                                                                      "spacings than the iCub's."),
+    n_val: int = typer.Option(12, "--n-val", min=1, help="Validation mixtures (other seeds, same side)."),
+    epochs: int = typer.Option(8, "--epochs", min=1, help="Passes over the training mixtures."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the mixtures and of the training."),
+    as_json: bool = json_option("the recipe, the learning curve and the CPU time"),
+) -> None:
+    """Train the attended voice's learned mask on self-made two-talker mixtures of the tuning head
+    (MIT KEMAR), room and voices only (about 15 minutes on one core)."""
+    # torch and the renderer: not at `speakerloc --help`
+    from ..enhance.learned import default_model_dir
+    from ..enhance.train import make_model
+
+    info = make_model(out, n_train=n_train, n_free_field=n_free_field, n_val=n_val, epochs=epochs, seed=seed, progress=_echo)
+    if install:
+        for f in ("mask.pt", "config.json"):
+            with atomic_path(default_model_dir() / f) as tmp:
+                shutil.copyfile(Path(out) / f, tmp)
+        _echo(f"installed into {default_model_dir()}")
+    if as_json:
+        print(json.dumps(info, indent=1))

@@ -65,7 +65,7 @@ def run_cmd(
     attend_from: AttendFrom = typer.Option(AttendFrom.auto, "--attend-from",
                                            help="Where attended.wav is steered: auto | track | map | fixation."),
     enhance_method: EnhanceMethod = typer.Option(FromConfig("speakerloc.enhance.core:EnhanceConfig.method"),
-                                                 "--enhance-method", help="attended.wav's filter: mask | mvdr | ds."),
+                                                 "--enhance-method", help="attended.wav's filter: learned | learned-mvdr | mask | mvdr | ds."),
     attention: AttentionConfig = None,
     yarp: YarpOptions = None,
 ) -> None:

@@ -10,7 +10,13 @@ front hemifield, and the mask is the posterior that the bin comes from within ``
 the target rather than from another direction or the diffuse field
 (:func:`speakerloc.audio.spatial.direction_posterior`). Then, by ``method``:
 
-``"mask"``  (default) the reference ear times the floored mask: binaural time-frequency masking.
+``"learned"`` (default) the reference ear times the mask of a small network
+            (:mod:`speakerloc.enhance.learned`) that reads the same evidence relative to the
+            target direction: interaural phase and level residuals, coherence, the direction
+            mask, the ear's level; trained on self-made two-talker mixtures of the tuning head.
+``"learned-mvdr"`` that mask weights both a target and a noise covariance; Souden's MVDR of the
+            two (its relative transfer function includes early reflections), then the mask.
+``"mask"``  the reference ear times the floored direction mask: binaural time-frequency masking.
 ``"mvdr"``  the mask weights a running estimate of the noise-and-interferer covariance (bins the
             mask gives to others, forgotten with time constant ``tau_s``); an MVDR beamformer
             steered by the head's RTF at the target (distortionless for the reference ear's
@@ -18,8 +24,8 @@ the target rather than from another direction or the diffuse field
 ``"ds"``    the matched (delay-and-sum) filter of the head's RTF, then (``postfilter``) the mask.
 
 With two ears in a reverberant room the mask does most of the work: even an MVDR given the true
-noise covariance gains only 1-3 dB SI-SDR there (measured on the tuning set), so ``"mask"`` is
-the default and the beamformers are kept for comparison and for drier rooms.
+noise covariance gains only 1-3 dB SI-SDR there (measured on the tuning set), so a mask is the
+default and the beamformers are kept for comparison and for drier rooms.
 
 The reference ear is the one on the target's side (``reference="auto"``: chosen from the first
 azimuth). Output is mono, at the input's rate, delayed by :attr:`Enhancer.latency_samples`
@@ -53,7 +59,9 @@ from ..audio.spatial import (
 from ..errors import AudioInputError, HeadModelError, InputError
 
 #: Methods by name.
-METHODS = ("mvdr", "mask", "ds")
+METHODS = ("learned", "learned-mvdr", "mvdr", "mask", "ds")
+#: Methods that need the learned mask model.
+LEARNED = ("learned", "learned-mvdr")
 
 
 @dataclass(frozen=True)
@@ -97,10 +105,14 @@ class EnhanceConfig:
     freq_smooth : int
         Half-width (bins) of the triangular smoothing of that covariance across frequency.
     mask_power : float
-        The mask is raised to this power before flooring (> 1: sharper).
+        The mask is raised to this power before flooring (> 1: sharper; the learned mask has its
+        own floor and is only raised).
+    model : str
+        The learned mask model (folder or ``mask.pt``) of the ``"learned*"`` methods; empty:
+        the shipped one (:func:`speakerloc.enhance.learned.default_model_dir`).
     """
 
-    method: str = "mask"
+    method: str = "learned"
     frame_ms: float = 32.0
     kappa: float = 20.0
     width_deg: float = 15.0
@@ -115,6 +127,7 @@ class EnhanceConfig:
     diffuse: float = 0.3
     freq_smooth: int = 3
     mask_power: float = 1.0
+    model: str = ""
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -127,6 +140,8 @@ class EnhanceConfig:
             v = getattr(self, k)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
                 raise InputError(f"{k} must be in [{lo}, {hi}], got {v!r}")
+        if not isinstance(self.model, str):
+            raise InputError(f"model must be a path (str) or '' for the shipped one, got {self.model!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -210,7 +225,12 @@ class Enhancer:
         self._reference = reference
         self.head = resolve_head(head)
         cfg = self.config
-        self.nfft = int(2 ** math.ceil(math.log2(cfg.frame_ms * 1e-3 * self.sr)))
+        if cfg.method in LEARNED:
+            # the network was trained on 32 ms / 8 ms frames: keep their length in time (and so
+            # the bins' spacing in Hz) at any rate rather than the next power of two
+            self.nfft = 2 * int(round(cfg.frame_ms * 1e-3 * self.sr / 2))
+        else:
+            self.nfft = int(2 ** math.ceil(math.log2(cfg.frame_ms * 1e-3 * self.sr)))
         self.hop = self.nfft // 4
         self.table = SteeringTable(self.head, sr=self.sr, nfft=self.nfft)
         self.window = sqrt_hann(self.nfft)
@@ -228,11 +248,22 @@ class Enhancer:
         self._rs = np.zeros((nb, 2, 2), np.complex128)
         self._gamma = math.exp(-self.hop / (cfg.smooth_ms * 1e-3 * self.sr)) if cfg.smooth_ms > 0 else 0.0
         self._wsum = np.full(nb, 1e-9)
+        self._scov = np.zeros((nb, 2, 2), np.complex128)
+        self._ssum = np.full(nb, 1e-9)
         self._inbuf = np.zeros((2, self.nfft - self.hop))
         self._acc = np.zeros(self.nfft)
         self._frames = 0
         self._last_az: float | None = None
         self.masks: list[np.ndarray] | None = None  # set to [] to keep every frame's mask (analysis)
+        # set to [] to keep every frame's (features, reference-ear spectrum): training data
+        self.features: list[tuple[np.ndarray, np.ndarray]] | None = None
+        self._fstate = None
+        self._net = None
+        if cfg.method in LEARNED:
+            from .learned import MaskStream, load_model
+
+            net, ncfg = load_model(cfg.model or None)
+            self._net = MaskStream(net, ncfg)
 
     @property
     def latency_samples(self) -> int:
@@ -289,20 +320,39 @@ class Enhancer:
             p = self._beta * self._prior + (1.0 - self._beta) * h
             p = np.maximum(p / p.sum(), cfg.prior_floor / p.size)
             self._prior = p / p.sum()
+        if self._net is not None or self.features is not None:
+            from .learned import FeatureState, frame_features
+
+            if self._fstate is None:
+                self._fstate = FeatureState(X.shape[1], self.hop, self.sr, self.table.freqs)
+            feat = frame_features(self._fstate, X, R, d, c, m, self._grid_az, float(mirror_to_front(az)), ref)
+            if self.features is not None:
+                self.features.append((feat, X[ref].copy()))
+            if self._net is not None:
+                m = self._net.step(feat)
         if self.masks is not None:
             self.masks.append(m)
-        gain = np.maximum(m**cfg.mask_power, cfg.mask_floor)
-        if cfg.method == "mask":
+        # the network's mask has its own trained floor
+        gain = m**cfg.mask_power if self._net is not None else np.maximum(m**cfg.mask_power, cfg.mask_floor)
+        if cfg.method in ("mask", "learned"):
             Y = X[ref] * gain
         elif cfg.method == "ds":
             Y = np.sum(np.conj(d) * X, axis=0) / np.sum(np.abs(d) ** 2, axis=0)
             if cfg.postfilter:
                 Y = Y * gain
-        else:
+        else:  # mvdr, learned-mvdr: the mask weights the noise covariance
             a, wn = self._alpha, 1.0 - m
             self._cov = a * self._cov + wn[:, None, None] * outer
             self._wsum = a * self._wsum + wn
-            w = mvdr_weights(self._cov / self._wsum[:, None, None], d, loading=cfg.loading)
+            phi_n = self._cov / self._wsum[:, None, None]
+            if cfg.method == "learned-mvdr":
+                # the target's covariance from the mask too (Souden's MVDR): its relative transfer
+                # function then includes the early reflections the head's RTF lacks
+                self._scov = a * self._scov + m[:, None, None] * outer
+                self._ssum = a * self._ssum + m
+                w = souden_weights(phi_n, self._scov / self._ssum[:, None, None], ref, loading=cfg.loading)
+            else:
+                w = mvdr_weights(phi_n, d, loading=cfg.loading)
             Y = np.sum(np.conj(w) * X, axis=0)
             if cfg.postfilter:
                 Y = Y * gain
@@ -346,6 +396,22 @@ class Enhancer:
         pending = self._inbuf.shape[1] - (self.nfft - self.hop)
         out = self.process(np.zeros((2, self.nfft)), azimuth_ego=azimuth_ego)
         return out[: max(0, pending + self.nfft - self.hop)]
+
+
+def souden_weights(phi_n, phi_s, ref: int, *, loading: float = 1e-3) -> np.ndarray:
+    """MVDR weights from a noise and a target covariance per bin, ``w = Φn⁻¹Φs e_ref / tr(Φn⁻¹Φs)``
+    (Souden, Benesty, Affes 2010), shape (2, bins); apply as ``sum(conj(w) * X, axis=0)``."""
+    a, c, b = phi_n[:, 0, 0].real, phi_n[:, 1, 1].real, phi_n[:, 0, 1]
+    load = loading * 0.5 * (a + c) + 1e-20
+    a, c = a + load, c + load
+    det = a * c - np.abs(b) ** 2
+    inv = np.empty_like(phi_n)
+    inv[:, 0, 0], inv[:, 1, 1] = c / det, a / det
+    inv[:, 0, 1], inv[:, 1, 0] = -b / det, -np.conj(b) / det
+    num = inv @ phi_s
+    tr = np.trace(num, axis1=1, axis2=2)
+    tr = np.where(np.abs(tr) > 1e-20, tr, 1e-20)
+    return (num[:, :, ref] / tr[:, None]).T
 
 
 def azimuth_function(times_s, azimuth_deg) -> Callable[[float], float]:

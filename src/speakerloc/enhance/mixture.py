@@ -18,7 +18,7 @@ from ..data import noise_files
 from ..errors import InputError
 from ..world.acoustics import SceneAudio, make_renderer
 from ..world.scene import Person, Room, Scene
-from ..world.voices import load_noise, load_voice
+from ..world.voices import Talker, load_noise, load_voice
 
 #: Reflections (ms after the direct path) kept in the early target image.
 EARLY_MS = 50.0
@@ -65,6 +65,7 @@ def two_talker_mixture(
     head="icub",
     rt60_s: float = 0.3,
     room_size_m=(6.0, 5.0, 3.0),
+    renderer_kwargs: dict | None = None,
     distance_m: float = 1.5,
     snr_db: float | None = 10.0,
     sir_db: float = 0.0,
@@ -76,8 +77,9 @@ def two_talker_mixture(
 
     Parameters
     ----------
-    target_path, interferer_path : path
-        Mono speech recordings (e.g. from :func:`speakerloc.data.speech_files`).
+    target_path, interferer_path : path or Talker
+        Mono speech recordings (e.g. from :func:`speakerloc.data.speech_files`), or voices
+        already loaded (:func:`speakerloc.world.voices.load_voice`) at ``sr``.
     target_azimuth, interferer_azimuth : float
         Directions (deg, positive left) from the head, on the horizontal plane.
     head : ``"icub"`` or a SOFA path / HRIRSet
@@ -88,13 +90,16 @@ def two_talker_mixture(
         Target-to-diffuse-noise ratio at the ears (dB, both ears); ``None``: no noise.
     sir_db : float
         Target-to-interferer ratio at the ears (dB, both ears); 0 = equal level.
+    renderer_kwargs : dict, optional
+        Passed to :func:`speakerloc.world.acoustics.make_renderer` (e.g. ``mic_distance_m`` of
+        the free-field pair).
     duration_s : float, optional
         Length (s); default the target's voiced length plus 0.3 s.
     """
 
     if abs(float(target_azimuth) - float(interferer_azimuth)) < 1e-9:
         raise InputError("target and interferer must come from different directions")
-    tv, iv = load_voice(target_path, sr=sr), load_voice(interferer_path, sr=sr)
+    tv, iv = (v if isinstance(v, Talker) else load_voice(v, sr=sr) for v in (target_path, interferer_path))
     dur = float(duration_s) if duration_s is not None else tv.duration + 0.3
     room = Room(tuple(room_size_m), float(rt60_s))
     head_pos = (0.4 * room.size_m[0], 0.5 * room.size_m[1], min(1.2, 0.5 * room.size_m[2]))
@@ -109,7 +114,7 @@ def two_talker_mixture(
         r = int(rng.integers(0, len(noise)))
         offsets = ((r, int(rng.integers(0, noise[r].size))),)
     scene = Scene(room, head_pos, people, (), dur, int(seed), int(sr), snr_db, noise, offsets)
-    sa = SceneAudio(scene, make_renderer(scene, head))
+    sa = SceneAudio(scene, make_renderer(scene, head, **(renderer_kwargs or {})))
     n = int(round(dur * sr))
 
     def still(times):

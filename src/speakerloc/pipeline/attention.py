@@ -41,7 +41,7 @@ def attention_head(cfg: DemoConfig, head_model):
     return body_head_model(cfg.attention, SimpleNamespace(head_model=lambda: head_model))
 
 
-def attended_voice(out: Path, scene, y, sr: int, track, res, *, bars=None, method: str = "mask") -> dict:
+def attended_voice(out: Path, scene, y, sr: int, track, res, *, bars=None, method: str | None = None) -> dict:
     """``attended.wav``: the scene's ears enhanced towards the map's maximum (held between detections),
     scored per 1 s segment against the attended talker's own image (:mod:`speakerloc.enhance.scene_eval`)."""
     upd = bars.task("attention: the attended voice", 1) if bars is not None else None
@@ -52,7 +52,9 @@ def attended_voice(out: Path, scene, y, sr: int, track, res, *, bars=None, metho
             last = float(res.azimuth_ego[k])
         az[k] = last
     steer_t = np.maximum(res.t - half, 0.0)
-    mono, sr_out, ears = enhance_scene(y, sr, steer_t, az, config=EnhanceConfig(method=method))
+    cfg = EnhanceConfig() if method is None else EnhanceConfig(method=method)  # None: the default filter
+    method = cfg.method
+    mono, sr_out, ears = enhance_scene(y, sr, steer_t, az, config=cfg)
     save_audio(out / "attended.wav", mono[None, :], sr_out)
     doc = score_in_scene(scene, mono, ears, sr_out, track, steer_t, az, sr_in=sr)
     doc.update(file="attended.wav", sr=sr_out, method=method, steered_by="the map's maximum (ego), held between detections")

@@ -1,0 +1,288 @@
+"""A learned time-frequency mask for the attended talker, steered by the head's own cues.
+
+The mask network sees, per frame and bin, the binaural evidence *relative to the steering
+direction* (so one network serves any direction and, through the head's own transfer functions,
+any head):
+
+* the interaural phase residual of the frame and of the short-time covariance (cos, sin of the
+  cross-spectrum's phase minus the target direction's expected phase, from the head's RTF);
+* the interaural level residual of both (dB minus the target direction's expected ILD);
+* the covariance's coherence (direct sound vs diffuse field);
+* the direction-likelihood mask of the ``"mask"`` method (:func:`speakerloc.audio.spatial.direction_posterior`);
+* how far the best-matching direction lies from the target and how much worse the target fits;
+* the reference ear's log power relative to its running mean, and the bin's frequency.
+
+It is a small causal convolutional network over (time, frequency) (:class:`MaskNet`: dilated
+convolutions in time, so it looks 30 frames (240 ms) back and none ahead, and a summary of the
+whole frame; about 30 k weights), run frame
+by frame with a history buffer by :class:`MaskStream`, so the output streams with the same
+24 ms latency as the other methods.
+
+Self-supervised training data (:func:`training_set`): single-talker segments rendered at known
+directions (what the robot hears when one person talks, labelled with the direction it
+localised), summed in pairs with diffuse noise; the target of the network is the ideal ratio of
+the first segment's early image to the rest, which exists because the parts were recorded apart.
+The shipped model is trained on the tuning head (MIT KEMAR) in the tuning room (6×5×3 m) with
+the tuning voices only (``speakerloc make-models enhance``); heads, room and voices of the
+benchmark's test set are never seen.
+
+Model files are read with :func:`speakerloc.modelfile.load_weights` (no code runs from the file)
+and checked against the network's own shapes.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError, ModelFileError
+
+#: Input channels of the network, in order.
+FEATURES = ("ipd_cos", "ipd_sin", "ild", "ipd_cos_s", "ipd_sin_s", "ild_s", "coherence", "dir_mask",
+            "log_power", "best_offset", "fit_gap", "freq")
+#: What a mask model file is called in messages.
+WHAT = "speakerloc enhancement mask model"
+#: Largest model file accepted (bytes of weights): the shipped one is ~100 kB.
+MAX_BYTES = 8 << 20
+#: Time constant (s) of the running mean of the log power feature.
+LOGPOW_TAU_S = 2.0
+
+
+@dataclass(frozen=True)
+class MaskNetConfig:
+    """Shape of :class:`MaskNet` (stored in the model's ``config.json``).
+
+    Attributes
+    ----------
+    channels : int
+        Width of every hidden layer.
+    freq_kernel : int
+        Kernel size across frequency (odd).
+    dilations : tuple of int
+        Time dilation of each kernel-3 causal layer.
+    floor : float
+        Smallest mask value (the output is ``floor + (1 - floor) * sigmoid``).
+    global_context : bool
+        Add to every bin a summary of the whole frame (the mean over frequency of the last
+        layer, through a 1×1 layer): whether and where the target talks at other frequencies.
+    """
+
+    channels: int = 24
+    freq_kernel: int = 5
+    dilations: tuple = (1, 2, 4, 8)
+    floor: float = 0.05
+    global_context: bool = True
+
+    def __post_init__(self):
+        if not (isinstance(self.channels, int) and 1 <= self.channels <= 256):
+            raise InputError(f"channels must be an int in [1, 256], got {self.channels!r}")
+        if not (isinstance(self.freq_kernel, int) and self.freq_kernel % 2 == 1 and 1 <= self.freq_kernel <= 15):
+            raise InputError(f"freq_kernel must be odd in [1, 15], got {self.freq_kernel!r}")
+        d = tuple(self.dilations)
+        if not d or not all(isinstance(v, int) and 1 <= v <= 64 for v in d):
+            raise InputError(f"dilations must be ints in [1, 64], got {self.dilations!r}")
+        object.__setattr__(self, "dilations", d)
+        if not (isinstance(self.floor, (int, float)) and 0.0 <= self.floor < 1.0):
+            raise InputError(f"floor must be in [0, 1), got {self.floor!r}")
+
+    @property
+    def history(self) -> int:
+        """Frames of the past the network looks at (beyond the current one)."""
+        return int(sum(2 * d for d in self.dilations))
+
+    def to_dict(self) -> dict:
+        return asdict(self) | {"dilations": list(self.dilations)}
+
+
+class FeatureState:
+    """Running state of the features of one stream (the log power's per-bin mean)."""
+
+    def __init__(self, bins: int, hop: int, sr: int, freqs: np.ndarray):
+        self.mean_lp: np.ndarray | None = None
+        self.rho = math.exp(-hop / (LOGPOW_TAU_S * sr))
+        self.freq = np.clip(np.asarray(freqs, dtype=np.float64) / 8000.0, 0.0, 1.5)
+        self.bins = bins
+
+
+def frame_features(st: FeatureState, X, R, d, c, m, grid_az, az_front: float, ref: int) -> np.ndarray:
+    """The network's input for one frame, shape (len(FEATURES), bins), float32.
+
+    Parameters
+    ----------
+    st : FeatureState
+    X : ndarray, shape (2, bins), complex
+        The frame's spectra (channel 0 left).
+    R : ndarray, shape (bins, 2, 2), complex
+        The smoothed short-time covariance.
+    d : ndarray, shape (2, bins), complex
+        The head's RTF at the target, relative to the reference ear (``d[ref] = 1``).
+    c : ndarray, shape (G, bins)
+        Direction match of each grid direction (:func:`speakerloc.audio.spatial.direction_match`).
+    m : ndarray, shape (bins,)
+        The direction-likelihood mask.
+    grid_az : ndarray, shape (G,)
+        Grid directions (deg, front hemifield).
+    az_front : float
+        Target direction mirrored to the front (deg).
+    ref : int
+        Reference (output) ear.
+    """
+    o = 1 - ref
+    xa, xb, db = X[ref], X[o], d[o]
+    eps = 1e-12
+    p = xa * np.conj(xb) * db
+    p = p / (np.abs(p) + eps)
+    exp_ild = -20.0 * np.log10(np.abs(db) + eps)  # expected 20 log10 |d_ref / d_other|
+    ild = 10.0 * np.log10((np.abs(xa) ** 2 + eps) / (np.abs(xb) ** 2 + eps)) - exp_ild
+    raa, rbb, rab = R[:, ref, ref].real, R[:, o, o].real, R[:, ref, o]
+    ps = rab * db
+    ps = ps / (np.abs(ps) + eps)
+    ild_s = 10.0 * np.log10((raa + eps) / (rbb + eps)) - exp_ild
+    coh = np.abs(rab) / np.sqrt(raa * rbb + eps)
+    lp = np.log10(np.abs(xa) ** 2 + 1e-10)
+    if st.mean_lp is None:
+        st.mean_lp = lp.copy()
+    st.mean_lp = st.rho * st.mean_lp + (1.0 - st.rho) * lp
+    jt = int(np.argmin(np.abs(grid_az - az_front)))
+    best = np.argmax(c, axis=0)
+    off = np.abs(grid_az[best] - az_front) / 90.0
+    gap = c[jt] - c[best, np.arange(c.shape[1])]
+    f = np.stack([p.real, p.imag, np.clip(ild, -30, 30) / 10.0, ps.real, ps.imag, np.clip(ild_s, -30, 30) / 10.0,
+                  coh, m, np.clip(lp - st.mean_lp, -6, 6) / 2.0, off, gap * 4.0, st.freq])
+    return f.astype(np.float32)
+
+
+def _torch():
+    import torch  # lazy: about 1 s to import, needed by the learned method only
+
+    # one frame is a few small products: a thread pool on a busy machine costs 30× more than it
+    # saves (measured: 38 ms a frame with 2 threads under load, 1.4 ms with one)
+    torch.set_num_threads(1)
+    return torch
+
+
+def make_net(cfg: MaskNetConfig):
+    """The mask network (a torch module) of shape ``cfg``; input (B, C, T, F), output (B, T, F)."""
+    torch = _torch()
+    nn = torch.nn
+
+    class MaskNet(nn.Module):
+        def __init__(self):
+            super().__init__()
+            ch, kf = cfg.channels, cfg.freq_kernel
+            layers, cin = [], len(FEATURES)
+            for dl in cfg.dilations:
+                layers.append(nn.Conv2d(cin, ch, (3, kf), dilation=(dl, 1), padding=(0, kf // 2)))
+                cin = ch
+            self.convs = nn.ModuleList(layers)
+            if cfg.global_context:
+                self.glob = nn.Conv2d(ch, ch, 1)
+            self.out = nn.Conv2d(ch, 1, 1)
+
+        def head(self, x):
+            """Mask (B, T, F) from the last convolution's output (B, ch, T, F)."""
+            if cfg.global_context:
+                x = x + torch.relu(self.glob(x.mean(dim=-1, keepdim=True)))
+            return cfg.floor + (1.0 - cfg.floor) * torch.sigmoid(self.out(x)[:, 0])
+
+        def forward(self, x):
+            for conv, dl in zip(self.convs, cfg.dilations, strict=True):
+                # causal in time: pad the past only
+                x = torch.relu(conv(nn.functional.pad(x, (0, 0, 2 * dl, 0))))
+            return self.head(x)
+
+    return MaskNet()
+
+
+class MaskStream:
+    """Runs a :class:`MaskNet` frame by frame (keeps each layer's past inputs).
+
+    ``step(features)`` with features (C, bins) returns the mask (bins,) that the whole-sequence
+    ``forward`` gives for that frame.
+    """
+
+    def __init__(self, net, cfg: MaskNetConfig):
+        self.net, self.cfg = net, cfg
+        self._hist: list | None = None
+
+    def step(self, feat: np.ndarray) -> np.ndarray:
+        torch = _torch()
+        with torch.no_grad():
+            x = torch.from_numpy(np.ascontiguousarray(feat, dtype=np.float32))[None, :, None, :]
+            if self._hist is None:
+                self._hist = [torch.zeros((1, x.shape[1] if i == 0 else self.cfg.channels, 2 * dl, x.shape[-1]))
+                              for i, dl in enumerate(self.cfg.dilations)]
+            for i, conv in enumerate(self.net.convs):
+                h = torch.cat([self._hist[i], x], dim=2)
+                self._hist[i] = h[:, :, 1:]
+                x = torch.relu(conv(h))
+            y = self.net.head(x)[0, 0]
+        return y.numpy().astype(np.float64)
+
+
+def default_model_dir() -> Path:
+    """Where the shipped mask model lives (``speakerloc/models/enhance/``)."""
+    return Path(__file__).resolve().parents[1] / "models" / "enhance"
+
+
+def save_model(net, cfg: MaskNetConfig, out_dir, *, info: dict | None = None) -> Path:
+    """Write ``mask.pt`` (weights only) and ``config.json`` into ``out_dir`` (atomically)."""
+    from ..atomic import atomic_path, write_json
+
+    torch = _torch()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out / "mask.pt") as tmp:
+        torch.save({k: v.detach().clone() for k, v in net.state_dict().items()}, tmp)
+    write_json(out / "config.json", {"net": cfg.to_dict(), "features": list(FEATURES), **(info or {})}, indent=1)
+    return out / "mask.pt"
+
+
+@lru_cache(maxsize=4)
+def _load_cached(path: str, mtime: float):
+    return _load(Path(path))
+
+
+def load_model(path=None):
+    """The mask network and its config from ``path`` (a folder with ``mask.pt`` + ``config.json``,
+    or the ``mask.pt`` itself); default the shipped model.
+
+    Raises
+    ------
+    ModelFileError
+        Missing or foreign file, weights that do not fit the config, features the code does not
+        compute.
+    UnsafeModelFileError
+        A file whose loading would run code.
+    """
+    p = Path(path) if path is not None else default_model_dir()
+    if p.is_dir():
+        p = p / "mask.pt"
+    if not p.is_file():
+        raise ModelFileError(f"{WHAT} {p} does not exist; make it with `speakerloc make-models enhance`")
+    return _load_cached(str(p.resolve()), p.stat().st_mtime)
+
+
+def _load(p: Path):
+    from ..modelfile import check_state_dict, load_weights
+
+    cj = p.with_name("config.json")
+    try:
+        doc = json.loads(cj.read_text())
+        cfg = MaskNetConfig(**{k: (tuple(v) if k == "dilations" else v) for k, v in doc["net"].items()})
+    except (OSError, ValueError, KeyError, TypeError, InputError) as exc:
+        raise ModelFileError(f"{cj}: not a readable config of a {WHAT}: {exc}") from exc
+    if list(doc.get("features", [])) != list(FEATURES):
+        raise ModelFileError(f"{cj}: the model was trained on features {doc.get('features')}, "
+                             f"this code computes {list(FEATURES)}")
+    state = load_weights(p, what=WHAT, max_bytes=MAX_BYTES)
+    net = make_net(cfg)
+    check_state_dict(state, net.state_dict(), path=p, what=WHAT)
+    net.load_state_dict(state)
+    net.eval()
+    return net, cfg

@@ -1,0 +1,171 @@
+"""The learned mask of the attended voice (``speakerloc.enhance.learned``): the shipped model's gain
+on a held-out real mixture, a tiny training run that learns, streaming = batch, and the model
+file's safety (no code runs from it; foreign or mismatched files are refused with typed errors)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import warnings
+
+import numpy as np
+import pytest
+
+from speakerloc.data import data_path
+from speakerloc.enhance import EnhanceConfig, Enhancer, enhance
+from speakerloc.enhance.learned import (
+    MaskNetConfig,
+    default_model_dir,
+    load_model,
+    make_net,
+    save_model,
+)
+from speakerloc.enhance.metrics import align, si_sdr
+from speakerloc.enhance.mixture import two_talker_mixture
+from speakerloc.errors import ModelFileError, UnsafeModelFileError
+
+# Held out from the training (MIT KEMAR, 6×5×3 m room, SiSec src_1/src_2 and picovoice voices):
+# the ARI NH898 set and the iCub pair in a 7×5.5×3.2 m room, a CMU ARCTIC target and a SiSec src_3 interferer.
+ROOM = (7.0, 5.5, 3.2)
+TARGET, INTERFERER = "cmu_arctic_us_aew_a0003.wav", "sisec2011_dev1_male4_src_3.wav"
+AZ_T, AZ_I = 30.0, -25.0
+
+
+def _mixture(head, **kw):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return two_talker_mixture(
+            data_path("speech", TARGET), data_path("speech", INTERFERER), target_azimuth=AZ_T,
+            interferer_azimuth=AZ_I, head=head, rt60_s=0.3, room_size_m=ROOM, distance_m=1.2,
+            snr_db=10.0, seed=3, **kw)
+
+
+@pytest.fixture(scope="module")
+def nh898_path():
+    return str(data_path("hrtf", "hrtf_c_nh898.sofa"))
+
+
+@pytest.fixture(scope="module")
+def mix_nh898(nh898_path):
+    return _mixture(nh898_path)
+
+
+def _gain(mx, y):
+    """SI-SDR (dB) of ``y`` against the early target image at the left ear (the target's side),
+    minus the better unprocessed ear's."""
+    better = max(si_sdr(mx.target_early[e], mx.mix[e]) for e in (0, 1))
+    return si_sdr(mx.target_early[0], align(mx.target_early[0], y, mx.sr)) - better
+
+
+def test_shipped_learned_mask_beats_the_direction_mask_on_a_held_out_head(mix_nh898, nh898_path):
+    mx = mix_nh898
+    learned = _gain(mx, enhance(mx.mix, mx.sr, azimuth_ego=AZ_T, head=nh898_path, method="learned"))
+    mask = _gain(mx, enhance(mx.mix, mx.sr, azimuth_ego=AZ_T, head=nh898_path, method="mask"))
+    # measured on this mixture: learned +5.5 dB, direction mask +3.7 dB
+    assert learned >= 4.5
+    assert learned >= mask + 1.0
+    # it is steered, not a speech enhancer: at the interferer's direction the target is lost
+    # (measured -18.8 dB)
+    wrong = _gain(mx, enhance(mx.mix, mx.sr, azimuth_ego=AZ_I, head=nh898_path, method="learned"))
+    assert wrong <= -6.0
+
+
+def test_learned_streaming_in_any_blocks_equals_batch(mix_nh898, nh898_path):
+    mx = mix_nh898
+    x = mx.mix[:, : mx.sr * 2]
+    cfg = EnhanceConfig(method="learned")
+    batch = enhance(x, mx.sr, azimuth_ego=AZ_T, head=nh898_path, config=cfg)
+    enh = Enhancer(mx.sr, head=nh898_path, config=cfg)
+    rng = np.random.default_rng(0)
+    parts, s = [], 0
+    while s < x.shape[1]:
+        k = int(rng.integers(1, 3000))
+        parts.append(enh.process(x[:, s : s + k], azimuth_ego=AZ_T))
+        s += k
+    parts.append(enh.flush())
+    stream = np.concatenate(parts)[enh.latency_samples : enh.latency_samples + x.shape[1]]
+    assert np.max(np.abs(stream - batch)) <= 1e-6 * np.max(np.abs(batch))
+    assert enh.latency_samples / mx.sr <= 0.03
+
+
+def test_a_tiny_training_run_learns_a_steered_mask(tmp_path, mix_nh898, nh898_path):
+    from speakerloc.enhance.train import evaluate, train, training_set
+
+    data = training_set(6, seed=11, duration_s=2.0)
+    val = training_set(2, seed=12, duration_s=2.0)
+    net, cfg, curve = train(data, cfg=MaskNetConfig(channels=8, dilations=(1, 2)), epochs=6, batch=3,
+                            crop_frames=200, lr=1e-2, seed=0)
+    # on mixtures it has not seen (other seeds: geometry, voices' stretches, room, noise)
+    assert evaluate(net, val) >= 2.0  # measured +3.4 dB SDR over the unmasked ear
+    save_model(net, cfg, tmp_path / "m")
+    y = enhance(mix_nh898.mix, mix_nh898.sr, azimuth_ego=AZ_T, head=nh898_path,
+                config=EnhanceConfig(method="learned", model=str(tmp_path / "m")))
+    assert _gain(mix_nh898, y) >= 2.0  # measured +3.4 dB on the held-out head, room and voices
+    assert json.loads((tmp_path / "m" / "config.json").read_text())["net"]["channels"] == 8
+
+
+class _Boom:
+    """A pickle that would run code when loaded: it makes the folder ``marker``."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (os.mkdir, (self.marker,))
+
+
+def test_model_files_are_loaded_without_running_code(tmp_path):
+    import torch
+
+    cfg = MaskNetConfig(channels=4, dilations=(1,))
+    good = tmp_path / "good"
+    save_model(make_net(cfg), cfg, good)
+    net, got = load_model(good)
+    assert got == cfg and sum(p.numel() for p in net.parameters()) > 0
+    # a file holding an object with code: torch's restricted unpickler refuses it
+    evil = tmp_path / "evil"
+    shutil.copytree(good, evil)
+    torch.save({"x": _Boom(tmp_path / "ran")}, evil / "mask.pt")
+    with pytest.raises(ModelFileError, match="not a readable"):
+        load_model(evil)
+    assert not (tmp_path / "ran").exists()  # refused before any of it ran
+    # weights of another shape than the config says
+    other = tmp_path / "other"
+    shutil.copytree(good, other)
+    torch.save(make_net(MaskNetConfig(channels=6, dilations=(1,))).state_dict(), other / "mask.pt")
+    with pytest.raises(ModelFileError, match="shape"):
+        load_model(other)
+    # features the code does not compute
+    feats = tmp_path / "feats"
+    shutil.copytree(good, feats)
+    doc = json.loads((feats / "config.json").read_text())
+    doc["features"] = doc["features"][::-1]
+    (feats / "config.json").write_text(json.dumps(doc))
+    with pytest.raises(ModelFileError, match="features"):
+        load_model(feats)
+    # a Stable-Baselines3 zip, a non-zip, a missing file
+    import zipfile
+
+    with zipfile.ZipFile(tmp_path / "sb3.pt", "w") as z:
+        z.writestr("data", "{}")
+        z.writestr("policy.pth", b"")
+    shutil.copy(good / "config.json", tmp_path / "config.json")
+    with pytest.raises(UnsafeModelFileError):
+        load_model(tmp_path / "sb3.pt")
+    (tmp_path / "junk").mkdir()
+    (tmp_path / "junk" / "mask.pt").write_bytes(b"not a zip")
+    shutil.copy(good / "config.json", tmp_path / "junk" / "config.json")
+    with pytest.raises(ModelFileError, match="not a"):
+        load_model(tmp_path / "junk")
+    with pytest.raises(ModelFileError, match="make-models enhance"):
+        load_model(tmp_path / "nowhere")
+
+
+def test_the_shipped_model_is_small_and_recorded():
+    doc = json.loads((default_model_dir() / "config.json").read_text())
+    assert (default_model_dir() / "mask.pt").stat().st_size < 400_000
+    assert doc["recipe"]["head"] == "MIT_KEMAR_normal_pinna.sofa" and doc["recipe"]["room_m"] == [6.0, 5.0, 3.0]
+    # trained on none of the benchmark's test voices
+    assert not any(v.startswith("cmu_arctic") or "src_3" in v or "src_4" in v or "p286" in v
+                   for v in doc["recipe"]["voices"])
