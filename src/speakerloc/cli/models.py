@@ -142,7 +142,7 @@ def enhance_cmd(
     as_json: bool = json_option("the recipe, the learning curve and the CPU time"),
 ) -> None:
     """Train the attended voice's learned mask on self-made two-talker mixtures of the tuning head
-    (MIT KEMAR), room and voices only (about 15 minutes on one core)."""
+    (MIT KEMAR), room and voices only (about 20 minutes on one core)."""
     # torch and the renderer: not at `speakerloc --help`
     from ..enhance.learned import default_model_dir
     from ..enhance.train import make_model
