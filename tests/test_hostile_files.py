@@ -120,8 +120,11 @@ def _fake_dataset(path: Path, shards: int = 3, per: int = 4, n: int = 800) -> Pa
 def collected(tmp_path_factory):
     """A real small dataset made by ``speakerloc collect`` (one 10 s simulated scene)."""
     d = tmp_path_factory.mktemp("col") / "ds"
+    # lagged: the cca gate needs a few seconds of evidence per face and labels nothing in one 10 s
+    # scene; these tests are about the files, not the teacher
     assert main(["collect", "--out", str(d), "--samples", "3", "--scene-seconds", "10",
-                 "--max-scenes", "1", "--quiet"]) == 0
+                 "--max-scenes", "1", "--sync", "lagged", "--quiet"]) == 0
+    assert len(Dataset.open(d)) >= 1
     return d
 
 
@@ -204,7 +207,7 @@ def test_collect_overwrite_keeps_the_users_other_files(collected, tmp_path):
     (d / "notes.txt").write_text("my notes")
     (d / "figure.png").write_bytes(b"\x89PNG")
     assert main(["collect", "--out", str(d), "--overwrite", "--samples", "2", "--scene-seconds", "10",
-                 "--max-scenes", "1", "--quiet"]) == 0
+                 "--max-scenes", "1", "--sync", "lagged", "--quiet"]) == 0
     assert (d / "notes.txt").read_text() == "my notes" and (d / "figure.png").exists()
     assert len(Dataset.open(d)) >= 1
 
