@@ -218,6 +218,8 @@ def test_run_demo_rejects_unknown_stages_before_writing(tmp_path):
     ({"collect_samples": 0}, "collect_samples must be a positive integer"),
     ({"scene_s": float("nan")}, "scene_s must be a number > 0"),
     ({"scene_s": 3.0}, "scene_s must be >= 6"),
+    ({"localiser_mute_cues": ("pinna",)}, "localiser_mute_cues must name cues"),
+    ({"localiser_members": 0}, "localiser_members must be a positive integer"),
 ])
 def test_bad_config_is_refused(kw, message):
     with pytest.raises(InputError, match=message):

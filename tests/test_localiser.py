@@ -327,3 +327,51 @@ def test_build_does_not_retrain_an_up_to_date_model(tmp_path, datasets):
     assert model.stat().st_mtime_ns == first and len(log) == 2 and log[0] == log[1]
     defaults._train(tmp_path / "d", model, ["--epochs", "2", "--augment-copies", "0"], log)
     assert model.stat().st_mtime_ns != first
+
+
+def test_direction_weights_give_every_azimuth_bin_the_same_mass():
+    from speakerloc.localiser.train import direction_weights
+
+    # 900 labels ahead, 90 at 60°, 10 at -80°: the crowd ahead must not outweigh the sides
+    az = np.r_[np.random.default_rng(0).uniform(-4, 4, 900), np.full(90, 61.0), np.full(10, -81.0)]
+    w = direction_weights(az, bin_deg=10.0, max_weight=1e3)
+    assert w.mean() == pytest.approx(1.0)
+    mass = [w[(az > lo) & (az < lo + 10)].sum() for lo in (-10, 0, 60, -90)]
+    # two bins share the labels ahead (-4..4 straddles 0), so each side bin weighs as one of them
+    assert mass[0] + mass[1] == pytest.approx(2 * mass[2], rel=1e-9)
+    assert mass[2] == pytest.approx(mass[3], rel=1e-9)
+    # the cap: weights are 1/count scaled to mean 1 (4 bins, 1000 labels: 250/count), so the -80°
+    # bin's 25 is cut to 3 and the 60° bin's 250/90 stays; the two keep that ratio after the rescaling
+    capped = direction_weights(az, bin_deg=10.0, max_weight=3.0)
+    assert capped.mean() == pytest.approx(1.0)
+    assert capped[-1] / capped[900] == pytest.approx(3.0 / (250 / 90), rel=1e-9)
+
+
+def test_muted_spectral_shape_cues_leave_the_estimate_unchanged(datasets):
+    """mute_cues=("shape",): the network's posterior does not move when the per-ear spectral shape
+    of its input is replaced by another (it still localises); without the muting it does move."""
+    import torch
+
+    from speakerloc.localiser import DeepLocaliser, LocaliserTrainConfig, train
+
+    root, train_ds, test_ds = datasets
+    x = test_ds.arrays(stop=64)["x"]
+    moved = {}
+    for on in (True, False):
+        r = train(LocaliserTrainConfig(dataset=str(train_ds.path), out=str(root / f"shape-{on}.pt"),
+                                       mute_cues=() if on else ("shape",), balance_azimuth=True, **TINY))
+        loc = DeepLocaliser.load(r.model_path)
+        f = loc.features(x)
+        other = f.cues.copy()
+        other[:, 1:3] = np.random.default_rng(1).normal(0, 1, other[:, 1:3].shape)  # another voice's shape
+        loc.net.eval()
+        with torch.no_grad():
+            p0 = torch.softmax(loc.net(torch.from_numpy(f.gcc), torch.from_numpy(f.cues))[0], 1).numpy()
+            p1 = torch.softmax(loc.net(torch.from_numpy(f.gcc), torch.from_numpy(other))[0], 1).numpy()
+        moved[on] = float(np.abs(p0 - p1).sum(1).mean())
+        assert loc.evaluate(test_ds)["mae_deg"] < 6.0, on
+        assert loc.info["train"]["balance_azimuth"] is True
+    assert moved[False] < 1e-4 < moved[True], moved
+    with pytest.raises(InputError, match="mute_cues"):
+        train(LocaliserTrainConfig(dataset=str(train_ds.path), out=str(root / "bad.pt"), mute_cues=("pinna",),
+                                   **TINY))

@@ -38,7 +38,7 @@ import numpy as np
 import torch
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from ..angles import mirror_to_front
+from ..angles import mirror_to_front, wrap_deg
 from ..atomic import write_bytes, write_text
 from ..data import portable_path
 from ..dataset import Dataset
@@ -86,6 +86,17 @@ class LocaliserTrainConfig:
     aug_max_correlation: float = 0.8
     # label cleaning: refit without the self-labels a first fit disagrees with by > clean_deg
     clean_deg: float | None = None
+    # direction balance: weight each sample by the inverse share of labels in its balance_bin_deg
+    # azimuth bin (capped at balance_max_weight x the mean), in the loss and in the validation MAE
+    # that picks the epoch, so the fit and the epoch choice see every direction alike
+    balance_azimuth: bool = False
+    balance_bin_deg: float = 10.0
+    balance_max_weight: float = 8.0
+    # cue rows the network does not see ("ild", "shape": both ears' spectral shape, "coherence"):
+    # their standardisation scale is set so large that they enter as zeros, so the model file's
+    # format is unchanged. On a pinna-less pair the shape carries the talker's voice, not the
+    # direction, and a few training voices are memorised through it
+    mute_cues: tuple[str, ...] = ()
     # features (defaults: FeatureConfig's, defined there once)
     frame_s: float = FeatureConfig.frame_s
     n_bands: int = FeatureConfig.n_bands
@@ -121,12 +132,18 @@ class TrainResult:
     train_seconds: float
 
 
+#: the rows of :attr:`Features.cues` by name (``mute_cues``)
+CUE_ROWS = {"ild": slice(0, 1), "shape": slice(1, 3), "coherence": slice(3, 4)}
+#: the standardisation scale of a muted cue row: its standardised value is ~1e-9, i.e. zero
+_MUTED_STD = 1e9
+
 #: (name, lowest, highest, lowest included) of the float options; a NaN or infinity is refused
 _RANGES = (
     ("lr", 0.0, 1.0, False), ("weight_decay", 0.0, 1.0, True), ("sigma_az_deg", 0.0, 90.0, False),
     ("sigma_el_deg", 0.0, 90.0, False), ("el_weight", 0.0, 100.0, True), ("frame_s", 0.0, 1.0, False),
     ("fmin_hz", 0.0, 1e5, True), ("fmax_hz", 0.0, 1e5, False), ("max_itd_s", 0.0, 0.01, False),
     ("dropout", 0.0, 1.0, True), ("aug_max_correlation", 0.0, 1.0, True),
+    ("balance_bin_deg", 0.0, 180.0, False), ("balance_max_weight", 1.0, 1e3, True),
 )
 
 
@@ -167,6 +184,8 @@ def check_config(cfg: LocaliserTrainConfig) -> None:
     if cfg.clean_deg is not None and not (isinstance(cfg.clean_deg, (int, float)) and math.isfinite(cfg.clean_deg)
                                           and cfg.clean_deg > 0):
         bad("clean_deg", cfg.clean_deg, "> 0 degrees, finite (or None: no cleaning)")
+    if isinstance(cfg.mute_cues, str) or not all(c in CUE_ROWS for c in cfg.mute_cues):
+        bad("mute_cues", cfg.mute_cues, f"a list of cue names out of {sorted(CUE_ROWS)}")
     for name in ("aug_snr_db", "aug_gain_db"):
         v = getattr(cfg, name)
         if len(v) != 2 or not all(isinstance(x, (int, float)) and math.isfinite(x) for x in v) or v[0] > v[1]:
@@ -214,6 +233,26 @@ def _features_of(ds: Dataset, fx: FeatureExtractor, cfg: LocaliserTrainConfig, r
         progress(len(blk["index"]))
     cat = np.concatenate
     return cat(gcc), cat(cues), cat(az), cat(el), cat(idx)
+
+
+def direction_weights(azimuth_deg, *, bin_deg: float = 10.0, max_weight: float = 8.0) -> np.ndarray:
+    """Per-sample weights (mean 1) inversely proportional to the share of labels in each sample's
+    ``bin_deg`` azimuth bin, each capped at ``max_weight`` before the normalisation.
+
+    Self-labels pile up where the talkers were fixated (mostly ahead); a fit that weights every
+    sample alike learns that prior and pulls lateral estimates inwards, while the localiser is
+    scored over directions spread evenly. Weighting by the inverse label density turns the
+    learnt posterior into one under a flat prior over the labelled directions.
+    """
+    az = np.asarray(azimuth_deg, float)
+    if az.size == 0:
+        return np.ones(0)
+    k = np.floor((wrap_deg(az) + 180.0) / bin_deg).astype(int)
+    counts = np.bincount(k)
+    w = 1.0 / counts[k]
+    w = w / w.mean()
+    w = np.minimum(w, max_weight)
+    return w / w.mean()
 
 
 def _progress(enabled: bool, total: int, description: str):
@@ -268,16 +307,20 @@ def train(cfg: LocaliserTrainConfig) -> TrainResult:
     is_val &= idx[:, 1] == 0  # validate on the recorded chunks, not on augmented copies
 
     def tensors(mask):
+        w = (direction_weights(az[mask], bin_deg=cfg.balance_bin_deg, max_weight=cfg.balance_max_weight)
+             if cfg.balance_azimuth else np.ones(int(mask.sum())))
         return (torch.from_numpy(gcc[mask]), torch.from_numpy(cues[mask]),
                 torch.from_numpy(azimuth_target(az[mask], ncfg, cfg.sigma_az_deg).astype(np.float32)),
-                torch.from_numpy(elevation_target(el[mask], ncfg, cfg.sigma_el_deg).astype(np.float32)))
+                torch.from_numpy(elevation_target(el[mask], ncfg, cfg.sigma_el_deg).astype(np.float32)),
+                torch.from_numpy(w.astype(np.float32)))
 
-    def loss_fn(out, t_az, t_el):
-        # KL(target || posterior): the soft targets' own entropy is subtracted, so 0 = perfect.
+    def loss_fn(out, t_az, t_el, w):
+        # KL(target || posterior): the soft targets' own entropy is subtracted, so 0 = perfect;
+        # each sample weighted by w (ones, or the direction balance), normalised by the weights.
         # For an ensemble, `out` is the log of the mean posterior (validation) or one member's.
-        la = (torch.special.xlogy(t_az, t_az) - t_az * torch.log_softmax(out[0], 1)).sum(1).mean()
-        le = (torch.special.xlogy(t_el, t_el) - t_el * torch.log_softmax(out[1], 1)).sum(1).mean()
-        return la + cfg.el_weight * le
+        la = (torch.special.xlogy(t_az, t_az) - t_az * torch.log_softmax(out[0], 1)).sum(1)
+        le = (torch.special.xlogy(t_el, t_el) - t_el * torch.log_softmax(out[1], 1)).sum(1)
+        return ((la + cfg.el_weight * le) * w).sum() / w.sum()
 
     def predict(net, g, c):
         net.eval()
@@ -288,10 +331,13 @@ def train(cfg: LocaliserTrainConfig) -> TrainResult:
     def fit(train_mask, val_mask, description):
         """4.+5. A fresh network trained on ``train_mask``; the epoch best on ``val_mask`` wins."""
         tr, va = tensors(train_mask), tensors(val_mask)
-        az_val, el_val = az[val_mask], el[val_mask]
+        az_val, el_val, w_val = az[val_mask], el[val_mask], va[4].numpy().astype(np.float64)
         # the network, with the cue standardisation fitted on the training split
         net = build_net(ncfg)
-        net.set_cue_standardisation(tr[1].mean(0, keepdim=True), tr[1].std(0, keepdim=True).clamp_min(1e-3))
+        std = tr[1].std(0, keepdim=True).clamp_min(1e-3)
+        for name in cfg.mute_cues:
+            std[:, CUE_ROWS[name]] = _MUTED_STD
+        net.set_cue_standardisation(tr[1].mean(0, keepdim=True), std)
         opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         steps_per_epoch = int(np.ceil(tr[0].shape[0] / cfg.batch_size))
         sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr, epochs=cfg.epochs,
@@ -313,7 +359,7 @@ def train(cfg: LocaliserTrainConfig) -> TrainResult:
                     loss = 0.0
                     for m, perm in zip(members, perms, strict=True):
                         b = perm[s : s + cfg.batch_size]
-                        loss = loss + loss_fn(m(tr[0][b], tr[1][b]), tr[2][b], tr[3][b])
+                        loss = loss + loss_fn(m(tr[0][b], tr[1][b]), tr[2][b], tr[3][b], tr[4][b])
                     loss = loss / len(members)
                     opt.zero_grad()
                     loss.backward()
@@ -323,10 +369,10 @@ def train(cfg: LocaliserTrainConfig) -> TrainResult:
                     tot += loss.item() * b.numel()
                     cnt += b.numel()
                 o_az, o_el = predict(net, va[0], va[1])
-                val_loss = float(loss_fn((o_az, o_el), va[2], va[3]))
+                val_loss = float(loss_fn((o_az, o_el), va[2], va[3], va[4]))
                 est_az, _ = decode_azimuth(torch.softmax(o_az, 1).numpy(), ncfg)
                 est_el = decode_elevation(torch.softmax(o_el, 1).numpy(), ncfg)
-                mae = float(np.mean(np.abs((est_az - az_val + 180.0) % 360.0 - 180.0)))
+                mae = float(np.average(np.abs((est_az - az_val + 180.0) % 360.0 - 180.0), weights=w_val))
                 mae_el = float(np.mean(np.abs(est_el - el_val)))
                 elapsed = time.perf_counter() - t0
                 curve.append({"epoch": epoch, "train_loss": tot / max(cnt, 1), "val_loss": val_loss,

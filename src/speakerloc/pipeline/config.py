@@ -41,22 +41,34 @@ class DemoConfig:
     policy_steps: int = 250_000
     policy_episodes: int = 10
     policy_seed: int = 10_000
-    # collection, serial by default: 2000 labels with --explore edges on two Ray workers
+    # collection, serial by default. 2000 labels with explore "edges" on two Ray workers
     # (collect_samples=2000, collect_max_scenes=400, collect_scene_s=40, collect_explore="edges",
-    # collect_workers=2, and the mirrored localiser below) took the run to ~15 min on a quiet
-    # machine and still lost to GCC-PHAT in this room (6.0 vs 4.9 deg), so the default stays small
+    # collect_workers=2) took the whole run to 23.5 min at load 5-7 and, with the localiser
+    # below, gave 11.2 deg over -90..90 and 5.0 in the labelled range: hardly better than these
+    # 400 labels (11.3-12.3 and 5.3-5.7, two training seeds), so the default stays small
     collect_samples: int = 400
     collect_max_scenes: int = 60
     collect_scene_s: float = 30.0
     collect_explore: str = "away"
     collect_workers: int = 1
     # localiser: localiser_mirror=True also trains on the labels' left-right mirror images (the
-    # iCub pair is symmetric), as the shipped model:icub was
-    localiser_epochs: int = 30
+    # iCub pair is symmetric), as the shipped model:icub was. localiser_balance weights each label
+    # by the inverse share of labels in its 10-degree azimuth bin (the labels pile up ahead; the
+    # evaluation spreads directions evenly); localiser_mute_cues hides cue rows from the network
+    # ("shape": the per-ear spectral shape, which on the pinna-less pair carries the voice, not
+    # the direction, and through which the eleven training voices were memorised: validation
+    # error is lowest after 2-5 epochs); localiser_members networks on a short schedule average
+    # their posteriors. On the default run's 333 labels these took the localiser from 16.2 deg
+    # (-90..90) / 8.7 deg (labelled range) to 12.3 / 5.7 (GCC-PHAT 8.0 / 4.1), each adding about
+    # a degree over -90..90; it still loses to GCC-PHAT, mostly at |azimuth| >= 70 deg
+    localiser_epochs: int = 6
     localiser_time_limit_s: float | None = 120.0
-    localiser_mirror: bool = False
-    localiser_augment_copies: int = 2
-    localiser_sigma_az_deg: float = 4.0
+    localiser_mirror: bool = True
+    localiser_augment_copies: int = 3
+    localiser_sigma_az_deg: float = 2.0
+    localiser_balance: bool = True
+    localiser_mute_cues: tuple[str, ...] = ("shape",)
+    localiser_members: int = 3
     eval_azimuth_step_deg: float = 10.0
     eval_segments_per_file: int = 2
     eval_voices: int | None = None  # held-out speech recordings used (None: all of them)
@@ -78,12 +90,15 @@ class DemoConfig:
                 raise InputError(f"{k} must be a number > 0, got {v!r}")
         for k in ("n_people", "policy_steps", "policy_episodes", "collect_samples", "collect_max_scenes",
                   "collect_workers", "localiser_epochs", "eval_segments_per_file", "bypass_episodes",
-                  "localiser_augment_copies"):
+                  "localiser_augment_copies", "localiser_members"):
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise InputError(f"{k} must be a positive integer, got {v!r}")
         if self.collect_explore not in ("away", "random", "edges"):
             raise InputError(f"collect_explore must be away, random or edges, got {self.collect_explore!r}")
+        if not all(c in ("ild", "shape", "coherence") for c in self.localiser_mute_cues):
+            raise InputError(f"localiser_mute_cues must name cues out of ild, shape, coherence, "
+                             f"got {list(self.localiser_mute_cues)}")
         if not (isinstance(self.localiser_sigma_az_deg, (int, float)) and self.localiser_sigma_az_deg > 0):
             raise InputError(f"localiser_sigma_az_deg must be a number > 0, got {self.localiser_sigma_az_deg!r}")
         if not 2 <= self.n_people <= 3:
@@ -103,13 +118,14 @@ class DemoConfig:
                     policy_episodes=2, collect_samples=16, collect_max_scenes=12, collect_scene_s=20.0,
                     collect_explore="away", collect_workers=1, localiser_mirror=False,
                     localiser_augment_copies=2, localiser_sigma_az_deg=4.0,
-                    localiser_epochs=8, localiser_time_limit_s=20.0, eval_azimuth_step_deg=30.0,
+                    localiser_epochs=8, localiser_time_limit_s=20.0, localiser_members=1, eval_azimuth_step_deg=30.0,
                     eval_segments_per_file=1, eval_voices=2, compare_shipped=True, bypass_episodes=1)
         return cls(**{**base, **kw})
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["eval_methods"] = list(self.eval_methods)
+        d["localiser_mute_cues"] = list(self.localiser_mute_cues)
         d["attention"] = self.attention.to_dict()
         return d
 
