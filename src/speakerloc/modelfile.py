@@ -91,6 +91,34 @@ def load_weights(path, *, what: str, max_bytes: int = 256 << 20):
         raise ModelFileError(f"{path} is not a readable {what}: {first}") from exc
 
 
+def load_info_and_state(path, *, what: str, max_bytes: int) -> tuple[dict, object]:
+    """:func:`load_weights` of a ``{"info_json": str, "state_dict": {...}}`` file (the localisers'
+    layout), the JSON parsed.
+
+    Returns
+    -------
+    info : dict
+        The parsed ``info_json``.
+    state : object
+        The ``state_dict`` as stored (check it with :func:`check_state_dict`).
+
+    Raises
+    ------
+    ModelFileError, UnsafeModelFileError
+    """
+    import json
+
+    blob = load_weights(path, what=what, max_bytes=max_bytes)
+    try:
+        info = json.loads(blob["info_json"])
+        state = blob["state_dict"]
+        if not isinstance(info, dict):
+            raise TypeError(f"info is a {type(info).__name__}")
+    except (KeyError, TypeError, json.JSONDecodeError) as exc:
+        raise ModelFileError(f"{path} is not a {what} (expected 'info_json' and 'state_dict': {exc})") from exc
+    return info, state
+
+
 def check_state_dict(state, expected: dict, *, path, what: str) -> None:
     """Same keys, shapes and finite values as ``expected`` (a module's ``state_dict()``).
 

@@ -7,7 +7,6 @@ samples were recorded through other ears, and the model's numbers on it would me
 
 from __future__ import annotations
 
-import json
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,7 +28,7 @@ from ..errors import (
     ModelMismatchError,
     SpeakerlocWarning,
 )
-from ..modelfile import check_state_dict, load_weights
+from ..modelfile import check_state_dict, load_info_and_state
 from .features import FeatureConfig, FeatureExtractor
 from .model import (
     LocaliserEnsemble,
@@ -140,14 +139,7 @@ class DeepLocaliser:
         if not path.is_file():
             raise InputError(f"model file {path} does not exist")
         what = "speakerloc localiser model file"
-        blob = load_weights(path, what=what, max_bytes=_MAX_MODEL_BYTES)
-        try:
-            info = json.loads(blob["info_json"])
-            state = blob["state_dict"]
-            if not isinstance(info, dict):
-                raise TypeError(f"info is a {type(info).__name__}")
-        except (KeyError, TypeError, json.JSONDecodeError) as exc:
-            raise ModelFileError(f"{path} is not a {what} (expected 'info_json' and 'state_dict': {exc})") from exc
+        info, state = load_info_and_state(path, what=what, max_bytes=_MAX_MODEL_BYTES)
         if info.get("format") != MODEL_FORMAT:
             raise ModelFileError(f"{path} is not a speakerloc localiser model (format={info.get('format')!r})")
         if not isinstance(info.get("version"), int):

@@ -54,7 +54,7 @@ from ..audio.multisource import calibrate_threshold
 from ..data import portable_path
 from ..dataset import Dataset
 from ..errors import AudioInputError, InputError, ModelFileError, ModelMismatchError
-from ..modelfile import check_state_dict, load_weights
+from ..modelfile import check_state_dict, load_info_and_state
 from .features import FeatureConfig, FeatureExtractor
 from .model import LocaliserNet, NetConfig
 from .train import _jsonable, _progress, save_model
@@ -608,14 +608,7 @@ class MultiSourceLocaliser:
             raise InputError(f"multi-source model file {path} does not exist (the shipped one is rebuilt by "
                              "`speakerloc train-multi-localiser`, see models/localiser/REPRODUCE.md)")
         what = "speakerloc multi-source localiser file"
-        blob = load_weights(path, what=what, max_bytes=_MAX_BYTES)
-        try:
-            info = json.loads(blob["info_json"])
-            state = blob["state_dict"]
-            if not isinstance(info, dict):
-                raise TypeError(f"info is a {type(info).__name__}")
-        except (KeyError, TypeError, json.JSONDecodeError) as exc:
-            raise ModelFileError(f"{path} is not a {what} (expected 'info_json' and 'state_dict': {exc})") from exc
+        info, state = load_info_and_state(path, what=what, max_bytes=_MAX_BYTES)
         if info.get("format") != MULTI_FORMAT:
             raise ModelFileError(f"{path} is not a {what} (format={info.get('format')!r})")
         if not isinstance(info.get("version"), int):
