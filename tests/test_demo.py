@@ -108,7 +108,7 @@ def test_quick_demo_metrics_are_sane(quick_run):
         assert m["n"] == methods["GCC-PHAT"]["n"] > 0, "every method scores the same segments"
     # chance: a uniform guess in the front hemifield errs by 60° on average over -90..90°; the
     # classic methods and the shipped localiser must do far better (measured GCC-PHAT 4.9°,
-    # Bayesian map 19°, shipped 14°); the run's own toy localiser (20 labels, 20 s) is not held to it
+    # Bayesian map 19°, shipped 14°); the run's own toy localiser (~16 labels, 8 s of training) is not held to it
     assert methods["GCC-PHAT"]["mae_deg"] < 35.0, methods
     assert methods["Bayesian map"]["mae_deg"] < 35.0, methods
     if "localiser (shipped, model:icub)" in methods:

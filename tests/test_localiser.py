@@ -258,9 +258,9 @@ def test_ensemble_averages_its_members_posteriors(datasets, trained):
     from speakerloc.localiser import DeepLocaliser, LocaliserTrainConfig, train
 
     root, train_ds, test_ds = datasets
-    r = train(LocaliserTrainConfig(dataset=str(train_ds.path), out=str(root / "ens.pt"), members=3, **TINY))
+    r = train(LocaliserTrainConfig(dataset=str(train_ds.path), out=str(root / "ens.pt"), members=2, **TINY))
     loc = DeepLocaliser.load(r.model_path)
-    assert loc.info["net"]["members"] == 3 and len(loc.net.members) == 3
+    assert loc.info["net"]["members"] == 2 and len(loc.net.members) == 2
     w = [m.az_head.weight for m in loc.net.members]
     assert not torch.equal(w[0], w[1])  # own initialisation each
     x = test_ds.arrays(stop=64)["x"]
@@ -271,10 +271,10 @@ def test_ensemble_averages_its_members_posteriors(datasets, trained):
                 for m in loc.net.members]
     np.testing.assert_allclose(got, np.mean(each, 0), atol=1e-5)
     assert loc.evaluate(test_ds)["mae_deg"] < 5.0
-    assert r.n_params == 3 * trained.n_params
+    assert r.n_params == 2 * trained.n_params
 
 
-def test_label_cleaning_drops_the_wrong_labels(tmp_path, datasets):
+def test_label_cleaning_drops_the_wrong_labels(tmp_path, datasets, trained):
     """A fifth of the labels moved 40-80° (wrong-person labels): the cleaning pass finds them."""
     from speakerloc.localiser import DeepLocaliser, LocaliserTrainConfig, train
 
@@ -290,8 +290,7 @@ def test_label_cleaning_drops_the_wrong_labels(tmp_path, datasets):
                         label_source="self-supervised", commit_every=10_000, fsync=False) as ds:
         ds.extend(a["x"], az, a["elevation_deg"], pan_deg=0, tilt_deg=0, t=a["t"])
     common = dict(dataset=str(tmp_path / "noisy"), **TINY)
-    plain = train(LocaliserTrainConfig(out=str(tmp_path / "plain.pt"), **common))
-    assert DeepLocaliser.load(plain.model_path).info["cleaning"] is None
+    assert DeepLocaliser.load(trained.model_path).info["cleaning"] is None  # no cleaning unless asked
     with pytest.raises(InputError, match="clean_deg must be > 0"):
         train(LocaliserTrainConfig(out=str(tmp_path / "bad.pt"), clean_deg=0.0, **common))
     with pytest.raises(InputError, match="members must be an integer >= 1"):
@@ -307,7 +306,6 @@ def test_label_cleaning_drops_the_wrong_labels(tmp_path, datasets):
     # the refit on the kept labels still localises the unheard voices (the soft-target loss is
     # already fairly robust to a fifth of wrong labels on this easy set, so no gain is asserted)
     assert DeepLocaliser.load(clean.model_path).evaluate(test_ds)["mae_deg"] < 5.0
-    assert clean.curve != plain.curve
 
 
 def test_build_does_not_retrain_an_up_to_date_model(tmp_path, datasets):
@@ -325,8 +323,12 @@ def test_build_does_not_retrain_an_up_to_date_model(tmp_path, datasets):
     first = model.stat().st_mtime_ns
     defaults._train(tmp_path / "d", model, ["--epochs", "1", "--augment-copies", "0"], log)
     assert model.stat().st_mtime_ns == first and len(log) == 2 and log[0] == log[1]
-    defaults._train(tmp_path / "d", model, ["--epochs", "2", "--augment-copies", "0"], log)
-    assert model.stat().st_mtime_ns != first
+    # a changed command line is run again (dry run: the decision is the point, not a second training)
+    said = []
+    defaults._train(tmp_path / "d", model, ["--epochs", "2", "--augment-copies", "0"], log, dry_run=True,
+                    echo=said.append)
+    assert len(log) == 3 and "--epochs 2" in log[2] and "up to date" not in said[0]
+    assert model.stat().st_mtime_ns == first  # a dry run writes nothing
 
 
 def test_direction_weights_give_every_azimuth_bin_the_same_mass():

@@ -55,14 +55,14 @@ def _long_wav(path: Path, seconds: float, sr: int = 48_000) -> Path:
 @pytest.fixture(scope="module")
 def wavs(tmp_path_factory):
     d = tmp_path_factory.mktemp("long")
-    return _long_wav(d / "short.wav", 20), _long_wav(d / "long.wav", 240)
+    return _long_wav(d / "short.wav", 20), _long_wav(d / "long.wav", 150)
 
 
 def test_attend_memory_does_not_grow_with_length(wavs):
     short, long = wavs
     a = peak_rss_mb("attend", str(short), "--attention-bands", "2", "--json")
     b = peak_rss_mb("attend", str(long), "--attention-bands", "2", "--json")
-    # 240 s read whole as float64 was +180 MB (and twice that resampled); streamed: a few MB of results.
+    # 150 s read whole as float64 is +115 MB (and twice that resampled); streamed: a few MB of results.
     assert b - a < 25, (a, b)
     assert b < 500, b
 

@@ -123,7 +123,7 @@ class DemoConfig:
                     policy_episodes=2, collect_samples=16, collect_max_scenes=12, collect_scene_s=20.0,
                     collect_explore="away", collect_workers=1, localiser_mirror=False,
                     localiser_augment_copies=2, localiser_sigma_az_deg=4.0,
-                    localiser_epochs=8, localiser_time_limit_s=20.0, localiser_members=1, eval_azimuth_step_deg=30.0,
+                    localiser_epochs=4, localiser_time_limit_s=8.0, localiser_members=1, eval_azimuth_step_deg=30.0,
                     eval_segments_per_file=1, eval_voices=2, compare_shipped=True, bypass_episodes=1)
         return cls(**{**base, **kw})
 
