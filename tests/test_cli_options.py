@@ -104,7 +104,8 @@ def test_a_shared_option_means_the_same_everywhere():
                 users.setdefault(opt, []).append(path[-1])
     assert {o: v for o, v in by_name.items() if len(v) > 1} == {}
     for opt in ("--attention-bands", "--attention-rate"):
-        assert set(users[opt]) == {"attend", "run", "collect", "evaluate-policy", "demo"}, users[opt]
+        assert set(users[opt]) == {"attend", "run", "collect", "evaluate-policy", "demo",
+                                  "measure-error-model"}, users[opt]
     assert set(users["--quiet"]) >= {"attend", "collect", "demo", "train-localiser", "train-policy",
                                      "evaluate-policy", "simulate"}
 

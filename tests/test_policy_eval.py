@@ -13,7 +13,7 @@ import pytest
 from speakerloc.cli import main
 from speakerloc.errors import InputError
 from speakerloc.rl.baselines import NOTHING, RandomController, ScriptedController
-from speakerloc.rl.env import SpeakerEnv
+from speakerloc.rl.env import EnvConfig, SpeakerEnv
 from speakerloc.rl.errormodel import load_default
 from speakerloc.rl.evaluate import evaluate, merge, run_episode
 from speakerloc.rl.fast import FastWorld
@@ -61,7 +61,7 @@ def _spec(pan0: float) -> EpisodeSpec:
 
 
 def test_metrics_from_the_truth():
-    env = SpeakerEnv(FastWorld(load_default()), scenario="eval")
+    env = SpeakerEnv(FastWorld(load_default(EnvConfig().sync)), scenario="eval")
 
     class Hold:
         name = "hold"

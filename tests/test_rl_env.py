@@ -17,7 +17,7 @@ from speakerloc.rl.scenario import EpisodeSpec, PersonSpec, ScenarioConfig, draw
 
 @pytest.fixture(scope="module")
 def em():
-    return load_default()
+    return load_default(EnvConfig().sync)  # the model of the measure the env uses
 
 
 def _env(em, **kw):
@@ -98,18 +98,34 @@ def test_centring_the_talker_pays_more_than_a_silent_face(em):
     assert not env.percept.centred
 
 
-def test_success_is_reached_by_the_scripted_rule(em):
-    env = _env(em, scenario="eval")
+@pytest.mark.parametrize("sync", ["lagged", "cca"])
+def test_success_is_reached_by_the_scripted_rule(sync):
+    """Perceived success (a centred face perceived as the talker) of the scripted rule in the fast
+    world of each measure's shipped error model. Full fidelity, 80 held-out episodes (seeds
+    200-279): 1.00 (lagged) and 0.575 (cca: the decision names a face only on strong evidence);
+    the fast world gives 1.00 and 0.625 there. With cca, a face seen silent for the last 4 s is
+    (almost) never named."""
+    cfg = EnvConfig(sync=sync)
+    env = SpeakerEnv(FastWorld(load_default(sync), config=cfg), scenario="eval", config=cfg)
     ctl = ScriptedController()
-    wins = []
-    for s in range(15):
+    wins, named, named_silent = [], 0, 0
+    for s in range(40):
         obs, _ = env.reset(seed=s)
         done = False
         while not done:
             obs, r, term, trunc, info = env.step(ctl.act(obs, env.percept))
             done = term or trunc
+            d = env.percept.speaker
+            assert (d is not None) == (sync == "cca")
+            if d is not None and d.who is not None:
+                named += 1
+                named_silent += env.world._seen.fraction(d.who, env.percept.t) == 0.0
         wins.append(info["is_success"])
-    assert np.mean(wins) >= 0.7
+    if sync == "lagged":
+        assert np.mean(wins) >= 0.7, np.mean(wins)
+    else:
+        assert 0.3 <= np.mean(wins) <= 0.8, np.mean(wins)
+        assert named >= 20 and named_silent / named <= 0.02, (named, named_silent)
 
 
 def test_episodes_are_seeded_and_cover_the_hard_cases():
@@ -168,7 +184,7 @@ def test_bad_inputs():
         ScenarioConfig(p_radio=1.5)
     with pytest.raises(InputError, match="unknown scenario"):
         draw_episode(0, "nope")
-    env = SpeakerEnv(FastWorld(load_default()))
+    env = SpeakerEnv(FastWorld(load_default(EnvConfig().sync)))
     with pytest.raises(InputError, match="call reset"):
         env.step(0)
     env.reset(seed=0)

@@ -118,7 +118,7 @@ def test_behaviour_cloning_warm_start_copies_the_scripted_rule(tmp_path):
 
     env = make_fast_env(cfg)
     model = PPO("MlpPolicy", env, policy_kwargs={"net_arch": [64, 64]}, seed=0, device="cpu")
-    behaviour_clone(model, cfg, load_default())
+    behaviour_clone(model, cfg, load_default(cfg.env.sync))
     # agreement with the rule on fresh episodes, against always answering the rule's commonest action
     ctl = ScriptedController()
     obs, _ = env.reset(seed=999)

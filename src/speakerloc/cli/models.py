@@ -25,15 +25,24 @@ models_app = _App(name="make-models", no_args_is_help=True, rich_markup_mode=Non
                   context_settings={"show_default": True, "max_content_width": 100})
 app.add_typer(models_app, name="make-models")
 
-#: The default policy's recipe (models/policy/README.md): the error model, then PPO on it.
-POLICY_FILES = ("model.pt", "config.json", "errormodel.json", "learning_curve.png", "train.json")
+#: The default policy's recipe (models/policy/README.md): the error model, then PPO on it; and the
+#: error model measured with the cca decision, which train-policy --sync cca trains on.
+POLICY_FILES = ("model.pt", "config.json", "errormodel.json", "errormodel-cca.json", "learning_curve.png",
+                "train.json")
 
 
 def policy_recipe(out: Path) -> list[list[str]]:
-    """The ``speakerloc`` commands that make the shipped policy into ``out``."""
+    """The ``speakerloc`` commands that make the shipped policy (trained with the ``lagged``
+    R_corr) and the shipped error models into ``out``."""
     em = Path(out) / "errormodel.json"
-    return [["measure-error-model", "--scenes", "30", "--seed", "1000", "--epsilon", "0.3", "--out", str(em)],
-            ["train-policy", "--out", str(Path(out) / "policy"), "--error-model", str(em), "--json"]]
+    measure = ["measure-error-model", "--scenes", "30", "--seed", "1000"]
+    # cca with fewer random head moves: the decision needs a face held in view, and at 0.3 the
+    # fast world under-predicted the scripted rule's perceived success (0.375 vs 0.55 in full
+    # fidelity, seeds 0-119); at 0.1, 0.625 vs 0.575 on held-out seeds 200-279
+    return [[*measure, "--epsilon", "0.3", "--sync", "lagged", "--out", str(em)],
+            ["train-policy", "--out", str(Path(out) / "policy"), "--error-model", str(em), "--sync", "lagged",
+             "--json"],
+            [*measure, "--epsilon", "0.1", "--sync", "cca", "--out", str(Path(out) / "errormodel-cca.json")]]
 
 
 def _echo(line: str) -> None:
@@ -80,7 +89,7 @@ def policy_cmd(
         from ..rl.policy import default_model_dir
 
         for f in POLICY_FILES:
-            src = out / "policy" / f if f != "errormodel.json" else out / f
+            src = out / f if f.startswith("errormodel") else out / "policy" / f
             with atomic_path(default_model_dir() / f) as tmp:
                 shutil.copyfile(src, tmp)
     if as_json:

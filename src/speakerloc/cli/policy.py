@@ -82,13 +82,15 @@ def train_policy_cmd(
                                                      "(default sim)."),
     n_steps: int | None = typer.Option(
         None, "--n-steps", help="With --adapt: PPO rollout length (default: the model's own)."),
+    sync: Sync = sync_option(),
     as_json: bool = json_option("the run summary"),
     quiet: bool = quiet_option(),
     yarp: YarpOptions = None,
 ) -> None:
     """Train the head policy (PPO) in the fast world, whose attention follows the measured error
-    model. Resumes from the latest checkpoint in --out. The default policy shipped with the
-    package was made with ``speakerloc train-policy --out runs/policy`` (the defaults).
+    model (by default the shipped one measured with --sync). Resumes from the latest checkpoint in
+    --out. The default policy shipped with the package was made with ``speakerloc make-models
+    policy`` (``train-policy --sync lagged``, the other settings the defaults).
 
     With ``--adapt PATH --robot yarp`` it continues training a saved policy on the iCub
     (the paper's domain adaptation on the real body): perception from the robot's own senses,
@@ -97,6 +99,7 @@ def train_policy_cmd(
     same on a simulated scene through the same code path."""
     # training loads torch and Stable-Baselines3: not at `speakerloc --help`
     from ..rl.config import TrainConfig
+    from ..rl.env import EnvConfig
     from ..rl.errormodel import ErrorModel
     from ..rl.train import train
 
@@ -114,7 +117,8 @@ def train_policy_cmd(
         return
     if bc_steps < 0:
         raise InputError(f"--bc-steps must be >= 0, got {bc_steps}")
-    cfg = TrainConfig(algo=algo.value, total_steps=steps, seed=seed, n_envs=n_envs, bc_steps=bc_steps)
+    cfg = TrainConfig(algo=algo.value, total_steps=steps, seed=seed, n_envs=n_envs, bc_steps=bc_steps,
+                      env=EnvConfig(sync=sync.value))
     em = ErrorModel.load(error_model) if error_model is not None else None
     info = train(out, cfg, error_model=em, resume=not fresh, progress=progress, subproc=subproc)
     _print_info(info, out, as_json)
@@ -309,17 +313,24 @@ def evaluate_policy_cmd(
 
 
 @app.command("measure-error-model")
+@attention_options
 def measure_error_model_cmd(
+    ctx: typer.Context,
     scenes: int = typer.Option(30, "--scenes", help="Full-fidelity scenes to run (the shipped model: 30)."),
     seed: int = typer.Option(FromConfig(f"{_MEASURE}(seed)"), "--seed", help="Seed of the first scene."),
     out: Path = typer.Option(Path("runs/errormodel.json"), "--out", help="Where to write the JSON."),
     epsilon: float = typer.Option(FromConfig(f"{_MEASURE}(epsilon)"), "--epsilon",
                                   help="Probability of a random head action."),
+    sync: Sync = sync_option(),
     quiet: bool = quiet_option(),
+    attention: AttentionConfig = None,
 ) -> None:
     """Measure the fast mode's attention error model on full-fidelity scenes (the fuzzy-L
-    confusion given the true talker's ego direction; R_corr of talking and silent faces)."""
+    confusion given the true talker's ego direction; R_corr of talking and silent faces, or with
+    --sync cca the decision's posterior that each face talks). The shipped ones are
+    models/policy/errormodel.json (lagged) and errormodel-cca.json."""
     # the full world (SciPy, Gymnasium): not at `speakerloc --help`
+    from ..rl.env import EnvConfig
     from ..rl.errormodel import measure
 
     if scenes < 1:
@@ -330,8 +341,13 @@ def measure_error_model_cmd(
     t0 = time.time()
     prog, cb = _progress(scenes, "measure", quiet)
     with prog:
-        em = measure(scenes, seed=seed, epsilon=epsilon, progress=cb)
+        env_config = EnvConfig(sync=sync.value)
+        if attention_given(ctx):
+            env_config = dataclasses.replace(env_config, attention=attention)
+        em = measure(scenes, seed=seed, epsilon=epsilon, env_config=env_config, progress=cb)
     em.meta["wall_s"] = round(time.time() - t0, 1)
-    em.meta["command"] = f"speakerloc measure-error-model --scenes {scenes} --seed {seed} --epsilon {epsilon}"
+    # the attention, when not the default, is in meta["env_config"]
+    em.meta["command"] = (f"speakerloc measure-error-model --scenes {scenes} --seed {seed} --epsilon {epsilon} "
+                          f"--sync {sync.value}")
     em.save(out)
     print(f"wrote {out} ({em.meta['steps']} steps, {em.meta['wall_s']} s)")

@@ -24,7 +24,13 @@ voices in a reverberant noisy room -> the real attention pipeline -> the real mo
 
 2. **R_corr of a face**: per class of how much of the R_corr window the face talked
    (``0``: not at all, ``1``: less than half, ``2``: half or more), the probability that R_corr
-   is defined and 51 quantiles of r when it is.
+   is defined and 51 quantiles of r when it is. With the ``"cca"`` perception
+   (``EnvConfig.sync``) the policy's R_corr is the sequential decision's posterior that the face
+   talks, so a model measured with it holds the quantiles of that posterior instead (always
+   defined), and the fast world names the face when the drawn posterior reaches the decision's
+   confidence, as :class:`~speakerloc.sync.decision.SpeakerHMM` does. Which measure a model was
+   measured with is :attr:`ErrorModel.sync`; one is shipped per measure
+   (:func:`default_path`).
 
 :func:`measure` runs the full-mode scenes and records both; the result is saved as JSON beside
 the shipped policy (``models/policy/errormodel.json``) and loaded by the fast mode.
@@ -34,6 +40,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -42,7 +49,8 @@ import numpy as np
 from .. import fuzzy
 from ..angles import wrap_deg
 from ..atomic import write_json
-from ..errors import DataNotFoundError, InputError, ModelMismatchError
+from ..errors import DataNotFoundError, InputError, ModelMismatchError, SpeakerlocWarning
+from ..sync.decision import CONFIDENCE
 from .baselines import ScriptedController
 from .env import N_ACTIONS, EnvConfig, action_delta
 from .full import FullWorld
@@ -90,6 +98,49 @@ def talk_fraction(turns, t: float, window_s: float) -> float:
     for a, b in turns:
         s += max(0.0, min(b, t) - max(a, a0))
     return min(1.0, s / window_s)
+
+
+#: The cca models' R_corr key: how much of the last SEEN_WINDOW_S (s) a face was both in view and
+#: talking; the decision gathers evidence only while it sees a face, over turns of about 4 s
+#: (:data:`speakerloc.sync.decision.TURN_S`).
+SEEN_WINDOW_S = 4.0
+
+
+class SeenTalk:
+    """How much of the last ``window_s`` each face was both in view and talking.
+
+    The key of a model measured with the ``"cca"`` decision (``meta["corr_key"] == "seen"``):
+    its posterior grows with the evidence seen, so a face that just came into view is not yet
+    named however long it has talked. Used alike when measuring and in the fast world.
+
+    Parameters
+    ----------
+    by_person : dict
+        ``face -> [(start, end), ...]`` talking turns (s).
+    continuous : sequence of bool
+        Faces that talk all the time.
+    window_s, step_s : float
+        The key's window and the step (s).
+    """
+
+    def __init__(self, by_person: dict, continuous, *, window_s: float = SEEN_WINDOW_S, step_s: float):
+        self.by_person, self.continuous = by_person, list(continuous)
+        self.window_s, self.step_s = float(window_s), float(step_s)
+        self.seen: dict[int, list[tuple[float, float]]] = {}  # face -> [(step end, talked share)]
+
+    def update(self, t: float, in_view) -> None:
+        """Record the step ending at ``t`` for the faces ``in_view`` (track ids)."""
+        for tid in in_view:
+            share = 1.0 if self.continuous[tid] else talk_fraction(self.by_person.get(tid, ()), t, self.step_s)
+            rows = self.seen.setdefault(tid, [])
+            rows.append((t, share))
+            while rows and rows[0][0] <= t - self.window_s + 1e-9:
+                rows.pop(0)
+
+    def fraction(self, tid: int, t: float) -> float:
+        """Share of ``[t - window_s, t]`` in which ``tid`` was in view and talking."""
+        rows = self.seen.get(tid, ())
+        return min(1.0, sum(sh for te, sh in rows if te > t - self.window_s + 1e-9) * self.step_s / self.window_s)
 
 
 class TalkerKey:
@@ -219,6 +270,12 @@ class ErrorModel:
             return float(q[-1]), True
         return float(q[i] + (u - i) * (q[i + 1] - q[i])), True
 
+    @property
+    def sync(self) -> str:
+        """The who-is-talking measure the R_corr statistics are of (``EnvConfig.sync``); models
+        measured before it was recorded used ``"lagged"``, as old policies do."""
+        return str(self.meta.get("sync") or (self.meta.get("env_config") or {}).get("sync") or "lagged")
+
     # ---- persistence -------------------------------------------------------------------------
     def to_dict(self) -> dict:
         return {"version": VERSION, "phases": list(PHASES), "bin_deg": BIN_DEG, "onset_s": ONSET_S,
@@ -268,14 +325,24 @@ class ErrorModel:
                    {"measured": False})
 
 
-def default_path() -> Path:
-    """The shipped measured error model (beside the default policy)."""
-    return Path(__file__).resolve().parent.parent / "models" / "policy" / "errormodel.json"
+def default_path(sync: str = "lagged") -> Path:
+    """The shipped measured error model for the who-is-talking measure ``sync`` (beside the
+    default policy): ``errormodel.json`` (``"lagged"``, the shipped policy's), or
+    ``errormodel-<sync>.json``."""
+    name = "errormodel.json" if sync == "lagged" else f"errormodel-{sync}.json"
+    return Path(__file__).resolve().parent.parent / "models" / "policy" / name
 
 
-def load_default() -> ErrorModel:
-    """The shipped error model, or :meth:`ErrorModel.prior` if none has been measured yet."""
-    p = default_path()
+def load_default(sync: str = "lagged") -> ErrorModel:
+    """The shipped error model measured with ``sync``; the ``"lagged"`` one (with a
+    :class:`~speakerloc.errors.SpeakerlocWarning`) when none was shipped for ``sync``; or
+    :meth:`ErrorModel.prior` if none has been measured yet."""
+    p = default_path(sync)
+    if not p.exists() and sync != "lagged":
+        warnings.warn(f"no error model measured with sync={sync!r} is shipped; the fast world draws "
+                      "R_corr from the 'lagged' one (speakerloc measure-error-model --sync "
+                      f"{sync} measures one)", SpeakerlocWarning, stacklevel=2)
+        p = default_path("lagged")
     return ErrorModel.load(p) if p.exists() else ErrorModel.prior()
 
 
@@ -322,6 +389,7 @@ def measure(
     world = FullWorld(config=cfg)
     ctl = ScriptedController()
     n_steps = 0
+    trails: dict[tuple[int, int], list[tuple[int, int, float]]] = {}  # (scene, face) -> (step, class, value)
     for j in range(n_scenes):
         spec = draw_episode(seed + j, sc)
         percept = world.reset(spec)
@@ -331,6 +399,7 @@ def measure(
         cond = int(any(p.mode == "continuous" for p in spec.people))
         by_person = {i: [(a, b) for w, a, b in spec.turns if w == i] for i in range(len(spec.people))}
         key = TalkerKey()
+        seen_talk = SeenTalk(by_person, [p.mode == "continuous" for p in spec.people], step_s=cfg.step_s)
         steps = int(math.floor(spec.duration_s / cfg.step_s + 1e-6)) - 1
         for _ in range(steps):
             a = int(rng.integers(N_ACTIONS)) if rng.random() < epsilon else ctl.act(None, percept)
@@ -340,14 +409,28 @@ def measure(
                                [p.azimuth_ego for p in st.people])
             out = NONE if not percept.speech_active else int(np.argmax(percept.location))
             counts[cond, ph, k, out] += 1
-            for tid, (r, defined) in percept.r_corr.items():
+            if percept.speaker is not None:
+                # "cca": the decision's posterior of the face nearest the centre, the one the fast
+                # world draws for (a face aside is seen smaller and beamed less well)
+                seen_talk.update(percept.t, [tid for tid, _ in percept.faces])
+                c0 = percept.centre_face
+                seen = {} if c0 is None else {c0: (float(percept.speaker.posterior.get(c0, 0.0)), True)}
+            else:
+                seen = percept.r_corr
+            for tid, (r, defined) in seen.items():
                 p = spec.people[tid]
-                frac = 1.0 if p.mode == "continuous" else talk_fraction(by_person[tid], percept.t, cfg.corr_window_s)
+                if percept.speaker is not None:
+                    frac = seen_talk.fraction(tid, percept.t)
+                elif p.mode == "continuous":
+                    frac = 1.0
+                else:
+                    frac = talk_fraction(by_person[tid], percept.t, cfg.corr_window_s)
                 c = corr_class(frac)
                 n_all[c] += 1
                 if defined:
                     n_def[c] += 1
                     rs[c].append(r)
+                    trails.setdefault((j, tid), []).append((n_steps, c, r))
             n_steps += 1
         if progress is not None:
             progress(j + 1, n_scenes)
@@ -356,10 +439,72 @@ def measure(
     prior = ErrorModel.prior()
     quant = np.stack([np.quantile(rs[c], qs) if len(rs[c]) >= 20 else prior.corr_quantiles[c] for c in range(3)])
     p_def = np.where(n_all > 0, (n_def + 1) / (n_all + 2), prior.corr_p_defined)
+    rho, face_share = step_persistence(trails, quant)
     meta = {"measured": True, "n_scenes": n_scenes, "seeds": [seed, seed + n_scenes - 1],
             "scenario": sc.to_dict(), "env_config": cfg.to_dict(), "epsilon": epsilon, "steps": n_steps,
+            "sync": cfg.sync, "corr_kind": "posterior" if cfg.sync == "cca" else "r",
+            "confidence": CONFIDENCE,
+            # the class of a face's value: its talked share of the R_corr window, or (cca) of the
+            # last SEEN_WINDOW_S in view
+            "corr_key": "seen" if cfg.sync == "cca" else "window",
+            "corr_key_window_s": SEEN_WINDOW_S if cfg.sync == "cca" else cfg.corr_window_s,
             "corr_samples": [len(x) for x in rs], "corr_median": [float(np.median(x)) if x else None for x in rs],
+            "corr_rho": rho, "corr_face_share": face_share,
             "how": "speakerloc.rl.errormodel.measure(): full-mode scenes (binaural rendering, real "
                    "attention, real mouth tracks), head driven by the scripted controller with "
                    "epsilon-random actions; keys from SimRobot.ground_truth"}
     return ErrorModel(counts, p_def, quant, meta)
+
+
+def step_persistence(trails: dict, quantiles: np.ndarray) -> tuple[float | None, float | None]:
+    """How a face's R_corr value persists: a share that stays with the face for the whole scene
+    (some voices and faces are in better sync than others) and an AR(1) remainder between steps.
+
+    On the normal score ``z`` of each value within its class's distribution: the face's share
+    is the intraclass correlation of ``z`` over the faces' trails (method of moments, allowing
+    for the remainder's own correlation within a trail), and the remainder's lag-one
+    correlation between consecutive steps is ``(ρ − share) / (1 − share)`` for the measured
+    lag-one correlation ``ρ`` of ``z``. The fast world draws with both.
+
+    Parameters
+    ----------
+    trails : dict
+        ``(scene, face) -> [(step, class, value), ...]`` in step order.
+    quantiles : ndarray, shape (3, 51)
+        The classes' quantiles of the value.
+
+    Returns
+    -------
+    (float or None, float or None)
+        The remainder's lag-one correlation and the face's share; None with fewer than 20
+        consecutive pairs or 5 trails of 5 steps.
+    """
+    from scipy.special import ndtri
+
+    qs = np.linspace(0, 1, N_QUANTILES)
+    a, b, means, within, sizes = [], [], [], [], []
+    for trail in trails.values():
+        z = np.array([float(ndtri(np.clip(np.interp(v, quantiles[c], qs), 0.01, 0.99))) for _, c, v in trail])
+        for i in range(1, len(trail)):
+            if trail[i][0] == trail[i - 1][0] + 1:
+                a.append(z[i - 1])
+                b.append(z[i])
+        if z.size >= 5:
+            means.append(z.mean())
+            within.append(z.var(ddof=1))
+            sizes.append(z.size)
+    if len(a) < 20 or len(means) < 5:
+        return None, None
+    rho = float(np.corrcoef(a, b)[0, 1])
+    n = float(np.mean(sizes))
+    var_means, mean_within = float(np.var(means, ddof=1)), float(np.mean(within))
+    # an AR(1) remainder inflates the variance of a trail's mean by g = (1 + r) / (1 - r) and
+    # shrinks its variance about that mean by (1 - g / n): solve for the share and r together
+    share, r = 0.0, rho
+    for _ in range(50):
+        g = (1.0 + r) / max(1e-6, 1.0 - r)
+        var_e = mean_within / max(0.05, 1.0 - g / n)
+        var_f = max(0.0, var_means - var_e * g / n)
+        share = float(np.clip(var_f / (var_f + var_e), 0.0, 0.95))
+        r = float(np.clip((rho - share) / (1.0 - share), 0.0, 0.99))
+    return r, share

@@ -146,7 +146,7 @@ def train(
             raise ModelMismatchError(
                 f"{out} holds a run with another configuration; use another --out or resume with "
                 f"the same settings (saved: {saved.to_dict()})")
-    em = error_model if error_model is not None else load_default()
+    em = error_model if error_model is not None else load_default(cfg.env.sync)
     em.save(out / "errormodel.json")
     write_json(cfg_path, {"train": cfg.to_dict(), "error_model_meta": em.meta})
 
