@@ -6,10 +6,14 @@ Three tables (``--parts loc,track,turn``):
   hemifield), 0.5 s segments, 10 dB real diffuse noise, heard through measured heads (ARI NH898,
   MIT KEMAR HRIRs, Surrey pseudo-anechoic BRIRs) and by the iCub's free-field pair in
   pyroomacoustics image-source rooms (6×5×3 m, RT60 0.3 and 0.6 s). Precision / recall / F1 within
-  10° (one-to-one matching) of the mixture map's peaks (:mod:`speakerloc.audio.multisource`,
-  count not given) beside pyroomacoustics SRP-PHAT and NormMUSIC given the true ``num_src`` (their
-  top-``num_src`` spectral peaks). The detection threshold is calibrated on NH898 alone (one-talker
-  segments, 10 % of them with a false peak); the other heads and rooms are held out. Beside them,
+  10° (one-to-one matching) of the mixture map's sources (:mod:`speakerloc.audio.multisource`,
+  count not given: the default explain-away read-out over onset-gated band-frames, and the
+  previous read-out, the prominence of the one map's peaks) beside pyroomacoustics SRP-PHAT and
+  NormMUSIC given the true ``num_src`` (their top-``num_src`` spectral peaks). Each read-out's
+  detection threshold is calibrated on NH898 alone (one-talker segments, 10 % of them with a false
+  peak); the read-outs' other settings were chosen on NH898 and on a tuning room that is not
+  these (see :data:`speakerloc.audio.multisource.SEGMENT_READOUT`); the other heads and the two
+  rooms are held out. Beside them,
   the deep multi-source localiser (:mod:`speakerloc.localiser.multisource`, count not given,
   its threshold calibrated when it was trained on its own validation mixtures) on the conditions
   whose ears are the model's (the shipped ``multi-icub`` model: the iCub's free-field pair, i.e.
@@ -50,7 +54,6 @@ from speakerloc.audio.headmodel import FreeFieldHead, MeasuredHead
 from speakerloc.audio.hrir import load_sofa
 from speakerloc.audio.io import load_audio
 from speakerloc.audio.multisource import (
-    DEFAULT_THRESHOLD,
     TRACKING_THRESHOLD,
     calibrate_threshold,
     localise_sources,
@@ -80,6 +83,9 @@ HEADS = {
 }
 ROOMS = {"room RT60 0.3": 0.3, "room RT60 0.6": 0.6}
 TUNE = "NH898"
+#: The mixture map's two segment read-outs: the default (sources explained away one at a time, over
+#: onset-gated band-frames) and the one before it (the prominence of the one map's peaks).
+READOUTS = {"map": {}, "map_prominence": {"readout": "map", "onset_db": None}}
 
 
 # ------------------------------------------------------------------------------------------------
@@ -221,26 +227,30 @@ def run_loc(console, speech, noise, quick, multi_model=None):
     conds = [_HeadCondition(n, p) for n, p in HEADS.items()] + [_RoomCondition(n, r) for n, r in ROOMS.items()]
     out = {"config": {"segment_s": SEGMENT_S, "snr_db": SNR_DB, "tol_deg": TOL_DEG, "min_separation_deg": MIN_SEP_DEG,
                       "mixtures_per_cell": n_mix, "tuned_on": TUNE, "false_alarm_rate": FALSE_ALARM,
+                      "readout_tuned_on": "NH898 and an image-source room not benchmarked here (4.5 x 5.5 x 2.7 m, "
+                                          "head off-centre, talkers at 1.2 m, RT60 0.3 and 0.5 s)",
                       "deep_model": None if deep is None else {
                           "file": Path(multi_model).name, "head": deep.head, "sr": deep.sr,
                           "threshold": round(deep.threshold, 3), "calibrated_on": deep.info["detection"]["calibrated_on"],
                           "datasets": [d["path"] for d in deep.info["datasets"]],
                           "train_command": deep.info["train"]["command"]}}}
-    # calibration: one-talker segments of the tuning head, the strongest false peak's score
+    # calibration: one-talker segments of the tuning head, the strongest false peak's score, per read-out
     tune = conds[0]
-    false_scores = []
+    false_scores = {key: [] for key in READOUTS}
     for az, y in mixtures(tune, speech, noise, 1, 2 * n_mix, seed=100):
-        peaks, _ = localise_sources(y, SR, head_model=tune.head, threshold=0.0)
-        fs = [p.score for p in peaks if min(abs(p.azimuth_ego - a) for a in az) > TOL_DEG]
-        false_scores.append(max(fs, default=0.0))
-    thr = calibrate_threshold(false_scores, false_alarm_rate=FALSE_ALARM)
-    out["threshold"] = round(thr, 3)
-    console.print(f"threshold calibrated on {TUNE} one-talker segments: {thr:.3f} "
-                  f"({FALSE_ALARM:.0%} of segments with a false peak)")
+        for key, kw in READOUTS.items():
+            peaks, _ = localise_sources(y, SR, head_model=tune.head, threshold=0.0, **kw)
+            fs = [p.score for p in peaks if min(abs(p.azimuth_ego - a) for a in az) > TOL_DEG]
+            false_scores[key].append(max(fs, default=0.0))
+    thr = {key: calibrate_threshold(v, false_alarm_rate=FALSE_ALARM) for key, v in false_scores.items()}
+    out["threshold"] = round(thr["map"], 3)
+    out["threshold_prominence_readout"] = round(thr["map_prominence"], 3)
+    console.print(f"thresholds calibrated on {TUNE} one-talker segments ({FALSE_ALARM:.0%} of segments with a "
+                  f"false peak): explain-away {thr['map']:.3f}, prominence {thr['map_prominence']:.3f}")
     table = Table(title=f"{SEGMENT_S:g} s segments, {SNR_DB:g} dB diffuse noise: P / R / F1 within {TOL_DEG:g}°")
-    for col in ("condition", "talkers", f"mixture map, thr {thr:.2f} (calibrated)",
-                f"mixture map, thr {DEFAULT_THRESHOLD:.2f} (default)", "deep multi-source", "SRP-PHAT, num_src",
-                "MUSIC, num_src", "n"):
+    for col in ("condition", "talkers", f"mixture map, explain-away, thr {thr['map']:.2f}",
+                f"mixture map, prominence (before), thr {thr['map_prominence']:.2f}", "deep multi-source",
+                "SRP-PHAT, num_src", "MUSIC, num_src", "n"):
         table.add_column(col)
     res = {}
     for cond in conds:
@@ -249,16 +259,16 @@ def run_loc(console, speech, noise, quick, multi_model=None):
         res[cond.name] = {}
         for k in (1, 2, 3):
             use_deep = deep is not None and cond.model_head == deep.head
-            rows = {"map": [], "map_default": [], "srp-phat": [], "music": []}
+            rows = {"map": [], "map_prominence": [], "srp-phat": [], "music": []}
             if use_deep:
                 rows["deep"] = []
             t_cpu = dict.fromkeys(rows, 0.0)
             for az, y in mixtures(cond, speech, noise, k, n_mix, seed=k):
-                c0 = time.process_time()
-                peaks, _ = localise_sources(y, SR, head_model=cond.head, threshold=0.0)
-                t_cpu["map"] += time.process_time() - c0
-                for key, th in (("map", thr), ("map_default", DEFAULT_THRESHOLD)):
-                    est = [p.azimuth_ego for p in peaks if p.score >= th]
+                for key, kw in READOUTS.items():
+                    c0 = time.process_time()
+                    peaks, _ = localise_sources(y, SR, head_model=cond.head, threshold=thr[key], **kw)
+                    t_cpu[key] += time.process_time() - c0
+                    est = [p.azimuth_ego for p in peaks]
                     rows[key].append((_match(est, az), len(est), k))
                 if use_deep:
                     c0 = time.process_time()
@@ -270,12 +280,11 @@ def run_loc(console, speech, noise, quick, multi_model=None):
                     e = _top_k(loc.locate(y, SR).spectrum, k)
                     t_cpu[name] += time.process_time() - c0
                     rows[name].append((_match(e, az), len(e), k))
-            t_cpu["map_default"] = t_cpu["map"]
             cell = {name: {**_prf(r), "cpu_ms_per_segment": round(1e3 * t_cpu[name] / len(r), 1)} for name, r in rows.items()}
             res[cond.name][str(k)] = cell
             fmt = lambda c: f"{c['precision']:.2f} / {c['recall']:.2f} / {c['f1']:.2f}"  # noqa: E731
             held = "" if cond.name != TUNE else " (tuning)"
-            table.add_row(cond.name + held, str(k), fmt(cell["map"]), fmt(cell["map_default"]),
+            table.add_row(cond.name + held, str(k), fmt(cell["map"]), fmt(cell["map_prominence"]),
                           fmt(cell["deep"]) if "deep" in cell else "—", fmt(cell["srp-phat"]),
                           fmt(cell["music"]), str(cell["map"]["segments"]))
         table.add_section()

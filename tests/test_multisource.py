@@ -67,7 +67,7 @@ def test_band_gate_zero_is_the_streaming_maps_mean_and_the_gate_lowers_the_floor
 
     head = MeasuredHead.from_hrir(kemar48)
     y = _mixture(kemar48, speech48, noise48, (20.0, -40.0, 60.0), seed=3)
-    _, m0 = localise_sources(y, 48_000, head_model=head, band_gate=0.0)
+    _, m0 = localise_sources(y, 48_000, head_model=head, band_gate=0.0, onset_db=None)
     ms = MultiSourceMap(48_000, head_model=head, window_s=0.5)
     assert np.allclose(m0, ms.run(y, 0.0)[-1].map, atol=1e-9)
     # the band-frames of the speech gaps carry the noise floor: the gated map's floor sits lower

@@ -249,6 +249,12 @@ class BayesianAzimuthMap:
         still in cache when the beams read them (memory traffic, not arithmetic, limited the
         whole-bank version). :meth:`update` and :meth:`run` both come through here.
         """
+        power, e = self._frame_power_bands(frame)
+        return power, 0.5 * float(e.sum())
+
+    def _frame_power_bands(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`_frame_power` with the energy per band: beam power (bands, 2L+1) and each
+        band's ``mean(l^2) + mean(r^2)`` over the frame, shape (bands,)."""
         nb = self.filterbank.n_bands
         bb = self.beams
         power = np.empty((nb, bb.history_length + 1))  # lags -L..L
@@ -260,7 +266,7 @@ class BayesianAzimuthMap:
             ext = bb._rows_buffer(lo, n)
             group_frame(frame, *self.filterbank._kernel_args, self._gt_state, lo, hi - lo, ext.reshape(-1),
                          ext.shape[1], bb._L, *bb._lag_range, power[lo:hi], e[lo:hi])
-        return power, 0.5 * float(e.sum())
+        return power, e
 
     def _step(self, power: np.ndarray, energy: float, pan: float, t: float) -> MapFrame:
         n_bands = power.shape[0]

@@ -18,9 +18,13 @@ front one when they nearly tie, as a still head hears them: the camera can check
 
 Detections: the peaks of the window's map whose *relative height*
 ``(peak - median) / (max - median)`` reaches a threshold, at least ``min_separation_deg`` apart
-(the streaming map); the still-head segment read-out :func:`localise_sources` scores peaks by their
-*prominence* over the same span instead, and leaves each band's quieter band-frames out
-(:data:`SEGMENT_SCORE`, :data:`BAND_GATE`).
+(the streaming map). The still-head segment read-out :func:`localise_sources` leaves each band's
+quieter band-frames and its decaying ones out (:data:`BAND_GATE`, :data:`ONSET_DB`: the
+reverberant tail), and by default finds the sources one at a time, *explaining away* each one's
+band-frames before looking for the next (:func:`explain_away`, :data:`SEGMENT_READOUT`): a
+talker's reflections, ITD aliases and phantoms are made of its own band-frames and go with it.
+Its score is a source's share of the band-frames over the first one's; the ``"map"`` read-out
+scores the one map's peaks by their *prominence* instead (:data:`SEGMENT_SCORE`).
 The threshold is calibrated on held-out data to a false-alarm rate (:func:`calibrate_threshold`;
 ``benchmarks/multi.py`` does it on one-talker frames of one head and reports on the others); the
 count of sources is never fixed.
@@ -55,8 +59,8 @@ from .io import validate_audio
 
 __all__ = [
     "Peak", "SourceFrame", "MultiSourceMap", "find_sources", "calibrate_threshold", "DEFAULT_THRESHOLD",
-    "TRACKING_THRESHOLD", "BAND_GATE", "SEGMENT_SCORE",
-    "localise_sources",
+    "TRACKING_THRESHOLD", "BAND_GATE", "SEGMENT_SCORE", "SEGMENT_READOUT", "EXPLAIN_SALIENCE", "ONSET_DB",
+    "EXPLAIN_THRESHOLD", "explain_away", "localise_sources",
 ]
 
 #: Relative-height threshold of a detection: the best F1 of a sweep on MIT KEMAR mixtures of 1-3
@@ -87,6 +91,33 @@ BAND_GATE = 0.5
 #: talker's peak is low but stands free. Chosen on NH898 alone (gated map, threshold re-calibrated
 #: to 10 % false peaks): F1 2 / 3 talkers 0.88 / 0.73 by height, 0.86 / **0.84** by prominence.
 SEGMENT_SCORE = "prominence"
+#: Segment read-out (:func:`localise_sources`): ``"explain"``, the peaks found one at a time, each
+#: one's band-frames taken out of the map before the next is looked for (:func:`explain_away`),
+#: or ``"map"``, the peaks of the one map of all band-frames (:func:`find_sources` with
+#: :data:`SEGMENT_SCORE`). In a room a talker's band-frames also vote for its reflections and, in
+#: the bands above the pair's spatial-aliasing limit, for its ITD's aliases, and two talkers in one
+#: band-frame for a phantom between them; these false peaks are made of the *same* band-frames as
+#: the talker's own peak, so explaining that peak away removes them, while a second talker's
+#: band-frames remain. Chosen on the tuning conditions (NH898 and an image-source room that is not
+#: the benchmark's: 4.5 x 5.5 x 2.7 m, head off-centre, talkers at 1.2 m, RT60 0.3 and 0.5 s;
+#: threshold calibrated on NH898 as the benchmark does): F1 for 2 / 3 talkers, tuning room RT60
+#: 0.3 s, 0.73 / 0.78 ("map") -> **0.89 / 0.81** ("explain", with :data:`ONSET_DB`); RT60 0.5 s
+#: 0.68 / 0.64 -> 0.74 / 0.66; NH898 0.86 / 0.83 -> 0.95 / 0.86.
+SEGMENT_READOUT = "explain"
+#: A band-frame is explained by a source when its normalised salience there reaches this
+#: (``(P(θ) / max P) ** exponent >= 0.7``: its beam power within ~11 % of its maximum). Tuning
+#: room RT60 0.3 s, 2 / 3 talkers: 0.6 0.88 / 0.80, **0.7 0.89 / 0.81**, 0.8 0.84 / 0.80.
+EXPLAIN_SALIENCE = 0.7
+#: Onset gate: only band-frames whose energy (both ears) is not below the previous frame's by more
+#: than this (dB) vote; a band's decaying frames hear the reverberant tail, its rising ones the
+#: direct sound first (precedence). Tuning room RT60 0.3 s, 2 / 3 talkers, "explain": no gate 0.83
+#: / 0.85 (but 0.71 with one talker: reflections pass as talkers), -1 dB 0.84 / 0.80, **0 dB 0.89
+#: / 0.81**, +1 dB 0.89 / 0.79.
+ONSET_DB = 0.0
+#: Detection threshold of the ``"explain"`` read-out's score (a source's share of the band-frames,
+#: over the first source's): ``benchmarks/multi.py``'s calibration to 10 % of one-talker NH898
+#: segments with a false peak (30 mixtures per cell: 0.28).
+EXPLAIN_THRESHOLD = 0.28
 #: Front/back peaks within this angle (deg) of each other's mirror image are one pair.
 MIRROR_TOL_DEG = 6.0
 #: A back peak beats its front mirror only when it is this much higher (relative).
@@ -436,34 +467,130 @@ class MultiSourceMap:
         return out
 
 
-def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, threshold: float = DEFAULT_THRESHOLD,
+def explain_away(salience, grid_deg, *, explained: float = EXPLAIN_SALIENCE, threshold: float = 0.0,
+                 min_separation_deg: float = 15.0, max_sources: int = 6) -> list[Peak]:
+    """Sources of a set of band-frames found one at a time, each one's band-frames removed.
+
+    The map of the band-frames still unexplained (the sum of their normalised saliences) is read
+    for its maximum, at least ``min_separation_deg`` from the sources already found; the
+    band-frames whose salience there reaches ``explained`` are that source's, and leave the map
+    before the next maximum is looked for. A source's score is its count of band-frames over the
+    first source's: the first has 1; a reflection, an ITD alias or a phantom of a talker is left
+    with few band-frames once the talker's are gone, another talker keeps its own.
+
+    Parameters
+    ----------
+    salience : array_like, shape (units, G)
+        Normalised salience ``(P / max P) ** exponent`` (each row's maximum 1) of each band-frame
+        on the front grid ``grid_deg``.
+    grid_deg : array_like, shape (G,)
+        Ego azimuths (deg) of the grid, increasing.
+    explained : float
+        In (0, 1]: a band-frame is a source's when its salience there reaches this.
+    threshold : float
+        In [0, 1]: the sources whose score reaches it are returned.
+    min_separation_deg, max_sources
+        As in :func:`find_sources`.
+
+    Returns
+    -------
+    list of Peak
+        In the order found (score decreasing but for ties); ``azimuth_world = azimuth_ego`` (a
+        still head, front hemifield); ``height`` is the unexplained map's value at the source
+        over the band-frames' count.
+    """
+    sal = np.asarray(salience, dtype=np.float64)
+    grid = np.asarray(grid_deg, dtype=np.float64)
+    if sal.ndim != 2 or grid.ndim != 1 or sal.shape[1] != grid.size:
+        raise InputError(f"salience must have shape (units, {grid.size}), got {sal.shape}")
+    if not np.all(np.isfinite(sal)):
+        raise InputError("salience contains NaN or inf")
+    if not (np.isfinite(explained) and 0.0 < explained <= 1.0):
+        raise InputError(f"explained must be in (0, 1], got {explained!r}")
+    if not (np.isfinite(threshold) and 0.0 <= threshold <= 1.0):
+        raise InputError(f"threshold must be in [0, 1], got {threshold!r}")
+    if not (np.isfinite(min_separation_deg) and min_separation_deg >= 0):
+        raise InputError(f"min_separation_deg must be >= 0, got {min_separation_deg!r}")
+    if isinstance(max_sources, bool) or not isinstance(max_sources, (int, np.integer)) or max_sources < 1:
+        raise InputError(f"max_sources must be a positive integer, got {max_sources!r}")
+    mine = sal >= explained  # (units, G): which band-frames a source at each grid point explains
+    alive = np.ones(sal.shape[0], bool)
+    blocked = np.zeros(grid.size, bool)
+    first = None
+    out: list[Peak] = []
+    while len(out) < max_sources and alive.any():
+        m = sal[alive].sum(axis=0)
+        i = int(np.argmax(np.where(blocked, -1.0, m)))
+        if blocked[i] or m[i] <= 0.0:
+            break
+        took = alive & mine[:, i]
+        n = int(took.sum())
+        if n == 0:
+            break
+        first = n if first is None else first
+        az = float(grid[i])
+        if 0 < i < grid.size - 1:  # sub-grid position: a parabola through the neighbours
+            a, b, c = m[i - 1], m[i], m[i + 1]
+            den = a - 2.0 * b + c
+            if den < 0:
+                az += float(np.clip(0.5 * (a - c) / den, -0.5, 0.5)) * float(grid[i + 1] - grid[i])
+        sc = n / first
+        if sc >= threshold:
+            out.append(Peak(az, az, float(sc), float(m[i] / sal.shape[0])))
+        alive &= ~took
+        blocked |= np.abs(grid - grid[i]) < min_separation_deg
+    return out
+
+
+def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, threshold: float | None = None,
                      n_bands: int = N_BANDS, exponent: float = EXPONENT, min_separation_deg: float = 15.0,
                      max_sources: int = 6, front_only: bool = True,
-                     band_gate: float = BAND_GATE, score: str = SEGMENT_SCORE) -> tuple[list[Peak], np.ndarray]:
+                     band_gate: float = BAND_GATE, score: str = SEGMENT_SCORE, readout: str = SEGMENT_READOUT,
+                     onset_db: float | None = ONSET_DB,
+                     explained: float = EXPLAIN_SALIENCE) -> tuple[list[Peak], np.ndarray]:
     """Source hypotheses of a still-head segment (e.g. 0.5 s): the mixture map over all its frames.
 
     Parameters
     ----------
     y : array_like, shape (2, samples)
     sr : int
+    threshold : float, optional
+        Detection threshold in [0, 1] on the read-out's score; default :data:`EXPLAIN_THRESHOLD`
+        (``"explain"``) or :data:`DEFAULT_THRESHOLD` (``"map"``).
     front_only : bool
-        Fold onto the front hemifield (a still head cannot tell front from back).
+        Fold onto the front hemifield (a still head cannot tell front from back). The
+        ``"explain"`` read-out works on the front grid: its sources are always front ones.
     band_gate : float
         In [0, 1): of each band, only the band-frames whose beam power reaches this quantile of the
         band's over the segment enter the map (:data:`BAND_GATE`; 0: every band-frame, the
         streaming :class:`MultiSourceMap`'s mean).
     score : {"prominence", "height"}
-        The peaks' score the threshold applies to (:func:`find_sources`, :data:`SEGMENT_SCORE`).
+        The ``"map"`` read-out's peak score (:func:`find_sources`, :data:`SEGMENT_SCORE`).
+    readout : {"explain", "map"}
+        Sources one at a time with their band-frames explained away (:func:`explain_away`), or
+        the peaks of the one map (:data:`SEGMENT_READOUT`).
+    onset_db : float or None
+        Only band-frames whose energy is not below the band's previous frame's by more than this
+        (dB) vote (:data:`ONSET_DB`; the first frame always does); ``None``: no onset gate.
+    explained : float
+        The ``"explain"`` read-out's :func:`explain_away` salience (:data:`EXPLAIN_SALIENCE`).
 
     Returns
     -------
     peaks : list of Peak
         Strongest first (ego = world: pan 0).
     map : ndarray, shape (360,)
+        The mean normalised salience of the band-frames that voted, on world azimuths.
     """
     y = validate_audio(y, sr, channels=2, name="audio")
     if not (isinstance(band_gate, (int, float)) and math.isfinite(band_gate) and 0.0 <= band_gate < 1.0):
         raise InputError(f"band_gate must be in [0, 1), got {band_gate!r}")
+    if readout not in ("explain", "map"):
+        raise InputError(f"readout must be 'explain' or 'map', got {readout!r}")
+    if onset_db is not None and not (isinstance(onset_db, (int, float)) and math.isfinite(onset_db)):
+        raise InputError(f"onset_db must be a finite number (dB) or None, got {onset_db!r}")
+    if threshold is None:
+        threshold = EXPLAIN_THRESHOLD if readout == "explain" else DEFAULT_THRESHOLD
     ms = MultiSourceMap(sr, head_model=head_model, n_bands=n_bands, exponent=exponent,
                         window_s=max(y.shape[1] / sr, MULTI_FRAME_MS / 1000.0), threshold=threshold,
                         min_separation_deg=min_separation_deg, max_sources=max_sources)
@@ -473,14 +600,23 @@ def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, thresho
         raise AudioInputError(f"audio has {y.shape[1]} samples, shorter than one frame of {n}")
     ms.reset()
     y = np.ascontiguousarray(y[:, : n_frames * n])
-    # per band-frame normalised salience on the front grid: (frames, bands, G)
-    p = np.stack([ms._att.beams.on_grid(ms._att._frame_power(y[:, j * n : (j + 1) * n])[0])
-                  for j in range(n_frames)])
+    # per band-frame normalised salience on the front grid: (frames, bands, G), and band energies
+    frames = [ms._att._frame_power_bands(y[:, j * n : (j + 1) * n]) for j in range(n_frames)]
+    p = np.stack([ms._att.beams.on_grid(pw) for pw, _ in frames])
     top = p.max(axis=-1)  # (frames, bands): the band-frame's beam power
     sal = (p / np.where(top > 0, top, 1.0)[..., None]) ** ms.exponent
     keep = top >= np.quantile(top, band_gate, axis=0, keepdims=True) if band_gate > 0 else np.ones_like(top, bool)
+    if onset_db is not None and n_frames > 1:
+        e = np.stack([eb for _, eb in frames])  # (frames, bands)
+        # decaying band-frames (the reverberant tail) do not vote; where both are 0 nothing decays
+        rise = 10.0 * np.log10((e[1:] + 1e-30) / (e[:-1] + 1e-30))
+        keep[1:] &= rise >= onset_db
     curve = (sal * keep[..., None]).sum(axis=(0, 1)) / max(int(keep.sum()), 1)
     world = ms._to_world(curve, 0.0)
-    peaks = find_sources(world, 0.0, threshold=threshold, min_separation_deg=min_separation_deg,
-                         max_sources=max_sources, front_only=front_only, score=score)
+    if readout == "explain":
+        peaks = explain_away(sal[keep], ms.front_grid_deg, explained=explained, threshold=threshold,
+                             min_separation_deg=min_separation_deg, max_sources=max_sources)
+    else:
+        peaks = find_sources(world, 0.0, threshold=threshold, min_separation_deg=min_separation_deg,
+                             max_sources=max_sources, front_only=front_only, score=score)
     return peaks, world
