@@ -1,0 +1,102 @@
+"""The explain-away read-out in a reverberant room: real speech, image-source room impulse responses."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from speakerloc.audio.headmodel import FreeFieldHead
+from speakerloc.audio.multisource import DEFAULT_THRESHOLD, explain_away, localise_sources
+from speakerloc.config import MIC_DISTANCE_M
+from speakerloc.errors import InputError
+from speakerloc.evaluation import active_segment_starts
+
+SR = 48_000
+#: two-talker scenes (deg, positive left), at least 30° apart
+PAIRS = [(-50.0, 20.0), (35.0, -25.0), (60.0, -10.0), (-65.0, 40.0), (10.0, 55.0), (-30.0, 30.0)]
+
+
+@pytest.fixture(scope="module")
+def room_irs():
+    """The iCub's free-field pair in a 4.5 x 5.5 x 2.7 m shoebox at RT60 0.3 s (the read-out's tuning
+    room, not the benchmark's), talkers 1.2 m away: {azimuth: (2, taps) impulse response}."""
+    pra = pytest.importorskip("pyroomacoustics")
+    size, centre = np.array([4.5, 5.5, 2.7]), np.array([1.9, 2.9, 1.3])
+    e_abs, order = pra.inverse_sabine(0.3, size)
+    room = pra.ShoeBox(size, fs=SR, materials=pra.Material(e_abs), max_order=min(order, 17))
+    d = MIC_DISTANCE_M / 2
+    room.add_microphone_array(np.array([centre + [0, d, 0], centre + [0, -d, 0]]).T)  # left = +y
+    azs = sorted({a for p in PAIRS for a in p})
+    for az in azs:
+        a = np.deg2rad(az)
+        room.add_source(centre + 1.2 * np.array([np.cos(a), np.sin(a), -0.08]))
+    room.compute_rir()
+    out = {}
+    for s, az in enumerate(azs):
+        n = max(len(room.rir[m][s]) for m in range(2))
+        ir = np.zeros((2, n))
+        for m in range(2):
+            ir[m, : len(room.rir[m][s])] = room.rir[m][s]
+        out[az] = ir
+    return out
+
+
+def _mixture(irs, speech, noise, azimuths, seed):
+    rng = np.random.default_rng(seed)
+    n, hist = SR // 2, int(0.3 * SR)  # a 0.5 s segment and the room's history before it
+    y = np.zeros((2, n))
+    for k, az in enumerate(azimuths):
+        x = speech[(seed + k) % len(speech)]
+        st = active_segment_starts(x, SR, 0.5, min_active=0.7)
+        s = int(rng.choice(st[st >= hist]))
+        part = signal.fftconvolve(x[None, s - hist : s + n], irs[az], axes=-1)[:, hist : hist + n]
+        y += part / np.sqrt(np.mean(part**2))
+    # 10 dB of real noise, independent at the two ears (the diffuse floor)
+    r = noise[seed % len(noise)]
+    o = rng.integers(0, r.size - 2 * n)
+    nz = np.stack([r[o : o + n], r[o + n : o + 2 * n]])
+    nz *= np.sqrt(np.mean(y**2) / np.mean(nz**2)) * 10 ** (-10 / 20)
+    return 0.1 * (y + nz)
+
+
+def _f1(found, truths):
+    hits = sum(min((abs(e - t) for e in est), default=99.0) <= 10.0 for est, tr in zip(found, truths, strict=True) for t in tr)
+    n_est, n_true = sum(len(e) for e in found), sum(len(t) for t in truths)
+    p, r = hits / max(n_est, 1), hits / n_true
+    return 2 * p * r / max(p + r, 1e-12)
+
+
+def test_explaining_away_finds_both_reverberant_talkers_where_the_one_map_misses_them(room_irs, speech48, noise48):
+    head = FreeFieldHead(MIC_DISTANCE_M)
+    found = {"explain": [], "map": []}
+    for i, az in enumerate(PAIRS):
+        y = _mixture(room_irs, speech48, noise48, az, seed=i)
+        found["explain"].append([p.azimuth_ego for p in localise_sources(y, SR, head_model=head)[0]])
+        found["map"].append([p.azimuth_ego for p in localise_sources(
+            y, SR, head_model=head, readout="map", onset_db=None, threshold=DEFAULT_THRESHOLD)[0]])
+    f1 = {k: _f1(v, PAIRS) for k, v in found.items()}
+    both = {k: sum(all(min((abs(e - t) for e in est), default=99.0) <= 10.0 for t in tr)
+                   for est, tr in zip(v, PAIRS, strict=True)) for k, v in found.items()}
+    # measured: F1 0.85 by explaining away, 0.67 by the one map's prominence, which finds one talker
+    # in 2 of the 6 segments (the second lost in the first one's reflections and aliases)
+    assert f1["explain"] >= 0.8, (f1, found)
+    assert f1["explain"] >= f1["map"] + 0.1, (f1, found)
+    assert both["explain"] >= both["map"] + 2, (both, found)
+
+
+def test_explain_away_takes_a_sources_band_frames_with_it_and_rejects_bad_input():
+    grid = np.linspace(-90.0, 90.0, 181)
+    bump = lambda c, w: np.exp(-0.5 * ((grid - c) / w) ** 2)  # noqa: E731
+    # 20 band-frames of a talker at 30° with an alias lobe at -40° (as high as its own), 8 of a
+    # talker at -70°
+    units = [np.maximum(bump(30.0, 4.0), 0.95 * bump(-40.0, 4.0)) for _ in range(20)] + [bump(-70.0, 4.0)] * 8
+    peaks = explain_away(np.array(units), grid, threshold=0.2)
+    assert [round(p.azimuth_ego) for p in peaks] == [30, -70]
+    assert peaks[0].score == 1.0 and peaks[1].score == pytest.approx(8 / 20)
+    with pytest.raises(InputError, match="salience"):
+        explain_away(np.ones((3, 10)), grid)
+    with pytest.raises(InputError, match="explained"):
+        explain_away(np.array(units), grid, explained=0.0)
+    with pytest.raises(InputError, match="readout"):
+        localise_sources(np.zeros((2, 4800)), SR, readout="peaks")
