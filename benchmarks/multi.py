@@ -54,6 +54,7 @@ from speakerloc.audio.headmodel import FreeFieldHead, MeasuredHead
 from speakerloc.audio.hrir import load_sofa
 from speakerloc.audio.io import load_audio
 from speakerloc.audio.multisource import (
+    TRACKING_EXPLAIN_THRESHOLD,
     TRACKING_THRESHOLD,
     calibrate_threshold,
     localise_sources,
@@ -349,13 +350,15 @@ def run_track(console, quick):
             hr = load_sofa(data_path(*HEADS[head_name])).resampled(TRACK_SR)
         head = MeasuredHead.from_hrir(hr)
         rng = np.random.default_rng(7 if spread == 80.0 else 8)
-        per = {"multi": [], "single-max": []}
+        per = {"multi": [], "multi-height": [], "single-max": []}
+        kw = {"multi": {"method": "multi"}, "multi-height": {"method": "multi", "readout": "map"},
+              "single-max": {"method": "single-max"}}
         for s in range(n_scenes):
             scene = _random_scene(rng, spread=spread)
             vi = rng.choice(len(voices), size=3, replace=False)
             y = render_scene(scene, hr, [voices[i] for i in vi], noise, rng=s)
             for method in per:
-                per[method].append(score_tracking(track_scene(y, TRACK_SR, scene, head_model=head, method=method), scene))
+                per[method].append(score_tracking(track_scene(y, TRACK_SR, scene, head_model=head, **kw[method]), scene))
         key = f"{head_name}, talkers within ±{spread:g}°"
         res[key] = {}
         for method, scores in per.items():
@@ -366,18 +369,22 @@ def run_track(console, quick):
                     "id_switches_per_min": round(sw / mins, 2), "scenes": len(scores), "minutes": round(mins, 2),
                     "ospa_over_time_first_scene": {"t": scores[0]["t"], "ospa_deg": scores[0]["ospa_deg"]}}
             res[key][method] = cell
-            label = "mixture-map peaks" if method == "multi" else "single Bayesian-map maximum"
+            label = {"multi": "mixture map, explain-away", "multi-height": "mixture-map peaks by height (before)",
+                     "single-max": "single Bayesian-map maximum"}[method]
             table.add_row(key, label, f"{cell['ospa_mean_deg']:.1f}", f"{cell['ospa_median_deg']:.1f}",
                           f"{cell['id_switches_per_min']:.1f}", str(cell["scenes"]), f"{cell['minutes']:.1f}")
         table.add_section()
     console.print(table)
     return {"config": {"sr": TRACK_SR, "snr_db": 10.0, "scenes_per_head": n_scenes, "scene_s": 20.0,
                        "ospa_c_deg": 30.0, "ospa_p": 1, "tracker_update_s": 0.1,
-                       "threshold": TRACKING_THRESHOLD,
-                       "note": "tracker parameters set by hand on one KEMAR scene (tests/test_tracking.py); the "
-                               "detection threshold is the loc table's false-alarm calibration on NH898 "
-                               "(TRACKING_THRESHOLD), chosen after a sweep (0.45/0.65/0.8) on the first two "
-                               "±80° scenes of each head; the ±120° scenes were not looked at"}, "results": res}
+                       "threshold": TRACKING_EXPLAIN_THRESHOLD, "threshold_height_readout": TRACKING_THRESHOLD,
+                       "note": "tracker parameters set by hand on one KEMAR scene (tests/test_tracking.py). "
+                               "'multi': the explain-away streaming read-out, its threshold "
+                               "(TRACKING_EXPLAIN_THRESHOLD) chosen by a sweep (0.3-0.7) on the first two ±80° "
+                               "scenes of each head; 'multi-height': the read-out before it, peaks by relative "
+                               "height at TRACKING_THRESHOLD (the loc table's false-alarm calibration on NH898, "
+                               "chosen after a sweep 0.45/0.65/0.8 on the same scenes); the ±120° scenes and "
+                               "the other scenes were not looked at"}, "results": res}
 
 
 # ------------------------------------------------------------------------------------------------

@@ -60,7 +60,7 @@ from .io import validate_audio
 __all__ = [
     "Peak", "SourceFrame", "MultiSourceMap", "find_sources", "calibrate_threshold", "DEFAULT_THRESHOLD",
     "TRACKING_THRESHOLD", "BAND_GATE", "SEGMENT_SCORE", "SEGMENT_READOUT", "EXPLAIN_SALIENCE", "ONSET_DB",
-    "EXPLAIN_THRESHOLD", "explain_away", "localise_sources",
+    "EXPLAIN_THRESHOLD", "TRACKING_EXPLAIN_THRESHOLD", "explain_away", "localise_sources",
 ]
 
 #: Relative-height threshold of a detection: the best F1 of a sweep on MIT KEMAR mixtures of 1-3
@@ -73,6 +73,13 @@ DEFAULT_THRESHOLD = 0.45
 #: false-alarm rate on 16 one-talker NH898 segments (0.5 s, 10 dB); a false detection costs the
 #: tracker a false track, a missed frame only a coasting step, so it sits above the F1 optimum.
 TRACKING_THRESHOLD = 0.79
+#: The threshold the tracker takes with the ``"explain"`` streaming read-out (a source's share of
+#: the window's band-frames over the first one's): chosen on the first two ±80° scenes of each head
+#: of ``benchmarks/multi.py --parts track`` (KEMAR / NH898 mean OSPA and identity switches per
+#: minute; the height read-out at :data:`TRACKING_THRESHOLD`: 11.0° 4.5 / 11.0° 4.5): 0.3 9.7°
+#: 7.5 / 10.1° 4.5, 0.4 8.3° 4.5 / 9.1° 4.5, **0.5 8.0° 4.5 / 8.6° 3.0**, 0.6 8.0° 6.0 / 8.2° 4.5,
+#: 0.7 7.4° 6.0 / 7.7° 4.5; the ±120° scenes and the other three scenes were not looked at.
+TRACKING_EXPLAIN_THRESHOLD = 0.5
 #: Analysis frame (ms): short, so that one talker dominates a band-frame.
 MULTI_FRAME_MS = 20.0
 #: Default exponent of the normalised salience.
@@ -331,6 +338,14 @@ class MultiSourceMap:
         Peak detection (:func:`find_sources`).
     activity_threshold_db : float
         A frame is active when its energy exceeds the running noise floor by this much (dB).
+    readout : {"map", "explain"}
+        Detections from the window's map peaks by relative height (:func:`find_sources`), or the
+        sources of the window's band-frames explained away one at a time, on world azimuths, with
+        the band and onset gates of :func:`localise_sources` (``band_gate``, ``onset_db``,
+        ``explained``; the score is a source's share of band-frames over the first one's).
+    band_gate, onset_db, explained
+        The ``"explain"`` read-out's gates and salience (:data:`BAND_GATE` over the window's
+        frames of each band, :data:`ONSET_DB`, :data:`EXPLAIN_SALIENCE`); unused by ``"map"``.
 
     Examples
     --------
@@ -355,7 +370,23 @@ class MultiSourceMap:
         min_separation_deg: float = 15.0,
         max_sources: int = 6,
         activity_threshold_db: float = ACTIVITY_THRESHOLD_DB,
+        readout: str = "map",
+        band_gate: float = BAND_GATE,
+        onset_db: float | None = ONSET_DB,
+        explained: float = EXPLAIN_SALIENCE,
     ):
+        if readout not in ("map", "explain"):
+            raise InputError(f"readout must be 'map' or 'explain', got {readout!r}")
+        if not (isinstance(band_gate, (int, float)) and math.isfinite(band_gate) and 0.0 <= band_gate < 1.0):
+            raise InputError(f"band_gate must be in [0, 1), got {band_gate!r}")
+        if onset_db is not None and not (isinstance(onset_db, (int, float)) and math.isfinite(onset_db)):
+            raise InputError(f"onset_db must be a finite number (dB) or None, got {onset_db!r}")
+        if not (isinstance(explained, (int, float)) and math.isfinite(explained) and 0.0 < explained <= 1.0):
+            raise InputError(f"explained must be in (0, 1], got {explained!r}")
+        self.readout = readout
+        self.band_gate = float(band_gate)
+        self.onset_db = None if onset_db is None else float(onset_db)
+        self.explained = float(explained)
         # The Bayesian map's own front end (gammatone + beams, their state kept across frames).
         self._att = BayesianAzimuthMap(sr, head_model=head_model, n_bands=n_bands, fmin=fmin, fmax=fmax,
                                        frame_ms=frame_ms)
@@ -387,6 +418,8 @@ class MultiSourceMap:
         self._floor_db: float | None = None
         self._n = 0
         self._pan_key = None
+        self._units: deque = deque(maxlen=self.window_frames)  # "explain": per frame (sal, top, voted)
+        self._prev_e = None
 
     def frame_curve(self, power: np.ndarray) -> np.ndarray:
         """Mean over bands of the normalised salience ``(P / max P) ** exponent`` on the front grid.
@@ -411,18 +444,63 @@ class MultiSourceMap:
             self._ego_front = mirror_to_front(wrap_deg(MAP_AZIMUTH_DEG - pan))
         return np.interp(self._ego_front, self.front_grid_deg, curve)
 
-    def update(self, frame, pan_deg: float = 0.0, *, t: float | None = None) -> SourceFrame:
-        """Add one frame (2, frame_length) heard with the head at ``pan_deg`` (deg)."""
+    def update(self, frame, pan_deg: float = 0.0, *, t: float | None = None, detect: bool = True) -> SourceFrame:
+        """Add one frame (2, frame_length) heard with the head at ``pan_deg`` (deg).
+
+        ``detect=False`` skips the ``"explain"`` read-out's detections for this frame (its
+        ``peaks`` are empty; the stream is the same): a caller that reads them every few frames
+        only (the tracker) saves their cost.
+        """
         frame = validate_audio(frame, self.sr, channels=2, name="frame")
         if frame.shape[1] != self.frame_length:
             raise AudioInputError(f"frame has {frame.shape[1]} samples, expected exactly {self.frame_length}")
         pan = float(pan_deg)
         if not math.isfinite(pan):
             raise InputError(f"pan_deg must be finite, got {pan_deg!r}")
-        power, energy = self._att._frame_power(np.ascontiguousarray(frame))
+        power, e_bands = self._att._frame_power_bands(np.ascontiguousarray(frame))
         if t is None:
             t = (self._n + 0.5) * self.frame_s
-        return self._step(power, energy, pan, float(t))
+        if self.readout == "explain":
+            return self._step_explain(power, e_bands, pan, float(t), detect=bool(detect))
+        return self._step(power, 0.5 * float(e_bands.sum()), pan, float(t))
+
+    def _world_units(self, power: np.ndarray, pan: float) -> tuple[np.ndarray, np.ndarray]:
+        """Each band's normalised salience on world azimuths (bands, 360) and its beam power (bands,)."""
+        p = self._att.beams.on_grid(power)
+        top = p.max(axis=-1)
+        sal = (p / np.where(top > 0, top, 1.0)[:, None]) ** self.exponent
+        if self._pan_key != pan:
+            self._to_world(np.zeros(self.front_grid_deg.size), pan)  # refreshes the ego front angles
+        g = self.front_grid_deg
+        pos = (self._ego_front - g[0]) / (g[1] - g[0])
+        i0 = np.clip(np.floor(pos).astype(np.int64), 0, g.size - 2)
+        frac = pos - i0
+        return sal[:, i0] * (1.0 - frac) + sal[:, i0 + 1] * frac, top
+
+    def _step_explain(self, power, e_bands: np.ndarray, pan: float, t: float, *, detect: bool = True) -> SourceFrame:
+        sal, top = self._world_units(power, pan)
+        voted = np.ones(top.size, bool)
+        if self.onset_db is not None and self._prev_e is not None:
+            voted = 10.0 * np.log10((e_bands + 1e-30) / (self._prev_e + 1e-30)) >= self.onset_db
+        self._prev_e = e_bands.copy()
+        self._units.append((sal, top, voted))
+        sals = np.stack([u[0] for u in self._units])  # (frames, bands, 360)
+        tops = np.stack([u[1] for u in self._units])
+        keep = np.stack([u[2] for u in self._units])
+        if self.band_gate > 0:
+            keep = keep & (tops >= np.quantile(tops, self.band_gate, axis=0, keepdims=True))
+        units = sals[keep]
+        m = units.mean(axis=0) if units.shape[0] else np.zeros(MAP_AZIMUTH_DEG.size)
+        energy = 0.5 * float(e_bands.sum())
+        e_db = float(10.0 * np.log10(energy + 1e-30))
+        active, self._floor_db = speech_activity(e_db, self._floor_db, threshold_db=self.activity_threshold_db,
+                                                 rise_db=FLOOR_RISE_DB * self.frame_s / (FRAME_MS / 1000.0))
+        self._act.append(active)
+        self._n += 1
+        peaks = _explain_world(units, pan, explained=self.explained, threshold=self.threshold,
+                               min_separation_deg=self.min_separation_deg,
+                               max_sources=self.max_sources) if units.shape[0] and detect else []
+        return SourceFrame(t=t, pan_deg=pan, map=m, peaks=tuple(peaks), active=any(self._act), energy_db=e_db)
 
     def _step(self, power, energy: float, pan: float, t: float) -> SourceFrame:
         w = self._to_world(self.frame_curve(power), pan)
@@ -539,6 +617,46 @@ def explain_away(salience, grid_deg, *, explained: float = EXPLAIN_SALIENCE, thr
             out.append(Peak(az, az, float(sc), float(m[i] / sal.shape[0])))
         alive &= ~took
         blocked |= np.abs(grid - grid[i]) < min_separation_deg
+    return out
+
+
+def _explain_world(sal: np.ndarray, pan: float, *, explained: float, threshold: float, min_separation_deg: float,
+                   max_sources: int) -> list[Peak]:
+    """:func:`explain_away` on world azimuths (:data:`~.attention.MAP_AZIMUTH_DEG`, circular) with the
+    front/back rule of :func:`find_sources`: of a maximum behind the head nearly tied with its front
+    mirror image (a still head hears both alike), the front one is taken; both images of a source
+    are then blocked. ``sal``: (units, 360) world-frame normalised saliences (each band-frame's
+    front curve and its mirror image)."""
+    n_bins = MAP_AZIMUTH_DEG.size
+    alive = np.ones(sal.shape[0], bool)
+    blocked = np.zeros(n_bins, bool)
+    first = None
+    out: list[Peak] = []
+    while len(out) < max_sources and alive.any():
+        m = sal[alive].sum(axis=0)
+        i = int(np.argmax(np.where(blocked, -1.0, m)))
+        if blocked[i] or m[i] <= 0.0:
+            break
+        ego = float(wrap_deg(MAP_AZIMUTH_DEG[i] - pan))
+        if abs(ego) > 90.0:
+            c = int(round(float(wrap_deg(float(mirror_to_front(ego)) + pan)))) + 180
+            near = np.arange(c - 2, c + 3) % n_bins
+            j = int(near[np.argmax(np.where(blocked[near], -1.0, m[near]))])
+            if not blocked[j] and m[j] >= m[i] * (1.0 - MIRROR_REL_TOL):
+                i, ego = j, float(wrap_deg(MAP_AZIMUTH_DEG[j] - pan))
+        took = alive & (sal[:, i] >= explained)
+        n = int(took.sum())
+        if n == 0:
+            break
+        first = n if first is None else first
+        world = float(wrap_deg(MAP_AZIMUTH_DEG[i] + _refine(m, i)))
+        sc = n / first
+        if sc >= threshold:
+            out.append(Peak(world, float(wrap_deg(world - pan)), float(sc), float(m[i] / sal.shape[0])))
+        alive &= ~took
+        mirror = float(wrap_deg((180.0 - ego if ego >= 0 else -180.0 - ego) + pan))
+        for a in (float(MAP_AZIMUTH_DEG[i]), mirror):
+            blocked |= np.abs(wrap_deg(MAP_AZIMUTH_DEG - a)) < max(min_separation_deg, 0.5)
     return out
 
 

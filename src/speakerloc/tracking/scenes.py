@@ -19,7 +19,7 @@ import numpy as np
 from scipy import signal
 
 from ..audio.attention import BayesianAzimuthMap
-from ..audio.multisource import TRACKING_THRESHOLD, MultiSourceMap
+from ..audio.multisource import TRACKING_EXPLAIN_THRESHOLD, TRACKING_THRESHOLD, MultiSourceMap
 from ..audio.render import diffuse_noise, mix_at_snr
 from ..errors import InputError
 from .metrics import identity_switches, ospa
@@ -149,7 +149,7 @@ class TrackingRun:
 
 def track_audio(y, sr: int, pan_at, *, head_model=None, method: str = "multi", n_bands: int = 32,
                 step_s: float = 0.1, tracker: TalkerTracker | None = None, threshold: float | None = None,
-                keep_map: bool = False, progress=None) -> TrackingRun:
+                keep_map: bool = False, progress=None, readout: str = "explain") -> TrackingRun:
     """Run the tracker over a binaural signal heard by a (possibly turning) head.
 
     Parameters
@@ -163,19 +163,26 @@ def track_audio(y, sr: int, pan_at, *, head_model=None, method: str = "multi", n
     step_s : float
         The tracker is updated every ``step_s`` seconds with the detections of that instant.
     threshold : float, optional
-        Peak threshold of the mixture map; default
-        :data:`~speakerloc.audio.multisource.TRACKING_THRESHOLD` (the false-alarm-calibrated one).
+        Detection threshold of the mixture map; default
+        :data:`~speakerloc.audio.multisource.TRACKING_EXPLAIN_THRESHOLD` (``"explain"``) or
+        :data:`~speakerloc.audio.multisource.TRACKING_THRESHOLD` (``"map"``, the false-alarm-calibrated one).
     keep_map : bool
         Keep the map at every update (for figures).
     progress : callable, optional
         ``progress(done, total)`` in frames.
+    readout : {"explain", "map"}
+        The mixture map's read-out (:class:`~speakerloc.audio.multisource.MultiSourceMap`): the
+        window's sources explained away one at a time (the segment read-out's, on world azimuths),
+        or its peaks by relative height.
     """
 
     tr = tracker if tracker is not None else TalkerTracker()
     tr.reset()
     if method == "multi":
-        ms = MultiSourceMap(sr, head_model=head_model, n_bands=n_bands, window_s=0.3,
-                            threshold=TRACKING_THRESHOLD if threshold is None else threshold)
+        if threshold is None:
+            threshold = TRACKING_EXPLAIN_THRESHOLD if readout == "explain" else TRACKING_THRESHOLD
+        ms = MultiSourceMap(sr, head_model=head_model, n_bands=n_bands, window_s=0.3, readout=readout,
+                            threshold=threshold)
     elif method == "single-max":
         ms = BayesianAzimuthMap(sr, head_model=head_model, n_bands=n_bands)
     else:
@@ -188,10 +195,14 @@ def track_audio(y, sr: int, pan_at, *, head_model=None, method: str = "multi", n
     for j in range(n_frames):
         tc = (j + 0.5) * frame_n / sr
         pan = float(pan_at(tc))
-        f = ms.update(y[:, j * frame_n : (j + 1) * frame_n], pan, t=tc)
+        due = tc + 1e-9 >= next_t
+        if method == "multi":  # the detections are read at the tracker's updates only
+            f = ms.update(y[:, j * frame_n : (j + 1) * frame_n], pan, t=tc, detect=due)
+        else:
+            f = ms.update(y[:, j * frame_n : (j + 1) * frame_n], pan, t=tc)
         if progress is not None and (j % 50 == 0 or j + 1 == n_frames):
             progress(j + 1, n_frames)
-        if tc + 1e-9 < next_t:
+        if not due:
             continue
         next_t += step_s
         if method == "multi":
@@ -209,7 +220,7 @@ def track_audio(y, sr: int, pan_at, *, head_model=None, method: str = "multi", n
 
 def track_scene(y, sr: int, scene: Scene, *, head_model, method: str = "multi", n_bands: int = 32,
                 step_s: float = 0.1, tracker: TalkerTracker | None = None, threshold: float | None = None,
-                hold_s: float = 0.5):
+                hold_s: float = 0.5, readout: str = "explain"):
     """Run a tracker over a rendered :class:`Scene` (:func:`track_audio` with the scene's pan).
 
     Returns
@@ -218,7 +229,7 @@ def track_scene(y, sr: int, scene: Scene, *, head_model, method: str = "multi", 
         The tracks updated within the last ``hold_s`` seconds (for scoring).
     """
     run = track_audio(y, sr, scene.pan_at, head_model=head_model, method=method, n_bands=n_bands,
-                      step_s=step_s, tracker=tracker, threshold=threshold)
+                      step_s=step_s, tracker=tracker, threshold=threshold, readout=readout)
     return [(tc, [(k.id, k.azimuth_world) for k in tracks if tc - k.t_last <= hold_s])
             for tc, _, tracks in run.history]
 
