@@ -100,3 +100,14 @@ def test_explain_away_takes_a_sources_band_frames_with_it_and_rejects_bad_input(
         explain_away(np.array(units), grid, explained=0.0)
     with pytest.raises(InputError, match="readout"):
         localise_sources(np.zeros((2, 4800)), SR, readout="peaks")
+
+
+def test_streaming_explain_readout_rejects_bad_options():
+    from speakerloc.audio.multisource import MultiSourceMap
+
+    with pytest.raises(InputError, match="readout"):
+        MultiSourceMap(16_000, readout="peaks")
+    with pytest.raises(InputError, match="onset_db"):
+        MultiSourceMap(16_000, readout="explain", onset_db=float("nan"))
+    with pytest.raises(InputError, match="explained"):
+        MultiSourceMap(16_000, readout="explain", explained=1.5)

@@ -18,7 +18,9 @@ front one when they nearly tie, as a still head hears them: the camera can check
 
 Detections: the peaks of the window's map whose *relative height*
 ``(peak - median) / (max - median)`` reaches a threshold, at least ``min_separation_deg`` apart
-(the streaming map). The still-head segment read-out :func:`localise_sources` leaves each band's
+(the streaming map's ``readout="map"``; its ``readout="explain"``, which the tracker uses, reads
+the window's band-frames as the segment read-out below does, on world azimuths with the
+front/back rule). The still-head segment read-out :func:`localise_sources` leaves each band's
 quieter band-frames and its decaying ones out (:data:`BAND_GATE`, :data:`ONSET_DB`: the
 reverberant tail), and by default finds the sources one at a time, *explaining away* each one's
 band-frames before looking for the next (:func:`explain_away`, :data:`SEGMENT_READOUT`): a
@@ -123,8 +125,8 @@ EXPLAIN_SALIENCE = 0.7
 ONSET_DB = 0.0
 #: Detection threshold of the ``"explain"`` read-out's score (a source's share of the band-frames,
 #: over the first source's): ``benchmarks/multi.py``'s calibration to 10 % of one-talker NH898
-#: segments with a false peak (30 mixtures per cell: 0.28).
-EXPLAIN_THRESHOLD = 0.28
+#: segments with a false peak (60 segments: 0.285).
+EXPLAIN_THRESHOLD = 0.285
 #: Front/back peaks within this angle (deg) of each other's mirror image are one pair.
 MIRROR_TOL_DEG = 6.0
 #: A back peak beats its front mirror only when it is this much higher (relative).

@@ -32,7 +32,7 @@ import math
 import numpy as np
 
 from ..angles import angle_diff_deg, wrap_deg
-from ..audio.multisource import DEFAULT_THRESHOLD, MultiSourceMap
+from ..audio.multisource import TRACKING_EXPLAIN_THRESHOLD, MultiSourceMap
 from ..audio.streaming import StreamDecimator
 from ..config import ATTENTION, AttentionConfig, CameraConfig, HeadConfig
 from ..errors import InputError
@@ -78,7 +78,12 @@ class TrackController:
     update_s : float
         The tracker takes the map's peaks this often (s).
     threshold : float, optional
-        Peak threshold of the map (default :data:`~speakerloc.audio.multisource.DEFAULT_THRESHOLD`).
+        Detection threshold of the map (default: the read-out's,
+        :data:`~speakerloc.audio.multisource.TRACKING_EXPLAIN_THRESHOLD` for ``"explain"``, 0.7 for
+        ``"map"``).
+    readout : {"explain", "map"}
+        The mixture map's read-out (:class:`~speakerloc.audio.multisource.MultiSourceMap`): the
+        window's sources explained away one at a time, or its peaks by relative height.
     head_model : HeadModel, optional
         Default: the iCub free-field pair.
     limits : HeadConfig, optional
@@ -97,8 +102,8 @@ class TrackController:
 
     def __init__(self, *, pan_step_deg: float | None = None, attention: AttentionConfig | None = None,
                  attention_sr: int | None = None, n_bands: int | None = None,
-                 update_s: float = 0.1, threshold: float | None = 0.7, head_model=None, limits=None,
-                 tracker=None, keep_history: bool = False):
+                 update_s: float = 0.1, threshold: float | None = None, head_model=None, limits=None,
+                 tracker=None, keep_history: bool = False, readout: str = "explain"):
         if pan_step_deg is None:
             pan_step_deg = EnvConfig().pan_step_deg
         if not (math.isfinite(pan_step_deg) and pan_step_deg > 0):
@@ -111,7 +116,10 @@ class TrackController:
         self.attention_sr = self._fixed_sr or self.attention.sr
         self.n_bands = int(n_bands) if n_bands is not None else self.attention.n_bands
         self.update_s = float(update_s)
-        self.threshold = threshold
+        if readout not in ("explain", "map"):
+            raise InputError(f"readout must be 'explain' or 'map', got {readout!r}")
+        self.readout = readout
+        self.threshold = (TRACKING_EXPLAIN_THRESHOLD if readout == "explain" else 0.7) if threshold is None else threshold
         self.head_model = head_model
         self.limits = limits if limits is not None else HeadConfig()
         self.tracker = tracker if tracker is not None else TalkerTracker()
@@ -137,7 +145,8 @@ class TrackController:
         self._sr = sr
         self._dec = StreamDecimator(sr // self.attention_sr)
         self._ms = MultiSourceMap(self.attention_sr, head_model=self.head_model, n_bands=self.n_bands,
-                                  fmin=self.attention.fmin_hz, fmax=self.attention.fmax_hz, window_s=0.3, threshold=DEFAULT_THRESHOLD if self.threshold is None else self.threshold)
+                                  fmin=self.attention.fmin_hz, fmax=self.attention.fmax_hz, window_s=0.3, threshold=self.threshold,
+                                  readout=self.readout)
         self._buf = np.zeros((2, 0))
         self._buf_t0 = None
         self._next_update = -math.inf
@@ -166,8 +175,9 @@ class TrackController:
             tc = self._buf_t0 + 0.5 * n / self.attention_sr
             self._buf_t0 += n / self.attention_sr
             pan = float(np.interp(tc, tt, pp))
-            sf = self._ms.update(frame, pan, t=tc)
-            if tc >= self._next_update:
+            due = tc >= self._next_update
+            sf = self._ms.update(frame, pan, t=tc, detect=due)  # the detections are read at updates only
+            if due:
                 self._next_update = tc + self.update_s - 1e-9
                 dets = [p.azimuth_world for p in sf.peaks] if sf.active else []
                 tracks = self.tracker.update(tc, dets, pan_deg=pan)

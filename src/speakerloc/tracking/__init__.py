@@ -8,7 +8,9 @@ Stable API (what the attended-voice enhancement and the controllers steer with):
   ``tracks``, ``track(id)``, ``reset()``;
 - :func:`ospa`, :func:`identity_switches` (:mod:`.metrics`): tracking metrics.
 
-The per-frame detections come from :func:`speakerloc.audio.multisource.find_sources`.
+The per-frame detections come from the streaming mixture map,
+:class:`speakerloc.audio.multisource.MultiSourceMap` (``readout="explain"`` by default in
+:func:`.scenes.track_audio` and :class:`speakerloc.rl.tracks.TrackController`).
 """
 
 from .metrics import angular_distance, identity_switches, ospa

@@ -1,7 +1,7 @@
 """Talkers as tracks in the room's frame: a Kalman filter per track, gating, global nearest neighbour.
 
-Each frame brings a set of source hypotheses (world azimuths, from the peaks of the Bayesian map,
-:func:`speakerloc.audio.multisource.find_sources`). :class:`TalkerTracker` keeps one constant-velocity
+Each frame brings a set of source hypotheses (world azimuths, from the streaming mixture map,
+:class:`speakerloc.audio.multisource.MultiSourceMap`). :class:`TalkerTracker` keeps one constant-velocity
 Kalman filter per talker over the world azimuth (deg, deg/s), wrapped on the circle:
 
 - **predict** every frame (the process noise grows the track's uncertainty while it is silent, and
