@@ -22,10 +22,12 @@ Three tables (``--parts loc,track,turn``):
 - **track**: synthetic-from-real scenes (KEMAR, real speech, 10 dB noise): two or three talkers
   taking turns with overlaps, one walking, while the head turns; OSPA (c = 30°, p = 1) over time
   and identity switches per minute of :class:`speakerloc.tracking.TalkerTracker` fed with the
-  mixture map's peaks (at the false-alarm-calibrated threshold), beside the same tracker fed with
-  the single maximum of the Bayesian map.
+  mixture map's sources (the explain-away streaming read-out; and the peaks by height at the
+  false-alarm-calibrated threshold, the read-out before it), beside the same tracker fed with the
+  single maximum of the Bayesian map.
 - **turn**: median time to fixation and re-fixation of the track-driven controller
-  (:class:`speakerloc.rl.tracks.TrackController`) beside the shipped policy, the scripted
+  (:class:`speakerloc.rl.tracks.TrackController`, with the explain-away streaming read-out and with
+  the height read-out before it) beside the shipped policy, the scripted
   controller and the localiser bypass, on the same full-fidelity episodes
   (:func:`speakerloc.rl.evaluate.evaluate`).
 
@@ -399,7 +401,9 @@ def run_turn(console, episodes):
 
     pc = PolicyController()
     cfg = pc.env_config
-    ctl = {"tracks": TrackController(pan_step_deg=cfg.pan_step_deg), "policy": pc, "scripted": ScriptedController(),
+    ctl = {"tracks": TrackController(pan_step_deg=cfg.pan_step_deg),
+           "tracks, height read-out": TrackController(pan_step_deg=cfg.pan_step_deg, readout="map"),
+           "policy": pc, "scripted": ScriptedController(),
            "bypass": BypassController("model:icub", pan_step_deg=cfg.pan_step_deg)}
     res = evaluate(ctl, episodes=episodes, seed=0, fidelity="full", scenario="eval", env_config=cfg, keep_records=True)
     table = Table(title=f"turning to a talker: {episodes} full-fidelity episodes (seeds 0..{episodes - 1}, 'eval' scenario)")
