@@ -18,9 +18,15 @@ front one when they nearly tie, as a still head hears them: the camera can check
 
 Detections: the peaks of the window's map whose *relative height*
 ``(peak - median) / (max - median)`` reaches a threshold, at least ``min_separation_deg`` apart
-(the streaming map); the still-head segment read-out :func:`localise_sources` scores peaks by their
-*prominence* over the same span instead, and leaves each band's quieter band-frames out
-(:data:`SEGMENT_SCORE`, :data:`BAND_GATE`).
+(the streaming map's ``readout="map"``; its ``readout="explain"``, which the tracker uses, reads
+the window's band-frames as the segment read-out below does, on world azimuths with the
+front/back rule). The still-head segment read-out :func:`localise_sources` leaves each band's
+quieter band-frames and its decaying ones out (:data:`BAND_GATE`, :data:`ONSET_DB`: the
+reverberant tail), and by default finds the sources one at a time, *explaining away* each one's
+band-frames before looking for the next (:func:`explain_away`, :data:`SEGMENT_READOUT`): a
+talker's reflections, ITD aliases and phantoms are made of its own band-frames and go with it.
+Its score is a source's share of the band-frames over the first one's; the ``"map"`` read-out
+scores the one map's peaks by their *prominence* instead (:data:`SEGMENT_SCORE`).
 The threshold is calibrated on held-out data to a false-alarm rate (:func:`calibrate_threshold`;
 ``benchmarks/multi.py`` does it on one-talker frames of one head and reports on the others); the
 count of sources is never fixed.
@@ -55,8 +61,8 @@ from .io import validate_audio
 
 __all__ = [
     "Peak", "SourceFrame", "MultiSourceMap", "find_sources", "calibrate_threshold", "DEFAULT_THRESHOLD",
-    "TRACKING_THRESHOLD", "BAND_GATE", "SEGMENT_SCORE",
-    "localise_sources",
+    "TRACKING_THRESHOLD", "BAND_GATE", "SEGMENT_SCORE", "SEGMENT_READOUT", "EXPLAIN_SALIENCE", "ONSET_DB",
+    "EXPLAIN_THRESHOLD", "TRACKING_EXPLAIN_THRESHOLD", "explain_away", "localise_sources",
 ]
 
 #: Relative-height threshold of a detection: the best F1 of a sweep on MIT KEMAR mixtures of 1-3
@@ -69,6 +75,13 @@ DEFAULT_THRESHOLD = 0.45
 #: false-alarm rate on 16 one-talker NH898 segments (0.5 s, 10 dB); a false detection costs the
 #: tracker a false track, a missed frame only a coasting step, so it sits above the F1 optimum.
 TRACKING_THRESHOLD = 0.79
+#: The threshold the tracker takes with the ``"explain"`` streaming read-out (a source's share of
+#: the window's band-frames over the first one's): chosen on the first two ±80° scenes of each head
+#: of ``benchmarks/multi.py --parts track`` (KEMAR / NH898 mean OSPA and identity switches per
+#: minute; the height read-out at :data:`TRACKING_THRESHOLD`: 11.0° 4.5 / 11.0° 4.5): 0.3 9.7°
+#: 7.5 / 10.1° 4.5, 0.4 8.3° 4.5 / 9.1° 4.5, **0.5 8.0° 4.5 / 8.6° 3.0**, 0.6 8.0° 6.0 / 8.2° 4.5,
+#: 0.7 7.4° 6.0 / 7.7° 4.5; the ±120° scenes and the other three scenes were not looked at.
+TRACKING_EXPLAIN_THRESHOLD = 0.5
 #: Analysis frame (ms): short, so that one talker dominates a band-frame.
 MULTI_FRAME_MS = 20.0
 #: Default exponent of the normalised salience.
@@ -87,6 +100,33 @@ BAND_GATE = 0.5
 #: talker's peak is low but stands free. Chosen on NH898 alone (gated map, threshold re-calibrated
 #: to 10 % false peaks): F1 2 / 3 talkers 0.88 / 0.73 by height, 0.86 / **0.84** by prominence.
 SEGMENT_SCORE = "prominence"
+#: Segment read-out (:func:`localise_sources`): ``"explain"``, the peaks found one at a time, each
+#: one's band-frames taken out of the map before the next is looked for (:func:`explain_away`),
+#: or ``"map"``, the peaks of the one map of all band-frames (:func:`find_sources` with
+#: :data:`SEGMENT_SCORE`). In a room a talker's band-frames also vote for its reflections and, in
+#: the bands above the pair's spatial-aliasing limit, for its ITD's aliases, and two talkers in one
+#: band-frame for a phantom between them; these false peaks are made of the *same* band-frames as
+#: the talker's own peak, so explaining that peak away removes them, while a second talker's
+#: band-frames remain. Chosen on the tuning conditions (NH898 and an image-source room that is not
+#: the benchmark's: 4.5 x 5.5 x 2.7 m, head off-centre, talkers at 1.2 m, RT60 0.3 and 0.5 s;
+#: threshold calibrated on NH898 as the benchmark does): F1 for 2 / 3 talkers, tuning room RT60
+#: 0.3 s, 0.73 / 0.78 ("map") -> **0.89 / 0.81** ("explain", with :data:`ONSET_DB`); RT60 0.5 s
+#: 0.68 / 0.64 -> 0.74 / 0.66; NH898 0.86 / 0.83 -> 0.95 / 0.86.
+SEGMENT_READOUT = "explain"
+#: A band-frame is explained by a source when its normalised salience there reaches this
+#: (``(P(θ) / max P) ** exponent >= 0.7``: its beam power within ~11 % of its maximum). Tuning
+#: room RT60 0.3 s, 2 / 3 talkers: 0.6 0.88 / 0.80, **0.7 0.89 / 0.81**, 0.8 0.84 / 0.80.
+EXPLAIN_SALIENCE = 0.7
+#: Onset gate: only band-frames whose energy (both ears) is not below the previous frame's by more
+#: than this (dB) vote; a band's decaying frames hear the reverberant tail, its rising ones the
+#: direct sound first (precedence). Tuning room RT60 0.3 s, 2 / 3 talkers, "explain": no gate 0.83
+#: / 0.85 (but 0.71 with one talker: reflections pass as talkers), -1 dB 0.84 / 0.80, **0 dB 0.89
+#: / 0.81**, +1 dB 0.89 / 0.79.
+ONSET_DB = 0.0
+#: Detection threshold of the ``"explain"`` read-out's score (a source's share of the band-frames,
+#: over the first source's): ``benchmarks/multi.py``'s calibration to 10 % of one-talker NH898
+#: segments with a false peak (60 segments: 0.285).
+EXPLAIN_THRESHOLD = 0.285
 #: Front/back peaks within this angle (deg) of each other's mirror image are one pair.
 MIRROR_TOL_DEG = 6.0
 #: A back peak beats its front mirror only when it is this much higher (relative).
@@ -300,6 +340,14 @@ class MultiSourceMap:
         Peak detection (:func:`find_sources`).
     activity_threshold_db : float
         A frame is active when its energy exceeds the running noise floor by this much (dB).
+    readout : {"map", "explain"}
+        Detections from the window's map peaks by relative height (:func:`find_sources`), or the
+        sources of the window's band-frames explained away one at a time, on world azimuths, with
+        the band and onset gates of :func:`localise_sources` (``band_gate``, ``onset_db``,
+        ``explained``; the score is a source's share of band-frames over the first one's).
+    band_gate, onset_db, explained
+        The ``"explain"`` read-out's gates and salience (:data:`BAND_GATE` over the window's
+        frames of each band, :data:`ONSET_DB`, :data:`EXPLAIN_SALIENCE`); unused by ``"map"``.
 
     Examples
     --------
@@ -324,7 +372,23 @@ class MultiSourceMap:
         min_separation_deg: float = 15.0,
         max_sources: int = 6,
         activity_threshold_db: float = ACTIVITY_THRESHOLD_DB,
+        readout: str = "map",
+        band_gate: float = BAND_GATE,
+        onset_db: float | None = ONSET_DB,
+        explained: float = EXPLAIN_SALIENCE,
     ):
+        if readout not in ("map", "explain"):
+            raise InputError(f"readout must be 'map' or 'explain', got {readout!r}")
+        if not (isinstance(band_gate, (int, float)) and math.isfinite(band_gate) and 0.0 <= band_gate < 1.0):
+            raise InputError(f"band_gate must be in [0, 1), got {band_gate!r}")
+        if onset_db is not None and not (isinstance(onset_db, (int, float)) and math.isfinite(onset_db)):
+            raise InputError(f"onset_db must be a finite number (dB) or None, got {onset_db!r}")
+        if not (isinstance(explained, (int, float)) and math.isfinite(explained) and 0.0 < explained <= 1.0):
+            raise InputError(f"explained must be in (0, 1], got {explained!r}")
+        self.readout = readout
+        self.band_gate = float(band_gate)
+        self.onset_db = None if onset_db is None else float(onset_db)
+        self.explained = float(explained)
         # The Bayesian map's own front end (gammatone + beams, their state kept across frames).
         self._att = BayesianAzimuthMap(sr, head_model=head_model, n_bands=n_bands, fmin=fmin, fmax=fmax,
                                        frame_ms=frame_ms)
@@ -356,6 +420,8 @@ class MultiSourceMap:
         self._floor_db: float | None = None
         self._n = 0
         self._pan_key = None
+        self._units: deque = deque(maxlen=self.window_frames)  # "explain": per frame (sal, top, voted)
+        self._prev_e = None
 
     def frame_curve(self, power: np.ndarray) -> np.ndarray:
         """Mean over bands of the normalised salience ``(P / max P) ** exponent`` on the front grid.
@@ -380,18 +446,63 @@ class MultiSourceMap:
             self._ego_front = mirror_to_front(wrap_deg(MAP_AZIMUTH_DEG - pan))
         return np.interp(self._ego_front, self.front_grid_deg, curve)
 
-    def update(self, frame, pan_deg: float = 0.0, *, t: float | None = None) -> SourceFrame:
-        """Add one frame (2, frame_length) heard with the head at ``pan_deg`` (deg)."""
+    def update(self, frame, pan_deg: float = 0.0, *, t: float | None = None, detect: bool = True) -> SourceFrame:
+        """Add one frame (2, frame_length) heard with the head at ``pan_deg`` (deg).
+
+        ``detect=False`` skips the ``"explain"`` read-out's detections for this frame (its
+        ``peaks`` are empty; the stream is the same): a caller that reads them every few frames
+        only (the tracker) saves their cost.
+        """
         frame = validate_audio(frame, self.sr, channels=2, name="frame")
         if frame.shape[1] != self.frame_length:
             raise AudioInputError(f"frame has {frame.shape[1]} samples, expected exactly {self.frame_length}")
         pan = float(pan_deg)
         if not math.isfinite(pan):
             raise InputError(f"pan_deg must be finite, got {pan_deg!r}")
-        power, energy = self._att._frame_power(np.ascontiguousarray(frame))
+        power, e_bands = self._att._frame_power_bands(np.ascontiguousarray(frame))
         if t is None:
             t = (self._n + 0.5) * self.frame_s
-        return self._step(power, energy, pan, float(t))
+        if self.readout == "explain":
+            return self._step_explain(power, e_bands, pan, float(t), detect=bool(detect))
+        return self._step(power, 0.5 * float(e_bands.sum()), pan, float(t))
+
+    def _world_units(self, power: np.ndarray, pan: float) -> tuple[np.ndarray, np.ndarray]:
+        """Each band's normalised salience on world azimuths (bands, 360) and its beam power (bands,)."""
+        p = self._att.beams.on_grid(power)
+        top = p.max(axis=-1)
+        sal = (p / np.where(top > 0, top, 1.0)[:, None]) ** self.exponent
+        if self._pan_key != pan:
+            self._to_world(np.zeros(self.front_grid_deg.size), pan)  # refreshes the ego front angles
+        g = self.front_grid_deg
+        pos = (self._ego_front - g[0]) / (g[1] - g[0])
+        i0 = np.clip(np.floor(pos).astype(np.int64), 0, g.size - 2)
+        frac = pos - i0
+        return sal[:, i0] * (1.0 - frac) + sal[:, i0 + 1] * frac, top
+
+    def _step_explain(self, power, e_bands: np.ndarray, pan: float, t: float, *, detect: bool = True) -> SourceFrame:
+        sal, top = self._world_units(power, pan)
+        voted = np.ones(top.size, bool)
+        if self.onset_db is not None and self._prev_e is not None:
+            voted = 10.0 * np.log10((e_bands + 1e-30) / (self._prev_e + 1e-30)) >= self.onset_db
+        self._prev_e = e_bands.copy()
+        self._units.append((sal, top, voted))
+        sals = np.stack([u[0] for u in self._units])  # (frames, bands, 360)
+        tops = np.stack([u[1] for u in self._units])
+        keep = np.stack([u[2] for u in self._units])
+        if self.band_gate > 0:
+            keep = keep & (tops >= np.quantile(tops, self.band_gate, axis=0, keepdims=True))
+        units = sals[keep]
+        m = units.mean(axis=0) if units.shape[0] else np.zeros(MAP_AZIMUTH_DEG.size)
+        energy = 0.5 * float(e_bands.sum())
+        e_db = float(10.0 * np.log10(energy + 1e-30))
+        active, self._floor_db = speech_activity(e_db, self._floor_db, threshold_db=self.activity_threshold_db,
+                                                 rise_db=FLOOR_RISE_DB * self.frame_s / (FRAME_MS / 1000.0))
+        self._act.append(active)
+        self._n += 1
+        peaks = _explain_world(units, pan, explained=self.explained, threshold=self.threshold,
+                               min_separation_deg=self.min_separation_deg,
+                               max_sources=self.max_sources) if units.shape[0] and detect else []
+        return SourceFrame(t=t, pan_deg=pan, map=m, peaks=tuple(peaks), active=any(self._act), energy_db=e_db)
 
     def _step(self, power, energy: float, pan: float, t: float) -> SourceFrame:
         w = self._to_world(self.frame_curve(power), pan)
@@ -436,34 +547,170 @@ class MultiSourceMap:
         return out
 
 
-def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, threshold: float = DEFAULT_THRESHOLD,
+def explain_away(salience, grid_deg, *, explained: float = EXPLAIN_SALIENCE, threshold: float = 0.0,
+                 min_separation_deg: float = 15.0, max_sources: int = 6) -> list[Peak]:
+    """Sources of a set of band-frames found one at a time, each one's band-frames removed.
+
+    The map of the band-frames still unexplained (the sum of their normalised saliences) is read
+    for its maximum, at least ``min_separation_deg`` from the sources already found; the
+    band-frames whose salience there reaches ``explained`` are that source's, and leave the map
+    before the next maximum is looked for. A source's score is its count of band-frames over the
+    first source's: the first has 1; a reflection, an ITD alias or a phantom of a talker is left
+    with few band-frames once the talker's are gone, another talker keeps its own.
+
+    Parameters
+    ----------
+    salience : array_like, shape (units, G)
+        Normalised salience ``(P / max P) ** exponent`` (each row's maximum 1) of each band-frame
+        on the front grid ``grid_deg``.
+    grid_deg : array_like, shape (G,)
+        Ego azimuths (deg) of the grid, increasing.
+    explained : float
+        In (0, 1]: a band-frame is a source's when its salience there reaches this.
+    threshold : float
+        In [0, 1]: the sources whose score reaches it are returned.
+    min_separation_deg, max_sources
+        As in :func:`find_sources`.
+
+    Returns
+    -------
+    list of Peak
+        In the order found (score decreasing but for ties); ``azimuth_world = azimuth_ego`` (a
+        still head, front hemifield); ``height`` is the unexplained map's value at the source
+        over the band-frames' count.
+    """
+    sal = np.asarray(salience, dtype=np.float64)
+    grid = np.asarray(grid_deg, dtype=np.float64)
+    if sal.ndim != 2 or grid.ndim != 1 or sal.shape[1] != grid.size:
+        raise InputError(f"salience must have shape (units, {grid.size}), got {sal.shape}")
+    if not np.all(np.isfinite(sal)):
+        raise InputError("salience contains NaN or inf")
+    if not (np.isfinite(explained) and 0.0 < explained <= 1.0):
+        raise InputError(f"explained must be in (0, 1], got {explained!r}")
+    if not (np.isfinite(threshold) and 0.0 <= threshold <= 1.0):
+        raise InputError(f"threshold must be in [0, 1], got {threshold!r}")
+    if not (np.isfinite(min_separation_deg) and min_separation_deg >= 0):
+        raise InputError(f"min_separation_deg must be >= 0, got {min_separation_deg!r}")
+    if isinstance(max_sources, bool) or not isinstance(max_sources, (int, np.integer)) or max_sources < 1:
+        raise InputError(f"max_sources must be a positive integer, got {max_sources!r}")
+    mine = sal >= explained  # (units, G): which band-frames a source at each grid point explains
+    alive = np.ones(sal.shape[0], bool)
+    blocked = np.zeros(grid.size, bool)
+    first = None
+    out: list[Peak] = []
+    while len(out) < max_sources and alive.any():
+        m = sal[alive].sum(axis=0)
+        i = int(np.argmax(np.where(blocked, -1.0, m)))
+        if blocked[i] or m[i] <= 0.0:
+            break
+        took = alive & mine[:, i]
+        n = int(took.sum())
+        if n == 0:
+            break
+        first = n if first is None else first
+        az = float(grid[i])
+        if 0 < i < grid.size - 1:  # sub-grid position: a parabola through the neighbours
+            a, b, c = m[i - 1], m[i], m[i + 1]
+            den = a - 2.0 * b + c
+            if den < 0:
+                az += float(np.clip(0.5 * (a - c) / den, -0.5, 0.5)) * float(grid[i + 1] - grid[i])
+        sc = n / first
+        if sc >= threshold:
+            out.append(Peak(az, az, float(sc), float(m[i] / sal.shape[0])))
+        alive &= ~took
+        blocked |= np.abs(grid - grid[i]) < min_separation_deg
+    return out
+
+
+def _explain_world(sal: np.ndarray, pan: float, *, explained: float, threshold: float, min_separation_deg: float,
+                   max_sources: int) -> list[Peak]:
+    """:func:`explain_away` on world azimuths (:data:`~.attention.MAP_AZIMUTH_DEG`, circular) with the
+    front/back rule of :func:`find_sources`: of a maximum behind the head nearly tied with its front
+    mirror image (a still head hears both alike), the front one is taken; both images of a source
+    are then blocked. ``sal``: (units, 360) world-frame normalised saliences (each band-frame's
+    front curve and its mirror image)."""
+    n_bins = MAP_AZIMUTH_DEG.size
+    alive = np.ones(sal.shape[0], bool)
+    blocked = np.zeros(n_bins, bool)
+    first = None
+    out: list[Peak] = []
+    while len(out) < max_sources and alive.any():
+        m = sal[alive].sum(axis=0)
+        i = int(np.argmax(np.where(blocked, -1.0, m)))
+        if blocked[i] or m[i] <= 0.0:
+            break
+        ego = float(wrap_deg(MAP_AZIMUTH_DEG[i] - pan))
+        if abs(ego) > 90.0:
+            c = int(round(float(wrap_deg(float(mirror_to_front(ego)) + pan)))) + 180
+            near = np.arange(c - 2, c + 3) % n_bins
+            j = int(near[np.argmax(np.where(blocked[near], -1.0, m[near]))])
+            if not blocked[j] and m[j] >= m[i] * (1.0 - MIRROR_REL_TOL):
+                i, ego = j, float(wrap_deg(MAP_AZIMUTH_DEG[j] - pan))
+        took = alive & (sal[:, i] >= explained)
+        n = int(took.sum())
+        if n == 0:
+            break
+        first = n if first is None else first
+        world = float(wrap_deg(MAP_AZIMUTH_DEG[i] + _refine(m, i)))
+        sc = n / first
+        if sc >= threshold:
+            out.append(Peak(world, float(wrap_deg(world - pan)), float(sc), float(m[i] / sal.shape[0])))
+        alive &= ~took
+        mirror = float(wrap_deg((180.0 - ego if ego >= 0 else -180.0 - ego) + pan))
+        for a in (float(MAP_AZIMUTH_DEG[i]), mirror):
+            blocked |= np.abs(wrap_deg(MAP_AZIMUTH_DEG - a)) < max(min_separation_deg, 0.5)
+    return out
+
+
+def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, threshold: float | None = None,
                      n_bands: int = N_BANDS, exponent: float = EXPONENT, min_separation_deg: float = 15.0,
                      max_sources: int = 6, front_only: bool = True,
-                     band_gate: float = BAND_GATE, score: str = SEGMENT_SCORE) -> tuple[list[Peak], np.ndarray]:
+                     band_gate: float = BAND_GATE, score: str = SEGMENT_SCORE, readout: str = SEGMENT_READOUT,
+                     onset_db: float | None = ONSET_DB,
+                     explained: float = EXPLAIN_SALIENCE) -> tuple[list[Peak], np.ndarray]:
     """Source hypotheses of a still-head segment (e.g. 0.5 s): the mixture map over all its frames.
 
     Parameters
     ----------
     y : array_like, shape (2, samples)
     sr : int
+    threshold : float, optional
+        Detection threshold in [0, 1] on the read-out's score; default :data:`EXPLAIN_THRESHOLD`
+        (``"explain"``) or :data:`DEFAULT_THRESHOLD` (``"map"``).
     front_only : bool
-        Fold onto the front hemifield (a still head cannot tell front from back).
+        Fold onto the front hemifield (a still head cannot tell front from back). The
+        ``"explain"`` read-out works on the front grid: its sources are always front ones.
     band_gate : float
         In [0, 1): of each band, only the band-frames whose beam power reaches this quantile of the
         band's over the segment enter the map (:data:`BAND_GATE`; 0: every band-frame, the
         streaming :class:`MultiSourceMap`'s mean).
     score : {"prominence", "height"}
-        The peaks' score the threshold applies to (:func:`find_sources`, :data:`SEGMENT_SCORE`).
+        The ``"map"`` read-out's peak score (:func:`find_sources`, :data:`SEGMENT_SCORE`).
+    readout : {"explain", "map"}
+        Sources one at a time with their band-frames explained away (:func:`explain_away`), or
+        the peaks of the one map (:data:`SEGMENT_READOUT`).
+    onset_db : float or None
+        Only band-frames whose energy is not below the band's previous frame's by more than this
+        (dB) vote (:data:`ONSET_DB`; the first frame always does); ``None``: no onset gate.
+    explained : float
+        The ``"explain"`` read-out's :func:`explain_away` salience (:data:`EXPLAIN_SALIENCE`).
 
     Returns
     -------
     peaks : list of Peak
         Strongest first (ego = world: pan 0).
     map : ndarray, shape (360,)
+        The mean normalised salience of the band-frames that voted, on world azimuths.
     """
     y = validate_audio(y, sr, channels=2, name="audio")
     if not (isinstance(band_gate, (int, float)) and math.isfinite(band_gate) and 0.0 <= band_gate < 1.0):
         raise InputError(f"band_gate must be in [0, 1), got {band_gate!r}")
+    if readout not in ("explain", "map"):
+        raise InputError(f"readout must be 'explain' or 'map', got {readout!r}")
+    if onset_db is not None and not (isinstance(onset_db, (int, float)) and math.isfinite(onset_db)):
+        raise InputError(f"onset_db must be a finite number (dB) or None, got {onset_db!r}")
+    if threshold is None:
+        threshold = EXPLAIN_THRESHOLD if readout == "explain" else DEFAULT_THRESHOLD
     ms = MultiSourceMap(sr, head_model=head_model, n_bands=n_bands, exponent=exponent,
                         window_s=max(y.shape[1] / sr, MULTI_FRAME_MS / 1000.0), threshold=threshold,
                         min_separation_deg=min_separation_deg, max_sources=max_sources)
@@ -473,14 +720,23 @@ def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, thresho
         raise AudioInputError(f"audio has {y.shape[1]} samples, shorter than one frame of {n}")
     ms.reset()
     y = np.ascontiguousarray(y[:, : n_frames * n])
-    # per band-frame normalised salience on the front grid: (frames, bands, G)
-    p = np.stack([ms._att.beams.on_grid(ms._att._frame_power(y[:, j * n : (j + 1) * n])[0])
-                  for j in range(n_frames)])
+    # per band-frame normalised salience on the front grid: (frames, bands, G), and band energies
+    frames = [ms._att._frame_power_bands(y[:, j * n : (j + 1) * n]) for j in range(n_frames)]
+    p = np.stack([ms._att.beams.on_grid(pw) for pw, _ in frames])
     top = p.max(axis=-1)  # (frames, bands): the band-frame's beam power
     sal = (p / np.where(top > 0, top, 1.0)[..., None]) ** ms.exponent
     keep = top >= np.quantile(top, band_gate, axis=0, keepdims=True) if band_gate > 0 else np.ones_like(top, bool)
+    if onset_db is not None and n_frames > 1:
+        e = np.stack([eb for _, eb in frames])  # (frames, bands)
+        # decaying band-frames (the reverberant tail) do not vote; where both are 0 nothing decays
+        rise = 10.0 * np.log10((e[1:] + 1e-30) / (e[:-1] + 1e-30))
+        keep[1:] &= rise >= onset_db
     curve = (sal * keep[..., None]).sum(axis=(0, 1)) / max(int(keep.sum()), 1)
     world = ms._to_world(curve, 0.0)
-    peaks = find_sources(world, 0.0, threshold=threshold, min_separation_deg=min_separation_deg,
-                         max_sources=max_sources, front_only=front_only, score=score)
+    if readout == "explain":
+        peaks = explain_away(sal[keep], ms.front_grid_deg, explained=explained, threshold=threshold,
+                             min_separation_deg=min_separation_deg, max_sources=max_sources)
+    else:
+        peaks = find_sources(world, 0.0, threshold=threshold, min_separation_deg=min_separation_deg,
+                             max_sources=max_sources, front_only=front_only, score=score)
     return peaks, world
