@@ -154,6 +154,11 @@ class FeatureExtractor:
         self._cos, self._sin = np.cos(ph), np.sin(ph)  # (F, L)
         self._window = np.hanning(n_fft + 1)[:-1].astype(np.float32)
 
+    @property
+    def band_widths(self) -> np.ndarray:
+        """Each band's width (n_bands,): its triangular weights summed over the FFT bins."""
+        return self._wsum.copy()
+
     def _stft(self, x: np.ndarray) -> np.ndarray:
         """x (N, 2, n) float32 → (N, 2, frames, F_kept) complex64."""
         c = self.config

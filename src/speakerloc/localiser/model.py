@@ -10,6 +10,30 @@ where the data has them and spreads its mass over both mirror images where it do
 Network: a 1-D convolution stack over interaural lags with the frequency bands as channels (GCC
 pattern), a small dense layer for the per-band level/coherence cues, a shared trunk and two heads.
 
+Physical prior (``NetConfig.prior_itd_s`` set): the azimuth logits are the sum of a fixed-form
+physical term and the learned head,
+
+    logit(a) = κ · Σ_b softmax(β)_b gcc[b, τ(a)]  +  head(z)(a),
+
+i.e. the band-weighted GCC read at each azimuth class's interaural delay τ(a) under a head
+model (free field ``τ = D sin(a) / c`` for the iCub's bare pair; a GCC-PHAT posterior over
+azimuth; front and back images get the same delay, as they must), plus the network's residual. ``κ`` (sharpness) and the
+band weights ``β`` are two learned layers with ``n_bands + 1`` numbers; the head starts at zero,
+so an untrained network is that GCC-PHAT posterior. What the labels teach is then only the
+correction: the room's and the head's departures from the free-field delays, the bands to trust,
+the front/back side and the noise-robust shape of the peak. Where there are no labels (the robot
+rarely fixates talkers beyond ±70°) the soft-max loss's gradient on the residual is tiny (it is
+``posterior − target``, and a frontal sample's posterior puts little mass there) but always of
+one sign, and Adam, which scales steps by the gradient's typical size, would still drive those
+classes down until no lateral estimate survives (trained on ±40° of a dummy head, 64° error at
+60-90° against 44° for the network alone). Training therefore adds ``residual_l2 · mean(head²)``
+(:class:`~speakerloc.localiser.train.LocaliserTrainConfig`): the residual moves only where the
+labels pay for it, and the map beyond them stays the physical one (7° on that test).
+The prior needs only the head model's delays (from the microphone distance: the robot's
+geometry, not a label). It is only as right as that model: on a dummy head whose shadow makes
+the delays reach 0.73 ms at 90° where a bare pair 0.15 m apart has 0.44 ms, free-field delays
+leave every source beyond ~50° without a class that reads its lag (a spherical head fits it).
+
 A model may hold several such networks (``NetConfig.members``), trained side by side from
 different initialisations and batch orders; their posteriors are averaged. With a thousand or two
 self-labels one network's azimuth map wobbles by a degree or two from direction to direction
@@ -50,6 +74,12 @@ class NetConfig:
     el_max_deg: float = 90.0
     el_step_deg: float = 5.0
     members: int = 1
+    # the physical prior (module docstring): the head model's interaural delay (s) of each
+    # azimuth class and the lag grid's half-width (s, the features' max_itd_s). None: no prior
+    # (the layout of every model file written before it)
+    prior_itd_s: tuple[float, ...] | None = None
+    prior_max_lag_s: float = 1.0e-3
+    prior_gain: float = 20.0  # κ's starting value: the prior's sharpness before training
 
     @property
     def n_elevation(self) -> int:
@@ -65,11 +95,20 @@ class NetConfig:
         return self.el_min_deg + np.arange(self.n_elevation) * self.el_step_deg
 
     def to_dict(self) -> dict:
-        return {**asdict(self), "conv_channels": list(self.conv_channels)}
+        d = {**asdict(self), "conv_channels": list(self.conv_channels)}
+        if self.prior_itd_s is not None:
+            d["prior_itd_s"] = [float(v) for v in self.prior_itd_s]
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> NetConfig:
-        return cls(**{**d, "conv_channels": tuple(d["conv_channels"])})
+        d = {**d, "conv_channels": tuple(d["conv_channels"])}
+        if d.get("prior_itd_s") is not None:
+            if len(d["prior_itd_s"]) != d.get("n_azimuth", cls.n_azimuth):
+                raise ValueError(f"prior_itd_s has {len(d['prior_itd_s'])} delays for "
+                                 f"{d.get('n_azimuth', cls.n_azimuth)} azimuth classes")
+            d["prior_itd_s"] = tuple(float(v) for v in d["prior_itd_s"])
+        return cls(**d)
 
     def member(self) -> NetConfig:
         """The config of one member network."""
@@ -98,6 +137,14 @@ class LocaliserNet(nn.Module):
         )
         self.az_head = nn.Linear(cfg.hidden, cfg.n_azimuth)
         self.el_head = nn.Linear(cfg.hidden, cfg.n_elevation)
+        if cfg.prior_itd_s is not None:
+            # the residual starts at zero: before training the azimuth posterior is the prior's
+            nn.init.zeros_(self.az_head.weight)
+            nn.init.zeros_(self.az_head.bias)
+            self.prior_band_logits = nn.Parameter(torch.zeros(cfg.n_bands))
+            self.prior_log_gain = nn.Parameter(torch.tensor(float(np.log(cfg.prior_gain))))
+            # not saved: it follows from the config (linear interpolation of the lag grid at τ(a))
+            self.register_buffer("prior_interp", torch.from_numpy(prior_interpolation(cfg)), persistent=False)
         # Standardisation of the cues, fitted on the training split and saved with the weights.
         self.register_buffer("cue_mean", torch.zeros(1, N_CUES, cfg.n_bands))
         self.register_buffer("cue_std", torch.ones(1, N_CUES, cfg.n_bands))
@@ -106,7 +153,16 @@ class LocaliserNet(nn.Module):
         cues = (cues - self.cue_mean) / self.cue_std
         h = self.conv(gcc).flatten(1)
         z = self.trunk(torch.cat([h, self.cue(cues.flatten(1))], dim=1))
-        return self.az_head(z), self.el_head(z)
+        az = self.az_head(z)
+        if self.cfg.prior_itd_s is not None:
+            self.residual = az  # kept for the training loss, which penalises its size
+            az = az + self.prior_logits(gcc)
+        return az, self.el_head(z)
+
+    def prior_logits(self, gcc: torch.Tensor) -> torch.Tensor:
+        """The physical term (N, n_azimuth): κ · band-weighted GCC at each class's delay τ(a)."""
+        w = torch.softmax(self.prior_band_logits, 0)
+        return torch.exp(self.prior_log_gain) * (torch.einsum("nbl,b->nl", gcc, w) @ self.prior_interp)
 
     def n_params(self) -> int:
         return sum(p.numel() for p in self.parameters())
@@ -117,6 +173,11 @@ class LocaliserNet(nn.Module):
     def set_cue_standardisation(self, mean: torch.Tensor, std: torch.Tensor) -> None:
         self.cue_mean.copy_(mean)
         self.cue_std.copy_(std)
+
+    def set_prior_band_weights(self, weights) -> None:
+        """Start the prior's band weights at ``weights`` (n_bands, > 0; normalised by the softmax)."""
+        with torch.no_grad():
+            self.prior_band_logits.copy_(torch.log(torch.as_tensor(weights, dtype=torch.float32)))
 
 
 class LocaliserEnsemble(nn.Module):
@@ -149,6 +210,10 @@ class LocaliserEnsemble(nn.Module):
             m.cue_mean.copy_(mean)
             m.cue_std.copy_(std)
 
+    def set_prior_band_weights(self, weights) -> None:
+        for m in self.members:
+            m.set_prior_band_weights(weights)
+
     def n_params(self) -> int:
         return sum(p.numel() for p in self.parameters())
 
@@ -157,6 +222,20 @@ def build_net(cfg: NetConfig) -> LocaliserNet | LocaliserEnsemble:
     """One :class:`LocaliserNet` (``members == 1``, the layout of version-1 model files) or a
     :class:`LocaliserEnsemble`."""
     return LocaliserNet(cfg) if cfg.members == 1 else LocaliserEnsemble(cfg)
+
+
+def prior_interpolation(cfg: NetConfig) -> np.ndarray:
+    """(n_lags, n_azimuth) float32: column ``a`` reads a lag curve linearly at azimuth class
+    ``a``'s delay ``cfg.prior_itd_s[a]`` (clipped to the lag grid)."""
+    tau = np.asarray(cfg.prior_itd_s, dtype=np.float64)
+    pos = np.clip((tau + cfg.prior_max_lag_s) / (2 * cfg.prior_max_lag_s) * (cfg.n_lags - 1), 0, cfg.n_lags - 1)
+    lo = np.minimum(np.floor(pos).astype(int), cfg.n_lags - 2)
+    frac = pos - lo
+    m = np.zeros((cfg.n_lags, cfg.n_azimuth), np.float32)
+    cols = np.arange(cfg.n_azimuth)
+    m[lo, cols] = 1 - frac
+    m[lo + 1, cols] += frac
+    return m
 
 
 def azimuth_target(azimuth_deg, cfg: NetConfig, sigma_deg: float) -> np.ndarray:

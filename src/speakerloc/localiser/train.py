@@ -40,6 +40,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from ..angles import mirror_to_front, wrap_deg
 from ..atomic import write_bytes, write_text
+from ..audio.headmodel import FreeFieldHead, SphericalHead
 from ..data import portable_path
 from ..dataset import Dataset
 from ..errors import InputError
@@ -110,6 +111,15 @@ class LocaliserTrainConfig:
     hidden: int = 128
     dropout: float = 0.1
     members: int = 1  # networks trained side by side (own init and batch order), posteriors averaged
+    # the physical prior (speakerloc.localiser.model): the azimuth logits are the band-weighted GCC
+    # read at each class's delay under itd_prior_head ("free-field": D sin(a) / c; "spherical":
+    # Woodworth's sphere of radius D / 2; D = the dataset's microphone distance) plus the learned
+    # residual, so directions without labels keep the physical map. False: the network alone
+    itd_prior: bool = False
+    itd_prior_head: str = "free-field"
+    # with itd_prior: weight of the residual's mean square in the loss (model docstring: without
+    # it the classes no label reaches are pushed down and the prior's map there is lost)
+    residual_l2: float = 0.1
     el_min_deg: float = -90.0
     el_max_deg: float = 90.0
     el_step_deg: float = 5.0
@@ -144,6 +154,7 @@ _RANGES = (
     ("fmin_hz", 0.0, 1e5, True), ("fmax_hz", 0.0, 1e5, False), ("max_itd_s", 0.0, 0.01, False),
     ("dropout", 0.0, 1.0, True), ("aug_max_correlation", 0.0, 1.0, True),
     ("balance_bin_deg", 0.0, 180.0, False), ("balance_max_weight", 1.0, 1e3, True),
+    ("residual_l2", 0.0, 1e3, True),
 )
 
 
@@ -184,12 +195,41 @@ def check_config(cfg: LocaliserTrainConfig) -> None:
     if cfg.clean_deg is not None and not (isinstance(cfg.clean_deg, (int, float)) and math.isfinite(cfg.clean_deg)
                                           and cfg.clean_deg > 0):
         bad("clean_deg", cfg.clean_deg, "> 0 degrees, finite (or None: no cleaning)")
+    if not isinstance(cfg.itd_prior, bool):
+        bad("itd_prior", cfg.itd_prior, "True or False")
+    if cfg.itd_prior_head not in PRIOR_HEADS:
+        bad("itd_prior_head", cfg.itd_prior_head, f"one of {list(PRIOR_HEADS)}")
     if isinstance(cfg.mute_cues, str) or not all(c in CUE_ROWS for c in cfg.mute_cues):
         bad("mute_cues", cfg.mute_cues, f"a list of cue names out of {sorted(CUE_ROWS)}")
     for name in ("aug_snr_db", "aug_gain_db"):
         v = getattr(cfg, name)
         if len(v) != 2 or not all(isinstance(x, (int, float)) and math.isfinite(x) for x in v) or v[0] > v[1]:
             bad(name, v, "a (low, high) pair of finite dB values with low <= high")
+
+
+#: the head models of the physical prior (``itd_prior_head``), built from the microphone distance
+PRIOR_HEADS = ("free-field", "spherical")
+
+
+def prior_delays(cfg: LocaliserTrainConfig, mic_distance_m: float, azimuth_deg) -> tuple[float, ...]:
+    """The prior's interaural delay (s) at each azimuth class under ``cfg.itd_prior_head``.
+
+    Raises
+    ------
+    InputError
+        An unknown head model, or delays beyond the lag grid (``max_itd_s``).
+    """
+    if cfg.itd_prior_head == "free-field":
+        head = FreeFieldHead(mic_distance_m)
+    elif cfg.itd_prior_head == "spherical":
+        head = SphericalHead(mic_distance_m / 2)
+    else:
+        raise InputError(f"itd_prior_head must be one of {list(PRIOR_HEADS)}, got {cfg.itd_prior_head!r}")
+    if head.max_itd > cfg.max_itd_s:
+        raise InputError(f"itd_prior: the {cfg.itd_prior_head} head's largest delay ({head.max_itd * 1e3:.2f} ms, "
+                         f"ears {mic_distance_m} m apart) is beyond the lag grid's max_itd_s "
+                         f"({cfg.max_itd_s * 1e3:.2f} ms); raise max_itd_s")
+    return tuple(float(v) for v in head.itd(np.asarray(azimuth_deg, dtype=np.float64)))
 
 
 def augment(x: np.ndarray, rng: np.random.Generator, cfg: LocaliserTrainConfig) -> np.ndarray:
@@ -288,13 +328,16 @@ def train(cfg: LocaliserTrainConfig) -> TrainResult:
     n_val = max(1, int(round(n * cfg.val_fraction)))
     if n - n_val < 8:
         raise InputError(f"dataset {cfg.dataset} has {n} samples; need at least {8 + n_val} to train and validate")
+    prior_itd = prior_delays(cfg, meta.mic_distance_m, NetConfig().azimuth_grid) if cfg.itd_prior else None
     fcfg = FeatureConfig(sr=meta.sr, frame_s=cfg.frame_s, n_bands=cfg.n_bands, fmin_hz=cfg.fmin_hz,
                          fmax_hz=min(cfg.fmax_hz, 0.45 * meta.sr), max_itd_s=cfg.max_itd_s,
                          n_lags=cfg.n_lags)
     ncfg = NetConfig(n_bands=cfg.n_bands, n_lags=cfg.n_lags, conv_channels=tuple(cfg.conv_channels),
                      cue_hidden=cfg.cue_hidden, hidden=cfg.hidden, dropout=cfg.dropout,
                      el_min_deg=cfg.el_min_deg, el_max_deg=cfg.el_max_deg, el_step_deg=cfg.el_step_deg,
-                     members=cfg.members)
+                     members=cfg.members,
+                     prior_itd_s=prior_itd,
+                     prior_max_lag_s=fcfg.max_itd_s)
     fx = FeatureExtractor(fcfg)
 
     # 3. features (with augmentation), once; then the split by collection order
@@ -338,6 +381,11 @@ def train(cfg: LocaliserTrainConfig) -> TrainResult:
         for name in cfg.mute_cues:
             std[:, CUE_ROWS[name]] = _MUTED_STD
         net.set_cue_standardisation(tr[1].mean(0, keepdim=True), std)
+        if cfg.itd_prior:
+            # each band in proportion to its width (its weight mass over the FFT bins): every
+            # Hz counts alike, as in a full-band GCC-PHAT, not every ERB band alike (the narrow
+            # low bands would blunt the peak)
+            net.set_prior_band_weights(fx.band_widths)
         opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         steps_per_epoch = int(np.ceil(tr[0].shape[0] / cfg.batch_size))
         sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr, epochs=cfg.epochs,
@@ -360,6 +408,8 @@ def train(cfg: LocaliserTrainConfig) -> TrainResult:
                     for m, perm in zip(members, perms, strict=True):
                         b = perm[s : s + cfg.batch_size]
                         loss = loss + loss_fn(m(tr[0][b], tr[1][b]), tr[2][b], tr[3][b], tr[4][b])
+                        if cfg.itd_prior and cfg.residual_l2 > 0:
+                            loss = loss + cfg.residual_l2 * m.residual.square().mean()
                     loss = loss / len(members)
                     opt.zero_grad()
                     loss.backward()

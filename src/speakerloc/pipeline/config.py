@@ -63,7 +63,14 @@ class DemoConfig:
     # error is lowest after 2-5 epochs); localiser_members networks on a short schedule average
     # their posteriors. On the default run's 333 labels these took the localiser from 16.2 deg
     # (-90..90) / 8.7 deg (labelled range) to 12.3 / 5.7 (GCC-PHAT 8.0 / 4.1), each adding about
-    # a degree over -90..90; it still loses to GCC-PHAT, mostly at |azimuth| >= 70 deg
+    # a degree over -90..90; it still lost to GCC-PHAT, mostly at |azimuth| >= 70 deg.
+    # localiser_itd_prior=True adds the physical prior (speakerloc.localiser.model): the azimuth
+    # logits are the GCC read at each direction's free-field delay (D = the pair's 0.145 m) plus
+    # the network's residual, which starts at zero, so directions without labels keep the
+    # physical map. On the saved seed-0 / seed-1 collections it took the localiser from 14.1 / 13.6
+    # deg (-90..90) and 8.0 / 6.2 (labelled range) to 4.9 / 5.3 and 3.2 / 3.2 (GCC-PHAT 8.0 / 8.2
+    # and 4.2 / 4.3); the prior alone with its 33 learnt numbers (no residual) gave 5.9 / 3.5 on seed 0
+    localiser_itd_prior: bool = True
     localiser_epochs: int = 6
     localiser_time_limit_s: float | None = 120.0
     localiser_mirror: bool = True

@@ -56,7 +56,8 @@ def stage_localiser(cfg: DemoConfig, out: Path, ctx: RunContext) -> StageResult:
         dataset=str(train_ds), out=str(model_path), epochs=cfg.localiser_epochs, seed=cfg.seed,
         time_limit_s=cfg.localiser_time_limit_s, progress=False, augment_copies=cfg.localiser_augment_copies,
         sigma_az_deg=cfg.localiser_sigma_az_deg, balance_azimuth=cfg.localiser_balance,
-        mute_cues=tuple(cfg.localiser_mute_cues), members=cfg.localiser_members, command=f"speakerloc demo ({cfg.preset} preset)"))
+        mute_cues=tuple(cfg.localiser_mute_cues), members=cfg.localiser_members,
+        itd_prior=cfg.localiser_itd_prior, command=f"speakerloc demo ({cfg.preset} preset)"))
     upd(1)
     loc = DeepLocaliser.load(model_path)
     # held-out voices: speech recordings never used in collection (only the clips' voices are)
