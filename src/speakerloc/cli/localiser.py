@@ -40,6 +40,12 @@ def train_localiser(
                                      "by more than this (deg)."),
     sigma_az: float = typer.Option(FromConfig(f"{_TRAIN}.sigma_az_deg"), "--sigma-az", min=0.5,
                                    help="Width (deg) of the Gaussian azimuth target."),
+    itd_prior: bool = typer.Option(False, "--itd-prior",
+                                   help="A physical prior: the network learns a residual over the GCC read at each "
+                                        "direction's head-model delay (from the dataset's microphone distance)."),
+    itd_prior_head: str = typer.Option(FromConfig(f"{_TRAIN}.itd_prior_head"), "--itd-prior-head",
+                                       help="Head model of --itd-prior: free-field (a bare pair) or spherical "
+                                            "(Woodworth; a head that shadows)."),
     val_fraction: float = typer.Option(FromConfig(f"{_TRAIN}.val_fraction"), "--val-fraction",
                                        help="Most recent share of samples kept for validation."),
     time_limit: float = typer.Option(FromConfig(f"{_TRAIN}.time_limit_s"), "--time-limit",
@@ -58,7 +64,7 @@ def train_localiser(
     check_writable(out, "--out")
     cfg = LocaliserTrainConfig(dataset=str(dataset), out=str(out), seed=seed, epochs=epochs, batch_size=batch_size,
                       lr=lr, augment_copies=augment_copies, members=members, sigma_az_deg=sigma_az,
-                      clean_deg=clean,
+                      clean_deg=clean, itd_prior=itd_prior, itd_prior_head=itd_prior_head,
                       val_fraction=val_fraction,
                       time_limit_s=time_limit, max_samples=max_samples, progress=not (quiet or as_json),
                       command="speakerloc " + " ".join(sys.argv[1:]))
