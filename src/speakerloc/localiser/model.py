@@ -17,9 +17,14 @@ physical term and the learned head,
 
 i.e. the band-weighted GCC read at each azimuth class's interaural delay τ(a) under a head
 model (free field ``τ = D sin(a) / c`` for the iCub's bare pair; a GCC-PHAT posterior over
-azimuth; front and back images get the same delay, as they must), plus the network's residual. ``κ`` (sharpness) and the
-band weights ``β`` are two learned layers with ``n_bands + 1`` numbers; the head starts at zero,
-so an untrained network is that GCC-PHAT posterior. What the labels teach is then only the
+azimuth; front and back images get the same delay, as they must), plus the network's residual.
+``κ`` (sharpness) and the band weights ``β`` are ``n_bands + 1`` learned numbers; training starts
+``β`` in proportion to the bands' widths (every Hz alike, as a full-band GCC-PHAT: with every ERB
+band alike the narrow low bands blunt the peak, and the demo's prior alone erred by 15.1° over
+−90…90° instead of 5.9°). The head starts at zero, so an untrained network is that GCC-PHAT
+posterior. In the demo's room (seed 0) the trained prior alone (residual zeroed) erred by 5.9° /
+3.5° (−90…90° / labelled range), prior and residual 5.1° / 3.0°, GCC-PHAT 8.0° / 4.2°, the
+network without the prior 14.1° / 8.0°. What the labels teach is then only the
 correction: the room's and the head's departures from the free-field delays, the bands to trust,
 the front/back side and the noise-robust shape of the peak. Where there are no labels (the robot
 rarely fixates talkers beyond ±70°) the soft-max loss's gradient on the residual is tiny (it is

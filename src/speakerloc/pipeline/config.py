@@ -66,10 +66,13 @@ class DemoConfig:
     # a degree over -90..90; it still lost to GCC-PHAT, mostly at |azimuth| >= 70 deg.
     # localiser_itd_prior=True adds the physical prior (speakerloc.localiser.model): the azimuth
     # logits are the GCC read at each direction's free-field delay (D = the pair's 0.145 m) plus
-    # the network's residual, which starts at zero, so directions without labels keep the
-    # physical map. On the saved seed-0 / seed-1 collections it took the localiser from 14.1 / 13.6
-    # deg (-90..90) and 8.0 / 6.2 (labelled range) to 4.9 / 5.3 and 3.2 / 3.2 (GCC-PHAT 8.0 / 8.2
-    # and 4.2 / 4.3); the prior alone with its 33 learnt numbers (no residual) gave 5.9 / 3.5 on seed 0
+    # the network's residual, which starts at zero and whose size is penalised, so directions
+    # without labels keep the physical map. Tuned on seed 0 alone: 14.1 -> 5.1 deg (-90..90) and
+    # 8.0 -> 3.0 (labelled range), GCC-PHAT 8.0 / 4.2. Held out: seed 1 13.6 -> 6.1 and 6.2 -> 3.2
+    # (GCC-PHAT 8.2 / 4.3), seed 2 13.6 -> 7.6 and 6.1 -> 3.7 (GCC-PHAT 8.7 / 4.7). The prior alone
+    # (residual zeroed) gave 5.9 / 3.5, 6.8 / 3.9, 6.6 / 3.9 on seeds 0, 1, 2. Without the residual penalty
+    # seed 0 gave 4.9 / 3.2, but labels within +-40 deg of a dummy head then lost every lateral
+    # direction (tests/test_localiser_prior.py)
     localiser_itd_prior: bool = True
     localiser_epochs: int = 6
     localiser_time_limit_s: float | None = 120.0
