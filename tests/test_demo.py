@@ -232,6 +232,10 @@ def test_config_round_trip_and_unknown_keys():
     # a config.json written before the attention was recorded ran the default one
     old = {k: v for k, v in cfg.to_dict().items() if k != "attention"}
     assert DemoConfig.from_dict(old).attention == ATTENTION
+    # ... and one written before the localiser's physical prior trained without it
+    assert cfg.localiser_itd_prior is True
+    old = {k: v for k, v in cfg.to_dict().items() if k != "localiser_itd_prior"}
+    assert DemoConfig.from_dict(old).localiser_itd_prior is False
     with pytest.raises(InputError, match="attention config"):
         DemoConfig.from_dict({**cfg.to_dict(), "attention": {"bands": 16}})
     with pytest.raises(InputError, match="unknown demo settings"):

@@ -151,6 +151,10 @@ class DemoConfig:
         if unknown:
             raise InputError(f"unknown demo settings {sorted(unknown)}; expected some of {sorted(known)}")
         d = dict(d)
+        # a run saved before the physical prior existed trained without it: reading its
+        # config.json back must make that run again, not today's default
+        if "localiser_epochs" in d:
+            d.setdefault("localiser_itd_prior", False)
         for f in fields(cls):  # a config file is input: each value must have its field's type
             if f.name == "attention":  # a run saved before the attention was recorded used the default
                 d[f.name] = AttentionConfig.from_dict(d.get(f.name))
