@@ -7,8 +7,9 @@ Three tables (``--parts loc,track,turn``):
   MIT KEMAR HRIRs, Surrey pseudo-anechoic BRIRs) and by the iCub's free-field pair in
   pyroomacoustics image-source rooms (6×5×3 m, RT60 0.3 and 0.6 s). Precision / recall / F1 within
   10° (one-to-one matching) of the mixture map's sources (:mod:`speakerloc.audio.multisource`,
-  count not given: the default explain-away read-out over onset-gated band-frames, and the
-  previous read-out, the prominence of the one map's peaks) beside pyroomacoustics SRP-PHAT and
+  count not given: the default explain-away read-out over onset-gated band-frames, each source
+  scored by its band-frames continued in time; the same scored by its share of the band-frames,
+  the read-out before it; and the prominence of the one map's peaks, the one before that) beside pyroomacoustics SRP-PHAT and
   NormMUSIC given the true ``num_src`` (their top-``num_src`` spectral peaks). Each read-out's
   detection threshold is calibrated on NH898 alone (one-talker segments, 10 % of them with a false
   peak); the read-outs' other settings were chosen on NH898 and on a tuning room that is not
@@ -86,9 +87,12 @@ HEADS = {
 }
 ROOMS = {"room RT60 0.3": 0.3, "room RT60 0.6": 0.6}
 TUNE = "NH898"
-#: The mixture map's two segment read-outs: the default (sources explained away one at a time, over
-#: onset-gated band-frames) and the one before it (the prominence of the one map's peaks).
-READOUTS = {"map": {}, "map_prominence": {"readout": "map", "onset_db": None}}
+#: The mixture map's segment read-outs: the default (sources explained away one at a time, over
+#: onset-gated band-frames, scored by their band-frames continued in time), the same scored by their
+#: share of all band-frames (the read-out before it), and the one before that (the prominence of the
+#: one map's peaks).
+READOUTS = {"map": {}, "map_share": {"explain_score": "share"},
+            "map_prominence": {"readout": "map", "onset_db": None}}
 
 
 # ------------------------------------------------------------------------------------------------
@@ -247,12 +251,15 @@ def run_loc(console, speech, noise, quick, multi_model=None):
             false_scores[key].append(max(fs, default=0.0))
     thr = {key: calibrate_threshold(v, false_alarm_rate=FALSE_ALARM) for key, v in false_scores.items()}
     out["threshold"] = round(thr["map"], 3)
+    out["threshold_share_readout"] = round(thr["map_share"], 3)
     out["threshold_prominence_readout"] = round(thr["map_prominence"], 3)
     console.print(f"thresholds calibrated on {TUNE} one-talker segments ({FALSE_ALARM:.0%} of segments with a "
-                  f"false peak): explain-away {thr['map']:.3f}, prominence {thr['map_prominence']:.3f}")
+                  f"false peak): explain-away {thr['map']:.3f}, by share {thr['map_share']:.3f}, "
+                  f"prominence {thr['map_prominence']:.3f}")
     table = Table(title=f"{SEGMENT_S:g} s segments, {SNR_DB:g} dB diffuse noise: P / R / F1 within {TOL_DEG:g}°")
-    for col in ("condition", "talkers", f"mixture map, explain-away, thr {thr['map']:.2f}",
-                f"mixture map, prominence (before), thr {thr['map_prominence']:.2f}", "deep multi-source",
+    for col in ("condition", "talkers", f"mixture map, explain-away, thr {thr['map']:.3f}",
+                f"explain-away by share (before), thr {thr['map_share']:.2f}",
+                f"mixture map, prominence, thr {thr['map_prominence']:.2f}", "deep multi-source",
                 "SRP-PHAT, num_src", "MUSIC, num_src", "n"):
         table.add_column(col)
     res = {}
@@ -262,7 +269,7 @@ def run_loc(console, speech, noise, quick, multi_model=None):
         res[cond.name] = {}
         for k in (1, 2, 3):
             use_deep = deep is not None and cond.model_head == deep.head
-            rows = {"map": [], "map_prominence": [], "srp-phat": [], "music": []}
+            rows = {"map": [], "map_share": [], "map_prominence": [], "srp-phat": [], "music": []}
             if use_deep:
                 rows["deep"] = []
             t_cpu = dict.fromkeys(rows, 0.0)
@@ -287,7 +294,7 @@ def run_loc(console, speech, noise, quick, multi_model=None):
             res[cond.name][str(k)] = cell
             fmt = lambda c: f"{c['precision']:.2f} / {c['recall']:.2f} / {c['f1']:.2f}"  # noqa: E731
             held = "" if cond.name != TUNE else " (tuning)"
-            table.add_row(cond.name + held, str(k), fmt(cell["map"]), fmt(cell["map_prominence"]),
+            table.add_row(cond.name + held, str(k), fmt(cell["map"]), fmt(cell["map_share"]), fmt(cell["map_prominence"]),
                           fmt(cell["deep"]) if "deep" in cell else "—", fmt(cell["srp-phat"]),
                           fmt(cell["music"]), str(cell["map"]["segments"]))
         table.add_section()

@@ -72,7 +72,8 @@ def test_explaining_away_finds_both_reverberant_talkers_where_the_one_map_misses
     found = {"explain": [], "map": []}
     for i, az in enumerate(PAIRS):
         y = _mixture(room_irs, speech48, noise48, az, seed=i)
-        found["explain"].append([p.azimuth_ego for p in localise_sources(y, SR, head_model=head)[0]])
+        # the score before EXPLAIN_SCORE (a source's share of the band-frames): explaining away itself
+        found["explain"].append([p.azimuth_ego for p in localise_sources(y, SR, head_model=head, explain_score="share")[0]])
         found["map"].append([p.azimuth_ego for p in localise_sources(
             y, SR, head_model=head, readout="map", onset_db=None, threshold=DEFAULT_THRESHOLD)[0]])
     f1 = {k: _f1(v, PAIRS) for k, v in found.items()}
@@ -83,6 +84,31 @@ def test_explaining_away_finds_both_reverberant_talkers_where_the_one_map_misses
     assert f1["explain"] >= 0.8, (f1, found)
     assert f1["explain"] >= f1["map"] + 0.1, (f1, found)
     assert both["explain"] >= both["map"] + 2, (both, found)
+
+
+def test_counting_only_band_frames_continued_in_time_rejects_one_talkers_reflections(room_irs, speech48, noise48):
+    # one talker at each of the 12 directions, two segments each, in the reverberant tuning room; and
+    # the six two-talker segments. The "continued" score's threshold was calibrated on an anechoic
+    # head (NH898), like the "share" score's: it still holds in the room.
+    head = FreeFieldHead(MIC_DISTANCE_M)
+    false_segments, f1 = {}, {}
+    for score in ("continued", "share"):
+        n_false = 0
+        for i, az in enumerate(sorted(room_irs)):
+            for seed in (i, i + 20):
+                y = _mixture(room_irs, speech48, noise48, (az,), seed=seed)
+                peaks = localise_sources(y, SR, head_model=head, explain_score=score)[0]
+                n_false += any(abs(p.azimuth_ego - az) > 10.0 for p in peaks)
+        false_segments[score] = n_false
+        found = [[p.azimuth_ego for p in localise_sources(_mixture(room_irs, speech48, noise48, az, seed=i), SR,
+                                                          head_model=head, explain_score=score)[0]]
+                 for i, az in enumerate(PAIRS)]
+        f1[score] = _f1(found, PAIRS)
+    # measured: 1 of 24 one-talker segments with a false source by the continued score (threshold
+    # 0.078), 6 of 24 by the share (0.285); two-talker F1 0.83 and 0.85
+    assert false_segments["continued"] <= 3, false_segments
+    assert false_segments["continued"] <= false_segments["share"] - 3, false_segments
+    assert f1["continued"] >= 0.78, f1
 
 
 def test_explain_away_takes_a_sources_band_frames_with_it_and_rejects_bad_input():
@@ -98,8 +124,24 @@ def test_explain_away_takes_a_sources_band_frames_with_it_and_rejects_bad_input(
         explain_away(np.ones((3, 10)), grid)
     with pytest.raises(InputError, match="explained"):
         explain_away(np.array(units), grid, explained=0.0)
+    # scored by band-frames continued in time: the talker at -70° holds its band for 4 frames in a
+    # row in 2 bands (6 of its 8 band-frames have a neighbour in time), the alias-free first has 20
+    idx = np.array([(t, 0) for t in range(20)] + [(100 + t, 1) for t in range(4)] + [(200 + t, 2) for t in range(2)]
+                   + [(300, 3), (310, 4)])
+    peaks = explain_away(np.array(units), grid, threshold=0.2, units=idx, score="continued")
+    assert [round(p.azimuth_ego) for p in peaks] == [30, -70]
+    assert peaks[0].score == 1.0 and peaks[1].score == pytest.approx(6 / 20)
+    assert len(explain_away(np.array(units), grid, threshold=0.35, units=idx, score="continued")) == 1
+    with pytest.raises(InputError, match="units"):
+        explain_away(np.array(units), grid, score="continued")
+    with pytest.raises(InputError, match="units"):
+        explain_away(np.array(units), grid, units=idx[:5], score="continued")
+    with pytest.raises(InputError, match="score"):
+        explain_away(np.array(units), grid, score="runs")
     with pytest.raises(InputError, match="readout"):
         localise_sources(np.zeros((2, 4800)), SR, readout="peaks")
+    with pytest.raises(InputError, match="explain_score"):
+        localise_sources(np.zeros((2, 4800)), SR, explain_score="runs")
 
 
 def test_streaming_explain_readout_rejects_bad_options():

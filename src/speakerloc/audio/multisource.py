@@ -25,7 +25,8 @@ quieter band-frames and its decaying ones out (:data:`BAND_GATE`, :data:`ONSET_D
 reverberant tail), and by default finds the sources one at a time, *explaining away* each one's
 band-frames before looking for the next (:func:`explain_away`, :data:`SEGMENT_READOUT`): a
 talker's reflections, ITD aliases and phantoms are made of its own band-frames and go with it.
-Its score is a source's share of the band-frames over the first one's; the ``"map"`` read-out
+Its score is a source's count of band-frames continued in time over the first one's band-frames
+(:data:`EXPLAIN_SCORE`); the ``"map"`` read-out
 scores the one map's peaks by their *prominence* instead (:data:`SEGMENT_SCORE`).
 The threshold is calibrated on held-out data to a false-alarm rate (:func:`calibrate_threshold`;
 ``benchmarks/multi.py`` does it on one-talker frames of one head and reports on the others); the
@@ -62,7 +63,7 @@ from .io import validate_audio
 __all__ = [
     "Peak", "SourceFrame", "MultiSourceMap", "find_sources", "calibrate_threshold", "DEFAULT_THRESHOLD",
     "TRACKING_THRESHOLD", "BAND_GATE", "SEGMENT_SCORE", "SEGMENT_READOUT", "EXPLAIN_SALIENCE", "ONSET_DB",
-    "EXPLAIN_THRESHOLD", "TRACKING_EXPLAIN_THRESHOLD", "explain_away", "localise_sources",
+    "EXPLAIN_THRESHOLD", "EXPLAIN_SCORE", "EXPLAIN_SHARE_THRESHOLD", "TRACKING_EXPLAIN_THRESHOLD", "explain_away", "localise_sources",
 ]
 
 #: Relative-height threshold of a detection: the best F1 of a sweep on MIT KEMAR mixtures of 1-3
@@ -123,10 +124,26 @@ EXPLAIN_SALIENCE = 0.7
 #: / 0.85 (but 0.71 with one talker: reflections pass as talkers), -1 dB 0.84 / 0.80, **0 dB 0.89
 #: / 0.81**, +1 dB 0.89 / 0.79.
 ONSET_DB = 0.0
-#: Detection threshold of the ``"explain"`` read-out's score (a source's share of the band-frames,
-#: over the first source's): ``benchmarks/multi.py``'s calibration to 10 % of one-talker NH898
-#: segments with a false peak (60 segments: 0.285).
-EXPLAIN_THRESHOLD = 0.285
+#: Score of a source after the first in the ``"explain"`` segment read-out (:func:`explain_away`):
+#: ``"continued"``, the count of its band-frames *continued in time* (the same band's previous or
+#: next frame is also its own) over the first source's count of band-frames, or ``"share"``, the
+#: count of all its band-frames over the first's. A talker's harmonics hold a band for several
+#: 20 ms frames at one ITD; a reflection's, an alias's or the diffuse noise's band-frames are
+#: scattered (the ITD of a sum of reflections wanders from frame to frame), so they rarely come in
+#: runs. The score's threshold also transfers from an anechoic head to a room: calibrated to 10 %
+#: false-peak segments it is 0.078 on NH898 and 0.070 on one-talker segments of the tuning room
+#: (RT60 0.3 and 0.5 s), where the share's is 0.26 and 0.41. Tuning conditions (NH898 / tuning room
+#: RT60 0.3 s / 0.5 s, F1 for 1 / 2 / 3 talkers, thresholds calibrated on NH898): ``"share"`` 0.94
+#: 0.93 0.86 / 0.83 0.93 0.78 / 0.67 0.73 0.65; **``"continued"``** 0.98 0.94 0.83 / 0.98 0.94 0.74
+#: / 0.87 0.76 0.65 (a runs-of-2 variant, a time-and-band neighbourhood and the share times the
+#: continued fraction squared were no better). The streaming read-out keeps ``"share"``.
+EXPLAIN_SCORE = "continued"
+#: Detection threshold of the ``"explain"`` read-out's score (:data:`EXPLAIN_SCORE`):
+#: ``benchmarks/multi.py``'s calibration to 10 % of one-talker NH898 segments with a false peak
+#: (60 segments). The ``"share"`` score's was 0.285 (:data:`EXPLAIN_SHARE_THRESHOLD`).
+EXPLAIN_THRESHOLD = 0.078
+#: The ``"share"`` score's threshold, calibrated as :data:`EXPLAIN_THRESHOLD`.
+EXPLAIN_SHARE_THRESHOLD = 0.285
 #: Front/back peaks within this angle (deg) of each other's mirror image are one pair.
 MIRROR_TOL_DEG = 6.0
 #: A back peak beats its front mirror only when it is this much higher (relative).
@@ -548,15 +565,18 @@ class MultiSourceMap:
 
 
 def explain_away(salience, grid_deg, *, explained: float = EXPLAIN_SALIENCE, threshold: float = 0.0,
-                 min_separation_deg: float = 15.0, max_sources: int = 6) -> list[Peak]:
+                 min_separation_deg: float = 15.0, max_sources: int = 6, units=None,
+                 score: str = "share") -> list[Peak]:
     """Sources of a set of band-frames found one at a time, each one's band-frames removed.
 
     The map of the band-frames still unexplained (the sum of their normalised saliences) is read
     for its maximum, at least ``min_separation_deg`` from the sources already found; the
     band-frames whose salience there reaches ``explained`` are that source's, and leave the map
     before the next maximum is looked for. A source's score is its count of band-frames over the
-    first source's: the first has 1; a reflection, an ITD alias or a phantom of a talker is left
-    with few band-frames once the talker's are gone, another talker keeps its own.
+    first source's (``score="share"``), or only of those continued in time (``"continued"``,
+    :data:`EXPLAIN_SCORE`): the first has 1; a reflection, an ITD alias or a phantom of a talker is
+    left with few band-frames once the talker's are gone, and they rarely hold a band for two frames;
+    another talker keeps its own.
 
     Parameters
     ----------
@@ -571,11 +591,16 @@ def explain_away(salience, grid_deg, *, explained: float = EXPLAIN_SALIENCE, thr
         In [0, 1]: the sources whose score reaches it are returned.
     min_separation_deg, max_sources
         As in :func:`find_sources`.
+    units : array_like of int, shape (units, 2), optional
+        Each band-frame's (frame, band) index; needed by ``score="continued"``.
+    score : {"share", "continued"}
+        A source's band-frames counted: all of them, or those whose band's previous or next frame
+        is also the source's.
 
     Returns
     -------
     list of Peak
-        In the order found (score decreasing but for ties); ``azimuth_world = azimuth_ego`` (a
+        In the order found (the first has score 1); ``azimuth_world = azimuth_ego`` (a
         still head, front hemifield); ``height`` is the unexplained map's value at the source
         over the band-frames' count.
     """
@@ -593,6 +618,18 @@ def explain_away(salience, grid_deg, *, explained: float = EXPLAIN_SALIENCE, thr
         raise InputError(f"min_separation_deg must be >= 0, got {min_separation_deg!r}")
     if isinstance(max_sources, bool) or not isinstance(max_sources, (int, np.integer)) or max_sources < 1:
         raise InputError(f"max_sources must be a positive integer, got {max_sources!r}")
+    if score not in ("share", "continued"):
+        raise InputError(f"score must be 'share' or 'continued', got {score!r}")
+    if score == "continued":
+        if units is None:
+            raise InputError("score='continued' needs units, each band-frame's (frame, band) index")
+        idx = np.asarray(units)
+        if idx.shape != (sal.shape[0], 2) or not np.issubdtype(idx.dtype, np.integer) or (idx.size and idx.min() < 0):
+            raise InputError(f"units must be non-negative integers of shape ({sal.shape[0]}, 2), got {idx.shape}")
+        # a band-frame's neighbours in time: the same band's previous and next frame, when they voted
+        pos = {(int(t), int(b)): k for k, (t, b) in enumerate(idx)}
+        nb_prev = np.array([pos.get((int(t) - 1, int(b)), -1) for t, b in idx], dtype=np.int64)
+        nb_next = np.array([pos.get((int(t) + 1, int(b)), -1) for t, b in idx], dtype=np.int64)
     mine = sal >= explained  # (units, G): which band-frames a source at each grid point explains
     alive = np.ones(sal.shape[0], bool)
     blocked = np.zeros(grid.size, bool)
@@ -607,14 +644,20 @@ def explain_away(salience, grid_deg, *, explained: float = EXPLAIN_SALIENCE, thr
         n = int(took.sum())
         if n == 0:
             break
-        first = n if first is None else first
+        if first is None:
+            first, sc = n, 1.0
+        elif score == "continued":
+            own = np.zeros(sal.shape[0] + 1, bool)  # the last slot: "no neighbour"
+            own[:-1] = took
+            sc = int((took & (own[nb_prev] | own[nb_next])).sum()) / first
+        else:
+            sc = n / first
         az = float(grid[i])
         if 0 < i < grid.size - 1:  # sub-grid position: a parabola through the neighbours
             a, b, c = m[i - 1], m[i], m[i + 1]
             den = a - 2.0 * b + c
             if den < 0:
                 az += float(np.clip(0.5 * (a - c) / den, -0.5, 0.5)) * float(grid[i + 1] - grid[i])
-        sc = n / first
         if sc >= threshold:
             out.append(Peak(az, az, float(sc), float(m[i] / sal.shape[0])))
         alive &= ~took
@@ -666,8 +709,8 @@ def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, thresho
                      n_bands: int = N_BANDS, exponent: float = EXPONENT, min_separation_deg: float = 15.0,
                      max_sources: int = 6, front_only: bool = True,
                      band_gate: float = BAND_GATE, score: str = SEGMENT_SCORE, readout: str = SEGMENT_READOUT,
-                     onset_db: float | None = ONSET_DB,
-                     explained: float = EXPLAIN_SALIENCE) -> tuple[list[Peak], np.ndarray]:
+                     onset_db: float | None = ONSET_DB, explained: float = EXPLAIN_SALIENCE,
+                     explain_score: str = EXPLAIN_SCORE) -> tuple[list[Peak], np.ndarray]:
     """Source hypotheses of a still-head segment (e.g. 0.5 s): the mixture map over all its frames.
 
     Parameters
@@ -676,7 +719,8 @@ def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, thresho
     sr : int
     threshold : float, optional
         Detection threshold in [0, 1] on the read-out's score; default :data:`EXPLAIN_THRESHOLD`
-        (``"explain"``) or :data:`DEFAULT_THRESHOLD` (``"map"``).
+        (``"explain"``; :data:`EXPLAIN_SHARE_THRESHOLD` with ``explain_score="share"``) or
+        :data:`DEFAULT_THRESHOLD` (``"map"``).
     front_only : bool
         Fold onto the front hemifield (a still head cannot tell front from back). The
         ``"explain"`` read-out works on the front grid: its sources are always front ones.
@@ -694,6 +738,8 @@ def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, thresho
         (dB) vote (:data:`ONSET_DB`; the first frame always does); ``None``: no onset gate.
     explained : float
         The ``"explain"`` read-out's :func:`explain_away` salience (:data:`EXPLAIN_SALIENCE`).
+    explain_score : {"continued", "share"}
+        The ``"explain"`` read-out's score of a source (:data:`EXPLAIN_SCORE`).
 
     Returns
     -------
@@ -709,8 +755,11 @@ def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, thresho
         raise InputError(f"readout must be 'explain' or 'map', got {readout!r}")
     if onset_db is not None and not (isinstance(onset_db, (int, float)) and math.isfinite(onset_db)):
         raise InputError(f"onset_db must be a finite number (dB) or None, got {onset_db!r}")
+    if explain_score not in ("continued", "share"):
+        raise InputError(f"explain_score must be 'continued' or 'share', got {explain_score!r}")
     if threshold is None:
-        threshold = EXPLAIN_THRESHOLD if readout == "explain" else DEFAULT_THRESHOLD
+        threshold = ((EXPLAIN_THRESHOLD if explain_score == "continued" else EXPLAIN_SHARE_THRESHOLD)
+                     if readout == "explain" else DEFAULT_THRESHOLD)
     ms = MultiSourceMap(sr, head_model=head_model, n_bands=n_bands, exponent=exponent,
                         window_s=max(y.shape[1] / sr, MULTI_FRAME_MS / 1000.0), threshold=threshold,
                         min_separation_deg=min_separation_deg, max_sources=max_sources)
@@ -735,7 +784,8 @@ def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, thresho
     world = ms._to_world(curve, 0.0)
     if readout == "explain":
         peaks = explain_away(sal[keep], ms.front_grid_deg, explained=explained, threshold=threshold,
-                             min_separation_deg=min_separation_deg, max_sources=max_sources)
+                             min_separation_deg=min_separation_deg, max_sources=max_sources,
+                             units=np.argwhere(keep), score=explain_score)
     else:
         peaks = find_sources(world, 0.0, threshold=threshold, min_separation_deg=min_separation_deg,
                              max_sources=max_sources, front_only=front_only, score=score)
