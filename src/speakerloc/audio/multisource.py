@@ -626,10 +626,7 @@ def explain_away(salience, grid_deg, *, explained: float = EXPLAIN_SALIENCE, thr
         idx = np.asarray(units)
         if idx.shape != (sal.shape[0], 2) or not np.issubdtype(idx.dtype, np.integer) or (idx.size and idx.min() < 0):
             raise InputError(f"units must be non-negative integers of shape ({sal.shape[0]}, 2), got {idx.shape}")
-        # a band-frame's neighbours in time: the same band's previous and next frame, when they voted
-        pos = {(int(t), int(b)): k for k, (t, b) in enumerate(idx)}
-        nb_prev = np.array([pos.get((int(t) - 1, int(b)), -1) for t, b in idx], dtype=np.int64)
-        nb_next = np.array([pos.get((int(t) + 1, int(b)), -1) for t, b in idx], dtype=np.int64)
+        nb_prev, nb_next = _time_neighbours(idx)
     mine = sal >= explained  # (units, G): which band-frames a source at each grid point explains
     alive = np.ones(sal.shape[0], bool)
     blocked = np.zeros(grid.size, bool)
@@ -647,9 +644,7 @@ def explain_away(salience, grid_deg, *, explained: float = EXPLAIN_SALIENCE, thr
         if first is None:
             first, sc = n, 1.0
         elif score == "continued":
-            own = np.zeros(sal.shape[0] + 1, bool)  # the last slot: "no neighbour"
-            own[:-1] = took
-            sc = int((took & (own[nb_prev] | own[nb_next])).sum()) / first
+            sc = _continued(took, nb_prev, nb_next) / first
         else:
             sc = n / first
         az = float(grid[i])
@@ -663,6 +658,25 @@ def explain_away(salience, grid_deg, *, explained: float = EXPLAIN_SALIENCE, thr
         alive &= ~took
         blocked |= np.abs(grid - grid[i]) < min_separation_deg
     return out
+
+
+def _time_neighbours(idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each band-frame's neighbours in time among ``idx`` ((frame, band) rows): the row of the same
+    band's previous and next frame, -1 where that band-frame is not among them."""
+    idx = np.asarray(idx, dtype=np.int64).reshape(-1, 2)
+    if idx.shape[0] == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    t, b = idx[:, 0], idx[:, 1]
+    pos = np.full((int(t.max()) + 3, int(b.max()) + 1), -1, dtype=np.int64)  # a free row each side
+    pos[t + 1, b] = np.arange(idx.shape[0])
+    return pos[t, b], pos[t + 2, b]
+
+
+def _continued(took: np.ndarray, nb_prev: np.ndarray, nb_next: np.ndarray) -> int:
+    """How many of the band-frames ``took`` have a neighbour in time also in ``took``."""
+    own = np.zeros(took.size + 1, bool)  # the last slot stands for "no neighbour" (index -1)
+    own[:-1] = took
+    return int((took & (own[nb_prev] | own[nb_next])).sum())
 
 
 def _explain_world(sal: np.ndarray, pan: float, *, explained: float, threshold: float, min_separation_deg: float,
