@@ -44,10 +44,12 @@ from .robot.base import Observation
 from .sync import TRACK_MAX_LAG_S, LagTracker, lag_curve, r_corr_env
 from .sync.decision import (
     EVIDENCE_WINDOW_S,
-    LAG_SWITCH_Z,
     LAG_WINDOW_S,
     SYNC_MAX_LAG_S,
     SpeakerHMM,
+    peak_z,
+    sync_lag_tracker,
+    talk_weights,
     z_score,
 )
 from .sync.features import area_features, band_envelopes_multi, mouth_features
@@ -495,6 +497,7 @@ class Perception:
                 az = math.degrees(math.atan(((camera.width / 2) - (x + w / 2)) / fx))
                 itds.append(float(self._itd_model().itd(az)))
             envs, rate, e0 = band_envelopes_multi(y, self._env_sr, y_t0, itds=itds)
+        ready = []  # (k, tid, times, features) of the faces with enough mouth samples
         for k, (tid, _) in enumerate(faces):
             buf = self._mouths.get(tid)
             if envs is None or buf is None or len(buf.t) < 10:
@@ -506,27 +509,34 @@ class Perception:
                 feats = mouth_features(bt, np.stack(list(buf.lm)))
             else:
                 feats = area_features(bt, np.fromiter(buf.a, float))
-            lsel = bt >= t_end - LAG_WINDOW_S - 1e-9
+            ready.append((k, tid, bt, feats))
+        lags = {tid: self.lag_s for _, tid, _, _ in ready}
+        for _, tid, _, _ in ready:
+            if tid not in self._lags:
+                self._lags[tid] = sync_lag_tracker(max_lag_s=self.max_lag_s, prior_lag_s=self.lag_s, holdout_s=ew)
+        if self.max_lag_s > 0 and ready:
+            # the lag curve over the last LAG_WINDOW_S of the buffer: the longer window's curve has one
+            # clear peak where a 1 s window's repeats with the syllable rhythm; held out for
+            # the evidence window, so no sample of the window it is read on went into it; each
+            # face's curve weighted by how likely it is the one talking (the others' curves of
+            # the same window compete), and kept for the track (sync.decision.SYNC_LAG_TAU_S)
+            curves = []
+            for k, tid, bt, feats in ready:
+                lsel = bt >= t_end - LAG_WINDOW_S - 1e-9
+                curves.append(sync_lag_curve(self._sync_model, bt[lsel], feats[lsel], envs[k], rate, e0,
+                                             self._lags[tid].lags))
+            ws = talk_weights([peak_z(*c) for c in curves])
+            for (_, tid, _, _), c, w in zip(ready, curves, ws, strict=True):
+                lags[tid] = self._lags[tid].update(t_end, *c, weight=w)
+        for k, tid, bt, feats in ready:
             # the evidence window (the last EVIDENCE_WINDOW_S of the buffer): less smeared
             # across a turn change; the decision integrates the windows
-            tr = self._lags.get(tid)
-            if tr is None:
-                tr = self._lags[tid] = LagTracker(max_lag_s=self.max_lag_s, prior_lag_s=self.lag_s,
-                                                  holdout_s=ew, switch_z=LAG_SWITCH_Z)
-            lag = self.lag_s
-            if self.max_lag_s > 0:
-                # the lag curve over the last LAG_WINDOW_S of the buffer: the longer window's curve has one
-                # clear peak where a 1 s window's repeats with the syllable rhythm; held out for
-                # the evidence window, so no sample of the window it is read on went into it
-                lag = tr.update(t_end, *sync_lag_curve(self._sync_model, bt[lsel], feats[lsel], envs[k], rate, e0,
-                                                       tr.lags))
             keep = bt >= t_end - ew - 1e-9
             if keep.sum() < 10:
                 rc[tid] = (0.0, False)
                 z[tid] = None
                 continue
-            bt, feats = bt[keep], feats[keep]
-            res = sync_window(self._sync_model, bt, feats, envs[k], rate, e0, lag_s=lag)
+            res = sync_window(self._sync_model, bt[keep], feats[keep], envs[k], rate, e0, lag_s=lags[tid])
             rc[tid] = (float(res.r), bool(res.defined))
             z[tid] = z_score(res.r, res.n_eff) if res.defined else None
         speaker = self._hmm.update(z, dt=None if self._last is None else max(1e-3, t_end - self._last.t))

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
+from .paper import LagTracker
 
 #: Mean z of a talking face in a window, the mean turn length (s), the confidence to name a
 #: face, the evidence gain (tempering ``gain * hop / window``) and the synchrony window the
@@ -58,6 +59,21 @@ LAG_WINDOW_S = 1.6
 #: beats the followed one by this much mean Fisher z (:class:`~speakerloc.sync.LagTracker`
 #: ``switch_z``): the side peaks of the syllable rhythm otherwise take the lag away now and then.
 LAG_SWITCH_Z = 0.05
+#: The decision's lag trackers forget with this time constant (s): an audio-video offset belongs
+#: to the camera/microphone path and the recording, not to a window, so a face's lag, once
+#: found, is kept for the track (the paper's tracker forgets in 20 s, and a face silent for a
+#: few turns had its talk evidence diluted by the curves of windows where it was silent).
+SYNC_LAG_TAU_S = 600.0
+#: Each window's lag curve joins a face's tracker weighted by how likely that face was the one
+#: talking in it (:func:`talk_weights`): a softmax with inverse temperature ``TALK_BETA`` over
+#: the faces' peak z of their curves and a "nobody" level ``TALK_NOBODY_Z`` (the sound is made
+#: by at most one visible face at a time). Chosen on GRID composites with each clip's audio
+#: shifted by a random offset within ±0.3 s (GRID's own clips are all within 0.04 s of sync):
+#: 2 / 3 faces, 3 scenes each, named right 0.67 / 0.64 with the 20 s unweighted tracker, 0.74 /
+#: 0.70 without forgetting, 0.79 / 0.77 weighted, at 0 wrong (beta 1 or 4, nobody level 2, a
+#: prior on small lags, a 2.4 s curve window: no better).
+TALK_BETA = 2.0
+TALK_NOBODY_Z = 1.0
 
 
 @dataclass(frozen=True)
@@ -168,6 +184,53 @@ class SpeakerHMM:
         top = max(self._p.values())
         return Decision(None, best, top if best is None or self._p[None] >= top else faces[best],
                         self._p[None], faces)
+
+
+def peak_z(r, n: int) -> float:
+    """A lag curve's peak as a rough z: ``atanh(max r) * sqrt(n - 3) / 2`` (-inf when undefined).
+
+    The halving stands for the effective sample size of 25 Hz mouth tracks against 8 Hz
+    envelopes (about a quarter of the frames); it only sets the scale of :func:`talk_weights`.
+    """
+    r = np.asarray(r, dtype=np.float64)
+    if n <= 3 or r.size == 0 or not np.any(np.isfinite(r)):
+        return -math.inf
+    return float(np.arctanh(np.clip(np.nanmax(r), -0.999, 0.999)) * math.sqrt(n - 3.0) / 2.0)
+
+
+def talk_weights(peaks, *, beta: float = TALK_BETA, nobody_z: float = TALK_NOBODY_Z) -> list:
+    """How likely each face is the one talking in a window, from its lag curve's :func:`peak_z`.
+
+    A softmax over {nobody, faces} of ``beta * peak`` with "nobody" at ``nobody_z``: at most one
+    visible face makes the sound, so a face whose curve peaks well above the others' (and above
+    what chance gives a silent face) takes most of the weight. Used to weigh each window's lag
+    curve in a face's :class:`~speakerloc.sync.LagTracker` (``update(..., weight=)``).
+
+    Parameters
+    ----------
+    peaks : sequence of float
+        Per face; -inf (or NaN) = undefined this window (weight 0).
+
+    Returns
+    -------
+    list of float
+        Weights in [0, 1], one per face.
+    """
+    p = np.array([nobody_z, *[(-math.inf if not np.isfinite(v) else float(v)) for v in peaks]], dtype=np.float64)
+    m = float(np.max(p))
+    ex = np.exp(beta * (p - m))
+    return [float(v) for v in ex[1:] / ex.sum()]
+
+
+def sync_lag_tracker(*, max_lag_s: float = SYNC_MAX_LAG_S, prior_lag_s: float = 0.0,
+                     holdout_s: float = EVIDENCE_WINDOW_S):
+    """The :class:`~speakerloc.sync.LagTracker` of the decision's faces (one per face track).
+
+    ``±max_lag_s`` search, the followed peak left only for one :data:`LAG_SWITCH_Z` higher,
+    :data:`SYNC_LAG_TAU_S` forgetting, each curve held out ``holdout_s`` (the evidence window).
+    """
+    return LagTracker(max_lag_s=max_lag_s, prior_lag_s=prior_lag_s, holdout_s=holdout_s, switch_z=LAG_SWITCH_Z,
+                      tau_s=SYNC_LAG_TAU_S)
 
 
 def z_score(r: float, n_eff: float) -> float:

@@ -41,10 +41,12 @@ from ..world.scene import Person, Room, Scene, Turn
 from ..world.voices import load_noise, load_talker
 from .decision import (
     EVIDENCE_WINDOW_S,
-    LAG_SWITCH_Z,
     LAG_WINDOW_S,
     SYNC_MAX_LAG_S,
     SpeakerHMM,
+    peak_z,
+    sync_lag_tracker,
+    talk_weights,
     z_score,
 )
 from .features import band_envelopes, mouth_features, sample_at
@@ -319,7 +321,7 @@ def sync_evidence(scene: AVScene, model: SyncModel, *, window_s: float = EVIDENC
         if beam and scene.binaural:
             itd = float(scene.meta["head_model"].itd(scene.azimuths[k]))
         envs.append(band_envelopes(scene.audio, scene.sr, itd_s=itd))
-    trackers = [LagTracker(holdout_s=lag_holdout_s, max_lag_s=max_lag_s, switch_z=LAG_SWITCH_Z) for _ in range(K)]
+    trackers = [sync_lag_tracker(holdout_s=lag_holdout_s, max_lag_s=max_lag_s) for _ in range(K)]
     out = []
     for te in np.arange(hop_s, t_end + 1e-9, hop_s):
         sel = (scene.times >= te - window_s - 1e-9) & (scene.times < te - 1e-9)
@@ -327,13 +329,16 @@ def sync_evidence(scene: AVScene, model: SyncModel, *, window_s: float = EVIDENC
         if sel.sum() < 10:
             continue
         z = {}
+        lags = [0.0] * K
+        if track_lag:
+            curves = [sync_lag_curve(model, scene.times[lsel], scene.feats[k][lsel], *envs[k], trackers[k].lags)
+                      for k in range(K)]
+            # each face's curve weighted by how likely it is the talker of this window
+            ws = talk_weights([peak_z(*c) for c in curves])
+            lags = [trackers[k].update(te, *curves[k], weight=ws[k]) for k in range(K)]
         for k in range(K):
             e, rate, e0 = envs[k]
-            lag = 0.0
-            if track_lag:
-                lag = trackers[k].update(te, *sync_lag_curve(model, scene.times[lsel], scene.feats[k][lsel], e, rate,
-                                                             e0, trackers[k].lags))
-            res = sync_window(model, scene.times[sel], scene.feats[k][sel], e, rate, e0, lag_s=lag)
+            res = sync_window(model, scene.times[sel], scene.feats[k][sel], e, rate, e0, lag_s=lags[k])
             z[k] = z_score(res.r, res.n_eff) if res.defined else None
         out.append((float(te), z))
     return out
@@ -439,12 +444,14 @@ def mismatched_fpr(clips, model: SyncModel, *, window_s: float = 2.0, hop_s: flo
             y = cj.audio[np.arange(int(dur * cj.sr)) % cj.audio.size][None]
             e, rate, e0 = band_envelopes(y, cj.sr)
             env, er, eo = hilbert_envelope(y, cj.sr)
-            tracker = LagTracker(holdout_s=window_s, max_lag_s=max_lag_s, switch_z=LAG_SWITCH_Z)
+            tracker = sync_lag_tracker(holdout_s=window_s, max_lag_s=max_lag_s)
             for te in np.arange(window_s, dur + 1e-9, hop_s):
                 sel = (times >= te - window_s - 1e-9) & (times < te - 1e-9)
                 lsel = (times >= te - lw - 1e-9) & (times < te - 1e-9)
-                lag = tracker.update(te, *sync_lag_curve(model, times[lsel], fi[lsel], e, rate, e0, tracker.lags)) \
-                    if track_lag else 0.0
+                lag = 0.0
+                if track_lag:
+                    c = sync_lag_curve(model, times[lsel], fi[lsel], e, rate, e0, tracker.lags)
+                    lag = tracker.update(te, *c, weight=talk_weights([peak_z(*c)])[0])
                 res = sync_window(model, times[sel], fi[sel], e, rate, e0, lag_s=lag)
                 pr = r_corr_env(times[sel], ai[sel], env, er, eo)
                 n += 1

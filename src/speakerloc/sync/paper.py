@@ -608,11 +608,17 @@ class LagTracker:
         self._t = None
         self._pending: list = []
 
-    def update(self, t: float, r: np.ndarray, n: int) -> float:
-        """Add one window's curve ``r`` (shape of :attr:`lags`, NaN = undefined) of ``n`` samples, ending at ``t`` (s)."""
+    def update(self, t: float, r: np.ndarray, n: int, *, weight: float = 1.0) -> float:
+        """Add one window's curve ``r`` (shape of :attr:`lags`, NaN = undefined) of ``n`` samples, ending at ``t`` (s).
+
+        ``weight`` (in [0, 1]) scales the window's samples: how likely the face was talking in it
+        (:func:`speakerloc.sync.decision.talk_weights`), so that the windows where it was silent
+        or someone else talked add little to its curve.
+        """
         r = np.asarray(r, dtype=np.float64)
-        if n > 0 and np.all(np.isfinite(r)):
-            self._pending.append((float(t), n * np.arctanh(np.clip(r, -0.999, 0.999)), float(n)))
+        w = float(n) * float(weight)
+        if w > 0 and np.all(np.isfinite(r)):
+            self._pending.append((float(t), w * np.arctanh(np.clip(r, -0.999, 0.999)), w))
         while self._pending and float(t) - self._pending[0][0] >= self.holdout_s - 1e-9:
             tc, z, w = self._pending.pop(0)
             if self._t is not None and tc > self._t:
