@@ -422,13 +422,13 @@ def pool(scores: list[dict]) -> dict:
 
 def mismatched_fpr(clips, model: SyncModel, *, window_s: float = 2.0, hop_s: float = 1.0, alpha: float = 0.05,
                    track_lag: bool = True, max_lag_s: float = SYNC_MAX_LAG_S,
-                   lag_window_s: float | None = None) -> dict:
+                   lag_window_s: float | None = None, lag_holdout_s: float | None = None) -> dict:
     """Fraction of windows where a face is declared in sync (p < alpha, r > 0) with another clip's audio.
 
     Every ordered pair (face of clip i, audio of clip j != i), both looped to a common 10 s, at
     the lag each face's tracker settles on over the pair (the honest case: the tracker searches
     ``±max_lag_s`` on the wrong audio as well, its curves over ``lag_window_s``, default the
-    window, held out one window). Returns ``{"sync": fpr, "paper": fpr, "n": windows}``.
+    window, held out ``lag_holdout_s``, default one window). Returns ``{"sync": fpr, "paper": fpr, "n": windows}``.
     """
     lw = window_s if lag_window_s is None else max(window_s, float(lag_window_s))
     dur = 10.0
@@ -444,7 +444,8 @@ def mismatched_fpr(clips, model: SyncModel, *, window_s: float = 2.0, hop_s: flo
             y = cj.audio[np.arange(int(dur * cj.sr)) % cj.audio.size][None]
             e, rate, e0 = band_envelopes(y, cj.sr)
             env, er, eo = hilbert_envelope(y, cj.sr)
-            tracker = sync_lag_tracker(holdout_s=window_s, max_lag_s=max_lag_s)
+            tracker = sync_lag_tracker(holdout_s=window_s if lag_holdout_s is None else float(lag_holdout_s),
+                                       max_lag_s=max_lag_s)
             for te in np.arange(window_s, dur + 1e-9, hop_s):
                 sel = (times >= te - window_s - 1e-9) & (times < te - 1e-9)
                 lsel = (times >= te - lw - 1e-9) & (times < te - 1e-9)
@@ -460,6 +461,38 @@ def mismatched_fpr(clips, model: SyncModel, *, window_s: float = 2.0, hop_s: flo
     return {"sync": hits["sync"] / max(n, 1), "paper": hits["paper"] / max(n, 1), "n": n}
 
 
+def unseen_voice_scenes(clips, model: SyncModel, *, n_faces: int = 2, n_scenes: int = 6, seed: int = 0,
+                        hop_s: float = 0.2, lag_holdout_s: float = EVIDENCE_WINDOW_S) -> list:
+    """The evidence of :func:`unseen_voice_fpr`'s scenes (``[sync_evidence steps, ...]``), to score
+    several decisions on the same scenes (:func:`named_rate`)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n_scenes):
+        idx = rng.choice(len(clips), n_faces + 1, replace=False)
+        cs = [clips[i] for i in idx]
+        turns = [(a, b, -1 if k < 0 else n_faces) for a, b, k in
+                 make_turns(2, n_turns=4, turn_s=(4, 8), gap_s=3.0, rng=rng)]
+        sc = composite(cs, turns, rng=rng)
+        seen = AVScene(sc.times, sc.feats[:n_faces], sc.area[:n_faces], sc.audio, sc.sr, tuple(turns),
+                       sc.azimuths[:n_faces], sc.names[:n_faces], meta=sc.meta)
+        out.append(sync_evidence(seen, model, hop_s=hop_s, lag_holdout_s=lag_holdout_s))
+    return out
+
+
+def named_rate(evidence: list, hmm: SpeakerHMM, *, read_s: float = 1.0) -> dict:
+    """How often ``hmm`` names a face on :func:`unseen_voice_scenes`' evidence, read every ``read_s``
+    seconds from 2 s on: ``{"named": fraction, "n": reads}``."""
+    named = n = 0
+    for ev in evidence:
+        tr = decide(ev, hmm)
+        t = np.asarray(tr.t)
+        for te in np.arange(2.0, t[-1] + 1e-9, read_s):
+            i = int(np.argmin(np.abs(t - te)))
+            n += 1
+            named += tr.who[i] is not None
+    return {"named": named / max(n, 1), "n": n}
+
+
 def unseen_voice_fpr(clips, model: SyncModel, *, n_faces: int = 2, n_scenes: int = 6, seed: int = 0,
                      hop_s: float = 0.2, read_s: float = 1.0, hmm_kw=None,
                      lag_holdout_s: float = EVIDENCE_WINDOW_S) -> dict:
@@ -470,21 +503,6 @@ def unseen_voice_fpr(clips, model: SyncModel, *, n_faces: int = 2, n_scenes: int
     every ``read_s`` seconds from 2 s on. Returns ``{"named": fraction of reads naming a face,
     "n": reads}``: the false-fire rate of the sequential decision on non-matching audio.
     """
-    rng = np.random.default_rng(seed)
-    named = n = 0
-    for _ in range(n_scenes):
-        idx = rng.choice(len(clips), n_faces + 1, replace=False)
-        cs = [clips[i] for i in idx]
-        turns = [(a, b, -1 if k < 0 else n_faces) for a, b, k in
-                 make_turns(2, n_turns=4, turn_s=(4, 8), gap_s=3.0, rng=rng)]
-        sc = composite(cs, turns, rng=rng)
-        seen = AVScene(sc.times, sc.feats[:n_faces], sc.area[:n_faces], sc.audio, sc.sr, tuple(turns),
-                       sc.azimuths[:n_faces], sc.names[:n_faces], meta=sc.meta)
-        tr = decide(sync_evidence(seen, model, hop_s=hop_s, lag_holdout_s=lag_holdout_s),
-                    SpeakerHMM(hop_s=hop_s, **(hmm_kw or {})))
-        t = np.asarray(tr.t)
-        for te in np.arange(2.0, t[-1] + 1e-9, read_s):
-            i = int(np.argmin(np.abs(t - te)))
-            n += 1
-            named += tr.who[i] is not None
-    return {"named": named / max(n, 1), "n": n}
+    ev = unseen_voice_scenes(clips, model, n_faces=n_faces, n_scenes=n_scenes, seed=seed, hop_s=hop_s,
+                             lag_holdout_s=lag_holdout_s)
+    return named_rate(ev, SpeakerHMM(hop_s=hop_s, **(hmm_kw or {})), read_s=read_s)
