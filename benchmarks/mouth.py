@@ -13,7 +13,7 @@ Measures (one core):
    "+signif" columns also require calibrated p < 0.05 (else "nobody" = wrong).
 Writes benchmarks/results/mouth.json.
 
-    python benchmarks/mouth.py --teacher [--quick]
+    python benchmarks/mouth.py --teacher [--quick] [--folds grid]
 
 The who-is-talking teacher of issue 12 (``speakerloc.sync``: CCA synchrony over 1 s windows at the
 tracked lag, beam at the face, HMM decision) against its previous setting (2 s windows, "sync v1"),
@@ -22,7 +22,8 @@ p < 0.05) and the paper's R_corr (2 s and 10 s windows, lag 0), on scenes made o
 measured mouth tracks (:mod:`speakerloc.sync.evaluate`):
 6. cross-family: the CCA fitted on one family, the decision's priors tuned on that family only
    (its clips in two halves, composites of one half scored with a model fitted on the other; the
-   setting naming the most right faces among those naming no wrong one), then 2- and 3-face
+   setting naming the most right faces among those naming no wrong one and naming a face for an
+   unseen voice in at most 2.5 % of the reads), then 2- and 3-face
    composites of the other families (every face moving, audio taking turns of 4-8 s, one 3 s
    silence); answers read at the end of 2 s windows tiling each turn; "ranked right" by the
    window's synchrony and by the decision's posterior;

@@ -51,7 +51,7 @@ def test_heldout_lrs2_composites_beat_the_paper(clips):
         paper.append(score(sc, run_teacher(sc, "paper")))
     s, p = pool(sync), pool(paper)
     assert s["n_talk"] >= 30
-    # measured: ranked 0.80 vs 0.80, named 0.45 vs 0.25, wrong 0 vs 0
+    # measured: ranked 0.82 vs 0.80, named 0.50 vs 0.25, wrong 0 vs 0 (face-kept lags; 0.80, 0.45 before)
     assert s["ranked_right"] >= 0.8 and s["ranked_right"] >= p["ranked_right"], (s, p)
     assert s["named_right"] >= p["named_right"] + 0.1 and s["named_wrong"] <= 0.03, (s, p)
 

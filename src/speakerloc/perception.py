@@ -263,7 +263,9 @@ class Perception:
         :data:`~speakerloc.sync.decision.EVIDENCE_WINDOW_S` (1 s; at most ``window_s``), at each
         face's tracked lag (its r-vs-lag curves over the last
         :data:`~speakerloc.sync.decision.LAG_WINDOW_S`, 1.6 s, at most ``window_s``, joining the
-        estimate one evidence window later, so the p stays calibrated), then the
+        estimate one evidence window later, so the p stays calibrated; each window's curve
+        weighted by how likely that face is the one talking, and the lag kept for the track:
+        :func:`~speakerloc.sync.decision.talk_weights`, :func:`~speakerloc.sync.decision.sync_lag_tracker`), then the
         sequential decision :class:`~speakerloc.sync.decision.SpeakerHMM` (``Percept.speaker``);
         R_corr is the synchrony r of that window.
     sync_model : SyncModel, optional

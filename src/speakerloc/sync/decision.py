@@ -33,7 +33,11 @@ from .paper import LagTracker
 #: evidence is computed over (s). Tuned on the training family only (``benchmarks/mouth.py
 #: --teacher``): GRID's clips in two halves, 2- and 3-face composites of one half scored with a
 #: model fitted on the other, the setting naming the most right faces among those naming no wrong
-#: one (the same search picks each fold's setting in the benchmark). Held out (LRS2, retalking,
+#: one and naming a face for a voice none of the visible faces makes in at most 2.5 % of the reads
+#: (the same search picks each fold's setting in the benchmark; with the face-kept lags of
+#: :data:`SYNC_LAG_TAU_S` and :func:`talk_weights` it still picks these values, 2.2 % on GRID,
+#: while without that budget it took a gain of 8 that fired on 11-17 % of unseen-voice reads).
+#: Held out (LRS2, retalking,
 #: VoxCeleb2 composites, GRID-fitted model) the 1 s evidence names the right face in 0.42 / 0.14 of
 #: the 2 s windows (2 / 3 faces) against 0.28 / 0.11 with the same decision over 2 s windows, at 0
 #: wrong, and the delay after a turn change drops from 4.1 / 5.1 to 3.0 / 4.5 s: a 1 s window is

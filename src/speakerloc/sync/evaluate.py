@@ -15,7 +15,8 @@ acoustics, head model and diffuse noise at a given RT60 and SNR, each face at it
 - ``"lagged"``: the same at each face's tracked lag (no holdout; Perception's default);
 - ``"sync"``: the canonical-correlation synchrony (:mod:`~speakerloc.sync.model`) over 1 s windows
   (:data:`~speakerloc.sync.decision.EVIDENCE_WINDOW_S`) at each face's tracked lag
-  (:class:`~speakerloc.sync.LagTracker`, held out one window), on the beam steered at the face
+  (:func:`~speakerloc.sync.decision.sync_lag_tracker`: held out one window, each window's curve
+  weighted by :func:`~speakerloc.sync.decision.talk_weights`, kept for the track), on the beam steered at the face
   when the audio is binaural, then the :class:`~speakerloc.sync.decision.SpeakerHMM`;
 
 and :func:`score` reads the answers at the end of 2 s windows tiling each turn: right face
