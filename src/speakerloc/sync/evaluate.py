@@ -15,7 +15,8 @@ acoustics, head model and diffuse noise at a given RT60 and SNR, each face at it
 - ``"lagged"``: the same at each face's tracked lag (no holdout; Perception's default);
 - ``"sync"``: the canonical-correlation synchrony (:mod:`~speakerloc.sync.model`) over 1 s windows
   (:data:`~speakerloc.sync.decision.EVIDENCE_WINDOW_S`) at each face's tracked lag
-  (:class:`~speakerloc.sync.LagTracker`, held out one window), on the beam steered at the face
+  (:func:`~speakerloc.sync.decision.sync_lag_tracker`: held out one window, each window's curve
+  weighted by :func:`~speakerloc.sync.decision.talk_weights`, kept for the track), on the beam steered at the face
   when the audio is binaural, then the :class:`~speakerloc.sync.decision.SpeakerHMM`;
 
 and :func:`score` reads the answers at the end of 2 s windows tiling each turn: right face
@@ -41,10 +42,12 @@ from ..world.scene import Person, Room, Scene, Turn
 from ..world.voices import load_noise, load_talker
 from .decision import (
     EVIDENCE_WINDOW_S,
-    LAG_SWITCH_Z,
     LAG_WINDOW_S,
     SYNC_MAX_LAG_S,
     SpeakerHMM,
+    peak_z,
+    sync_lag_tracker,
+    talk_weights,
     z_score,
 )
 from .features import band_envelopes, mouth_features, sample_at
@@ -319,7 +322,7 @@ def sync_evidence(scene: AVScene, model: SyncModel, *, window_s: float = EVIDENC
         if beam and scene.binaural:
             itd = float(scene.meta["head_model"].itd(scene.azimuths[k]))
         envs.append(band_envelopes(scene.audio, scene.sr, itd_s=itd))
-    trackers = [LagTracker(holdout_s=lag_holdout_s, max_lag_s=max_lag_s, switch_z=LAG_SWITCH_Z) for _ in range(K)]
+    trackers = [sync_lag_tracker(holdout_s=lag_holdout_s, max_lag_s=max_lag_s) for _ in range(K)]
     out = []
     for te in np.arange(hop_s, t_end + 1e-9, hop_s):
         sel = (scene.times >= te - window_s - 1e-9) & (scene.times < te - 1e-9)
@@ -327,13 +330,16 @@ def sync_evidence(scene: AVScene, model: SyncModel, *, window_s: float = EVIDENC
         if sel.sum() < 10:
             continue
         z = {}
+        lags = [0.0] * K
+        if track_lag:
+            curves = [sync_lag_curve(model, scene.times[lsel], scene.feats[k][lsel], *envs[k], trackers[k].lags)
+                      for k in range(K)]
+            # each face's curve weighted by how likely it is the talker of this window
+            ws = talk_weights([peak_z(*c) for c in curves])
+            lags = [trackers[k].update(te, *curves[k], weight=ws[k]) for k in range(K)]
         for k in range(K):
             e, rate, e0 = envs[k]
-            lag = 0.0
-            if track_lag:
-                lag = trackers[k].update(te, *sync_lag_curve(model, scene.times[lsel], scene.feats[k][lsel], e, rate,
-                                                             e0, trackers[k].lags))
-            res = sync_window(model, scene.times[sel], scene.feats[k][sel], e, rate, e0, lag_s=lag)
+            res = sync_window(model, scene.times[sel], scene.feats[k][sel], e, rate, e0, lag_s=lags[k])
             z[k] = z_score(res.r, res.n_eff) if res.defined else None
         out.append((float(te), z))
     return out
@@ -417,13 +423,13 @@ def pool(scores: list[dict]) -> dict:
 
 def mismatched_fpr(clips, model: SyncModel, *, window_s: float = 2.0, hop_s: float = 1.0, alpha: float = 0.05,
                    track_lag: bool = True, max_lag_s: float = SYNC_MAX_LAG_S,
-                   lag_window_s: float | None = None) -> dict:
+                   lag_window_s: float | None = None, lag_holdout_s: float | None = None) -> dict:
     """Fraction of windows where a face is declared in sync (p < alpha, r > 0) with another clip's audio.
 
     Every ordered pair (face of clip i, audio of clip j != i), both looped to a common 10 s, at
     the lag each face's tracker settles on over the pair (the honest case: the tracker searches
     ``±max_lag_s`` on the wrong audio as well, its curves over ``lag_window_s``, default the
-    window, held out one window). Returns ``{"sync": fpr, "paper": fpr, "n": windows}``.
+    window, held out ``lag_holdout_s``, default one window). Returns ``{"sync": fpr, "paper": fpr, "n": windows}``.
     """
     lw = window_s if lag_window_s is None else max(window_s, float(lag_window_s))
     dur = 10.0
@@ -439,18 +445,53 @@ def mismatched_fpr(clips, model: SyncModel, *, window_s: float = 2.0, hop_s: flo
             y = cj.audio[np.arange(int(dur * cj.sr)) % cj.audio.size][None]
             e, rate, e0 = band_envelopes(y, cj.sr)
             env, er, eo = hilbert_envelope(y, cj.sr)
-            tracker = LagTracker(holdout_s=window_s, max_lag_s=max_lag_s, switch_z=LAG_SWITCH_Z)
+            tracker = sync_lag_tracker(holdout_s=window_s if lag_holdout_s is None else float(lag_holdout_s),
+                                       max_lag_s=max_lag_s)
             for te in np.arange(window_s, dur + 1e-9, hop_s):
                 sel = (times >= te - window_s - 1e-9) & (times < te - 1e-9)
                 lsel = (times >= te - lw - 1e-9) & (times < te - 1e-9)
-                lag = tracker.update(te, *sync_lag_curve(model, times[lsel], fi[lsel], e, rate, e0, tracker.lags)) \
-                    if track_lag else 0.0
+                lag = 0.0
+                if track_lag:
+                    c = sync_lag_curve(model, times[lsel], fi[lsel], e, rate, e0, tracker.lags)
+                    lag = tracker.update(te, *c, weight=talk_weights([peak_z(*c)])[0])
                 res = sync_window(model, times[sel], fi[sel], e, rate, e0, lag_s=lag)
                 pr = r_corr_env(times[sel], ai[sel], env, er, eo)
                 n += 1
                 hits["sync"] += res.significant(alpha)
                 hits["paper"] += pr.significant(alpha)
     return {"sync": hits["sync"] / max(n, 1), "paper": hits["paper"] / max(n, 1), "n": n}
+
+
+def unseen_voice_scenes(clips, model: SyncModel, *, n_faces: int = 2, n_scenes: int = 6, seed: int = 0,
+                        hop_s: float = 0.2, lag_holdout_s: float = EVIDENCE_WINDOW_S) -> list:
+    """The evidence of :func:`unseen_voice_fpr`'s scenes (``[sync_evidence steps, ...]``), to score
+    several decisions on the same scenes (:func:`named_rate`)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n_scenes):
+        idx = rng.choice(len(clips), n_faces + 1, replace=False)
+        cs = [clips[i] for i in idx]
+        turns = [(a, b, -1 if k < 0 else n_faces) for a, b, k in
+                 make_turns(2, n_turns=4, turn_s=(4, 8), gap_s=3.0, rng=rng)]
+        sc = composite(cs, turns, rng=rng)
+        seen = AVScene(sc.times, sc.feats[:n_faces], sc.area[:n_faces], sc.audio, sc.sr, tuple(turns),
+                       sc.azimuths[:n_faces], sc.names[:n_faces], meta=sc.meta)
+        out.append(sync_evidence(seen, model, hop_s=hop_s, lag_holdout_s=lag_holdout_s))
+    return out
+
+
+def named_rate(evidence: list, hmm: SpeakerHMM, *, read_s: float = 1.0) -> dict:
+    """How often ``hmm`` names a face on :func:`unseen_voice_scenes`' evidence, read every ``read_s``
+    seconds from 2 s on: ``{"named": fraction, "n": reads}``."""
+    named = n = 0
+    for ev in evidence:
+        tr = decide(ev, hmm)
+        t = np.asarray(tr.t)
+        for te in np.arange(2.0, t[-1] + 1e-9, read_s):
+            i = int(np.argmin(np.abs(t - te)))
+            n += 1
+            named += tr.who[i] is not None
+    return {"named": named / max(n, 1), "n": n}
 
 
 def unseen_voice_fpr(clips, model: SyncModel, *, n_faces: int = 2, n_scenes: int = 6, seed: int = 0,
@@ -463,21 +504,6 @@ def unseen_voice_fpr(clips, model: SyncModel, *, n_faces: int = 2, n_scenes: int
     every ``read_s`` seconds from 2 s on. Returns ``{"named": fraction of reads naming a face,
     "n": reads}``: the false-fire rate of the sequential decision on non-matching audio.
     """
-    rng = np.random.default_rng(seed)
-    named = n = 0
-    for _ in range(n_scenes):
-        idx = rng.choice(len(clips), n_faces + 1, replace=False)
-        cs = [clips[i] for i in idx]
-        turns = [(a, b, -1 if k < 0 else n_faces) for a, b, k in
-                 make_turns(2, n_turns=4, turn_s=(4, 8), gap_s=3.0, rng=rng)]
-        sc = composite(cs, turns, rng=rng)
-        seen = AVScene(sc.times, sc.feats[:n_faces], sc.area[:n_faces], sc.audio, sc.sr, tuple(turns),
-                       sc.azimuths[:n_faces], sc.names[:n_faces], meta=sc.meta)
-        tr = decide(sync_evidence(seen, model, hop_s=hop_s, lag_holdout_s=lag_holdout_s),
-                    SpeakerHMM(hop_s=hop_s, **(hmm_kw or {})))
-        t = np.asarray(tr.t)
-        for te in np.arange(2.0, t[-1] + 1e-9, read_s):
-            i = int(np.argmin(np.abs(t - te)))
-            n += 1
-            named += tr.who[i] is not None
-    return {"named": named / max(n, 1), "n": n}
+    ev = unseen_voice_scenes(clips, model, n_faces=n_faces, n_scenes=n_scenes, seed=seed, hop_s=hop_s,
+                             lag_holdout_s=lag_holdout_s)
+    return named_rate(ev, SpeakerHMM(hop_s=hop_s, **(hmm_kw or {})), read_s=read_s)
