@@ -102,8 +102,8 @@ def test_centring_the_talker_pays_more_than_a_silent_face(em):
 def test_success_is_reached_by_the_scripted_rule(sync):
     """Perceived success (a centred face perceived as the talker) of the scripted rule in the fast
     world of each measure's shipped error model. Full fidelity, 80 held-out episodes (seeds
-    200-279): 1.00 (lagged) and 0.575 (cca: the decision names a face only on strong evidence);
-    the fast world gives 1.00 and 0.625 there. With cca, a face seen silent for the last 4 s is
+    200-279): 1.00 (lagged) and 0.59 (cca: the decision names a face only on strong evidence);
+    the fast world gives 1.00 and 0.61 there. With cca, a face seen silent for the last 4 s is
     (almost) never named."""
     cfg = EnvConfig(sync=sync)
     env = SpeakerEnv(FastWorld(load_default(sync), config=cfg), scenario="eval", config=cfg)

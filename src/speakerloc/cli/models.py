@@ -38,7 +38,7 @@ def policy_recipe(out: Path) -> list[list[str]]:
     measure = ["measure-error-model", "--scenes", "30", "--seed", "1000"]
     # cca with fewer random head moves: the decision needs a face held in view, and at 0.3 the
     # fast world under-predicted the scripted rule's perceived success (0.375 vs 0.55 in full
-    # fidelity, seeds 0-119); at 0.1, 0.625 vs 0.575 on held-out seeds 200-279
+    # fidelity, seeds 0-119); at 0.1, 0.61 vs 0.59 on held-out seeds 200-279
     return [[*measure, "--epsilon", "0.3", "--sync", "lagged", "--out", str(em)],
             ["train-policy", "--out", str(Path(out) / "policy"), "--error-model", str(em), "--sync", "lagged",
              "--json"],
