@@ -97,11 +97,11 @@ def test_a_tiny_training_run_learns_a_steered_mask(tmp_path, mix_nh898, nh898_pa
     net, cfg, curve = train(data, cfg=MaskNetConfig(channels=8, dilations=(1, 2)), epochs=6, batch=3,
                             crop_frames=200, lr=1e-2, seed=0)
     # on mixtures it has not seen (other seeds: geometry, voices' stretches, room, noise)
-    assert evaluate(net, val) >= 2.0  # measured +3.4 dB SDR over the unmasked ear
+    assert evaluate(net, val) >= 2.0  # measured +2.9 dB SDR over the unmasked ear
     save_model(net, cfg, tmp_path / "m")
     y = enhance(mix_nh898.mix, mix_nh898.sr, azimuth_ego=AZ_T, head=nh898_path,
                 config=EnhanceConfig(method="learned", model=str(tmp_path / "m")))
-    assert _gain(mix_nh898, y) >= 2.0  # measured +3.4 dB on the held-out head, room and voices
+    assert _gain(mix_nh898, y) >= 2.0  # measured +3.2 dB on the held-out head, room and voices
     assert json.loads((tmp_path / "m" / "config.json").read_text())["net"]["channels"] == 8
 
 

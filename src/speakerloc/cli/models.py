@@ -148,6 +148,8 @@ def enhance_cmd(
     n_val: int = typer.Option(12, "--n-val", min=1, help="Validation mixtures (other seeds, same side)."),
     epochs: int = typer.Option(8, "--epochs", min=1, help="Passes over the training mixtures."),
     seed: int = typer.Option(0, "--seed", help="Seed of the mixtures and of the training."),
+    clip_voices: bool = typer.Option(True, "--clip-voices/--no-clip-voices", help="Add the talking-face "
+                                     "clips' voices (av/) to the tuning recordings'."),
     as_json: bool = json_option("the recipe, the learning curve and the CPU time"),
 ) -> None:
     """Train the attended voice's learned mask on self-made two-talker mixtures of the tuning head
@@ -156,7 +158,8 @@ def enhance_cmd(
     from ..enhance.learned import default_model_dir
     from ..enhance.train import make_model
 
-    info = make_model(out, n_train=n_train, n_free_field=n_free_field, n_val=n_val, epochs=epochs, seed=seed, progress=_echo)
+    info = make_model(out, n_train=n_train, n_free_field=n_free_field, n_val=n_val, epochs=epochs, seed=seed,
+                      clip_voices=clip_voices, progress=_echo)
     if install:
         for f in ("mask.pt", "config.json"):
             with atomic_path(default_model_dir() / f) as tmp:

@@ -9,8 +9,10 @@ computes when steered at the first talker's direction, frame by frame exactly as
 The loss is the negative signal-to-distortion ratio (dB) of the masked reference ear against
 that early image, in the STFT domain (equal to the time domain's by Parseval).
 
-Only the tuning side of the benchmark is used: the MIT KEMAR head, the 6×5×3 m room and the
-tuning voices (:data:`TRAIN_VOICES`); RT60, SNR, level ratio and geometry are drawn at random.
+Only the tuning side of the benchmark is used: the MIT KEMAR head, the 6×5×3 m room, the
+tuning voices (:data:`TRAIN_VOICES`) and, by default, the voices of the talking-face clips
+(:data:`TRAIN_CLIPS`: GRID, LRS2, news and interview speech, none a voice of the benchmark's
+tests); RT60, SNR, level ratio and geometry are drawn at random.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import numpy as np
 from ..audio.headmodel import FreeFieldHead
 from ..data import data_path
 from ..errors import InputError
-from ..world.voices import load_voice
+from ..world.voices import load_clip_voice, load_voice
 from .learned import MaskNetConfig, make_net, save_model
 from .mixture import two_talker_mixture
 
@@ -32,6 +34,15 @@ from .mixture import two_talker_mixture
 TRAIN_VOICES = ("sisec2011_dev1_female4_src_1.wav", "sisec2011_dev1_male4_src_1.wav",
                 "sisec2011_dev1_female4_src_2.wav", "sisec2011_dev1_male4_src_2.wav",
                 "picovoice_test_de.wav", "picovoice_test_es.wav")
+#: Talking-face clips (``av/<family>/<file>`` of the data folder) whose audio adds voices to the
+#: training mixtures: 27 other people than the benchmark's test voices (CMU ARCTIC targets,
+#: SiSec / VCTK interferers, all in the data folder's speech/).
+TRAIN_CLIPS = tuple(f"grid/{c}.mpg" for c in (
+    "bbaf2n", "brbk7n", "id2_vcd_swwp2s", "lbax4n", "lbbc2a", "lrwp9a", "lwbsza", "pwij3p", "sbia1a",
+    "sbwe5n", "swiz3n")) + tuple(f"lrs2/{c}.mp4" for c in ("00001", "00004", "00016", "00019", "00024")) + tuple(
+    f"retalking/face{i}.mp4" for i in range(1, 6)) + tuple(f"voxceleb2/{c}.mp4" for c in (
+        "Audio_Source_00086", "Audio_Source_00373", "Pose_Source_00473", "Pose_Source_517600055",
+        "Pose_Source_620900105", "Pose_Source_731200067"))
 #: The training head (SOFA file in the data folder's hrtf/) and room.
 TRAIN_HEAD = "MIT_KEMAR_normal_pinna.sofa"
 TRAIN_ROOM = (6.0, 5.0, 3.0)
@@ -61,22 +72,37 @@ def example(mx, *, head, sr: int) -> dict:
     return {"x": feats.astype(np.float32), "X": X.astype(np.complex64), "S": S.astype(np.complex64)}
 
 
+def training_voices(*, sr: int = 16_000, clips: bool = True) -> list:
+    """The voices of the training mixtures: :data:`TRAIN_VOICES`, then (``clips``) :data:`TRAIN_CLIPS`.
+
+    Raises
+    ------
+    DataNotFoundError
+        A recording or clip is missing from the data folder.
+    """
+    voices = [load_voice(data_path("speech", v), sr=sr) for v in TRAIN_VOICES]
+    if clips:
+        voices += [load_clip_voice(data_path("av", *c.split("/")), sr=sr) for c in TRAIN_CLIPS]
+    return voices
+
+
 def training_set(n: int, *, seed: int = 0, duration_s: float = 4.0, sr: int = 16_000,
-                 free_field_share: float = 0.0,
+                 free_field_share: float = 0.0, clip_voices: bool = True,
                  progress: Callable[[str], None] | None = None) -> list[dict]:
     """``n`` self-made two-talker examples on the tuning head, room and voices.
 
     Geometry: target and interferer within ±80°, at least 15° apart, 1-2.2 m; RT60 0.15-0.5 s;
     diffuse noise at 0-20 dB; interferer 4 dB quieter to 4 dB louder. A share
     ``free_field_share`` of them is heard by a bare microphone pair (no head: no level cue)
-    of one of :data:`FREE_FIELD_SPACINGS_M` instead of the KEMAR head.
+    of one of :data:`FREE_FIELD_SPACINGS_M` instead of the KEMAR head. ``clip_voices``: the
+    talking-face clips' voices join the recordings' (:func:`training_voices`).
     """
     if n < 1:
         raise InputError(f"n must be >= 1, got {n}")
     if not 0.0 <= free_field_share <= 1.0:
         raise InputError(f"free_field_share must be in [0, 1], got {free_field_share}")
     kemar = str(data_path("hrtf", TRAIN_HEAD))
-    voices = [load_voice(data_path("speech", v), sr=sr) for v in TRAIN_VOICES]
+    voices = training_voices(sr=sr, clips=clip_voices)
     rng = np.random.default_rng(seed)
     out = []
     for i in range(n):
@@ -186,24 +212,27 @@ def evaluate(net, data: list[dict]) -> float:
 
 def make_model(out_dir, *, n_train: int = 300, n_free_field: int = 150, n_val: int = 12, epochs: int = 8,
                crop_frames: int = 128, seed: int = 0, cfg: MaskNetConfig | None = None,
-               progress: Callable[[str], None] | None = None) -> dict:
+               clip_voices: bool = True, progress: Callable[[str], None] | None = None) -> dict:
     """The whole recipe: make the data, train, write ``mask.pt`` + ``config.json`` into ``out_dir``.
 
     ``n_train`` mixtures on the KEMAR head (seed ``seed``), then ``n_free_field`` heard by bare
     pairs of other spacings than the iCub's (seed ``seed + 1``), so that the network does not
     lean on level cues a head without shadow lacks; ``n_val`` more (another seed) for the curve.
+    ``clip_voices``: the talking-face clips' voices too (:func:`training_voices`).
     """
     t0 = time.process_time()
-    data = training_set(n_train, seed=seed, progress=progress)
+    data = training_set(n_train, seed=seed, clip_voices=clip_voices, progress=progress)
     if n_free_field:
-        data += training_set(n_free_field, seed=seed + 1, free_field_share=1.0, progress=progress)
-    val = training_set(n_val, seed=seed + 1_000_003, progress=progress)
+        data += training_set(n_free_field, seed=seed + 1, free_field_share=1.0, clip_voices=clip_voices,
+                             progress=progress)
+    val = training_set(n_val, seed=seed + 1_000_003, clip_voices=clip_voices, progress=progress)
     net, cfg, curve = train(data, val=val, cfg=cfg, epochs=epochs, crop_frames=crop_frames, seed=seed,
                             progress=progress)
     n_weights = int(sum(p.numel() for p in net.parameters()))
     info = {"recipe": {"n_train": n_train, "n_free_field": n_free_field, "free_field_spacings_m":
                        list(FREE_FIELD_SPACINGS_M), "n_val": n_val, "epochs": epochs, "crop_frames": crop_frames,
                        "seed": seed, "head": TRAIN_HEAD, "room_m": list(TRAIN_ROOM), "voices": list(TRAIN_VOICES),
+                       "clip_voices": list(TRAIN_CLIPS) if clip_voices else [],
                        "data": "self-made mixtures of single-talker segments rendered at known directions"},
             "weights": n_weights, "curve": curve, "cpu_s": time.process_time() - t0}
     save_model(net, cfg, out_dir, info=info)
@@ -212,4 +241,4 @@ def make_model(out_dir, *, n_train: int = 300, n_free_field: int = 150, n_val: i
     return info
 
 
-__all__ = ["TRAIN_VOICES", "example", "training_set", "train", "evaluate", "make_model", "sdr_loss"]
+__all__ = ["TRAIN_VOICES", "TRAIN_CLIPS", "example", "training_voices", "training_set", "train", "evaluate", "make_model", "sdr_loss"]

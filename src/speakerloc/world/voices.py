@@ -407,6 +407,56 @@ def load_voice(path, *, sr: int = SR) -> Talker:
     return Talker(name=path.stem, audio=_normalise(y[a:b], path.name), sr=sr, source=str(path))
 
 
+@lru_cache(maxsize=64)
+def load_clip_voice(path, *, sr: int = SR, max_pause_s: float = 0.25) -> Talker:
+    """The audio of a talking-face clip as a faceless voice (no face tracking), pauses shortened.
+
+    The clip's channels are averaged, its voiced stretch kept (as :func:`load_voice`), and
+    every pause inside it (20 ms frames more than :data:`SILENCE_DB` below the peak) cut to at
+    most ``max_pause_s``, so that a looped clip speaks about as continuously as the recordings.
+
+    Parameters
+    ----------
+    path : str or Path
+        A clip from :func:`speakerloc.data.av_clips` (GRID .mpg, LRS2 / retalking / VoxCeleb2 .mp4).
+    sr : int
+        Output rate (Hz).
+    max_pause_s : float
+        Longest pause kept (s).
+
+    Raises
+    ------
+    DataNotFoundError
+        The clip does not exist.
+    AudioInputError
+        The clip has no decodable or no audible audio.
+    """
+
+    path = Path(path)
+    if not path.exists():
+        raise DataNotFoundError(f"talking-face clip {path} does not exist")
+    y, sr, _ = read_audio(path, sr=sr)
+    y = y.mean(axis=0)
+    a, b = voiced_span(y, sr)
+    y = y[a:b]
+    db, n = _frame_energy_db(y, sr)
+    quiet = db < db.max() - SILENCE_DB
+    keep = np.ones(y.size, dtype=bool)
+    max_frames = max(1, int(round(max_pause_s * sr / n)))
+    i = 0
+    while i < quiet.size:
+        if quiet[i]:
+            j = i
+            while j < quiet.size and quiet[j]:
+                j += 1
+            if j - i > max_frames:
+                keep[(i + max_frames) * n : j * n] = False
+            i = j
+        else:
+            i += 1
+    return Talker(name=path.stem, audio=_normalise(y[keep], path.name), sr=sr, source=str(path))
+
+
 def _best_track(tracks):
     """The face track with the most measured mouth samples (the clip's speaker)."""
     best, best_n = None, 0
