@@ -9,7 +9,7 @@ real one):
 * ours: ``learned`` (the default: the mask of a small causal network reading the interaural
   evidence relative to the target direction, :mod:`speakerloc.enhance.learned`, trained by
   ``speakerloc make-models enhance`` on self-made mixtures of the tuning head, room and voices
-  only, plus bare microphone pairs of other spacings than the iCub's), ``learned-mvdr`` (that
+  only, plus the Surrey Cortex head and bare microphone pairs of other spacings than the iCub's), ``learned-mvdr`` (that
   mask's target and noise covariances → Souden's MVDR → the mask), ``mask`` (binaural
   time-frequency mask from the head's own interaural cues, its grid tuned below), ``mvdr``
   (that mask weighting the noise covariance of an MVDR steered by the head's RTF, then the mask

@@ -62,11 +62,11 @@ def test_shipped_learned_mask_beats_the_direction_mask_on_a_held_out_head(mix_nh
     mx = mix_nh898
     learned = _gain(mx, enhance(mx.mix, mx.sr, azimuth_ego=AZ_T, head=nh898_path, method="learned"))
     mask = _gain(mx, enhance(mx.mix, mx.sr, azimuth_ego=AZ_T, head=nh898_path, method="mask"))
-    # measured on this mixture: learned +5.5 dB, direction mask +3.7 dB
+    # measured on this mixture: learned +5.3 dB, direction mask +3.7 dB
     assert learned >= 4.5
     assert learned >= mask + 1.0
     # it is steered, not a speech enhancer: at the interferer's direction the target is lost
-    # (measured -18.8 dB)
+    # (measured -19.8 dB)
     wrong = _gain(mx, enhance(mx.mix, mx.sr, azimuth_ego=AZ_I, head=nh898_path, method="learned"))
     assert wrong <= -6.0
 
@@ -97,11 +97,11 @@ def test_a_tiny_training_run_learns_a_steered_mask(tmp_path, mix_nh898, nh898_pa
     net, cfg, curve = train(data, cfg=MaskNetConfig(channels=8, dilations=(1, 2)), epochs=6, batch=3,
                             crop_frames=200, lr=1e-2, seed=0)
     # on mixtures it has not seen (other seeds: geometry, voices' stretches, room, noise)
-    assert evaluate(net, val) >= 2.0  # measured +2.9 dB SDR over the unmasked ear
+    assert evaluate(net, val) >= 2.0  # measured +3.4 dB SDR over the unmasked ear
     save_model(net, cfg, tmp_path / "m")
     y = enhance(mix_nh898.mix, mix_nh898.sr, azimuth_ego=AZ_T, head=nh898_path,
                 config=EnhanceConfig(method="learned", model=str(tmp_path / "m")))
-    assert _gain(mix_nh898, y) >= 2.0  # measured +3.2 dB on the held-out head, room and voices
+    assert _gain(mix_nh898, y) >= 2.0  # measured +3.4 dB on the held-out head, room and voices
     assert json.loads((tmp_path / "m" / "config.json").read_text())["net"]["channels"] == 8
 
 
@@ -168,4 +168,6 @@ def test_the_shipped_model_is_small_and_recorded():
     assert doc["recipe"]["head"] == "MIT_KEMAR_normal_pinna.sofa" and doc["recipe"]["room_m"] == [6.0, 5.0, 3.0]
     # trained on none of the benchmark's test voices
     assert not any(v.startswith("cmu_arctic") or "src_3" in v or "src_4" in v or "p286" in v
-                   for v in doc["recipe"]["voices"])
+                   for v in doc["recipe"]["voices"] + doc["recipe"].get("clip_voices", []))
+    # nor heard by a test head (ARI NH898, the iCub pair)
+    assert doc["recipe"].get("second_head", "") not in {"hrtf_c_nh898.sofa", "icub"}

@@ -148,7 +148,9 @@ def enhance_cmd(
     n_val: int = typer.Option(12, "--n-val", min=1, help="Validation mixtures (other seeds, same side)."),
     epochs: int = typer.Option(8, "--epochs", min=1, help="Passes over the training mixtures."),
     seed: int = typer.Option(0, "--seed", help="Seed of the mixtures and of the training."),
-    clip_voices: bool = typer.Option(True, "--clip-voices/--no-clip-voices", help="Add the talking-face "
+    n_second_head: int = typer.Option(150, "--n-second-head", min=0, help="More heard by the Surrey Cortex "
+                                      "head (brir/UniS_Anechoic_BRIR_16k.sofa)."),
+    clip_voices: bool = typer.Option(False, "--clip-voices/--no-clip-voices", help="Add the talking-face "
                                      "clips' voices (av/) to the tuning recordings'."),
     as_json: bool = json_option("the recipe, the learning curve and the CPU time"),
 ) -> None:
@@ -159,7 +161,7 @@ def enhance_cmd(
     from ..enhance.train import make_model
 
     info = make_model(out, n_train=n_train, n_free_field=n_free_field, n_val=n_val, epochs=epochs, seed=seed,
-                      clip_voices=clip_voices, progress=_echo)
+                      n_second_head=n_second_head, clip_voices=clip_voices, progress=_echo)
     if install:
         for f in ("mask.pt", "config.json"):
             with atomic_path(default_model_dir() / f) as tmp:

@@ -22,8 +22,8 @@ Self-supervised training data (:func:`training_set`): single-talker segments ren
 directions (what the robot hears when one person talks, labelled with the direction it
 localised), summed in pairs with diffuse noise; the target of the network is the ideal ratio of
 the first segment's early image to the rest, which exists because the parts were recorded apart.
-The shipped model is trained on the tuning head (MIT KEMAR) in the tuning room (6×5×3 m) with
-the tuning voices only (``speakerloc make-models enhance``); heads, room and voices of the
+The shipped model is trained on the tuning head (MIT KEMAR), the Surrey Cortex head and bare
+microphone pairs in the tuning room (6×5×3 m) with the tuning voices only (``speakerloc make-models enhance``); heads, room and voices of the
 benchmark's test set are never seen.
 
 Model files are read with :func:`speakerloc.modelfile.load_weights` (no code runs from the file)
