@@ -61,3 +61,12 @@ def test_seen_talk_counts_only_time_in_view_while_talking():
         t = round(t + 0.2, 10)
         st.update(t, [0])
     assert st.fraction(0, t) == 0.0
+
+
+def test_train_policy_refuses_sync_with_adapt(tmp_path, capsys):
+    from speakerloc.cli import main
+
+    assert main(["train-policy", "--adapt", "default", "--sync", "cca", "--out", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err
+    assert "--sync does not go with --adapt" in err and err.count("\n") == 1, err
+    assert not (tmp_path / "a").exists()

@@ -63,6 +63,7 @@ def _progress(total: int, what: str, quiet: bool = False):
 @app.command("train-policy")
 @yarp_options
 def train_policy_cmd(
+    ctx: typer.Context,
     steps: int = typer.Option(FromConfig(f"{_TRAIN}.total_steps"), "--steps", help="Environment steps (fast world)."),
     out: Path = typer.Option(Path("runs/policy"), "--out", help="Run folder (config, checkpoints, model, curve)."),
     algo: Algo = typer.Option(FromConfig(f"{_TRAIN}.algo"), "--algo", help="ppo | dqn."),
@@ -109,6 +110,9 @@ def train_policy_cmd(
     if adapt_from is None and (robot is not None or n_steps is not None):
         raise InputError("--robot and --n-steps go with --adapt PATH (training a saved policy on a body); "
                          "without --adapt, train-policy trains in the fast world")
+    if adapt_from is not None and getattr(ctx.get_parameter_source("sync"), "name", "") == "COMMANDLINE":
+        raise InputError("--sync does not go with --adapt: the adapted policy keeps the measure it was "
+                         "trained with (its config.json)")
     progress = not (quiet or as_json) and sys.stderr.isatty()
     if adapt_from is not None:
         info = _adapt(out, adapt_from, robot=(robot or Robot.sim).value, steps=steps, seed=seed, fresh=fresh,
