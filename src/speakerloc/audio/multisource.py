@@ -649,10 +649,7 @@ def explain_away(salience, grid_deg, *, explained: float = EXPLAIN_SALIENCE, thr
             sc = n / first
         az = float(grid[i])
         if 0 < i < grid.size - 1:  # sub-grid position: a parabola through the neighbours
-            a, b, c = m[i - 1], m[i], m[i + 1]
-            den = a - 2.0 * b + c
-            if den < 0:
-                az += float(np.clip(0.5 * (a - c) / den, -0.5, 0.5)) * float(grid[i + 1] - grid[i])
+            az += _refine(m, i) * float(grid[i + 1] - grid[i])
         if sc >= threshold:
             out.append(Peak(az, az, float(sc), float(m[i] / sal.shape[0])))
         alive &= ~took
