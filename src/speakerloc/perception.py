@@ -47,9 +47,8 @@ from .sync.decision import (
     LAG_WINDOW_S,
     SYNC_MAX_LAG_S,
     SpeakerHMM,
-    peak_z,
     sync_lag_tracker,
-    talk_weights,
+    update_lags,
     z_score,
 )
 from .sync.features import area_features, band_envelopes_multi, mouth_features
@@ -527,9 +526,8 @@ class Perception:
                 lsel = bt >= t_end - LAG_WINDOW_S - 1e-9
                 curves.append(sync_lag_curve(self._sync_model, bt[lsel], feats[lsel], envs[k], rate, e0,
                                              self._lags[tid].lags))
-            ws = talk_weights([peak_z(*c) for c in curves])
-            for (_, tid, _, _), c, w in zip(ready, curves, ws, strict=True):
-                lags[tid] = self._lags[tid].update(t_end, *c, weight=w)
+            tids = [tid for _, tid, _, _ in ready]
+            lags.update(zip(tids, update_lags([self._lags[tid] for tid in tids], t_end, curves), strict=True))
         for k, tid, bt, feats in ready:
             # the evidence window (the last EVIDENCE_WINDOW_S of the buffer): less smeared
             # across a turn change; the decision integrates the windows

@@ -237,6 +237,24 @@ def sync_lag_tracker(*, max_lag_s: float = SYNC_MAX_LAG_S, prior_lag_s: float = 
                       tau_s=SYNC_LAG_TAU_S)
 
 
+def update_lags(trackers, t: float, curves) -> list[float]:
+    """Each face's tracked lag (s) after one window: its lag curve ``(r, n)`` joins its tracker
+    (:func:`sync_lag_tracker`) weighted by how likely it is that window's talker
+    (:func:`talk_weights` over every face's :func:`peak_z`, the faces competing).
+
+    Parameters
+    ----------
+    trackers : sequence of LagTracker
+        One per visible face.
+    t : float
+        The window's end (s).
+    curves : sequence of (ndarray, int)
+        Each face's curve over its tracker's lags and its sample count, in the trackers' order.
+    """
+    ws = talk_weights([peak_z(*c) for c in curves])
+    return [tr.update(t, *c, weight=w) for tr, c, w in zip(trackers, curves, ws, strict=True)]
+
+
 def z_score(r: float, n_eff: float) -> float:
     """Fisher z of ``r`` scaled to N(0, 1) under no correlation: ``atanh(r) * sqrt(n_eff - 3)``."""
     return float(np.arctanh(np.clip(r, -0.999, 0.999)) * math.sqrt(max(n_eff - 3.0, 1.0)))

@@ -45,9 +45,8 @@ from .decision import (
     LAG_WINDOW_S,
     SYNC_MAX_LAG_S,
     SpeakerHMM,
-    peak_z,
     sync_lag_tracker,
-    talk_weights,
+    update_lags,
     z_score,
 )
 from .features import band_envelopes, mouth_features, sample_at
@@ -335,8 +334,7 @@ def sync_evidence(scene: AVScene, model: SyncModel, *, window_s: float = EVIDENC
             curves = [sync_lag_curve(model, scene.times[lsel], scene.feats[k][lsel], *envs[k], trackers[k].lags)
                       for k in range(K)]
             # each face's curve weighted by how likely it is the talker of this window
-            ws = talk_weights([peak_z(*c) for c in curves])
-            lags = [trackers[k].update(te, *curves[k], weight=ws[k]) for k in range(K)]
+            lags = update_lags(trackers, te, curves)
         for k in range(K):
             e, rate, e0 = envs[k]
             res = sync_window(model, scene.times[sel], scene.feats[k][sel], e, rate, e0, lag_s=lags[k])
@@ -453,7 +451,7 @@ def mismatched_fpr(clips, model: SyncModel, *, window_s: float = 2.0, hop_s: flo
                 lag = 0.0
                 if track_lag:
                     c = sync_lag_curve(model, times[lsel], fi[lsel], e, rate, e0, tracker.lags)
-                    lag = tracker.update(te, *c, weight=talk_weights([peak_z(*c)])[0])
+                    lag = update_lags([tracker], te, [c])[0]
                 res = sync_window(model, times[sel], fi[sel], e, rate, e0, lag_s=lag)
                 pr = r_corr_env(times[sel], ai[sel], env, er, eo)
                 n += 1
