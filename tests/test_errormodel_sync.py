@@ -24,6 +24,11 @@ def test_each_measure_loads_its_own_shipped_model_and_a_mismatch_warns():
     assert FastWorld(config=EnvConfig(sync="cca")).error_model.sync == "cca"
     with pytest.warns(SpeakerlocWarning, match="measured with sync='lagged'"):
         FastWorld(lagged, config=EnvConfig(sync="cca"))
+    # no model is shipped for the paper's R_corr: the fallback to 'lagged' says so once
+    with pytest.warns(SpeakerlocWarning) as record:
+        FastWorld(config=EnvConfig(sync="paper"))
+    said = [str(w.message) for w in record if issubclass(w.category, SpeakerlocWarning)]
+    assert len(said) == 1 and "no error model measured with sync='paper'" in said[0], said
 
 
 def test_step_persistence_recovers_a_lasting_share_and_an_ar1_remainder():

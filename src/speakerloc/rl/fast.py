@@ -59,8 +59,8 @@ class FastWorld:
     error_model : ErrorModel, optional
         Default: the shipped model measured with ``config.sync``
         (:func:`~speakerloc.rl.errormodel.load_default`). A measured model of another measure
-        than ``config.sync`` warns (:class:`~speakerloc.errors.SpeakerlocWarning`): its R_corr is
-        not the one the policy will see on the robot.
+        than ``config.sync`` warns (:class:`~speakerloc.errors.SpeakerlocWarning`) once, given or
+        fallen back to: its R_corr is not the one the policy will see on the robot.
     config : EnvConfig, optional
     camera : CameraConfig, optional
     limits : HeadConfig, optional
@@ -71,7 +71,8 @@ class FastWorld:
         self.config = config if config is not None else EnvConfig()
         self.error_model = error_model if error_model is not None else load_default(self.config.sync)
         em_sync = self.error_model.sync
-        if self.error_model.meta.get("measured") and em_sync != self.config.sync:
+        # load_default has already warned when it fell back to another measure's model
+        if error_model is not None and self.error_model.meta.get("measured") and em_sync != self.config.sync:
             warnings.warn(f"the error model was measured with sync={em_sync!r} and the environment uses "
                           f"{self.config.sync!r}: the fast world's R_corr is the {em_sync!r} one",
                           SpeakerlocWarning, stacklevel=2)
