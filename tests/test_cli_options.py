@@ -219,6 +219,26 @@ def test_make_models_localiser_dry_run_is_the_shipped_recipe(capsys):
         context(path, cmds[path], words[len(path):])
 
 
+def test_make_models_multi_localiser_dry_run_is_the_shipped_recipe(capsys):
+    """The shipped multi-source model's recorded training command and datasets are what the
+    recipe runs (its collections are REPRODUCE.md's)."""
+    from speakerloc.selfsup.defaults import default_model_dir
+
+    shipped = json.loads((default_model_dir() / "multi-icub.json").read_text())
+    assert main(["make-models", "multi-localiser", "--out", "runs/multi", "--dry-run", "--json"]) == 0
+    got = json.loads(capsys.readouterr().out)["commands"]
+    assert [c.split("--out ")[1].split()[0] for c in got[:-1]] == [d["path"] for d in shipped["datasets"]]
+    recorded = shipped["train"]["command"].replace("src/speakerloc/models/localiser/", "runs/multi/")
+    assert got[-1] == recorded
+    reproduce = (default_model_dir() / "REPRODUCE.md").read_text()
+    for line in got[:-1]:
+        assert " ".join(line.split()) in " ".join(reproduce.split()), line
+    cmds = {path: cmd for path, cmd in leaves()}
+    for line in got:
+        words = line.split()[1:]
+        context((words[0],), cmds[(words[0],)], words[1:])
+
+
 def test_make_models_policy_dry_run_is_the_shipped_recipe(tmp_path, capsys):
     from speakerloc.rl.config import TrainConfig
     from speakerloc.rl.errormodel import ErrorModel

@@ -1,7 +1,8 @@
 """``speakerloc make-models``: the recipes of the shipped models (``models/*/``), one command each.
 
 ``make-models localiser cortex|icub`` collects, merges, labels and trains a shipped deep
-localiser (:data:`speakerloc.selfsup.defaults.RECIPES`); ``make-models policy`` measures the
+localiser (:data:`speakerloc.selfsup.defaults.RECIPES`); ``make-models multi-localiser`` the
+shipped multi-source one (:data:`~speakerloc.selfsup.defaults.MULTI_RECIPES`); ``make-models policy`` measures the
 attention error model and trains the default head policy; ``make-models enhance`` trains the
 attended voice's learned mask; ``merge``, ``truth-labels`` and ``recipe`` are the recipe's own
 steps. ``--dry-run`` prints the commands and runs none.
@@ -65,6 +66,26 @@ def localiser_cmd(
     from ..selfsup.defaults import build
 
     info = build(name.value, out, install=install, scale=scale, dry_run=dry_run, echo=_echo)
+    if as_json:
+        print(json.dumps(info, indent=1))
+
+
+@models_app.command("multi-localiser")
+def multi_localiser_cmd(
+    name: str = typer.Argument("multi-icub", help="Which shipped multi-source localiser: multi-icub."),
+    out: Path = typer.Option(Path("runs/multi"), "--out", help="Build folder (datasets, model)."),
+    install: bool = typer.Option(False, "--install", help="Copy the model and its provenance JSON into the "
+                                                          "package's models/localiser/."),
+    scale: float = typer.Option(1.0, "--scale", help="Scale the sample counts (e.g. 0.1 for a quick try)."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Print the commands; run none, write nothing."),
+    as_json: bool = json_option("the commands and the model's path"),
+) -> None:
+    """Collect four self-labelled sessions of the simulated iCub and train the shipped multi-source
+    localiser on their mixtures (about 40 minutes on one core); rerun to resume a collection."""
+    # the recipes import the localiser (torch): not at `speakerloc --help`
+    from ..selfsup.defaults import build_multi
+
+    info = build_multi(name, out, install=install, scale=scale, dry_run=dry_run, echo=_echo)
     if as_json:
         print(json.dumps(info, indent=1))
 

@@ -40,7 +40,8 @@ from ..atomic import write_text
 from ..errors import InputError
 
 __all__ = ["MODEL_NAMES", "default_model_dir", "default_model_path", "resolve_model", "merge_datasets",
-           "truth_labelled", "RECIPES", "build", "write_recipe", "command_line", "run_command"]
+           "truth_labelled", "RECIPES", "build", "MULTI_RECIPES", "build_multi", "write_recipe", "command_line",
+           "run_command"]
 
 from ..dataset import Dataset
 from ..localiser.infer import DeepLocaliser
@@ -166,6 +167,19 @@ RECIPES: dict[str, dict] = {
 }
 
 
+#: The shipped multi-source localiser (``models/localiser/multi-icub.*``): four collections of
+#: the simulated iCub (the defaults' gate, glances near a neck limit, three rooms), then
+#: ``train-multi-localiser`` on mixtures of their self-labelled chunks, starting from
+#: ``model:icub``'s first member, GCC features only (the free-field pair has no head shadow).
+MULTI_RECIPES: dict[str, dict] = {
+    "multi-icub": {"head": "icub",
+                   "collect": [(seed, 300, ["--explore", "edges", "--rt60", rt])
+                               for seed, rt in ((51, "0.3"), (52, "0.2"), (53, "0.45"), (54, "0.3"))],
+                   "train": ["--init-from", "model:icub", "--no-cues", "--remix-every", "4", "--mixtures", "12000",
+                             "--epochs", "16", "--lr", "1e-3"]},
+}
+
+
 def command_line(args: list[str]) -> str:
     """``speakerloc ARGS`` as one shell line."""
     return "speakerloc " + " ".join(shlex.quote(str(c)) for c in args)
@@ -250,6 +264,42 @@ def build(name: str, out: Path, *, install: bool = False, scale: float = 1.0, dr
                 src = out / f"{stem}{suffix}"
                 if src.exists():
                     shutil.copy2(src, where / f"{name}{suffix}" if stem == name else where / src.name)
+    return info
+
+
+def build_multi(name: str, out: Path, *, install: bool = False, scale: float = 1.0, dry_run: bool = False,
+                echo=print) -> dict:
+    """Collect and train a shipped multi-source localiser (:data:`MULTI_RECIPES`) under ``out``;
+    with ``install``, copy the model and its provenance JSON into the package.
+
+    ``speakerloc make-models multi-localiser NAME``; ``dry_run`` and ``echo`` as in :func:`build`.
+    An interrupted collection resumes (``--resume``) when the command is run again.
+    """
+    if name not in MULTI_RECIPES:
+        raise InputError(f"no multi-source recipe {name!r}; expected one of {', '.join(MULTI_RECIPES)}")
+    if isinstance(scale, bool) or not (isinstance(scale, (int, float)) and 0 < scale < float("inf")):
+        raise InputError(f"scale must be a positive number, got {scale!r}")
+    r = MULTI_RECIPES[name]
+    out = Path(out)
+    if not dry_run:
+        out.mkdir(parents=True, exist_ok=True)
+    log: list[str] = []
+    parts = []
+    for seed, n, flags in r["collect"]:
+        d = out / f"{r['head']}-s{seed}"
+        more = ["--resume"] if (d / "meta.json").exists() else []
+        run_command(["collect", "--robot", "sim", "--head", r["head"], "--samples", str(max(1, int(n * scale))),
+                     "--seed", str(seed), *flags, "--out", str(d), *more], log, dry_run=dry_run, echo=echo)
+        parts.append(d)
+    model = out / f"{name}.pt"
+    run_command(["train-multi-localiser", *map(str, parts), "--out", str(model), *r["train"], "--json"], log,
+                dry_run=dry_run, echo=echo)
+    info = {"name": name, "commands": log, "model": str(model)}
+    if install and not dry_run:
+        import shutil
+
+        for src in (model, model.with_suffix(".json")):
+            shutil.copy2(src, default_model_dir() / src.name)
     return info
 
 
