@@ -213,6 +213,28 @@ def _train(dataset: Path, model: Path, flags: list[str], log: list[str], *, dry_
     run_command(args, log, dry_run=dry_run, echo=echo)
 
 
+def _collections(recipe: dict, out: Path, stem: str, *, scale: float, log: list[str], dry_run: bool, echo,
+                 flags_before_out: bool, extra=()) -> list[Path]:
+    """Run (or, ``dry_run``, list) a recipe's ``speakerloc collect`` commands into
+    ``out/STEM-sSEED``; an interrupted one resumes. Returns the dataset folders.
+
+    ``flags_before_out`` and ``extra`` keep each recipe's command lines as its shipped model
+    recorded them (the dry-run tests compare them word for word)."""
+    if isinstance(scale, bool) or not (isinstance(scale, (int, float)) and 0 < scale < float("inf")):
+        raise InputError(f"scale must be a positive number, got {scale!r}")
+    if not dry_run:
+        out.mkdir(parents=True, exist_ok=True)
+    parts = []
+    for seed, n, flags in recipe["collect"]:
+        d = out / f"{stem}-s{seed}"
+        more = ["--resume"] if (d / "meta.json").exists() else []
+        where = [*flags, "--out", str(d)] if flags_before_out else ["--out", str(d), *flags]
+        run_command(["collect", "--robot", "sim", "--head", recipe["head"], "--samples", str(max(1, int(n * scale))),
+                     "--seed", str(seed), *where, *more, *extra], log, dry_run=dry_run, echo=echo)
+        parts.append(d)
+    return parts
+
+
 def build(name: str, out: Path, *, install: bool = False, scale: float = 1.0, dry_run: bool = False,
           echo=print) -> dict:
     """Collect, merge (with mirror images), and train one shipped model and its ground-truth
@@ -223,20 +245,11 @@ def build(name: str, out: Path, *, install: bool = False, scale: float = 1.0, dr
     """
     if name not in RECIPES:
         raise InputError(f"no recipe {name!r}; expected one of {', '.join(RECIPES)}")
-    if isinstance(scale, bool) or not (isinstance(scale, (int, float)) and 0 < scale < float("inf")):
-        raise InputError(f"scale must be a positive number, got {scale!r}")
     r = RECIPES[name]
     out = Path(out)
-    if not dry_run:
-        out.mkdir(parents=True, exist_ok=True)
     log: list[str] = []
-    parts = []
-    for seed, n, flags in r["collect"]:
-        d = out / f"{name}-s{seed}"
-        more = ["--resume"] if (d / "meta.json").exists() else []
-        run_command(["collect", "--robot", "sim", "--head", r["head"], "--samples", str(max(1, int(n * scale))),
-                     "--seed", str(seed), "--out", str(d), *flags, *more, "--json"], log, dry_run=dry_run, echo=echo)
-        parts.append(d)
+    parts = _collections(r, out, name, scale=scale, log=log, dry_run=dry_run, echo=echo, flags_before_out=False,
+                         extra=["--json"])
     ds, gt = out / f"{name}-selfsup", out / f"{name}-truth"
     log.append(command_line(["make-models", "merge", *map(str, parts), *(["--mirror"] if r["mirror"] else []),
                              "--out", str(ds)]))
@@ -277,20 +290,10 @@ def build_multi(name: str, out: Path, *, install: bool = False, scale: float = 1
     """
     if name not in MULTI_RECIPES:
         raise InputError(f"no multi-source recipe {name!r}; expected one of {', '.join(MULTI_RECIPES)}")
-    if isinstance(scale, bool) or not (isinstance(scale, (int, float)) and 0 < scale < float("inf")):
-        raise InputError(f"scale must be a positive number, got {scale!r}")
     r = MULTI_RECIPES[name]
     out = Path(out)
-    if not dry_run:
-        out.mkdir(parents=True, exist_ok=True)
     log: list[str] = []
-    parts = []
-    for seed, n, flags in r["collect"]:
-        d = out / f"{r['head']}-s{seed}"
-        more = ["--resume"] if (d / "meta.json").exists() else []
-        run_command(["collect", "--robot", "sim", "--head", r["head"], "--samples", str(max(1, int(n * scale))),
-                     "--seed", str(seed), *flags, "--out", str(d), *more], log, dry_run=dry_run, echo=echo)
-        parts.append(d)
+    parts = _collections(r, out, r["head"], scale=scale, log=log, dry_run=dry_run, echo=echo, flags_before_out=True)
     model = out / f"{name}.pt"
     run_command(["train-multi-localiser", *map(str, parts), "--out", str(model), *r["train"], "--json"], log,
                 dry_run=dry_run, echo=echo)
