@@ -196,6 +196,8 @@ def test_a_small_face_on_a_4k_frame_is_found():
     inter = max(0, min(bx + bw, tx + tw) - max(bx, tx)) * max(0, min(by + bh, ty + th) - max(by, ty))
     assert inter / (bw * bh + tw * th - inter) > 0.6  # IoU with the true face
     assert be.detect_heights(576) == [240, 576] and be.detect_heights(240) == [240]
+    # small crops (LRS2 160 px, VoxCeleb2 224 px) are scaled up to the first height, as before the 4K pass
+    assert be.detect_heights(160) == [240] and be.detect_heights(224) == [240]
 
 
 # ------------------------------------------------------------------ item 8: hangs, misleading errors

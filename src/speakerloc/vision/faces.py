@@ -132,9 +132,14 @@ class DlibBackend(FaceBackend):
 
     def detect_heights(self, frame_height: int) -> list[int]:
         """Heights (px) detection is tried at, in order, on a frame ``frame_height`` px tall: the
-        fast ``detect_height`` first, then (on a taller frame) the height where a face of
-        :data:`MIN_FACE_FRACTION` of the frame fills dlib's 80 px window."""
-        first = min(self.detect_height, int(frame_height))
+        fast ``detect_height`` first (a shorter frame is scaled up to it), then (on a taller
+        frame) the height where a face of :data:`MIN_FACE_FRACTION` of the frame fills dlib's
+        80 px window."""
+        # not min(detect_height, frame_height): a 160-224 px face crop (LRS2, VoxCeleb2) detected
+        # at its own height gets other boxes and landmarks 1-4 px off (up to 18 px), with which
+        # listeners' mouths spiked and a talker's r fell from 0.15+ to 0.10
+        # (tests/test_world_listeners, tests/test_perception)
+        first = self.detect_height
         second = min(int(frame_height), int(np.ceil(1.1 * HOG_WINDOW_PX / MIN_FACE_FRACTION)))
         return [first] if second <= 1.25 * first else [first, second]
 

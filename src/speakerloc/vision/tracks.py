@@ -29,8 +29,9 @@ from .faces import DETECT_HEIGHT, FaceBackend, make_backend
 from .mouth import inter_ocular, mouth_area
 from .video import iter_frames, probe
 
-#: Bumped whenever the extraction changes its output; part of the cache key.
-EXTRACTOR_VERSION = "2"
+#: Bumped whenever the extraction changes its output; part of the cache key. "3": frames shorter
+#: than ``DETECT_HEIGHT`` are detected scaled up to it again (a "2" cache may hold either).
+EXTRACTOR_VERSION = "3"
 CACHE_ENV = "SPEAKERLOC_CACHE"
 
 
