@@ -86,6 +86,10 @@ HEADS = {
     "Surrey": ("brir", "UniS_Anechoic_BRIR_48k.sofa"),
 }
 ROOMS = {"room RT60 0.3": 0.3, "room RT60 0.6": 0.6}
+#: The read-outs' tuning room (never reported as a test): another shoebox, head off-centre, talkers
+#: at 1.2 m slightly below the ears (tests/test_multisource_room.py's), RT60 0.3 and 0.5 s.
+TUNE_ROOM = {"size": (4.5, 5.5, 2.7), "centre": (1.9, 2.9, 1.3), "distance": 1.2, "rise": -0.08}
+TUNE_ROOMS = {"tuning room RT60 0.3": 0.3, "tuning room RT60 0.5": 0.5}
 TUNE = "NH898"
 #: The mixture map's segment read-outs: the default (sources explained away one at a time, over
 #: onset-gated band-frames, scored by their band-frames continued in time), the same scored by their
@@ -124,21 +128,20 @@ class _RoomCondition:
 
     model_head = "icub-free-field"  # the head name of datasets the simulated iCub collects
 
-    def __init__(self, name, rt60):
+    def __init__(self, name, rt60, *, size=(6.0, 5.0, 3.0), centre=(2.6, 2.3, 1.2), distance=1.5, rise=0.05):
         import pyroomacoustics as pra
 
         self.name, self.rt60 = name, rt60
         self.head = FreeFieldHead(MIC_DISTANCE_M)
         self.directions = np.arange(-80.0, 81.0, 5.0)
-        size = np.array([6.0, 5.0, 3.0])
+        size, centre = np.asarray(size, dtype=float), np.asarray(centre, dtype=float)
         e_abs, order = pra.inverse_sabine(rt60, size)
-        centre = np.array([2.6, 2.3, 1.2])
         room = pra.ShoeBox(size, fs=SR, materials=pra.Material(e_abs), max_order=min(order, 17))
         d = MIC_DISTANCE_M / 2
         room.add_microphone_array(np.array([centre + [0, d, 0], centre + [0, -d, 0]]).T)  # left = +y
         for az in self.directions:
             a = np.deg2rad(az)
-            room.add_source(centre + 1.5 * np.array([np.cos(a), np.sin(a), 0.05]))
+            room.add_source(centre + distance * np.array([np.cos(a), np.sin(a), rise]))
         room.compute_rir()
         L = max(len(room.rir[m][s]) for m in range(2) for s in range(len(self.directions)))
         self.irs = {}
