@@ -7,7 +7,12 @@ import pytest
 from scipy import signal
 
 from speakerloc.audio.headmodel import FreeFieldHead
-from speakerloc.audio.multisource import DEFAULT_THRESHOLD, explain_away, localise_sources
+from speakerloc.audio.multisource import (
+    DEFAULT_THRESHOLD,
+    count_by_gap,
+    explain_away,
+    localise_sources,
+)
 from speakerloc.config import MIC_DISTANCE_M
 from speakerloc.errors import InputError
 from speakerloc.evaluation import active_segment_starts
@@ -15,6 +20,10 @@ from speakerloc.evaluation import active_segment_starts
 SR = 48_000
 #: two-talker scenes (deg, positive left), at least 30° apart
 PAIRS = [(-50.0, 20.0), (35.0, -25.0), (60.0, -10.0), (-65.0, 40.0), (10.0, 55.0), (-30.0, 30.0)]
+#: three-talker scenes on the same directions, at least 30° apart
+TRIPLES = [(-65.0, -30.0, 10.0), (-50.0, 10.0, 55.0), (-25.0, 20.0, 60.0), (-65.0, -10.0, 40.0), (-30.0, 20.0, 55.0),
+           (-50.0, -10.0, 30.0), (-65.0, 10.0, 60.0), (-25.0, 30.0, 60.0), (-50.0, 20.0, 55.0), (-65.0, -25.0, 35.0),
+           (-10.0, 30.0, 60.0), (-30.0, 10.0, 55.0)]
 
 
 @pytest.fixture(scope="module")
@@ -153,3 +162,60 @@ def test_streaming_explain_readout_rejects_bad_options():
         MultiSourceMap(16_000, readout="explain", onset_db=float("nan"))
     with pytest.raises(InputError, match="explained"):
         MultiSourceMap(16_000, readout="explain", explained=1.5)
+
+
+def _pr(found, truths):
+    """Precision and recall within 10° (each truth matched at most once, nearest first)."""
+    hits = 0
+    for est, tr in zip(found, truths, strict=True):
+        pairs = sorted((abs(e - t), i, j) for i, e in enumerate(est) for j, t in enumerate(tr))
+        ui, uj = set(), set()
+        for d, i, j in pairs:
+            if d <= 10.0 and i not in ui and j not in uj:
+                ui.add(i)
+                uj.add(j)
+        hits += len(ui)
+    return hits / max(sum(len(e) for e in found), 1), hits / sum(len(t) for t in truths)
+
+
+def test_the_gap_count_finds_the_third_reverberant_talker_the_threshold_misses(room_irs, speech48, noise48):
+    # three talkers in the reverberant tuning room: the weakest one's band-frames are mostly taken by
+    # the other two, its score falls under the calibrated threshold; the count at the largest gap of
+    # the scores keeps it. One talker (the 12 directions, two segments each): no more false sources.
+    head = FreeFieldHead(MIC_DISTANCE_M)
+    found = {"threshold": [], "gap": []}
+    mixes = [_mixture(room_irs, speech48, noise48, az, seed=i) for i, az in enumerate(TRIPLES)]
+    for count in found:
+        found[count] = [[p.azimuth_ego for p in localise_sources(y, SR, head_model=head, count=count)[0]] for y in mixes]
+    pr = {k: _pr(v, TRIPLES) for k, v in found.items()}
+    n_false = dict.fromkeys(found, 0)
+    for count in found:
+        for i, az in enumerate(sorted(room_irs)):
+            for seed in (i, i + 20):
+                peaks = localise_sources(_mixture(room_irs, speech48, noise48, (az,), seed=seed), SR, head_model=head,
+                                         count=count)[0]
+                n_false[count] += any(abs(p.azimuth_ego - az) > 10.0 for p in peaks)
+    # measured: recall 0.61 -> 0.75 (22 -> 27 of 36 talkers), precision 0.85 -> 0.84; 1 of 24
+    # one-talker segments with a false source by either count
+    assert pr["gap"][1] >= 0.7, (pr, found)
+    assert pr["gap"][1] >= pr["threshold"][1] + 0.1, (pr, found)
+    assert pr["gap"][0] >= 0.8, (pr, found)
+    assert n_false["gap"] <= 3, n_false
+
+
+def test_count_by_gap_cuts_at_the_largest_score_ratio_and_rejects_bad_input():
+    assert count_by_gap([1.0, 0.3, 0.25, 0.01], eps=0.005) == 3  # 0.255 / 0.015 is the largest ratio
+    assert count_by_gap([0.02, 1.0, 0.03], eps=0.005) == 1
+    assert count_by_gap([1.0], eps=0.005) == 1
+    assert count_by_gap([], eps=0.005) == 0
+    # a larger eps asks more of a weak last source
+    assert count_by_gap([1.0, 0.3, 0.05], eps=0.001) == 3
+    assert count_by_gap([1.0, 0.3, 0.05], eps=0.2) == 1
+    with pytest.raises(InputError, match="scores"):
+        count_by_gap([1.0, -0.1])
+    with pytest.raises(InputError, match="eps"):
+        count_by_gap([1.0], eps=0.0)
+    with pytest.raises(InputError, match="count"):
+        localise_sources(np.zeros((2, 4800)), SR, count="ratio")
+    with pytest.raises(InputError, match="count"):
+        explain_away(np.ones((3, 5)), np.linspace(-90.0, 90.0, 5), count="ratio")

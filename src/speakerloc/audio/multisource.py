@@ -64,6 +64,7 @@ __all__ = [
     "Peak", "SourceFrame", "MultiSourceMap", "find_sources", "calibrate_threshold", "DEFAULT_THRESHOLD",
     "TRACKING_THRESHOLD", "BAND_GATE", "SEGMENT_SCORE", "SEGMENT_READOUT", "EXPLAIN_SALIENCE", "ONSET_DB",
     "EXPLAIN_THRESHOLD", "EXPLAIN_SCORE", "EXPLAIN_SHARE_THRESHOLD", "TRACKING_EXPLAIN_THRESHOLD", "explain_away", "localise_sources",
+    "EXPLAIN_COUNT", "EXPLAIN_GAP_FLOOR", "EXPLAIN_GAP_EPS", "count_by_gap",
 ]
 
 #: Relative-height threshold of a detection: the best F1 of a sweep on MIT KEMAR mixtures of 1-3
@@ -144,6 +145,32 @@ EXPLAIN_SCORE = "continued"
 EXPLAIN_THRESHOLD = 0.078
 #: The ``"share"`` score's threshold, calibrated as :data:`EXPLAIN_THRESHOLD`.
 EXPLAIN_SHARE_THRESHOLD = 0.285
+#: How the ``"explain"`` segment read-out decides how many sources there are
+#: (:func:`localise_sources`, :func:`explain_away`): ``"threshold"``, every source whose score reaches
+#: the calibrated threshold (:data:`EXPLAIN_THRESHOLD`), or ``"gap"``, of the sources whose score
+#: reaches a lower floor (:data:`EXPLAIN_GAP_FLOOR`) the ``k`` highest, ``k`` at the largest ratio
+#: between consecutive sorted scores (:func:`count_by_gap`, regularised by :data:`EXPLAIN_GAP_EPS`).
+#: With three talkers the weakest one's band-frames are mostly taken by the other two and by the
+#: reflections found before it (tuning room RT60 0.3 s: of 33 missed talkers, 24 had a source within
+#: 10° scoring 0.00-0.076, under the threshold 0.078; the missed one is the talker dominating the
+#: fewest band-frames, recall 0.30 / 0.67 / 0.93 by dominance rank, while the separation, 30-40 /
+#: 40-60 / > 60°, hardly matters: 0.65 / 0.65 / 0.59); given the true count the same sources score
+#: F1 0.82 instead of 0.74. Held out (``benchmarks/multi.py``, P / R / F1, room RT60 0.3 s) ``"gap"``
+#: takes three talkers from 0.90 / 0.67 / 0.76 to 0.85 / 0.76 / 0.80, two from 0.88 / 0.85 / 0.86 to
+#: 0.84 / 0.85 / 0.84 and one from 0.94 / 1.00 / 0.97 to 0.97 / 1.00 / 0.98 (KEMAR / Surrey three
+#: talkers F1 0.92 / 0.93 -> 0.92 / 0.94, RT60 0.6 s 0.63 -> 0.63): the recall rises at a cost in
+#: precision, so the default stays ``"threshold"``.
+EXPLAIN_COUNT = "threshold"
+#: The ``"gap"`` count's floor on the score: chosen on the tuning conditions (three-talker F1 on
+#: NH898 / tuning room RT60 0.3 s / 0.5 s, :data:`EXPLAIN_GAP_EPS` calibrated as the benchmark does;
+#: the threshold count 0.87 / 0.74 / 0.56): floor 0.03 0.90 / 0.74 / 0.58, **0.04 0.91 / 0.75 /
+#: 0.61**, 0.05 0.91 / 0.75 / 0.60, 0.06 0.90 / 0.75 / 0.57, 0.07 0.87 / 0.74 / 0.57 (two talkers
+#: 0.92 / 0.83 / 0.73 at 0.04, the threshold count 0.95 / 0.85 / 0.71).
+EXPLAIN_GAP_FLOOR = 0.04
+#: The ``"gap"`` count's regulariser ``eps`` of the score ratio ``(s_k + eps) / (s_k+1 + eps)``:
+#: ``benchmarks/multi.py``'s calibration to 10 % of one-talker NH898 segments with a false source
+#: (60 segments, every source above :data:`EXPLAIN_GAP_FLOOR` tried at 401 values of ``eps``).
+EXPLAIN_GAP_EPS = 0.00708
 #: Front/back peaks within this angle (deg) of each other's mirror image are one pair.
 MIRROR_TOL_DEG = 6.0
 #: A back peak beats its front mirror only when it is this much higher (relative).
@@ -564,9 +591,37 @@ class MultiSourceMap:
         return out
 
 
+def count_by_gap(scores, *, eps: float = EXPLAIN_GAP_EPS) -> int:
+    """How many sources a list of scores holds: the count at the largest ratio between consecutive
+    sorted scores.
+
+    Parameters
+    ----------
+    scores : array_like, shape (n,)
+        The candidates' scores (non-negative; any order).
+    eps : float
+        Positive regulariser of the ratio ``(s_k + eps) / (s_(k+1) + eps)``, ``s_(n+1) = 0``: the larger,
+        the more a weak last source needs to stand above nothing (:data:`EXPLAIN_GAP_EPS`).
+
+    Returns
+    -------
+    int
+        ``k`` in 0..n: the ``k`` highest scores are sources (0 only when ``scores`` is empty).
+    """
+    s = np.asarray(scores, dtype=np.float64).ravel()
+    if not np.all(np.isfinite(s)) or (s.size and s.min() < 0):
+        raise InputError("scores must be finite and non-negative")
+    if not (isinstance(eps, (int, float)) and math.isfinite(eps) and eps > 0):
+        raise InputError(f"eps must be a positive number, got {eps!r}")
+    if s.size == 0:
+        return 0
+    s = np.append(np.sort(s)[::-1], 0.0) + eps
+    return int(np.argmax(s[:-1] / s[1:])) + 1
+
+
 def explain_away(salience, grid_deg, *, explained: float = EXPLAIN_SALIENCE, threshold: float = 0.0,
                  min_separation_deg: float = 15.0, max_sources: int = 6, units=None,
-                 score: str = "share") -> list[Peak]:
+                 score: str = "share", count: str = "threshold", gap_eps: float = EXPLAIN_GAP_EPS) -> list[Peak]:
     """Sources of a set of band-frames found one at a time, each one's band-frames removed.
 
     The map of the band-frames still unexplained (the sum of their normalised saliences) is read
@@ -596,6 +651,12 @@ def explain_away(salience, grid_deg, *, explained: float = EXPLAIN_SALIENCE, thr
     score : {"share", "continued"}
         A source's band-frames counted: all of them, or those whose band's previous or next frame
         is also the source's.
+    count : {"threshold", "gap"}
+        Every source whose score reaches ``threshold``, or of those only the ``k`` highest, ``k`` at
+        the largest ratio between consecutive scores (:func:`count_by_gap` with ``gap_eps``;
+        :data:`EXPLAIN_COUNT`).
+    gap_eps : float
+        The ``"gap"`` count's regulariser (:data:`EXPLAIN_GAP_EPS`).
 
     Returns
     -------
@@ -620,6 +681,8 @@ def explain_away(salience, grid_deg, *, explained: float = EXPLAIN_SALIENCE, thr
         raise InputError(f"max_sources must be a positive integer, got {max_sources!r}")
     if score not in ("share", "continued"):
         raise InputError(f"score must be 'share' or 'continued', got {score!r}")
+    if count not in ("threshold", "gap"):
+        raise InputError(f"count must be 'threshold' or 'gap', got {count!r}")
     if score == "continued":
         if units is None:
             raise InputError("score='continued' needs units, each band-frame's (frame, band) index")
@@ -654,6 +717,10 @@ def explain_away(salience, grid_deg, *, explained: float = EXPLAIN_SALIENCE, thr
             out.append(Peak(az, az, float(sc), float(m[i] / sal.shape[0])))
         alive &= ~took
         blocked |= np.abs(grid - grid[i]) < min_separation_deg
+    if count == "gap" and out:
+        k = count_by_gap([p.score for p in out], eps=gap_eps)
+        cut = sorted((p.score for p in out), reverse=True)[k - 1]
+        out = [p for p in out if p.score >= cut][:k]
     return out
 
 
@@ -721,7 +788,8 @@ def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, thresho
                      max_sources: int = 6, front_only: bool = True,
                      band_gate: float = BAND_GATE, score: str = SEGMENT_SCORE, readout: str = SEGMENT_READOUT,
                      onset_db: float | None = ONSET_DB, explained: float = EXPLAIN_SALIENCE,
-                     explain_score: str = EXPLAIN_SCORE) -> tuple[list[Peak], np.ndarray]:
+                     explain_score: str = EXPLAIN_SCORE, count: str = EXPLAIN_COUNT,
+                     gap_eps: float = EXPLAIN_GAP_EPS) -> tuple[list[Peak], np.ndarray]:
     """Source hypotheses of a still-head segment (e.g. 0.5 s): the mixture map over all its frames.
 
     Parameters
@@ -730,8 +798,8 @@ def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, thresho
     sr : int
     threshold : float, optional
         Detection threshold in [0, 1] on the read-out's score; default :data:`EXPLAIN_THRESHOLD`
-        (``"explain"``; :data:`EXPLAIN_SHARE_THRESHOLD` with ``explain_score="share"``) or
-        :data:`DEFAULT_THRESHOLD` (``"map"``).
+        (``"explain"``; :data:`EXPLAIN_SHARE_THRESHOLD` with ``explain_score="share"``,
+        :data:`EXPLAIN_GAP_FLOOR` with ``count="gap"``) or :data:`DEFAULT_THRESHOLD` (``"map"``).
     front_only : bool
         Fold onto the front hemifield (a still head cannot tell front from back). The
         ``"explain"`` read-out works on the front grid: its sources are always front ones.
@@ -751,6 +819,9 @@ def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, thresho
         The ``"explain"`` read-out's :func:`explain_away` salience (:data:`EXPLAIN_SALIENCE`).
     explain_score : {"continued", "share"}
         The ``"explain"`` read-out's score of a source (:data:`EXPLAIN_SCORE`).
+    count, gap_eps
+        The ``"explain"`` read-out's count of sources (:func:`explain_away`, :data:`EXPLAIN_COUNT`,
+        :data:`EXPLAIN_GAP_EPS`).
 
     Returns
     -------
@@ -768,9 +839,15 @@ def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, thresho
         raise InputError(f"onset_db must be a finite number (dB) or None, got {onset_db!r}")
     if explain_score not in ("continued", "share"):
         raise InputError(f"explain_score must be 'continued' or 'share', got {explain_score!r}")
+    if count not in ("threshold", "gap"):
+        raise InputError(f"count must be 'threshold' or 'gap', got {count!r}")
     if threshold is None:
-        threshold = ((EXPLAIN_THRESHOLD if explain_score == "continued" else EXPLAIN_SHARE_THRESHOLD)
-                     if readout == "explain" else DEFAULT_THRESHOLD)
+        if readout != "explain":
+            threshold = DEFAULT_THRESHOLD
+        elif count == "gap":
+            threshold = EXPLAIN_GAP_FLOOR
+        else:
+            threshold = EXPLAIN_THRESHOLD if explain_score == "continued" else EXPLAIN_SHARE_THRESHOLD
     ms = MultiSourceMap(sr, head_model=head_model, n_bands=n_bands, exponent=exponent,
                         window_s=max(y.shape[1] / sr, MULTI_FRAME_MS / 1000.0), threshold=threshold,
                         min_separation_deg=min_separation_deg, max_sources=max_sources)
@@ -796,7 +873,7 @@ def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, thresho
     if readout == "explain":
         peaks = explain_away(sal[keep], ms.front_grid_deg, explained=explained, threshold=threshold,
                              min_separation_deg=min_separation_deg, max_sources=max_sources,
-                             units=np.argwhere(keep), score=explain_score)
+                             units=np.argwhere(keep), score=explain_score, count=count, gap_eps=gap_eps)
     else:
         peaks = find_sources(world, 0.0, threshold=threshold, min_separation_deg=min_separation_deg,
                              max_sources=max_sources, front_only=front_only, score=score)
