@@ -9,7 +9,9 @@ Three tables (``--parts loc,track,turn``):
   10° (one-to-one matching) of the mixture map's sources (:mod:`speakerloc.audio.multisource`,
   count not given: the default explain-away read-out over onset-gated band-frames, each source
   scored by its band-frames continued in time; the same scored by its share of the band-frames,
-  the read-out before it; and the prominence of the one map's peaks, the one before that) beside pyroomacoustics SRP-PHAT and
+  the read-out before it; and the prominence of the one map's peaks, the one before that; and the
+  default's sources counted at the largest gap of their scores above a floor, ``count="gap"``, its
+  regulariser calibrated like the thresholds) beside pyroomacoustics SRP-PHAT and
   NormMUSIC given the true ``num_src`` (their top-``num_src`` spectral peaks). Each read-out's
   detection threshold is calibrated on NH898 alone (one-talker segments, 10 % of them with a false
   peak); the read-outs' other settings were chosen on NH898 and on a tuning room that is not
@@ -57,9 +59,11 @@ from speakerloc.audio.headmodel import FreeFieldHead, MeasuredHead
 from speakerloc.audio.hrir import load_sofa
 from speakerloc.audio.io import load_audio
 from speakerloc.audio.multisource import (
+    EXPLAIN_GAP_FLOOR,
     TRACKING_EXPLAIN_THRESHOLD,
     TRACKING_THRESHOLD,
     calibrate_threshold,
+    count_by_gap,
     localise_sources,
 )
 from speakerloc.audio.render import (
@@ -97,6 +101,23 @@ TUNE = "NH898"
 #: one map's peaks).
 READOUTS = {"map": {}, "map_share": {"explain_score": "share"},
             "map_prominence": {"readout": "map", "onset_db": None}}
+#: The default read-out with the count at the largest gap of its sources' scores above a floor
+#: (``count="gap"``): its regulariser ``gap_eps`` is what is calibrated to the false-alarm rate.
+GAP_READOUT = {"count": "gap", "threshold": EXPLAIN_GAP_FLOOR}
+#: The ``gap_eps`` values a calibration segment is tried at.
+GAP_EPS_GRID = np.geomspace(1e-4, 1.0, 401)
+
+
+def _gap_false_eps(peaks, truths):
+    """The largest ``gap_eps`` (of :data:`GAP_EPS_GRID`) at which the gap count keeps a false
+    source among ``peaks`` (every source above the floor), 0 when none."""
+    s = np.array([p.score for p in peaks])
+    false = np.array([min(abs(p.azimuth_ego - a) for a in truths) > TOL_DEG for p in peaks])
+    if not false.any():
+        return 0.0
+    order = np.argsort(-s, kind="stable")
+    bad = [e for e in GAP_EPS_GRID if false[order[: count_by_gap(s, eps=float(e))]].any()]
+    return float(max(bad, default=0.0))
 
 
 # ------------------------------------------------------------------------------------------------
@@ -252,15 +273,21 @@ def run_loc(console, speech, noise, quick, multi_model=None):
             peaks, _ = localise_sources(y, SR, head_model=tune.head, threshold=0.0, **kw)
             fs = [p.score for p in peaks if min(abs(p.azimuth_ego - a) for a in az) > TOL_DEG]
             false_scores[key].append(max(fs, default=0.0))
+        peaks, _ = localise_sources(y, SR, head_model=tune.head, threshold=GAP_READOUT["threshold"])
+        false_scores.setdefault("map_gap", []).append(_gap_false_eps(peaks, az))
     thr = {key: calibrate_threshold(v, false_alarm_rate=FALSE_ALARM) for key, v in false_scores.items()}
+    gap_eps = thr.pop("map_gap")
+    out["gap_readout"] = {"floor": GAP_READOUT["threshold"], "gap_eps": round(gap_eps, 5)}
     out["threshold"] = round(thr["map"], 3)
     out["threshold_share_readout"] = round(thr["map_share"], 3)
     out["threshold_prominence_readout"] = round(thr["map_prominence"], 3)
     console.print(f"thresholds calibrated on {TUNE} one-talker segments ({FALSE_ALARM:.0%} of segments with a "
                   f"false peak): explain-away {thr['map']:.3f}, by share {thr['map_share']:.3f}, "
-                  f"prominence {thr['map_prominence']:.3f}")
+                  f"prominence {thr['map_prominence']:.3f}; gap count eps {gap_eps:.5f} over the floor "
+                  f"{GAP_READOUT['threshold']:g}")
     table = Table(title=f"{SEGMENT_S:g} s segments, {SNR_DB:g} dB diffuse noise: P / R / F1 within {TOL_DEG:g}°")
     for col in ("condition", "talkers", f"mixture map, explain-away, thr {thr['map']:.3f}",
+                f"explain-away, gap count, eps {gap_eps:.4f}",
                 f"explain-away by share (before), thr {thr['map_share']:.2f}",
                 f"mixture map, prominence, thr {thr['map_prominence']:.2f}", "deep multi-source",
                 "SRP-PHAT, num_src", "MUSIC, num_src", "n"):
@@ -272,7 +299,7 @@ def run_loc(console, speech, noise, quick, multi_model=None):
         res[cond.name] = {}
         for k in (1, 2, 3):
             use_deep = deep is not None and cond.model_head == deep.head
-            rows = {"map": [], "map_share": [], "map_prominence": [], "srp-phat": [], "music": []}
+            rows = {"map": [], "map_gap": [], "map_share": [], "map_prominence": [], "srp-phat": [], "music": []}
             if use_deep:
                 rows["deep"] = []
             t_cpu = dict.fromkeys(rows, 0.0)
@@ -283,6 +310,11 @@ def run_loc(console, speech, noise, quick, multi_model=None):
                     t_cpu[key] += time.process_time() - c0
                     est = [p.azimuth_ego for p in peaks]
                     rows[key].append((_match(est, az), len(est), k))
+                c0 = time.process_time()
+                peaks, _ = localise_sources(y, SR, head_model=cond.head, gap_eps=gap_eps, **GAP_READOUT)
+                t_cpu["map_gap"] += time.process_time() - c0
+                est = [p.azimuth_ego for p in peaks]
+                rows["map_gap"].append((_match(est, az), len(est), k))
                 if use_deep:
                     c0 = time.process_time()
                     est = [p.azimuth_deg for p in deep.locate(y, SR)]
@@ -297,7 +329,8 @@ def run_loc(console, speech, noise, quick, multi_model=None):
             res[cond.name][str(k)] = cell
             fmt = lambda c: f"{c['precision']:.2f} / {c['recall']:.2f} / {c['f1']:.2f}"  # noqa: E731
             held = "" if cond.name != TUNE else " (tuning)"
-            table.add_row(cond.name + held, str(k), fmt(cell["map"]), fmt(cell["map_share"]), fmt(cell["map_prominence"]),
+            table.add_row(cond.name + held, str(k), fmt(cell["map"]), fmt(cell["map_gap"]), fmt(cell["map_share"]),
+                          fmt(cell["map_prominence"]),
                           fmt(cell["deep"]) if "deep" in cell else "—", fmt(cell["srp-phat"]),
                           fmt(cell["music"]), str(cell["map"]["segments"]))
         table.add_section()
