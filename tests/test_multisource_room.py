@@ -13,7 +13,8 @@ from speakerloc.audio.multisource import (
     explain_away,
     localise_sources,
 )
-from speakerloc.config import MIC_DISTANCE_M
+from speakerloc.audio.render import NOISE_TAPS, diffuse_filters, free_field_spectra, mix_at_snr
+from speakerloc.config import MIC_DISTANCE_M, SPEED_OF_SOUND
 from speakerloc.errors import InputError
 from speakerloc.evaluation import active_segment_starts
 
@@ -26,8 +27,11 @@ TRIPLES = [(-65.0, -30.0, 10.0), (-50.0, 10.0, 55.0), (-25.0, 20.0, 60.0), (-65.
            (-10.0, 30.0, 60.0), (-30.0, 10.0, 55.0)]
 
 
-@pytest.fixture(scope="module")
-def room_irs():
+#: a grid of directions for random scenes
+GRID = [float(a) for a in range(-80, 81, 10)]
+
+
+def _tuning_room(azimuths):
     """The iCub's free-field pair in a 4.5 x 5.5 x 2.7 m shoebox at RT60 0.3 s (the read-out's tuning
     room, not the benchmark's), talkers 1.2 m away: {azimuth: (2, taps) impulse response}."""
     pra = pytest.importorskip("pyroomacoustics")
@@ -36,7 +40,7 @@ def room_irs():
     room = pra.ShoeBox(size, fs=SR, materials=pra.Material(e_abs), max_order=min(order, 17))
     d = MIC_DISTANCE_M / 2
     room.add_microphone_array(np.array([centre + [0, d, 0], centre + [0, -d, 0]]).T)  # left = +y
-    azs = sorted({a for p in PAIRS for a in p})
+    azs = sorted(set(azimuths))
     for az in azs:
         a = np.deg2rad(az)
         room.add_source(centre + 1.2 * np.array([np.cos(a), np.sin(a), -0.08]))
@@ -51,7 +55,19 @@ def room_irs():
     return out
 
 
-def _mixture(irs, speech, noise, azimuths, seed):
+@pytest.fixture(scope="module")
+def room_irs():
+    """The tuning room's impulse responses at the directions of :data:`PAIRS`."""
+    return _tuning_room([a for p in PAIRS for a in p])
+
+
+@pytest.fixture(scope="module")
+def room_irs_grid():
+    """The tuning room's impulse responses at the directions of :data:`GRID`."""
+    return _tuning_room(GRID)
+
+
+def _mixture(irs, speech, noise, azimuths, seed, *, diffuse=False):
     rng = np.random.default_rng(seed)
     n, hist = SR // 2, int(0.3 * SR)  # a 0.5 s segment and the room's history before it
     y = np.zeros((2, n))
@@ -61,8 +77,19 @@ def _mixture(irs, speech, noise, azimuths, seed):
         s = int(rng.choice(st[st >= hist]))
         part = signal.fftconvolve(x[None, s - hist : s + n], irs[az], axes=-1)[:, hist : hist + n]
         y += part / np.sqrt(np.mean(part**2))
-    # 10 dB of real noise, independent at the two ears (the diffuse floor)
     r = noise[seed % len(noise)]
+    if diffuse:
+        # 10 dB of real noise as a diffuse field on the pair (coherence sinc(kd): coherent, i.e. at
+        # ITD 0, at low frequencies), as benchmarks/multi.py renders it
+        f = diffuse_filters(*free_field_spectra(np.fft.rfftfreq(2 * NOISE_TAPS, 1.0 / SR),
+                                                mic_distance_m=MIC_DISTANCE_M, c=SPEED_OF_SOUND))
+        m = n + NOISE_TAPS - 1
+        o = rng.integers(0, r.size - 2 * m)
+        x1, x2 = r[o : o + m], r[o + m : o + 2 * m]
+        nz = np.stack([signal.fftconvolve(x1, f[0], mode="valid"),
+                       signal.fftconvolve(x1, f[1], mode="valid") + signal.fftconvolve(x2, f[2], mode="valid")])
+        return 0.1 * mix_at_snr(y, nz, 10.0)
+    # 10 dB of real noise, independent at the two ears (the diffuse floor)
     o = rng.integers(0, r.size - 2 * n)
     nz = np.stack([r[o : o + n], r[o + n : o + 2 * n]])
     nz *= np.sqrt(np.mean(y**2) / np.mean(nz**2)) * 10 ** (-10 / 20)
@@ -114,7 +141,7 @@ def test_counting_only_band_frames_continued_in_time_rejects_one_talkers_reflect
                  for i, az in enumerate(PAIRS)]
         f1[score] = _f1(found, PAIRS)
     # measured: 1 of 24 one-talker segments with a false source by the continued score (threshold
-    # 0.078), 6 of 24 by the share (0.285); two-talker F1 0.83 and 0.85
+    # 0.070), 6 of 24 by the share (0.285); two-talker F1 0.85 and 0.85
     assert false_segments["continued"] <= 3, false_segments
     assert false_segments["continued"] <= false_segments["share"] - 3, false_segments
     assert f1["continued"] >= 0.78, f1
@@ -195,7 +222,7 @@ def test_the_gap_count_finds_the_third_reverberant_talker_the_threshold_misses(r
                 peaks = localise_sources(_mixture(room_irs, speech48, noise48, (az,), seed=seed), SR, head_model=head,
                                          count=count)[0]
                 n_false[count] += any(abs(p.azimuth_ego - az) > 10.0 for p in peaks)
-    # measured: recall 0.61 -> 0.75 (22 -> 27 of 36 talkers), precision 0.85 -> 0.84; 1 of 24
+    # measured: recall 0.61 -> 0.78 (22 -> 28 of 36 talkers), precision 0.88 -> 0.85; 1 of 24
     # one-talker segments with a false source by either count
     assert pr["gap"][1] >= 0.7, (pr, found)
     assert pr["gap"][1] >= pr["threshold"][1] + 0.1, (pr, found)
@@ -219,3 +246,43 @@ def test_count_by_gap_cuts_at_the_largest_score_ratio_and_rejects_bad_input():
         localise_sources(np.zeros((2, 4800)), SR, count="ratio")
     with pytest.raises(InputError, match="count"):
         explain_away(np.ones((3, 5)), np.linspace(-90.0, 90.0, 5), count="ratio")
+    with pytest.raises(InputError, match="pick"):
+        explain_away(np.ones((3, 5)), np.linspace(-90.0, 90.0, 5), pick=np.ones(2, bool))
+    with pytest.raises(InputError, match="pick_fmin_hz"):
+        localise_sources(np.zeros((2, 4800)), SR, pick_fmin_hz=-1.0)
+
+
+def _random_scenes(rng, k, n):
+    out = []
+    while len(out) < n:
+        az = tuple(float(a) for a in rng.choice(GRID, size=k, replace=False))
+        if all(abs(a - b) >= 30.0 for i, a in enumerate(az) for b in az[:i]):
+            out.append(az)
+    return out
+
+
+def test_choosing_directions_above_850_hz_keeps_sources_off_the_midline(room_irs_grid, speech48, noise48):
+    # 60 two- and 60 three-talker scenes in the tuning room, diffuse noise: the lowest bands' wide
+    # beams (and the noise's coherent low end, at ITD 0) pull a direction chosen on all bands between
+    # talkers or inwards; choosing on the bands from PICK_FMIN_HZ up (each at its own calibrated
+    # threshold: 0.070, and 0.078 on all bands) puts fewer first sources off every talker and finds
+    # more of the third talkers
+    head = FreeFieldHead(MIC_DISTANCE_M)
+    rng = np.random.default_rng(5)
+    kw = {"pick": {}, "all": {"pick_fmin_hz": None, "threshold": 0.078}}
+    pr, off = {}, dict.fromkeys(kw, 0)
+    for k in (2, 3):
+        scenes = _random_scenes(rng, k, 60)
+        mixes = [_mixture(room_irs_grid, speech48, noise48, az, seed=i, diffuse=True) for i, az in enumerate(scenes)]
+        for name, opts in kw.items():
+            found = [[p.azimuth_ego for p in localise_sources(y, SR, head_model=head, **opts)[0]] for y in mixes]
+            pr[name, k] = _pr(found, scenes)
+            off[name] += sum(min(abs(f[0] - t) for t in az) > 10.0 for f, az in zip(found, scenes, strict=True) if f)
+    f1 = {key: 2 * p * r / max(p + r, 1e-12) for key, (p, r) in pr.items()}
+    # measured: first source more than 10° off every talker in 9 of 120 scenes against 20; three
+    # talkers P / R 0.82 / 0.68 against 0.81 / 0.63; two talkers F1 0.84 against 0.80
+    assert off["pick"] <= 12 and off["pick"] <= off["all"] - 6, off
+    assert pr["pick", 3][1] >= 0.65, pr
+    assert pr["pick", 3][1] >= pr["all", 3][1] + 0.03, pr
+    assert pr["pick", 3][0] >= pr["all", 3][0] - 0.01, pr
+    assert f1["pick", 2] >= f1["all", 2], f1

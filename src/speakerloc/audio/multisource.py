@@ -64,7 +64,7 @@ __all__ = [
     "Peak", "SourceFrame", "MultiSourceMap", "find_sources", "calibrate_threshold", "DEFAULT_THRESHOLD",
     "TRACKING_THRESHOLD", "BAND_GATE", "SEGMENT_SCORE", "SEGMENT_READOUT", "EXPLAIN_SALIENCE", "ONSET_DB",
     "EXPLAIN_THRESHOLD", "EXPLAIN_SCORE", "EXPLAIN_SHARE_THRESHOLD", "TRACKING_EXPLAIN_THRESHOLD", "explain_away", "localise_sources",
-    "EXPLAIN_COUNT", "EXPLAIN_GAP_FLOOR", "EXPLAIN_GAP_EPS", "count_by_gap",
+    "EXPLAIN_COUNT", "EXPLAIN_GAP_FLOOR", "EXPLAIN_GAP_EPS", "count_by_gap", "PICK_FMIN_HZ",
 ]
 
 #: Relative-height threshold of a detection: the best F1 of a sweep on MIT KEMAR mixtures of 1-3
@@ -141,10 +141,27 @@ ONSET_DB = 0.0
 EXPLAIN_SCORE = "continued"
 #: Detection threshold of the ``"explain"`` read-out's score (:data:`EXPLAIN_SCORE`):
 #: ``benchmarks/multi.py``'s calibration to 10 % of one-talker NH898 segments with a false peak
-#: (60 segments). The ``"share"`` score's was 0.285 (:data:`EXPLAIN_SHARE_THRESHOLD`).
-EXPLAIN_THRESHOLD = 0.078
+#: (60 segments), directions chosen from :data:`PICK_FMIN_HZ` up (0.078 choosing on all bands).
+#: The ``"share"`` score's was 0.285 (:data:`EXPLAIN_SHARE_THRESHOLD`, all bands).
+EXPLAIN_THRESHOLD = 0.070
 #: The ``"share"`` score's threshold, calibrated as :data:`EXPLAIN_THRESHOLD`.
 EXPLAIN_SHARE_THRESHOLD = 0.285
+#: The ``"explain"`` segment read-out chooses each next source's direction on the band-frames of
+#: the bands centred at or above this (Hz) only; the lower bands' band-frames are still explained
+#: away and counted (:func:`explain_away`'s ``pick``). Below ~850 Hz the pair's ITD beams are wide
+#: (a band-frame's salience reaches :data:`EXPLAIN_SALIENCE` over 60-70° of the grid) and in a room
+#: their maxima crowd towards the midline: summed with the other bands they pull a source between
+#: two talkers, or a lateral talker inwards, by more than 10°, which costs a false source and a
+#: missed talker at once (tuning room RT60 0.3 s: of the false sources at the threshold, 4 of 6 with
+#: two talkers and 3 of 8 with three were the *first* source, found between or inside the talkers).
+#: Chosen on 100 fresh mixtures a cell of the tuning conditions (F1 for 2 / 3 talkers, NH898 / tuning
+#: room RT60 0.3 s / 0.5 s, threshold re-calibrated on NH898): all bands 0.94 0.85 / 0.83 0.75 / 0.75
+#: 0.62; from 616 Hz 0.96 0.87 / 0.85 0.76 / 0.81 0.62; 688 Hz 0.96 0.86 / 0.86 0.76 / 0.81 0.64;
+#: 766 Hz 0.95 0.88 / 0.88 0.78 / 0.80 0.66; **851 Hz 0.94 0.88 / 0.88 0.79 / 0.79 0.68**; 943 Hz
+#: 0.95 0.88 / 0.88 0.79 / 0.81 0.67 (one talker 0.97 / 0.92 / 0.84 from 766 to 943 Hz, 0.98 / 0.92
+#: / 0.84 with all bands); from 1043 Hz on the NH898 calibration falls to 0.050 and one-talker
+#: precision in the room with it (0.76).
+PICK_FMIN_HZ = 850.0
 #: How the ``"explain"`` segment read-out decides how many sources there are
 #: (:func:`localise_sources`, :func:`explain_away`): ``"threshold"``, every source whose score reaches
 #: the calibrated threshold (:data:`EXPLAIN_THRESHOLD`), or ``"gap"``, of the sources whose score
@@ -155,22 +172,25 @@ EXPLAIN_SHARE_THRESHOLD = 0.285
 #: 10° scoring 0.00-0.076, under the threshold 0.078; the missed one is the talker dominating the
 #: fewest band-frames, recall 0.30 / 0.67 / 0.93 by dominance rank, while the separation, 30-40 /
 #: 40-60 / > 60°, hardly matters: 0.65 / 0.65 / 0.59); given the true count the same sources score
-#: F1 0.82 instead of 0.74. Held out (``benchmarks/multi.py``, P / R / F1, room RT60 0.3 s) ``"gap"``
-#: takes three talkers from 0.90 / 0.67 / 0.76 to 0.85 / 0.76 / 0.80, two from 0.88 / 0.85 / 0.86 to
-#: 0.84 / 0.85 / 0.84 and one from 0.94 / 1.00 / 0.97 to 0.97 / 1.00 / 0.98 (KEMAR / Surrey three
-#: talkers F1 0.92 / 0.93 -> 0.92 / 0.94, RT60 0.6 s 0.63 -> 0.63): the recall rises at a cost in
-#: precision, so the default stays ``"threshold"``.
+#: F1 0.82 instead of 0.74 (choosing on all bands). Held out (``benchmarks/multi.py``, P / R / F1,
+#: room RT60 0.3 s, directions from :data:`PICK_FMIN_HZ` up) ``"gap"`` takes three talkers from
+#: 0.92 / 0.72 / 0.81 to 0.90 / 0.77 / 0.83, but two from 0.91 / 0.87 / 0.89 to 0.86 / 0.85 / 0.86
+#: and one from 0.86 / 1.00 / 0.92 to 0.83 / 1.00 / 0.91 (RT60 0.6 s, 2 / 3 talkers 0.74 / 0.65 ->
+#: 0.71 / 0.67; KEMAR 1.00 / 0.96 -> 0.98 / 0.94): the recall rises at a cost in precision, so the
+#: default stays ``"threshold"``.
 EXPLAIN_COUNT = "threshold"
 #: The ``"gap"`` count's floor on the score: chosen on the tuning conditions (three-talker F1 on
-#: NH898 / tuning room RT60 0.3 s / 0.5 s, :data:`EXPLAIN_GAP_EPS` calibrated as the benchmark does;
-#: the threshold count 0.87 / 0.74 / 0.56): floor 0.03 0.90 / 0.74 / 0.58, **0.04 0.91 / 0.75 /
-#: 0.61**, 0.05 0.91 / 0.75 / 0.60, 0.06 0.90 / 0.75 / 0.57, 0.07 0.87 / 0.74 / 0.57 (two talkers
-#: 0.92 / 0.83 / 0.73 at 0.04, the threshold count 0.95 / 0.85 / 0.71).
+#: NH898 / tuning room RT60 0.3 s / 0.5 s, 30 mixtures a cell, directions chosen on all bands,
+#: :data:`EXPLAIN_GAP_EPS` calibrated as the benchmark does; the threshold count 0.87 / 0.74 / 0.56):
+#: floor 0.03 0.90 / 0.74 / 0.58, **0.04 0.91 / 0.75 / 0.61**, 0.05 0.91 / 0.75 / 0.60, 0.06 0.90 /
+#: 0.75 / 0.57, 0.07 0.87 / 0.74 / 0.57 (two talkers 0.92 / 0.83 / 0.73 at 0.04, the threshold count
+#: 0.95 / 0.85 / 0.71).
 EXPLAIN_GAP_FLOOR = 0.04
 #: The ``"gap"`` count's regulariser ``eps`` of the score ratio ``(s_k + eps) / (s_k+1 + eps)``:
 #: ``benchmarks/multi.py``'s calibration to 10 % of one-talker NH898 segments with a false source
-#: (60 segments, every source above :data:`EXPLAIN_GAP_FLOOR` tried at 401 values of ``eps``).
-EXPLAIN_GAP_EPS = 0.00708
+#: (60 segments, every source above :data:`EXPLAIN_GAP_FLOOR` tried at 401 values of ``eps``;
+#: 0.00708 choosing directions on all bands).
+EXPLAIN_GAP_EPS = 0.00562
 #: Front/back peaks within this angle (deg) of each other's mirror image are one pair.
 MIRROR_TOL_DEG = 6.0
 #: A back peak beats its front mirror only when it is this much higher (relative).
@@ -621,7 +641,8 @@ def count_by_gap(scores, *, eps: float = EXPLAIN_GAP_EPS) -> int:
 
 def explain_away(salience, grid_deg, *, explained: float = EXPLAIN_SALIENCE, threshold: float = 0.0,
                  min_separation_deg: float = 15.0, max_sources: int = 6, units=None,
-                 score: str = "share", count: str = "threshold", gap_eps: float = EXPLAIN_GAP_EPS) -> list[Peak]:
+                 score: str = "share", count: str = "threshold", gap_eps: float = EXPLAIN_GAP_EPS,
+                 pick=None) -> list[Peak]:
     """Sources of a set of band-frames found one at a time, each one's band-frames removed.
 
     The map of the band-frames still unexplained (the sum of their normalised saliences) is read
@@ -657,6 +678,9 @@ def explain_away(salience, grid_deg, *, explained: float = EXPLAIN_SALIENCE, thr
         :data:`EXPLAIN_COUNT`).
     gap_eps : float
         The ``"gap"`` count's regulariser (:data:`EXPLAIN_GAP_EPS`).
+    pick : array_like of bool, shape (units,), optional
+        The band-frames whose saliences choose each next direction (default all; none true: all);
+        every band-frame is explained and counted all the same (:data:`PICK_FMIN_HZ`).
 
     Returns
     -------
@@ -690,13 +714,22 @@ def explain_away(salience, grid_deg, *, explained: float = EXPLAIN_SALIENCE, thr
         if idx.shape != (sal.shape[0], 2) or not np.issubdtype(idx.dtype, np.integer) or (idx.size and idx.min() < 0):
             raise InputError(f"units must be non-negative integers of shape ({sal.shape[0]}, 2), got {idx.shape}")
         nb_prev, nb_next = _time_neighbours(idx)
+    if pick is None:
+        pick = np.ones(sal.shape[0], bool)
+    else:
+        pick = np.asarray(pick)
+        if pick.shape != (sal.shape[0],) or pick.dtype != bool:
+            raise InputError(f"pick must be a boolean array of shape ({sal.shape[0]},), got {pick.shape} {pick.dtype}")
+        if not pick.any():
+            pick = np.ones(sal.shape[0], bool)
     mine = sal >= explained  # (units, G): which band-frames a source at each grid point explains
     alive = np.ones(sal.shape[0], bool)
     blocked = np.zeros(grid.size, bool)
     first = None
     out: list[Peak] = []
     while len(out) < max_sources and alive.any():
-        m = sal[alive].sum(axis=0)
+        # the picking band-frames' map; when they are all explained, the rest's
+        m = sal[alive & pick].sum(axis=0) if (alive & pick).any() else sal[alive].sum(axis=0)
         i = int(np.argmax(np.where(blocked, -1.0, m)))
         if blocked[i] or m[i] <= 0.0:
             break
@@ -789,7 +822,8 @@ def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, thresho
                      band_gate: float = BAND_GATE, score: str = SEGMENT_SCORE, readout: str = SEGMENT_READOUT,
                      onset_db: float | None = ONSET_DB, explained: float = EXPLAIN_SALIENCE,
                      explain_score: str = EXPLAIN_SCORE, count: str = EXPLAIN_COUNT,
-                     gap_eps: float = EXPLAIN_GAP_EPS) -> tuple[list[Peak], np.ndarray]:
+                     gap_eps: float = EXPLAIN_GAP_EPS,
+                     pick_fmin_hz: float | None = PICK_FMIN_HZ) -> tuple[list[Peak], np.ndarray]:
     """Source hypotheses of a still-head segment (e.g. 0.5 s): the mixture map over all its frames.
 
     Parameters
@@ -822,6 +856,9 @@ def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, thresho
     count, gap_eps
         The ``"explain"`` read-out's count of sources (:func:`explain_away`, :data:`EXPLAIN_COUNT`,
         :data:`EXPLAIN_GAP_EPS`).
+    pick_fmin_hz : float or None
+        The ``"explain"`` read-out chooses directions on the bands centred at or above this (Hz;
+        :data:`PICK_FMIN_HZ`); ``None``: on all bands.
 
     Returns
     -------
@@ -841,6 +878,9 @@ def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, thresho
         raise InputError(f"explain_score must be 'continued' or 'share', got {explain_score!r}")
     if count not in ("threshold", "gap"):
         raise InputError(f"count must be 'threshold' or 'gap', got {count!r}")
+    if pick_fmin_hz is not None and not (isinstance(pick_fmin_hz, (int, float)) and math.isfinite(pick_fmin_hz)
+                                         and pick_fmin_hz >= 0):
+        raise InputError(f"pick_fmin_hz must be a non-negative frequency (Hz) or None, got {pick_fmin_hz!r}")
     if threshold is None:
         if readout != "explain":
             threshold = DEFAULT_THRESHOLD
@@ -871,9 +911,11 @@ def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, thresho
     curve = (sal * keep[..., None]).sum(axis=(0, 1)) / max(int(keep.sum()), 1)
     world = ms._to_world(curve, 0.0)
     if readout == "explain":
+        units = np.argwhere(keep)
+        pick = None if pick_fmin_hz is None else ms._att.filterbank.centre_hz[units[:, 1]] >= pick_fmin_hz
         peaks = explain_away(sal[keep], ms.front_grid_deg, explained=explained, threshold=threshold,
                              min_separation_deg=min_separation_deg, max_sources=max_sources,
-                             units=np.argwhere(keep), score=explain_score, count=count, gap_eps=gap_eps)
+                             units=units, score=explain_score, count=count, gap_eps=gap_eps, pick=pick)
     else:
         peaks = find_sources(world, 0.0, threshold=threshold, min_separation_deg=min_separation_deg,
                              max_sources=max_sources, front_only=front_only, score=score)
