@@ -7,12 +7,13 @@ Three tables (``--parts loc,track,turn``):
   MIT KEMAR HRIRs, Surrey pseudo-anechoic BRIRs) and by the iCub's free-field pair in
   pyroomacoustics image-source rooms (6×5×3 m, RT60 0.3 and 0.6 s). Precision / recall / F1 within
   10° (one-to-one matching) of the mixture map's sources (:mod:`speakerloc.audio.multisource`,
-  count not given: the default explain-away read-out over onset-gated band-frames, each source
-  scored by its band-frames continued in time; the same scored by its share of the band-frames,
-  the read-out before it; and the prominence of the one map's peaks, the one before that; and the
-  default's sources counted at the largest gap of their scores above a floor, ``count="gap"``, its
-  regulariser calibrated like the thresholds) beside pyroomacoustics SRP-PHAT and
-  NormMUSIC given the true ``num_src`` (their top-``num_src`` spectral peaks). Each read-out's
+  count not given: the default explain-away read-out over onset-gated band-frames, each source's
+  direction chosen on the bands from 850 Hz up and the source scored by its band-frames continued
+  in time; the same choosing on all bands, the read-out before it; the same scored by its share of
+  the band-frames, the one before that; the prominence of the one map's peaks, the one before
+  that; and the default's sources counted at the largest gap of their scores above a floor,
+  ``count="gap"``, its regulariser calibrated like the thresholds) beside pyroomacoustics SRP-PHAT
+  and NormMUSIC given the true ``num_src`` (their top-``num_src`` spectral peaks). Each read-out's
   detection threshold is calibrated on NH898 alone (one-talker segments, 10 % of them with a false
   peak); the read-outs' other settings were chosen on NH898 and on a tuning room that is not
   these (see :data:`speakerloc.audio.multisource.SEGMENT_READOUT`); the other heads and the two
@@ -96,10 +97,12 @@ TUNE_ROOM = {"size": (4.5, 5.5, 2.7), "centre": (1.9, 2.9, 1.3), "distance": 1.2
 TUNE_ROOMS = {"tuning room RT60 0.3": 0.3, "tuning room RT60 0.5": 0.5}
 TUNE = "NH898"
 #: The mixture map's segment read-outs: the default (sources explained away one at a time, over
-#: onset-gated band-frames, scored by their band-frames continued in time), the same scored by their
-#: share of all band-frames (the read-out before it), and the one before that (the prominence of the
-#: one map's peaks).
-READOUTS = {"map": {}, "map_share": {"explain_score": "share"},
+#: onset-gated band-frames, each direction chosen on the bands from PICK_FMIN_HZ up, scored by their
+#: band-frames continued in time), the same choosing on all bands (the read-out before it), the
+#: same scored by their share of all band-frames (the one before that), and the prominence of the
+#: one map's peaks (the one before that).
+READOUTS = {"map": {}, "map_allbands": {"pick_fmin_hz": None},
+            "map_share": {"explain_score": "share", "pick_fmin_hz": None},
             "map_prominence": {"readout": "map", "onset_db": None}}
 #: The default read-out with the count at the largest gap of its sources' scores above a floor
 #: (``count="gap"``): its regulariser ``gap_eps`` is what is calibrated to the false-alarm rate.
@@ -279,15 +282,18 @@ def run_loc(console, speech, noise, quick, multi_model=None):
     gap_eps = thr.pop("map_gap")
     out["gap_readout"] = {"floor": GAP_READOUT["threshold"], "gap_eps": round(gap_eps, 5)}
     out["threshold"] = round(thr["map"], 3)
+    out["threshold_all_bands_readout"] = round(thr["map_allbands"], 3)
     out["threshold_share_readout"] = round(thr["map_share"], 3)
     out["threshold_prominence_readout"] = round(thr["map_prominence"], 3)
     console.print(f"thresholds calibrated on {TUNE} one-talker segments ({FALSE_ALARM:.0%} of segments with a "
-                  f"false peak): explain-away {thr['map']:.3f}, by share {thr['map_share']:.3f}, "
+                  f"false peak): explain-away {thr['map']:.3f}, choosing on all bands {thr['map_allbands']:.3f}, "
+                  f"by share {thr['map_share']:.3f}, "
                   f"prominence {thr['map_prominence']:.3f}; gap count eps {gap_eps:.5f} over the floor "
                   f"{GAP_READOUT['threshold']:g}")
     table = Table(title=f"{SEGMENT_S:g} s segments, {SNR_DB:g} dB diffuse noise: P / R / F1 within {TOL_DEG:g}°")
     for col in ("condition", "talkers", f"mixture map, explain-away, thr {thr['map']:.3f}",
                 f"explain-away, gap count, eps {gap_eps:.4f}",
+                f"explain-away, all bands (before), thr {thr['map_allbands']:.3f}",
                 f"explain-away by share (before), thr {thr['map_share']:.2f}",
                 f"mixture map, prominence, thr {thr['map_prominence']:.2f}", "deep multi-source",
                 "SRP-PHAT, num_src", "MUSIC, num_src", "n"):
@@ -299,7 +305,8 @@ def run_loc(console, speech, noise, quick, multi_model=None):
         res[cond.name] = {}
         for k in (1, 2, 3):
             use_deep = deep is not None and cond.model_head == deep.head
-            rows = {"map": [], "map_gap": [], "map_share": [], "map_prominence": [], "srp-phat": [], "music": []}
+            rows = {"map": [], "map_gap": [], "map_allbands": [], "map_share": [], "map_prominence": [], "srp-phat": [],
+                    "music": []}
             if use_deep:
                 rows["deep"] = []
             t_cpu = dict.fromkeys(rows, 0.0)
@@ -329,8 +336,8 @@ def run_loc(console, speech, noise, quick, multi_model=None):
             res[cond.name][str(k)] = cell
             fmt = lambda c: f"{c['precision']:.2f} / {c['recall']:.2f} / {c['f1']:.2f}"  # noqa: E731
             held = "" if cond.name != TUNE else " (tuning)"
-            table.add_row(cond.name + held, str(k), fmt(cell["map"]), fmt(cell["map_gap"]), fmt(cell["map_share"]),
-                          fmt(cell["map_prominence"]),
+            table.add_row(cond.name + held, str(k), fmt(cell["map"]), fmt(cell["map_gap"]), fmt(cell["map_allbands"]),
+                          fmt(cell["map_share"]), fmt(cell["map_prominence"]),
                           fmt(cell["deep"]) if "deep" in cell else "—", fmt(cell["srp-phat"]),
                           fmt(cell["music"]), str(cell["map"]["segments"]))
         table.add_section()
