@@ -24,8 +24,9 @@ front/back rule). The still-head segment read-out :func:`localise_sources` leave
 quieter band-frames and its decaying ones out (:data:`BAND_GATE`, :data:`ONSET_DB`: the
 reverberant tail), and by default finds the sources one at a time, *explaining away* each one's
 band-frames before looking for the next (:func:`explain_away`, :data:`SEGMENT_READOUT`): a
-talker's reflections, ITD aliases and phantoms are made of its own band-frames and go with it.
-Its score is a source's count of band-frames continued in time over the first one's band-frames
+talker's reflections, ITD aliases and phantoms are made of its own band-frames and go with it;
+each direction is chosen on the bands from :data:`PICK_FMIN_HZ` up, whose beams are narrow enough
+not to pull a source between two talkers. Its score is a source's count of band-frames continued in time over the first one's band-frames
 (:data:`EXPLAIN_SCORE`); the ``"map"`` read-out
 scores the one map's peaks by their *prominence* instead (:data:`SEGMENT_SCORE`).
 The threshold is calibrated on held-out data to a false-alarm rate (:func:`calibrate_threshold`;
