@@ -35,7 +35,7 @@ Three tables (``--parts loc,track,turn``):
   controller and the localiser bypass, on the same full-fidelity episodes
   (:func:`speakerloc.rl.evaluate.evaluate`).
 
-    python benchmarks/multi.py [--quick] [--parts loc,track,turn] [--multi-model PATH]
+    python benchmarks/multi.py [--quick] [--parts loc,track,turn] [--mixtures N] [--multi-model PATH]
 
 Prints the tables and writes ``benchmarks/results/multi.json``.
 """
@@ -251,8 +251,8 @@ def _top_k(spectrum, k):
     return [float(SPECTRUM_GRID_DEG[i]) for i in idx]
 
 
-def run_loc(console, speech, noise, quick, multi_model=None):
-    n_mix = 8 if quick else 30
+def run_loc(console, speech, noise, quick, multi_model=None, n_mixtures=None):
+    n_mix = n_mixtures if n_mixtures is not None else (8 if quick else 30)
     deep = None
     if multi_model is not None:
         from speakerloc.localiser.multisource import MultiSourceLocaliser
@@ -491,12 +491,17 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="fewer mixtures and episodes")
     ap.add_argument("--parts", default="loc,track,turn", help="comma-separated: loc, track, turn")
     ap.add_argument("--episodes", type=int, default=10, help="full-fidelity episodes of the turn table")
+    ap.add_argument("--mixtures", type=int, default=None,
+                    help="mixtures per cell of the loc table (default 30, 8 with --quick; the first 30 are "
+                         "the default's, the calibration takes twice as many one-talker segments)")
     ap.add_argument("--multi-model", default=None,
                     help="multi-source localiser file for the loc table's deep column (default: the shipped "
                          "multi-icub model when installed; 'none': no deep column)")
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "multi.json")
     args = ap.parse_args()
     parts = [p.strip() for p in args.parts.split(",") if p.strip()]
+    if args.mixtures is not None and args.mixtures < 1:
+        ap.error(f"--mixtures must be at least 1, got {args.mixtures}")
     if args.multi_model is None:
         from speakerloc.localiser.multisource import default_multi_model_path
 
@@ -509,7 +514,7 @@ def main() -> int:
     if "loc" in parts:
         speech, noise = load_data(args.quick)
     if "loc" in parts:
-        out["localisation"] = run_loc(console, speech, noise, args.quick,
+        out["localisation"] = run_loc(console, speech, noise, args.quick, n_mixtures=args.mixtures,
                                       multi_model=None if args.multi_model in (None, "none") else args.multi_model)
     if "track" in parts:
         out["tracking"] = run_track(console, args.quick)

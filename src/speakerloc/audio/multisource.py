@@ -161,7 +161,10 @@ EXPLAIN_SHARE_THRESHOLD = 0.285
 #: 766 Hz 0.95 0.88 / 0.88 0.78 / 0.80 0.66; **851 Hz 0.94 0.88 / 0.88 0.79 / 0.79 0.68**; 943 Hz
 #: 0.95 0.88 / 0.88 0.79 / 0.81 0.67 (one talker 0.97 / 0.92 / 0.84 from 766 to 943 Hz, 0.98 / 0.92
 #: / 0.84 with all bands); from 1043 Hz on the NH898 calibration falls to 0.050 and one-talker
-#: precision in the room with it (0.76).
+#: precision in the room with it (0.76). Held out (``benchmarks/multi.py --parts loc --mixtures
+#: 100``, F1 for 1 / 2 / 3 talkers, all bands -> from 850 Hz): room RT60 0.3 s 0.89 0.87 0.79 ->
+#: 0.89 0.89 0.83 (three talkers P / R 0.90 / 0.71 -> 0.94 / 0.75), RT60 0.6 s 0.72 0.70 0.59 ->
+#: 0.73 0.73 0.63, KEMAR 1.00 1.00 0.93 -> 1.00 1.00 0.94, Surrey 0.98 0.98 0.90 -> 0.98 0.98 0.93.
 PICK_FMIN_HZ = 850.0
 #: How the ``"explain"`` segment read-out decides how many sources there are
 #: (:func:`localise_sources`, :func:`explain_away`): ``"threshold"``, every source whose score reaches
