@@ -7,10 +7,13 @@ Three tables (``--parts loc,track,turn``):
   MIT KEMAR HRIRs, Surrey pseudo-anechoic BRIRs) and by the iCub's free-field pair in
   pyroomacoustics image-source rooms (6×5×3 m, RT60 0.3 and 0.6 s). Precision / recall / F1 within
   10° (one-to-one matching) of the mixture map's sources (:mod:`speakerloc.audio.multisource`,
-  count not given: the default explain-away read-out over onset-gated band-frames, each source
-  scored by its band-frames continued in time; the same scored by its share of the band-frames,
-  the read-out before it; and the prominence of the one map's peaks, the one before that) beside pyroomacoustics SRP-PHAT and
-  NormMUSIC given the true ``num_src`` (their top-``num_src`` spectral peaks). Each read-out's
+  count not given: the default explain-away read-out over onset-gated band-frames, each source's
+  direction chosen on the bands from 850 Hz up and the source scored by its band-frames continued
+  in time; the same choosing on all bands, the read-out before it; the same scored by its share of
+  the band-frames, the one before that; the prominence of the one map's peaks, the one before
+  that; and the default's sources counted at the largest gap of their scores above a floor,
+  ``count="gap"``, its regulariser calibrated like the thresholds) beside pyroomacoustics SRP-PHAT
+  and NormMUSIC given the true ``num_src`` (their top-``num_src`` spectral peaks). Each read-out's
   detection threshold is calibrated on NH898 alone (one-talker segments, 10 % of them with a false
   peak); the read-outs' other settings were chosen on NH898 and on a tuning room that is not
   these (see :data:`speakerloc.audio.multisource.SEGMENT_READOUT`); the other heads and the two
@@ -32,7 +35,7 @@ Three tables (``--parts loc,track,turn``):
   controller and the localiser bypass, on the same full-fidelity episodes
   (:func:`speakerloc.rl.evaluate.evaluate`).
 
-    python benchmarks/multi.py [--quick] [--parts loc,track,turn] [--multi-model PATH]
+    python benchmarks/multi.py [--quick] [--parts loc,track,turn] [--mixtures N] [--multi-model PATH]
 
 Prints the tables and writes ``benchmarks/results/multi.json``.
 """
@@ -57,9 +60,11 @@ from speakerloc.audio.headmodel import FreeFieldHead, MeasuredHead
 from speakerloc.audio.hrir import load_sofa
 from speakerloc.audio.io import load_audio
 from speakerloc.audio.multisource import (
+    EXPLAIN_GAP_FLOOR,
     TRACKING_EXPLAIN_THRESHOLD,
     TRACKING_THRESHOLD,
     calibrate_threshold,
+    count_by_gap,
     localise_sources,
 )
 from speakerloc.audio.render import (
@@ -86,13 +91,36 @@ HEADS = {
     "Surrey": ("brir", "UniS_Anechoic_BRIR_48k.sofa"),
 }
 ROOMS = {"room RT60 0.3": 0.3, "room RT60 0.6": 0.6}
+#: The read-outs' tuning room (never reported as a test): another shoebox, head off-centre, talkers
+#: at 1.2 m slightly below the ears (tests/test_multisource_room.py's), RT60 0.3 and 0.5 s.
+TUNE_ROOM = {"size": (4.5, 5.5, 2.7), "centre": (1.9, 2.9, 1.3), "distance": 1.2, "rise": -0.08}
+TUNE_ROOMS = {"tuning room RT60 0.3": 0.3, "tuning room RT60 0.5": 0.5}
 TUNE = "NH898"
 #: The mixture map's segment read-outs: the default (sources explained away one at a time, over
-#: onset-gated band-frames, scored by their band-frames continued in time), the same scored by their
-#: share of all band-frames (the read-out before it), and the one before that (the prominence of the
-#: one map's peaks).
-READOUTS = {"map": {}, "map_share": {"explain_score": "share"},
+#: onset-gated band-frames, each direction chosen on the bands from PICK_FMIN_HZ up, scored by their
+#: band-frames continued in time), the same choosing on all bands (the read-out before it), the
+#: same scored by their share of all band-frames (the one before that), and the prominence of the
+#: one map's peaks (the one before that).
+READOUTS = {"map": {}, "map_allbands": {"pick_fmin_hz": None},
+            "map_share": {"explain_score": "share", "pick_fmin_hz": None},
             "map_prominence": {"readout": "map", "onset_db": None}}
+#: The default read-out with the count at the largest gap of its sources' scores above a floor
+#: (``count="gap"``): its regulariser ``gap_eps`` is what is calibrated to the false-alarm rate.
+GAP_READOUT = {"count": "gap", "threshold": EXPLAIN_GAP_FLOOR}
+#: The ``gap_eps`` values a calibration segment is tried at.
+GAP_EPS_GRID = np.geomspace(1e-4, 1.0, 401)
+
+
+def _gap_false_eps(peaks, truths):
+    """The largest ``gap_eps`` (of :data:`GAP_EPS_GRID`) at which the gap count keeps a false
+    source among ``peaks`` (every source above the floor), 0 when none."""
+    s = np.array([p.score for p in peaks])
+    false = np.array([min(abs(p.azimuth_ego - a) for a in truths) > TOL_DEG for p in peaks])
+    if not false.any():
+        return 0.0
+    order = np.argsort(-s, kind="stable")
+    bad = [e for e in GAP_EPS_GRID if false[order[: count_by_gap(s, eps=float(e))]].any()]
+    return float(max(bad, default=0.0))
 
 
 # ------------------------------------------------------------------------------------------------
@@ -124,21 +152,20 @@ class _RoomCondition:
 
     model_head = "icub-free-field"  # the head name of datasets the simulated iCub collects
 
-    def __init__(self, name, rt60):
+    def __init__(self, name, rt60, *, size=(6.0, 5.0, 3.0), centre=(2.6, 2.3, 1.2), distance=1.5, rise=0.05):
         import pyroomacoustics as pra
 
         self.name, self.rt60 = name, rt60
         self.head = FreeFieldHead(MIC_DISTANCE_M)
         self.directions = np.arange(-80.0, 81.0, 5.0)
-        size = np.array([6.0, 5.0, 3.0])
+        size, centre = np.asarray(size, dtype=float), np.asarray(centre, dtype=float)
         e_abs, order = pra.inverse_sabine(rt60, size)
-        centre = np.array([2.6, 2.3, 1.2])
         room = pra.ShoeBox(size, fs=SR, materials=pra.Material(e_abs), max_order=min(order, 17))
         d = MIC_DISTANCE_M / 2
         room.add_microphone_array(np.array([centre + [0, d, 0], centre + [0, -d, 0]]).T)  # left = +y
         for az in self.directions:
             a = np.deg2rad(az)
-            room.add_source(centre + 1.5 * np.array([np.cos(a), np.sin(a), 0.05]))
+            room.add_source(centre + distance * np.array([np.cos(a), np.sin(a), rise]))
         room.compute_rir()
         L = max(len(room.rir[m][s]) for m in range(2) for s in range(len(self.directions)))
         self.irs = {}
@@ -224,8 +251,8 @@ def _top_k(spectrum, k):
     return [float(SPECTRUM_GRID_DEG[i]) for i in idx]
 
 
-def run_loc(console, speech, noise, quick, multi_model=None):
-    n_mix = 8 if quick else 30
+def run_loc(console, speech, noise, quick, multi_model=None, n_mixtures=None):
+    n_mix = n_mixtures if n_mixtures is not None else (8 if quick else 30)
     deep = None
     if multi_model is not None:
         from speakerloc.localiser.multisource import MultiSourceLocaliser
@@ -249,15 +276,24 @@ def run_loc(console, speech, noise, quick, multi_model=None):
             peaks, _ = localise_sources(y, SR, head_model=tune.head, threshold=0.0, **kw)
             fs = [p.score for p in peaks if min(abs(p.azimuth_ego - a) for a in az) > TOL_DEG]
             false_scores[key].append(max(fs, default=0.0))
+        peaks, _ = localise_sources(y, SR, head_model=tune.head, threshold=GAP_READOUT["threshold"])
+        false_scores.setdefault("map_gap", []).append(_gap_false_eps(peaks, az))
     thr = {key: calibrate_threshold(v, false_alarm_rate=FALSE_ALARM) for key, v in false_scores.items()}
+    gap_eps = thr.pop("map_gap")
+    out["gap_readout"] = {"floor": GAP_READOUT["threshold"], "gap_eps": round(gap_eps, 5)}
     out["threshold"] = round(thr["map"], 3)
+    out["threshold_all_bands_readout"] = round(thr["map_allbands"], 3)
     out["threshold_share_readout"] = round(thr["map_share"], 3)
     out["threshold_prominence_readout"] = round(thr["map_prominence"], 3)
     console.print(f"thresholds calibrated on {TUNE} one-talker segments ({FALSE_ALARM:.0%} of segments with a "
-                  f"false peak): explain-away {thr['map']:.3f}, by share {thr['map_share']:.3f}, "
-                  f"prominence {thr['map_prominence']:.3f}")
+                  f"false peak): explain-away {thr['map']:.3f}, choosing on all bands {thr['map_allbands']:.3f}, "
+                  f"by share {thr['map_share']:.3f}, "
+                  f"prominence {thr['map_prominence']:.3f}; gap count eps {gap_eps:.5f} over the floor "
+                  f"{GAP_READOUT['threshold']:g}")
     table = Table(title=f"{SEGMENT_S:g} s segments, {SNR_DB:g} dB diffuse noise: P / R / F1 within {TOL_DEG:g}°")
     for col in ("condition", "talkers", f"mixture map, explain-away, thr {thr['map']:.3f}",
+                f"explain-away, gap count, eps {gap_eps:.4f}",
+                f"explain-away, all bands (before), thr {thr['map_allbands']:.3f}",
                 f"explain-away by share (before), thr {thr['map_share']:.2f}",
                 f"mixture map, prominence, thr {thr['map_prominence']:.2f}", "deep multi-source",
                 "SRP-PHAT, num_src", "MUSIC, num_src", "n"):
@@ -269,7 +305,8 @@ def run_loc(console, speech, noise, quick, multi_model=None):
         res[cond.name] = {}
         for k in (1, 2, 3):
             use_deep = deep is not None and cond.model_head == deep.head
-            rows = {"map": [], "map_share": [], "map_prominence": [], "srp-phat": [], "music": []}
+            rows = {"map": [], "map_gap": [], "map_allbands": [], "map_share": [], "map_prominence": [], "srp-phat": [],
+                    "music": []}
             if use_deep:
                 rows["deep"] = []
             t_cpu = dict.fromkeys(rows, 0.0)
@@ -280,6 +317,11 @@ def run_loc(console, speech, noise, quick, multi_model=None):
                     t_cpu[key] += time.process_time() - c0
                     est = [p.azimuth_ego for p in peaks]
                     rows[key].append((_match(est, az), len(est), k))
+                c0 = time.process_time()
+                peaks, _ = localise_sources(y, SR, head_model=cond.head, gap_eps=gap_eps, **GAP_READOUT)
+                t_cpu["map_gap"] += time.process_time() - c0
+                est = [p.azimuth_ego for p in peaks]
+                rows["map_gap"].append((_match(est, az), len(est), k))
                 if use_deep:
                     c0 = time.process_time()
                     est = [p.azimuth_deg for p in deep.locate(y, SR)]
@@ -294,7 +336,8 @@ def run_loc(console, speech, noise, quick, multi_model=None):
             res[cond.name][str(k)] = cell
             fmt = lambda c: f"{c['precision']:.2f} / {c['recall']:.2f} / {c['f1']:.2f}"  # noqa: E731
             held = "" if cond.name != TUNE else " (tuning)"
-            table.add_row(cond.name + held, str(k), fmt(cell["map"]), fmt(cell["map_share"]), fmt(cell["map_prominence"]),
+            table.add_row(cond.name + held, str(k), fmt(cell["map"]), fmt(cell["map_gap"]), fmt(cell["map_allbands"]),
+                          fmt(cell["map_share"]), fmt(cell["map_prominence"]),
                           fmt(cell["deep"]) if "deep" in cell else "—", fmt(cell["srp-phat"]),
                           fmt(cell["music"]), str(cell["map"]["segments"]))
         table.add_section()
@@ -448,12 +491,17 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="fewer mixtures and episodes")
     ap.add_argument("--parts", default="loc,track,turn", help="comma-separated: loc, track, turn")
     ap.add_argument("--episodes", type=int, default=10, help="full-fidelity episodes of the turn table")
+    ap.add_argument("--mixtures", type=int, default=None,
+                    help="mixtures per cell of the loc table (default 30, 8 with --quick; the first 30 are "
+                         "the default's, the calibration takes twice as many one-talker segments)")
     ap.add_argument("--multi-model", default=None,
                     help="multi-source localiser file for the loc table's deep column (default: the shipped "
                          "multi-icub model when installed; 'none': no deep column)")
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "multi.json")
     args = ap.parse_args()
     parts = [p.strip() for p in args.parts.split(",") if p.strip()]
+    if args.mixtures is not None and args.mixtures < 1:
+        ap.error(f"--mixtures must be at least 1, got {args.mixtures}")
     if args.multi_model is None:
         from speakerloc.localiser.multisource import default_multi_model_path
 
@@ -466,7 +514,7 @@ def main() -> int:
     if "loc" in parts:
         speech, noise = load_data(args.quick)
     if "loc" in parts:
-        out["localisation"] = run_loc(console, speech, noise, args.quick,
+        out["localisation"] = run_loc(console, speech, noise, args.quick, n_mixtures=args.mixtures,
                                       multi_model=None if args.multi_model in (None, "none") else args.multi_model)
     if "track" in parts:
         out["tracking"] = run_track(console, args.quick)
