@@ -132,6 +132,32 @@ def tune_decision(sets):
     return best[1], {**best[2], "candidates": cands}
 
 
+def flow_speed(paths, *, n_big: int = 100) -> dict:
+    """Frames per second per face of :func:`speakerloc.vision.flow.mouth_flow_features` (one core):
+    each clip at its own size, and its first ``n_big`` frames letterboxed to 720x576 (the
+    landmarks mapped with them); decoding and face tracking not counted."""
+    from speakerloc.vision.flow import mouth_flow_features
+    from speakerloc.vision.tracks import cached_face_tracks
+    from speakerloc.world.voices import speaker_track
+
+    out = {"native": [0, 0.0], "720x576": [0, 0.0]}
+    for p in paths:
+        track, _ = speaker_track(cached_face_tracks(p))
+        times, frames = read_frames(p)
+        n = min(len(track.t), len(frames))
+        lm = np.asarray(track.landmarks, float)[:n]
+        m = min(n, n_big)
+        boxed = [letterbox(f, (720, 576)) for f in frames[:m]]
+        sc, off = boxed[0][1], np.asarray(boxed[0][2], float)
+        for label, k, fr, pts in (("native", n, frames[:n], lm),
+                                  ("720x576", m, np.stack([b[0] for b in boxed]), lm[:m] * sc + off)):
+            t = time.perf_counter()
+            mouth_flow_features(times[:k], fr, pts)
+            out[label][0] += k
+            out[label][1] += time.perf_counter() - t
+    return {k: {"frames": n, "fps": n / max(dt, 1e-9)} for k, (n, dt) in out.items()}
+
+
 def _teacher_table(title: str, heads: tuple[str, str], rows: dict) -> Table:
     """One row per ``"A|B|teacher"`` key of ``rows``: the two conditions, the teacher, its scores."""
     t = Table(title=title)
@@ -163,10 +189,13 @@ def teacher(args, console) -> None:
 
     warnings.simplefilter("ignore")
     t_cpu = time.process_time()
-    clips = [load_clip(p) for p in av_clips()]
+    clips = [load_clip(p, flow=args.flow) for p in av_clips()]
     fams = sorted({c.family for c in clips})
     n_sc = 2 if args.quick else 3
-    out = {"cross_family": {}, "binaural": {}, "calibration": {}, "tuned": {}}
+    out = {"cross_family": {}, "binaural": {}, "calibration": {}, "tuned": {}, "flow": args.flow}
+    if args.flow:
+        out["flow_speed"] = flow_speed([Path(c.talker.source) for c in clips])
+        console.print(f"  flow features, frames/s per face (one core): {out['flow_speed']}")
 
     def v1(sc, model):
         # the decision as it was before this tuning: 2 s evidence held out 2 s, mu 1.5, gain 2, turns of 4 s
@@ -258,8 +287,8 @@ def _write_teacher(out: dict, t_cpu: float, args, console) -> None:
         t.add_row(fam, str(d["n"]), f"{d['sync']:.3f}", f"{d['sync_1s']:.3f}", f"{d['paper']:.3f}",
                   f"{d['decision_unseen_voice']:.3f}")
     console.print(t)
-    path = Path(__file__).resolve().parent / "results" / ("mouth_teacher_folds.json" if args.folds
-                                                          else "mouth_teacher.json")
+    name = "mouth_teacher" + ("_folds" if args.folds else "") + ("_flow" if args.flow else "")
+    path = Path(__file__).resolve().parent / "results" / f"{name}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".part")
     tmp.write_text(json.dumps(out, indent=1, default=float))
@@ -271,6 +300,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer clips and scenes")
     ap.add_argument("--teacher", action="store_true", help="only the who-is-talking teacher tables (6-8)")
+    ap.add_argument("--flow", action="store_true", help="with --teacher: the CCA also gets the mouth crop's "
+                    "optical-flow features (speakerloc.vision.flow; the JSON name gets _flow)")
     ap.add_argument("--folds", default="", help="with --teacher: only the cross-family rows of these tuning families "
                     "(comma-separated, e.g. grid), no binaural or calibration section; the JSON goes to "
                     "mouth_teacher_folds.json (for iterating: the GRID fold alone takes ~2 min)")

@@ -64,11 +64,11 @@ def _old_loop(clip, n: int) -> np.ndarray:
     """The silent face the world showed before the listener: the clip's silent frames in a loop."""
     from speakerloc.vision.tracks import cached_face_tracks
     from speakerloc.vision.video import read_audio
-    from speakerloc.world.voices import _best_track, _frame_energy_db
+    from speakerloc.world.voices import _frame_energy_db, speaker_track
 
     y, sr, t0 = read_audio(clip, sr=16_000)
     y = y.mean(axis=0)
-    tr, _ = _best_track(cached_face_tracks(clip))
+    tr, _ = speaker_track(cached_face_tracks(clip))
     t, area = np.asarray(tr.t), np.asarray(tr.mouth_area)
     db, m = _frame_energy_db(y, sr, frame_s=0.04)
     fi = np.clip(((t - t0) * sr / m).astype(np.int64), 0, db.size - 1)

@@ -51,8 +51,8 @@ from .sync.decision import (
     update_lags,
     z_score,
 )
-from .sync.features import area_features, band_envelopes_multi, mouth_features
-from .sync.model import default_model, sync_lag_curve, sync_window
+from .sync.features import band_envelopes_multi
+from .sync.model import default_model, mouth_matrix, sync_lag_curve, sync_window
 from .vision.grid import GRID, centre_cells, face_grid
 
 #: Who-is-talking measures of :class:`Perception` (``sync=``); the first is the default.
@@ -308,6 +308,10 @@ class Perception:
         self._sync_model = sync_model
         if sync == "cca" and sync_model is None:
             self._sync_model = default_model()
+        if sync == "cca" and self._sync_model.extra_features:
+            # the mouth buffers keep landmarks and areas, not the camera's pixels
+            raise InputError(f"Perception cannot give the sync model's extra mouth features "
+                             f"{self._sync_model.extra_features} (it buffers landmarks only)")
         self._head_model = head_model
         if not isinstance(attention, AttentionConfig):
             raise InputError(f"attention must be a speakerloc.config.AttentionConfig, got {type(attention).__name__}")
@@ -507,9 +511,9 @@ class Perception:
                 continue
             bt = np.fromiter(buf.t, float)
             if all(lm is not None and lm.shape == (68, 2) for lm in buf.lm):
-                feats = mouth_features(bt, np.stack(list(buf.lm)))
+                feats = mouth_matrix(self._sync_model, bt, landmarks=np.stack(list(buf.lm)))
             else:
-                feats = area_features(bt, np.fromiter(buf.a, float))
+                feats = mouth_matrix(self._sync_model, bt, area=np.fromiter(buf.a, float))
             ready.append((k, tid, bt, feats))
         lags = {tid: self.lag_s for _, tid, _, _ in ready}
         for _, tid, _, _ in ready:

@@ -128,19 +128,19 @@ def _decide(ft, y, sr: int, t0: float):
     """The ``"cca"`` decision replayed over a video's face tracks: (step times (s), track id named or None)."""
     from ..sync.decision import SpeakerHMM
     from ..sync.evaluate import AVScene, decide, sync_evidence
-    from ..sync.features import area_features, mouth_features
-    from ..sync.model import default_model
+    from ..sync.model import default_model, mouth_matrix
 
+    model = default_model()
     feats, area = [], []
     for tr in ft.tracks:
         lm = np.asarray(tr.landmarks, float)
-        f = mouth_features(tr.t, lm) if lm.ndim == 3 and lm.shape[1:] == (68, 2) else area_features(tr.t, tr.mouth_area)
-        feats.append(f)
+        feats.append(mouth_matrix(model, tr.t, landmarks=lm if lm.ndim == 3 and lm.shape[1:] == (68, 2) else None,
+                                  area=tr.mouth_area))
         area.append(np.asarray(tr.mouth_area, float))
     # the scenes' clock starts with the audio: shift the video times onto it
     scene = AVScene(np.asarray(ft.times, float) - t0, feats, area, np.asarray(y, float), int(sr), (), (),
                     tuple(str(tr.track_id) for tr in ft.tracks))
-    trace = decide(sync_evidence(scene, default_model()), SpeakerHMM(), window_s=0.0)
+    trace = decide(sync_evidence(scene, model), SpeakerHMM(), window_s=0.0)
     ids = [tr.track_id for tr in ft.tracks]
     return np.asarray(trace.t) + t0, [None if w is None else ids[w] for w in trace.who]
 

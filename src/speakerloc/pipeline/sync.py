@@ -16,8 +16,7 @@ from ..sync import active_speaker, correlate_windows
 from ..sync.decision import SpeakerHMM
 from ..sync.evaluate import SR as EVAL_SR
 from ..sync.evaluate import AVScene, decide, sync_evidence
-from ..sync.features import area_features, mouth_features
-from ..sync.model import default_model
+from ..sync.model import default_model, mouth_matrix
 from ..vision import cached_face_tracks, read_av
 from .config import DemoConfig
 from .context import RunContext, StageResult
@@ -69,14 +68,15 @@ def decision_windows(scene, faces, y, sr: int, truth, ends) -> dict:
     """
     fps = CameraConfig().fps
     t = np.arange(0.0, scene.duration_s - 1.0 / fps, 1.0 / fps)
+    model = default_model()
     feats, area = [], []
     for i in faces:
         a, lm = scene.mouth_sample(i, t)
-        feats.append(mouth_features(t, lm) if lm is not None else area_features(t, a))
+        feats.append(mouth_matrix(model, t, landmarks=lm, area=a))
         area.append(a)
     y16 = signal.resample_poly(np.asarray(y, float), EVAL_SR, int(sr), axis=-1) if int(sr) != EVAL_SR else y
     av = AVScene(t, feats, area, np.asarray(y16, float), EVAL_SR, (), (), tuple(str(i) for i in faces))
-    tr = decide(sync_evidence(av, default_model()), SpeakerHMM(), window_s=0.0)
+    tr = decide(sync_evidence(av, model), SpeakerHMM(), window_s=0.0)
     tt = np.asarray(tr.t)
     right = wrong = ranked = n = 0
     for (_, talker), e in zip(truth, ends, strict=True):

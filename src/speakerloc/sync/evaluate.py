@@ -37,9 +37,11 @@ from ..audio.envelope import hilbert_envelope
 from ..config import SR as WORLD_SR
 from ..data import noise_files
 from ..errors import InputError
+from ..vision import cached_face_tracks, read_frames
+from ..vision.flow import FLOW_FEATURES, mouth_flow_features
 from ..world.acoustics import SceneAudio, make_renderer
 from ..world.scene import Person, Room, Scene, Turn
-from ..world.voices import load_noise, load_talker
+from ..world.voices import load_noise, load_talker, speaker_track
 from .decision import (
     EVIDENCE_WINDOW_S,
     LAG_WINDOW_S,
@@ -49,7 +51,7 @@ from .decision import (
     update_lags,
     z_score,
 )
-from .features import band_envelopes, mouth_features, sample_at
+from .features import MOUTH_FEATURES, band_envelopes, mouth_features, sample_at
 from .model import SyncModel, fit_sync_model, sync_lag_curve, sync_window
 from .paper import LagTracker, estimate_lag, lag_curve, r_corr_env
 
@@ -61,8 +63,10 @@ FPS = 25.0
 class Clip:
     """One real talking-face clip: its voiced loop and the mouth of every frame.
 
-    ``t`` (n,) frame times on the loop clock (s), ``feats`` (n, 8) mouth features, ``area``
-    (n,) mouth area, ``audio`` (samples,) mono at ``sr``; ``family`` is the data folder.
+    ``t`` (n,) frame times on the loop clock (s), ``feats`` (n, len(feature_names)) mouth
+    features (:data:`~speakerloc.sync.features.MOUTH_FEATURES`, then the flow's when loaded with
+    ``flow=True``), ``area`` (n,) mouth area, ``audio`` (samples,) mono at ``sr``; ``family`` is
+    the data folder.
     """
 
     name: str
@@ -73,6 +77,7 @@ class Clip:
     audio: np.ndarray
     sr: int
     talker: object = None
+    feature_names: tuple = MOUTH_FEATURES
 
     @property
     def duration(self) -> float:
@@ -83,17 +88,47 @@ class Clip:
         return self.talker.mouth_index(loop_t)
 
 
-def load_clip(path, *, sr: int = SR, cache_dir=None) -> Clip:
-    """A clip of ``shared/data/av`` via :func:`speakerloc.world.voices.load_talker` (cached tracks)."""
+def load_clip(path, *, sr: int = SR, cache_dir=None, flow: bool = False) -> Clip:
+    """A clip of ``shared/data/av`` via :func:`speakerloc.world.voices.load_talker` (cached tracks).
+
+    With ``flow`` the mouth features also hold :func:`talker_flow` (the video is decoded again).
+    """
     from pathlib import Path
 
     path = Path(path)
     tal = load_talker(path, sr=sr, cache_dir=cache_dir)
     if tal.landmarks is None:
         raise InputError(f"{path.name}: the face track has no landmarks")
-    feats = mouth_features(tal.mouth_t, tal.landmarks)
+    feats, names = mouth_features(tal.mouth_t, tal.landmarks), MOUTH_FEATURES
+    if flow:
+        feats, names = np.concatenate([feats, talker_flow(tal, cache_dir=cache_dir)], axis=1), \
+            (*MOUTH_FEATURES, *FLOW_FEATURES)
     return Clip(path.stem, path.parent.name, np.asarray(tal.mouth_t), feats, np.asarray(tal.mouth_area),
-                np.asarray(tal.audio), int(sr), tal)
+                np.asarray(tal.audio), int(sr), tal, names)
+
+
+def talker_flow(tal, *, cache_dir=None) -> np.ndarray:
+    """:func:`~speakerloc.vision.flow.mouth_flow_features` of a talker's mouth frames.
+
+    The flow is computed on the talker's video (``tal.source``) with the pixel landmarks of the
+    face track its mouth samples come from (:func:`~speakerloc.world.voices.speaker_track`), then
+    read at the mouth samples' frames (``tal.mouth_t + tal.loop_t0``).
+
+    Returns
+    -------
+    ndarray, shape (len(tal.mouth_t), len(FLOW_FEATURES))
+    """
+    track, _ = speaker_track(cached_face_tracks(tal.source, cache_dir=cache_dir))
+    times, frames = read_frames(tal.source)
+    tt = np.asarray(track.t, float)
+    if tt.size > times.size or not np.allclose(times[: tt.size], tt, atol=1e-6):
+        raise InputError(f"{tal.name}: the cached face track's frame times do not match the video's")
+    fl = mouth_flow_features(tt, frames[: tt.size], track.landmarks)
+    u = np.asarray(tal.mouth_t, float) + tal.loop_t0
+    i = np.clip(np.searchsorted(tt, u - 1e-6), 0, tt.size - 1)
+    if not np.allclose(tt[i], u, atol=1e-6):
+        raise InputError(f"{tal.name}: the talker's mouth samples are not frames of its face track")
+    return fl[i]
 
 
 def clip_lag(clip: Clip, *, max_lag_s: float = 0.3) -> float:
@@ -109,7 +144,12 @@ def fit_on(clips, *, fitted_on=()) -> SyncModel:
 
     The lag of each clip is first found with the paper's measure, then refined with the model
     fitted at those lags (one round); no label other than "this audio goes with this face".
+    The model weighs the clips' ``feature_names`` (all clips must have the same).
     """
+    names = {c.feature_names for c in clips}
+    if len(names) != 1:
+        raise InputError(f"the clips have different mouth features: {sorted(names)}")
+    extra = next(iter(names))[len(MOUTH_FEATURES):]
 
     def pairs(lags):
         out = []
@@ -119,19 +159,19 @@ def fit_on(clips, *, fitted_on=()) -> SyncModel:
         return out
 
     lags = [clip_lag(c) for c in clips]
-    model = fit_sync_model(pairs(lags), fitted_on=fitted_on)
+    model = fit_sync_model(pairs(lags), fitted_on=fitted_on, extra_features=extra)
     grid = np.arange(-15, 16) * 0.02
     new = []
     for c, lg in zip(clips, lags, strict=True):
         env, rate, t0 = band_envelopes(c.audio[None], c.sr)
         r, _ = sync_lag_curve(model, c.t, c.feats, env, rate, t0, grid)
         new.append(float(grid[int(np.nanargmax(r))]) if np.any(np.isfinite(r)) else lg)
-    return fit_sync_model(pairs(new), fitted_on=fitted_on)
+    return fit_sync_model(pairs(new), fitted_on=fitted_on, extra_features=extra)
 
 
 @dataclass(frozen=True, eq=False)
 class AVScene:
-    """A composed scene: ``times`` (n,) frame times, ``feats[k]`` (n, 8) / ``area[k]`` (n,) of each
+    """A composed scene: ``times`` (n,) frame times, ``feats[k]`` (n, model.n_mouth) / ``area[k]`` (n,) of each
     face, ``audio`` (channels, samples) from t = 0 at ``sr``, ``turns`` ((t0, t1, face or -1)),
     ``azimuths`` (deg, + left) of the faces, ``names``."""
 

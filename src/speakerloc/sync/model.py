@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataNotFoundError, InputError
-from .features import AREA_ONLY, MOUTH_FEATURES, N_BANDS, sample_at
+from .features import AREA_ONLY, MOUTH_FEATURES, N_BANDS, area_features, mouth_features, sample_at
 from .paper import (
     DETREND_HZ,
     CorrResult,
@@ -66,9 +66,9 @@ class SyncModel:
 
     Attributes
     ----------
-    wx : ndarray, shape (8 * (2 * CONTEXT + 1),)
-        Weights of the standardised mouth features (:data:`~speakerloc.sync.features.MOUTH_FEATURES`)
-        of frames k-CONTEXT..k+CONTEXT (:func:`context`).
+    wx : ndarray, shape (n_mouth * (2 * CONTEXT + 1),)
+        Weights of the standardised mouth features (``mouth_features``) of frames
+        k-CONTEXT..k+CONTEXT (:func:`context`).
     wy : ndarray, shape (N_BANDS + 1,)
         Weights of the standardised audio features (bands, onset).
     wx_area, wy_area : ndarray
@@ -77,6 +77,9 @@ class SyncModel:
         Canonical correlation on the fitting clips (landmark model).
     fitted_on : tuple of str
         Clip families (or names) it was fitted on.
+    mouth_features : tuple of str
+        Names of the mouth columns ``wx`` weighs: :data:`~speakerloc.sync.features.MOUTH_FEATURES`,
+        then any extra ones (a model saved before the key existed has none).
     """
 
     wx: np.ndarray
@@ -86,25 +89,38 @@ class SyncModel:
     rho: float = 0.0
     rho_area: float = 0.0
     fitted_on: tuple = ()
+    mouth_features: tuple = MOUTH_FEATURES
+
+    @property
+    def n_mouth(self) -> int:
+        """Mouth feature columns a window must give (:data:`MOUTH_FEATURES`, then any extra ones
+        such as :data:`~speakerloc.vision.flow.FLOW_FEATURES`)."""
+        return len(self.mouth_features)
+
+    @property
+    def extra_features(self) -> tuple:
+        """Names of the mouth columns after :data:`MOUTH_FEATURES` (empty for a landmark-only model)."""
+        return tuple(self.mouth_features[len(MOUTH_FEATURES):])
 
     def to_dict(self) -> dict:
         return {"wx": self.wx.tolist(), "wy": self.wy.tolist(), "wx_area": self.wx_area.tolist(),
                 "wy_area": self.wy_area.tolist(), "rho": self.rho, "rho_area": self.rho_area,
-                "fitted_on": list(self.fitted_on), "mouth_features": list(MOUTH_FEATURES), "n_bands": N_BANDS}
+                "fitted_on": list(self.fitted_on), "mouth_features": list(self.mouth_features), "n_bands": N_BANDS}
 
     @classmethod
     def from_dict(cls, d: dict) -> SyncModel:
         try:
             m = cls(np.asarray(d["wx"], float), np.asarray(d["wy"], float), np.asarray(d["wx_area"], float),
                     np.asarray(d["wy_area"], float), float(d.get("rho", 0.0)), float(d.get("rho_area", 0.0)),
-                    tuple(d.get("fitted_on", ())))
+                    tuple(d.get("fitted_on", ())), tuple(d.get("mouth_features", MOUTH_FEATURES)))
         except (KeyError, TypeError, ValueError) as exc:
             raise InputError(f"not a sync model: {exc}") from exc
         c = 2 * CONTEXT + 1
-        if (m.wx.shape != (len(MOUTH_FEATURES) * c,) or m.wy.shape != (N_BANDS + 1,)
-                or m.wx_area.shape != (len(AREA_ONLY) * c,)):
+        if (m.wx.shape != (m.n_mouth * c,) or m.wy.shape != (N_BANDS + 1,)
+                or m.wx_area.shape != (len(AREA_ONLY) * c,) or m.mouth_features[:len(MOUTH_FEATURES)] != MOUTH_FEATURES):
             raise InputError(f"sync model shapes {m.wx.shape}, {m.wy.shape}, {m.wx_area.shape} do not match "
-                             f"{len(MOUTH_FEATURES)} mouth and {N_BANDS + 1} audio features")
+                             f"{m.n_mouth} mouth features (the first {len(MOUTH_FEATURES)} {MOUTH_FEATURES}) "
+                             f"and {N_BANDS + 1} audio features")
         return m
 
     def save(self, path) -> None:
@@ -133,6 +149,51 @@ def default_model() -> SyncModel:
     return _DEFAULT
 
 
+def mouth_matrix(model: SyncModel, t, *, landmarks=None, area=None, extra=None) -> np.ndarray:
+    """The mouth feature matrix ``model`` reads: landmark features if there are landmarks, else
+    the area-only layout, then the model's extra columns.
+
+    Parameters
+    ----------
+    model : SyncModel
+    t : array_like, shape (n,)
+        Frame times (s).
+    landmarks : array_like, shape (n, 68, 2), optional
+        :func:`~speakerloc.sync.features.mouth_features` of them; without them ``area`` is used.
+    area : array_like, shape (n,), optional
+        Mouth area (:func:`~speakerloc.sync.features.area_features`).
+    extra : array_like, shape (n, len(model.extra_features)), optional
+        The extra columns (e.g. :func:`~speakerloc.vision.flow.mouth_flow_features`); required
+        when the model has extra features.
+
+    Returns
+    -------
+    ndarray, shape (n, model.n_mouth)
+
+    Raises
+    ------
+    InputError
+        Neither landmarks nor area, or the model needs extra columns the caller did not give
+        (or the other way round).
+    """
+    if landmarks is not None:
+        X = mouth_features(t, landmarks)
+    elif area is not None:
+        X = area_features(t, area)
+    else:
+        raise InputError("mouth_matrix needs the landmarks or the mouth area")
+    need = model.extra_features
+    if extra is None:
+        if need:
+            raise InputError(f"this sync model (fitted on {model.fitted_on}) also weighs {need}, computed from the "
+                             "video's pixels (speakerloc.vision.flow); only landmarks or mouth areas were given")
+        return X
+    E = np.asarray(extra, float)
+    if E.shape != (X.shape[0], len(need)):
+        raise InputError(f"extra mouth columns must be (n, {len(need)}) {need} with n = {X.shape[0]}, got {E.shape}")
+    return np.concatenate([X, E], axis=1)
+
+
 def context(X: np.ndarray, k: int = CONTEXT) -> np.ndarray:
     """Stack each row with its ``k`` neighbours either side: (n, f) -> (n, f * (2k + 1)); NaN at the edges."""
     if k <= 0:
@@ -157,7 +218,7 @@ def _prep(t, X, Y, detrend_hz):
     return X, Y, sx, sy
 
 
-def _cca(X, Y, ridge):
+def _cca(X, Y, ridge, *, stride: int, col: int):
     n = X.shape[0]
     cxx = X.T @ X / n + ridge * np.eye(X.shape[1])
     cyy = Y.T @ Y / n + ridge * np.eye(Y.shape[1])
@@ -170,42 +231,51 @@ def _cca(X, Y, ridge):
     kx, ky = isqrt(cxx), isqrt(cyy)
     u, s, vt = np.linalg.svd(kx @ cxy @ ky)
     wx, wy = kx @ u[:, 0], ky @ vt[0]
-    # sign: the mouth's opening (summed area weights) goes with a louder projection
-    f = len(MOUTH_FEATURES) if X.shape[1] % len(MOUTH_FEATURES) == 0 and X.shape[1] > 2 * CONTEXT + 1 \
-        else len(AREA_ONLY)
-    col = 2 if f == len(MOUTH_FEATURES) else 0
-    if np.sum(wx[col::f]) < 0:
+    # sign: the mouth's opening (summed area weights, column ``col`` of every ``stride``) goes
+    # with a louder projection
+    if np.sum(wx[col::stride]) < 0:
         wx, wy = -wx, -wy
     return wx, wy, float(s[0])
 
 
 def fit_sync_model(pairs, *, ridge: float = RIDGE, detrend_hz: float | None = DETREND_HZ,
-                   chunk_s: float = 8.0, fitted_on=(), use=USE_FEATURES) -> SyncModel:
+                   chunk_s: float = 8.0, fitted_on=(), use=None, extra_features=()) -> SyncModel:
     """Fit the CCA projections on aligned (own-audio) clips.
 
     Parameters
     ----------
     pairs : iterable of (t, mouth_feats, audio_feats)
-        ``t`` (n,) frame times (s), ``mouth_feats`` (n, 8) from :func:`~speakerloc.sync.features.mouth_features`,
+        ``t`` (n,) frame times (s), ``mouth_feats`` (n, 8 + len(extra_features)) from
+        :func:`~speakerloc.sync.features.mouth_features` (then the extra columns, e.g.
+        :func:`~speakerloc.vision.flow.mouth_flow_features`),
         ``audio_feats`` (n, N_BANDS + 1) the clip's own band envelopes sampled at ``t`` + its lag.
     ridge : float
         Regularisation (fraction of the identity added to the standardised covariances).
     chunk_s : float
         Clips are detrended and standardised in chunks of this length (s) so that every clip
         weighs by its duration and the scale matches a run-time window's.
-    use : tuple of int
-        Mouth features given a weight (the others get 0; default :data:`USE_FEATURES`).
+    use : tuple of int, optional
+        Mouth feature columns given a weight (the others get 0; default :data:`USE_FEATURES`
+        and every extra column).
+    extra_features : tuple of str
+        Names of the columns after :data:`~speakerloc.sync.features.MOUTH_FEATURES`.
 
     Returns
     -------
     SyncModel
     """
     xs, ys = [], []
-    mask = np.zeros(len(MOUTH_FEATURES))
+    names = (*MOUTH_FEATURES, *extra_features)
+    if use is None:
+        use = (*USE_FEATURES, *range(len(MOUTH_FEATURES), len(names)))
+    mask = np.zeros(len(names))
     mask[list(use)] = 1.0
     for t, X, Y in pairs:
         t = np.asarray(t, float)
-        X = np.asarray(X, float) * mask
+        X = np.asarray(X, float)
+        if X.shape[1] != len(names):
+            raise InputError(f"mouth_feats must have {len(names)} columns {names}, got {X.shape[1]}")
+        X = X * mask
         Y = np.asarray(Y, float)
         X = np.concatenate([context(X), context(X[:, list(AREA_ONLY)])], axis=1)
         ok = np.all(np.isfinite(X), axis=1) & np.all(np.isfinite(Y), axis=1)
@@ -223,10 +293,10 @@ def fit_sync_model(pairs, *, ridge: float = RIDGE, detrend_hz: float | None = DE
     if not xs:
         raise InputError("no usable clip to fit the sync model on (need >= 20 valid frames)")
     X, Y = np.concatenate(xs), np.concatenate(ys)
-    nf = len(MOUTH_FEATURES) * (2 * CONTEXT + 1)
-    wx, wy, rho = _cca(X[:, :nf], Y, ridge)
-    wxa, wya, rho_a = _cca(X[:, nf:], Y, ridge)
-    return SyncModel(wx, wy, wxa, wya, rho, rho_a, tuple(fitted_on))
+    nf = len(names) * (2 * CONTEXT + 1)
+    wx, wy, rho = _cca(X[:, :nf], Y, ridge, stride=len(names), col=2)
+    wxa, wya, rho_a = _cca(X[:, nf:], Y, ridge, stride=len(AREA_ONLY), col=0)
+    return SyncModel(wx, wy, wxa, wya, rho, rho_a, tuple(fitted_on), names)
 
 
 def _project(model: SyncModel, X: np.ndarray):
@@ -250,7 +320,7 @@ def sync_lag_curve(model: SyncModel, mouth_t, mouth_feats, env, rate: float, env
     Parameters
     ----------
     mouth_t : array_like, shape (n,)
-    mouth_feats : array_like, shape (n, 8)
+    mouth_feats : array_like, shape (n, model.n_mouth)
     env : ndarray, shape (N_BANDS + 1, m)
         :func:`~speakerloc.sync.features.band_envelopes` at ``rate`` Hz from ``env_t0``.
     lags : array_like, shape (k,)
@@ -258,8 +328,9 @@ def sync_lag_curve(model: SyncModel, mouth_t, mouth_feats, env, rate: float, env
     t = np.asarray(mouth_t, float).ravel()
     X = np.asarray(mouth_feats, float)
     lags = np.asarray(lags, float).ravel()
-    if X.shape != (t.size, len(MOUTH_FEATURES)):
-        raise InputError(f"mouth_feats must be (n, {len(MOUTH_FEATURES)}) with n = {t.size}, got {X.shape}")
+    if X.shape != (t.size, model.n_mouth):
+        raise InputError(f"mouth_feats must be (n, {model.n_mouth}) {model.mouth_features} with n = {t.size}, "
+                         f"got {X.shape}")
     X, wx, wy = _project(model, X)
     ok, n_all, enough = _valid_window(t, X, min_samples, min_coverage)
     out = np.full(lags.size, np.nan)
@@ -305,8 +376,9 @@ def sync_window(model: SyncModel, mouth_t, mouth_feats, env, rate: float, env_t0
     """
     t = np.asarray(mouth_t, float).ravel()
     X = np.asarray(mouth_feats, float)
-    if X.shape != (t.size, len(MOUTH_FEATURES)):
-        raise InputError(f"mouth_feats must be (n, {len(MOUTH_FEATURES)}) with n = {t.size}, got {X.shape}")
+    if X.shape != (t.size, model.n_mouth):
+        raise InputError(f"mouth_feats must be (n, {model.n_mouth}) {model.mouth_features} with n = {t.size}, "
+                         f"got {X.shape}")
     Xp, wx, wy = _project(model, X)
     ok, n_all, enough = _valid_window(t, Xp, min_samples, min_coverage)
     if not enough:

@@ -105,6 +105,9 @@ class Talker:
         Camera rate of the clip (frames/s).
     source : str
         Path of the recording.
+    loop_t0 : float
+        File time (s) of the loop's first sample: mouth sample i was the video frame at
+        ``mouth_t[i] + loop_t0`` of the face track :func:`speaker_track` picks.
     """
 
     name: str
@@ -119,6 +122,7 @@ class Talker:
     source: str = ""
     listen_area: np.ndarray | None = None
     listen_landmarks: np.ndarray | None = None
+    loop_t0: float = 0.0
 
     @property
     def has_face(self) -> bool:
@@ -457,7 +461,7 @@ def load_clip_voice(path, *, sr: int = SR, max_pause_s: float = 0.25) -> Talker:
     return Talker(name=path.stem, audio=_normalise(y[keep], path.name), sr=sr, source=str(path))
 
 
-def _best_track(tracks):
+def speaker_track(tracks):
     """The face track with the most measured mouth samples (the clip's speaker)."""
     best, best_n = None, 0
     for tr in tracks.tracks:
@@ -499,7 +503,7 @@ def load_talker(path, *, sr: int = SR, cache_dir=None) -> Talker:
     y, sr, t0 = read_audio(path, sr=sr)
     y = y.mean(axis=0)
     tracks = cached_face_tracks(path, cache_dir=cache_dir)
-    track, n_ok = _best_track(tracks)
+    track, n_ok = speaker_track(tracks)
     if track is None or n_ok < 10:
         raise InputError(f"{path.name}: no face with a measurable mouth (found {n_ok} mouth samples)")
     t = np.asarray(track.t, dtype=np.float64)
@@ -541,6 +545,7 @@ def load_talker(path, *, sr: int = SR, cache_dir=None) -> Talker:
         source=str(path),
         listen_area=listen_area,
         listen_landmarks=listen_lm,
+        loop_t0=float(loop_t0),
     )
 
 
