@@ -33,6 +33,14 @@ measured mouth tracks (:mod:`speakerloc.sync.evaluate`):
    2 s and 1 s windows; and how often the decision names a face while a voice none of the visible
    faces makes is heard.
 Writes benchmarks/results/mouth_teacher.json.
+
+    python benchmarks/mouth.py --teacher --flow [--folds grid]
+
+The same with the mouth crop's optical flow (:mod:`speakerloc.vision.flow`) as five more mouth
+columns of the CCA (:func:`speakerloc.sync.evaluate.load_clip` with ``flow=True``), and the
+flow's frames per second per face (one core, at each clip's size and at 720x576); the models it
+fits are not shipped (the live loop has no pixels of the mouths). Writes
+benchmarks/results/mouth_teacher[_folds]_flow.json.
 """
 
 from __future__ import annotations
@@ -242,6 +250,9 @@ def teacher(args, console) -> None:
         _write_teacher(out, t_cpu, args, console)
         return
     model = default_model()
+    if args.flow:
+        # the shipped model weighs landmarks only; the flow's is fitted on GRID the same way
+        model = fit_on([c for c in clips if c.family == "grid"], fitted_on=("grid",))
     grid_kw = out["tuned"].get("grid", {}).get("decision", {})
     rng = np.random.default_rng(13)
     test = [c for c in clips if c.family != "grid"]
