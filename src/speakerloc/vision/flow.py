@@ -4,10 +4,11 @@ The landmarks place a crop on the mouth (:func:`mouth_crop_transform`: centred o
 points, turned with the eye line, :data:`CROP_W_IO` inter-ocular distances wide, resampled to
 :data:`CROP_PX` square pixels), so every frame's crop has the same scale whatever the face's size.
 Frame k-1 is cut with frame k's geometry, and Farneback's dense flow between the two crops
-(OpenCV) measures how the pixels of the mouth moved, independent of how well the landmark fitter
-followed the lips (it often snaps to a closed or a half-open template on real footage).
+(OpenCV) measures how the pixels of the mouth moved, whether or not the landmark fitter followed
+the lips.
 
-Features (:func:`mouth_flow_features`, one row per frame, inter-ocular units per second):
+Features (:func:`mouth_flow_features`, one row per frame; speeds in inter-ocular distances per
+second):
 
 ====  ==========================================================================
 0     opening speed: mean vertical flow of the crop's lower half minus its upper half
@@ -15,8 +16,8 @@ Features (:func:`mouth_flow_features`, one row per frame, inter-ocular units per
 1     divergence of the flow (1/s), the crop's mean
 2     motion energy: mean magnitude of the flow minus its mean (the head's rigid motion)
 3     opening from the flow: the opening speed integrated with a 1 s leak (io units)
-4     darkness: 1 - (mean grey of the crop's central third) / (mean grey of the crop); the
-      mouth cavity is darker than lips and skin
+4     darkness: 1 - (mean grey of the crop's central third) / (mean grey of the crop),
+      dimensionless; the mouth cavity is darker than lips and skin
 ====  ==========================================================================
 
 Only the crop is processed (48 x 32 px), so the cost per face hardly depends on the camera's
