@@ -57,7 +57,7 @@ def test_flow_energy_is_higher_while_voiced(whole_clips):
         v, s = db > -15, db < -35
         if v.sum() >= 10 and s.sum() >= 10:
             ratios[name] = np.nanmedian(fl[v, 2]) / np.nanmedian(fl[s, 2])
-    # measured: 12 clips, ratio 1.8-3.6 (median 2.6)
+    # measured: 11 clips, ratio 1.8-4.3 (median 2.7)
     assert len(ratios) >= 10, ratios
     assert min(ratios.values()) >= 1.5 and np.median(list(ratios.values())) >= 2.0, ratios
 
@@ -69,7 +69,7 @@ def test_flow_opening_follows_the_inner_lips(whole_clips):
     for name, (fl, mf, _) in whole_clips.items():
         ok = np.isfinite(fl[:, 0]) & np.isfinite(mf[:, 6])
         rs[name] = float(np.corrcoef(fl[ok, 0], mf[ok, 6])[0, 1])
-    # measured: r 0.48-0.94 (median 0.78) over 16 clips
+    # measured: r 0.48-0.94 (median 0.79) over 16 clips
     assert min(rs.values()) >= 0.4 and np.median(list(rs.values())) >= 0.65, rs
 
 
@@ -112,8 +112,8 @@ def test_flow_cca_ranks_own_audio_on_heldout_families(fitted):
     assert np.abs(m_flow.wx[len(MOUTH_FEATURES):]).sum() > np.abs(m_flow.wx[:len(MOUTH_FEATURES)]).sum()
     flow = _own_beats_mismatched(m_flow, test)
     lm = _own_beats_mismatched(m_lm, [_landmarks_only(c) for c in test])
-    # measured: 0.94 with flow, 0.87 landmarks only (90 pairs)
-    assert flow >= 0.9 and flow >= lm, (flow, lm)
+    # measured: 1.00 with flow, 0.93 landmarks only (90 pairs); flow weights 1.06 vs 0.34
+    assert flow >= 0.95 and flow >= lm, (flow, lm)
 
 
 def test_flow_model_file_and_callers_that_cannot_give_flow(fitted, tmp_path):
