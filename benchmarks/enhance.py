@@ -32,7 +32,11 @@ STOI (``pystoi``) against the early image; the gain is over the better of the tw
 ears. WER of PocketSphinx (its US-English model) against the published ARCTIC prompts
 (``tests/data/arctic_prompts.txt``), scored by ``jiwer``.
 
-    python benchmarks/enhance.py [--quick]
+    python benchmarks/enhance.py [--quick] [--model DIR] [--learned-only] [--no-wer]
+
+(``--model``: another learned mask model's folder than the shipped one; ``--learned-only``: only
+the learned methods and the oracle ceilings, no tuning; ``--no-wer``: no recogniser: for
+comparing trained models.)
 
 Prints tables and writes ``benchmarks/results/enhance.json``.
 """
@@ -206,6 +210,11 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="2 tuning mixtures, 3 test targets, no WER")
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "enhance.json")
+    ap.add_argument("--model", type=Path, default=None,
+                    help="the learned methods' model folder (mask.pt + config.json); default: the shipped one")
+    ap.add_argument("--learned-only", action="store_true",
+                    help="only the learned methods and the oracles (no tuning, no other baselines)")
+    ap.add_argument("--no-wer", action="store_true", help="no recogniser (all test targets, SI-SDR and STOI only)")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
     t0 = time.process_time()
@@ -216,23 +225,31 @@ def main() -> int:
             for p in (0.0, 1.0)]
     if args.quick:
         grid = grid[::4]
-    print("tuning on MIT KEMAR, 6×5×3 m room, SiSec voices")
-    best, tune_rows = tune(kemar, grid, args.quick)
-    print(f"best: {best}")
+    if args.learned_only:
+        best, tune_rows = {}, []
+    else:
+        print("tuning on MIT KEMAR, 6×5×3 m room, SiSec voices")
+        best, tune_rows = tune(kemar, grid, args.quick)
+        print(f"best: {best}")
 
     prompts = read_prompts()
+    model = str(args.model) if args.model is not None else None
     methods = {
         # the learned mask's own inputs come from the default direction mask it was trained with
-        "ours learned": EnhanceConfig(method="learned"),
-        "ours learned-mvdr": EnhanceConfig(method="learned-mvdr"),
-        "ours mask": EnhanceConfig(method="mask", **best),
-        "ours mvdr": EnhanceConfig(method="mvdr", **best),
-        "ours ds+mask": EnhanceConfig(method="ds", **best),
+        "ours learned": EnhanceConfig(method="learned", model=model),
+        "ours learned-mvdr": EnhanceConfig(method="learned-mvdr", model=model),
     }
+    if not args.learned_only:
+        methods |= {
+            "ours mask": EnhanceConfig(method="mask", **best),
+            "ours mvdr": EnhanceConfig(method="mvdr", **best),
+            "ours ds+mask": EnhanceConfig(method="ds", **best),
+        }
     heads = {"ARI NH898": nh898, "iCub free-field": "icub"}
     targets = TEST_TARGETS[: 3 if args.quick else 6]
     results = {}
-    cpu = {k: 0.0 for k in [*methods, "pra delay-and-sum", "pra MVDR"]}
+    pra = not args.learned_only
+    cpu = {k: 0.0 for k in [*methods, *(("pra delay-and-sum", "pra MVDR") if pra else ())]}
     audio_s = 0.0
     for hname, head in heads.items():
         rng = np.random.default_rng(7)
@@ -253,33 +270,30 @@ def main() -> int:
                 t = time.process_time()
                 outs[name] = enhance(mx.mix, SR, azimuth_ego=a, head=head, config=cfg)
                 cpu[name] += time.process_time() - t
-            t = time.process_time()
-            outs["pra delay-and-sum"] = pra_ds(mx.mix, SR, a, R)
-            cpu["pra delay-and-sum"] += time.process_time() - t
-            t = time.process_time()
-            outs["pra MVDR"] = pra_mvdr(mx.mix, SR, a, b, R, float(np.mean(mx.noise**2)))
-            cpu["pra MVDR"] += time.process_time() - t
+            if pra:
+                t = time.process_time()
+                outs["pra delay-and-sum"] = pra_ds(mx.mix, SR, a, R)
+                cpu["pra delay-and-sum"] += time.process_time() - t
+                t = time.process_time()
+                outs["pra MVDR"] = pra_mvdr(mx.mix, SR, a, b, R, float(np.mean(mx.noise**2)))
+                cpu["pra MVDR"] += time.process_time() - t
             outs["MVDR, true noise covariance (oracle bound)"] = oracle_mvdr(mx, a, head, ref)
             outs["ideal ratio mask (oracle ceiling)"] = ideal_ratio_mask(mx, ref)
             for name, y in outs.items():
                 row["methods"][name] = score(mx, y, ref)
-            if not args.quick:
+            if not (args.quick or args.no_wer):
                 key = tv.split("_")[-1].replace(".wav", "")
                 text = prompts[key]
                 row["wer"] = {
                     "clean (dry target)": wer(text, transcribe(mx.target_dry, SR)),
                     "better ear": wer(text, transcribe(mx.mix[base["better_ear"]], SR)),
-                    "ours learned": wer(text, transcribe(outs["ours learned"], SR)),
-                    "ours learned-mvdr": wer(text, transcribe(outs["ours learned-mvdr"], SR)),
-                    "ours mask": wer(text, transcribe(outs["ours mask"], SR)),
-                    "ours mvdr": wer(text, transcribe(outs["ours mvdr"], SR)),
-                    "pra MVDR": wer(text, transcribe(outs["pra MVDR"], SR)),
-                }
+                } | {name: wer(text, transcribe(outs[name], SR))
+                     for name in ("ours learned", "ours learned-mvdr", "ours mask", "ours mvdr", "pra MVDR")
+                     if name in outs}
             rows.append(row)
             print(f"  {hname}: {tv} vs {iv} at {a:+.0f}/{b:+.0f}° {dist:.1f} m: better ear "
                   f"{base['si_sdr_early']:+.1f} dB, ours learned "
-                  f"{row['methods']['ours learned']['si_sdr_early']:+.1f} dB, mask "
-                  f"{row['methods']['ours mask']['si_sdr_early']:+.1f} dB", flush=True)
+                  f"{row['methods']['ours learned']['si_sdr_early']:+.1f} dB", flush=True)
         results[hname] = rows
 
     con = Console()
@@ -316,7 +330,8 @@ def main() -> int:
     rt = {k: audio_s / v for k, v in cpu.items() if v > 0}
     con.print("× real time (CPU, one core): " + ", ".join(f"{k} {v:.0f}" for k, v in rt.items()))
     doc = {
-        "benchmark": "enhance", "quick": args.quick, "sr": SR, "rt60_s": RT60, "snr_db": SNR_DB,
+        "benchmark": "enhance", "quick": args.quick, "learned_only": args.learned_only,
+        "model": model or "shipped", "sr": SR, "rt60_s": RT60, "snr_db": SNR_DB,
         "tuned_on": {"head": "MIT_KEMAR_normal_pinna.sofa", "room_m": TUNE_ROOM, "voices": TUNE_VOICES,
                      "grid": tune_rows, "best": best},
         "tested_on": {"heads": list(heads), "room_m": TEST_ROOM, "targets": targets},

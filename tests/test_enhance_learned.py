@@ -171,3 +171,70 @@ def test_the_shipped_model_is_small_and_recorded():
                    for v in doc["recipe"]["voices"] + doc["recipe"].get("clip_voices", []))
     # nor heard by a test head (ARI NH898, the iCub pair)
     assert doc["recipe"].get("second_head", "") not in {"hrtf_c_nh898.sofa", "icub"}
+
+
+def test_the_shipped_config_of_the_first_version_loads_with_its_twelve_features():
+    from speakerloc.enhance.learned import FEATURES
+
+    doc = json.loads((default_model_dir() / "config.json").read_text())
+    net, cfg = load_model()
+    if "gru_hidden" not in doc["net"]:  # a config written before the GRU, spectra and rtf-sum
+        assert cfg.gru_hidden == 0 and cfg.masked == "ear"
+    assert cfg.features == tuple(doc["features"])
+    assert net.convs[0].in_channels == len(cfg.features)
+    if cfg.features == FEATURES:
+        assert cfg.feature_index == list(range(len(FEATURES)))
+
+
+def test_a_gru_rtf_sum_spectral_net_round_trips_and_streams_as_its_batch_forward(tmp_path, mix_nh898, nh898_path):
+    import torch
+
+    from speakerloc.enhance.learned import ALL_FEATURES, MaskStream
+
+    cfg = MaskNetConfig(channels=6, dilations=(1, 2), gru_hidden=5, features=ALL_FEATURES, masked="rtf-sum")
+    torch.manual_seed(0)
+    net = make_net(cfg)
+    save_model(net, cfg, tmp_path / "m")
+    net2, got = load_model(tmp_path / "m")
+    assert got == cfg
+    doc = json.loads((tmp_path / "m" / "config.json").read_text())
+    assert doc["features"] == list(ALL_FEATURES) and doc["net"]["masked"] == "rtf-sum"
+    # frame by frame (the GRU's and the convolutions' state carried) = the whole sequence at once
+    feats = np.random.default_rng(1).normal(size=(40, len(ALL_FEATURES), 33)).astype(np.float32)
+    st = MaskStream(net2, got)
+    stream = np.stack([st.step(f) for f in feats])
+    with torch.no_grad():
+        batch = net(torch.from_numpy(feats.transpose(1, 0, 2)[None].copy()))[0].numpy()
+    assert stream.shape == batch.shape == (40, 33)
+    assert np.max(np.abs(stream - batch)) <= 1e-5
+    assert np.std(batch) > 0  # not a constant mask
+    # and in the enhancer: any blocks give the batch output
+    mx = mix_nh898
+    x = mx.mix[:, : mx.sr]
+    ec = EnhanceConfig(method="learned", model=str(tmp_path / "m"))
+    ref = enhance(x, mx.sr, azimuth_ego=AZ_T, head=nh898_path, config=ec)
+    enh = Enhancer(mx.sr, head=nh898_path, config=ec)
+    parts = [enh.process(x[:, s : s + 777], azimuth_ego=AZ_T) for s in range(0, x.shape[1], 777)]
+    parts.append(enh.flush())
+    out = np.concatenate(parts)[enh.latency_samples : enh.latency_samples + x.shape[1]]
+    assert np.max(np.abs(out - ref)) <= 1e-6 * np.max(np.abs(ref))
+
+
+def test_mask_net_config_refuses_unknown_features_and_targets():
+    from speakerloc.enhance.learned import ALL_FEATURES
+    from speakerloc.errors import InputError
+
+    with pytest.raises(InputError, match="features"):
+        MaskNetConfig(features=("ild", "ipd_cos"))  # out of order
+    with pytest.raises(InputError, match="features"):
+        MaskNetConfig(features=("pitch",))
+    with pytest.raises(InputError, match="masked"):
+        MaskNetConfig(masked="both")
+    with pytest.raises(InputError, match="gru_hidden"):
+        MaskNetConfig(gru_hidden=-1)
+    assert MaskNetConfig(features=ALL_FEATURES[-2:]).feature_index == [len(ALL_FEATURES) - 2, len(ALL_FEATURES) - 1]
+    # the CLI's choices are the library's
+    from speakerloc.cli._options import MaskTarget
+    from speakerloc.enhance.learned import MASKED
+
+    assert tuple(m.value for m in MaskTarget) == MASKED

@@ -211,6 +211,8 @@ Status = _choices("Status", ("auto", "live", "lines", "none"))
 AttendFrom = _choices("AttendFrom", ("auto", "track", "map", "fixation"))
 #: Spatial filters of the attended voice (``speakerloc.enhance``).
 EnhanceMethod = _choices("EnhanceMethod", ("learned", "learned-mvdr", "mask", "mvdr", "ds"))
+#: What the learned mask multiplies (``speakerloc.enhance.learned.MASKED``).
+MaskTarget = _choices("MaskTarget", ("ear", "rtf-sum"))
 Fidelity = _choices("Fidelity", ("full", "fast"))
 #: Episode presets (``speakerloc.rl.scenario.PRESETS``).
 Scenario = _choices("Scenario", ("eval", "train", "hard"))

@@ -18,7 +18,7 @@ import typer
 
 from ..atomic import atomic_path
 from ._app import _App, app
-from ._options import ShippedLocaliser, json_option
+from ._options import MaskTarget, ShippedLocaliser, json_option, value
 
 models_app = _App(name="make-models", no_args_is_help=True, rich_markup_mode=None,
                   help="Rebuild the shipped models from their recipes (models/*/REPRODUCE.md).",
@@ -152,16 +152,25 @@ def enhance_cmd(
                                       "head (brir/UniS_Anechoic_BRIR_16k.sofa)."),
     clip_voices: bool = typer.Option(False, "--clip-voices/--no-clip-voices", help="Add the talking-face "
                                      "clips' voices (av/) to the tuning recordings'."),
+    gru_hidden: int = typer.Option(0, "--gru-hidden", min=0, max=256, help="Width of a GRU over time in "
+                                   "every bin after the convolutions (0: none)."),
+    spectral: bool = typer.Option(False, "--spectral/--no-spectral", help="Also give the network both ears' "
+                                  "log spectra (ALL_FEATURES), not only the interaural cues."),
+    masked: MaskTarget = typer.Option("ear", "--masked", help="What the mask multiplies: the reference ear, "
+                                      "or both ears summed after aligning them by the head's RTF."),
+    cache: Path = typer.Option(None, "--cache", help="Folder keeping the rendered mixtures for the next run."),
     as_json: bool = json_option("the recipe, the learning curve and the CPU time"),
 ) -> None:
     """Train the attended voice's learned mask on self-made two-talker mixtures of the tuning head
     (MIT KEMAR), room and voices only (about 20 minutes on one core)."""
     # torch and the renderer: not at `speakerloc --help`
-    from ..enhance.learned import default_model_dir
+    from ..enhance.learned import ALL_FEATURES, FEATURES, MaskNetConfig, default_model_dir
     from ..enhance.train import make_model
 
+    cfg = MaskNetConfig(gru_hidden=gru_hidden, features=ALL_FEATURES if spectral else FEATURES,
+                        masked=value(masked))
     info = make_model(out, n_train=n_train, n_free_field=n_free_field, n_val=n_val, epochs=epochs, seed=seed,
-                      n_second_head=n_second_head, clip_voices=clip_voices, progress=_echo)
+                      n_second_head=n_second_head, clip_voices=clip_voices, cfg=cfg, cache=cache, progress=_echo)
     if install:
         for f in ("mask.pt", "config.json"):
             with atomic_path(default_model_dir() / f) as tmp:

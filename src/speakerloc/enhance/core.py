@@ -255,8 +255,9 @@ class Enhancer:
         self._frames = 0
         self._last_az: float | None = None
         self.masks: list[np.ndarray] | None = None  # set to [] to keep every frame's mask (analysis)
-        # set to [] to keep every frame's (features, reference-ear spectrum): training data
-        self.features: list[tuple[np.ndarray, np.ndarray]] | None = None
+        # set to [] to keep every frame's (features, reference-ear spectrum, RTF-aligned sum of
+        # both ears): training data
+        self.features: list[tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
         self._fstate = None
         self._net = None
         if cfg.method in LEARNED:
@@ -327,17 +328,19 @@ class Enhancer:
                 self._fstate = FeatureState(X.shape[1], self.hop, self.sr, self.table.freqs)
             feat = frame_features(self._fstate, X, R, d, c, m, self._grid_az, float(mirror_to_front(az)), ref)
             if self.features is not None:
-                self.features.append((feat, X[ref].copy()))
+                self.features.append((feat, X[ref].copy(), rtf_sum(X, d)))
             if self._net is not None:
                 m = self._net.step(feat)
         if self.masks is not None:
             self.masks.append(m)
         # the network's mask has its own trained floor
         gain = m**cfg.mask_power if self._net is not None else np.maximum(m**cfg.mask_power, cfg.mask_floor)
-        if cfg.method in ("mask", "learned"):
+        if cfg.method == "learned" and self._net.cfg.masked == "rtf-sum":
+            Y = rtf_sum(X, d) * gain
+        elif cfg.method in ("mask", "learned"):
             Y = X[ref] * gain
         elif cfg.method == "ds":
-            Y = np.sum(np.conj(d) * X, axis=0) / np.sum(np.abs(d) ** 2, axis=0)
+            Y = rtf_sum(X, d)
             if cfg.postfilter:
                 Y = Y * gain
         else:  # mvdr, learned-mvdr: the mask weights the noise covariance
@@ -396,6 +399,24 @@ class Enhancer:
         pending = self._inbuf.shape[1] - (self.nfft - self.hop)
         out = self.process(np.zeros((2, self.nfft)), azimuth_ego=azimuth_ego)
         return out[: max(0, pending + self.nfft - self.hop)]
+
+
+def rtf_sum(X: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Both ears summed after aligning them by the RTF ``d`` (the matched, delay-and-sum filter).
+
+    Parameters
+    ----------
+    X : ndarray, shape (2, bins), complex
+        One frame's spectra.
+    d : ndarray, shape (2, bins), complex
+        The head's RTF at the target relative to the reference ear (``d[ref] = 1``).
+
+    Returns
+    -------
+    ndarray, shape (bins,), complex
+        ``d^H X / d^H d``: the reference ear's image of a source with that RTF passes unchanged.
+    """
+    return np.sum(np.conj(d) * X, axis=0) / np.sum(np.abs(d) ** 2, axis=0)
 
 
 def souden_weights(phi_n, phi_s, ref: int, *, loading: float = 1e-3) -> np.ndarray:

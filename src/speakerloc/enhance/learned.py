@@ -42,9 +42,17 @@ import numpy as np
 
 from ..errors import InputError, ModelFileError
 
-#: Input channels of the network, in order.
+#: Input channels of the shipped network's first version, in order (a model's ``config.json``
+#: names its own, an ordered subset of :data:`ALL_FEATURES`).
 FEATURES = ("ipd_cos", "ipd_sin", "ild", "ipd_cos_s", "ipd_sin_s", "ild_s", "coherence", "dir_mask",
             "log_power", "best_offset", "fit_gap", "freq")
+#: Every input channel :func:`frame_features` computes, in order: :data:`FEATURES`, then spectral
+#: ones (the other ear's log power relative to its running mean; the reference ear's log spectrum
+#: relative to the frame's mean over frequency: the envelope and harmonics, whatever the level).
+ALL_FEATURES = FEATURES + ("log_power_other", "log_spectrum")
+#: What the mask multiplies: the reference ear, or the sum of both ears aligned by the head's RTF
+#: at the target (the delay-and-sum filter, distortionless for the reference ear's direct sound).
+MASKED = ("ear", "rtf-sum")
 #: What a mask model file is called in messages.
 WHAT = "speakerloc enhancement mask model"
 #: Largest model file accepted (bytes of weights): the shipped one is ~100 kB.
@@ -70,6 +78,13 @@ class MaskNetConfig:
     global_context : bool
         Add to every bin a summary of the whole frame (the mean over frequency of the last
         layer, through a 1×1 layer): whether and where the target talks at other frequencies.
+    gru_hidden : int
+        With > 0, a GRU of this width runs over time in every bin (weights shared across bins)
+        after the convolutions: context of any length at a per-frame cost.
+    features : tuple of str
+        The input channels (an ordered subset of :data:`ALL_FEATURES`).
+    masked : str
+        What the mask multiplies (:data:`MASKED`).
     """
 
     channels: int = 24
@@ -77,8 +92,20 @@ class MaskNetConfig:
     dilations: tuple = (1, 2, 4, 8)
     floor: float = 0.05
     global_context: bool = True
+    gru_hidden: int = 0
+    features: tuple = FEATURES
+    masked: str = "ear"
 
     def __post_init__(self):
+        if not (isinstance(self.gru_hidden, int) and 0 <= self.gru_hidden <= 256):
+            raise InputError(f"gru_hidden must be an int in [0, 256], got {self.gru_hidden!r}")
+        f = tuple(self.features)
+        pos = [ALL_FEATURES.index(v) if v in ALL_FEATURES else -1 for v in f]
+        if not f or min(pos) < 0 or pos != sorted(set(pos)):
+            raise InputError(f"features must be an ordered subset of {list(ALL_FEATURES)}, got {list(f)}")
+        object.__setattr__(self, "features", f)
+        if self.masked not in MASKED:
+            raise InputError(f"masked must be one of {list(MASKED)}, got {self.masked!r}")
         if not (isinstance(self.channels, int) and 1 <= self.channels <= 256):
             raise InputError(f"channels must be an int in [1, 256], got {self.channels!r}")
         if not (isinstance(self.freq_kernel, int) and self.freq_kernel % 2 == 1 and 1 <= self.freq_kernel <= 15):
@@ -96,7 +123,15 @@ class MaskNetConfig:
         return int(sum(2 * d for d in self.dilations))
 
     def to_dict(self) -> dict:
-        return asdict(self) | {"dilations": list(self.dilations)}
+        """The ``net`` entry of ``config.json`` (the features are stored beside it)."""
+        d = asdict(self) | {"dilations": list(self.dilations)}
+        del d["features"]
+        return d
+
+    @property
+    def feature_index(self) -> list[int]:
+        """Rows of :func:`frame_features`' output the network reads."""
+        return [ALL_FEATURES.index(v) for v in self.features]
 
 
 class FeatureState:
@@ -104,13 +139,14 @@ class FeatureState:
 
     def __init__(self, bins: int, hop: int, sr: int, freqs: np.ndarray):
         self.mean_lp: np.ndarray | None = None
+        self.mean_lpo: np.ndarray | None = None
         self.rho = math.exp(-hop / (LOGPOW_TAU_S * sr))
         self.freq = np.clip(np.asarray(freqs, dtype=np.float64) / 8000.0, 0.0, 1.5)
         self.bins = bins
 
 
 def frame_features(st: FeatureState, X, R, d, c, m, grid_az, az_front: float, ref: int) -> np.ndarray:
-    """The network's input for one frame, shape (len(FEATURES), bins), float32.
+    """The network's input for one frame, shape (len(ALL_FEATURES), bins), float32.
 
     Parameters
     ----------
@@ -145,15 +181,18 @@ def frame_features(st: FeatureState, X, R, d, c, m, grid_az, az_front: float, re
     ild_s = 10.0 * np.log10((raa + eps) / (rbb + eps)) - exp_ild
     coh = np.abs(rab) / np.sqrt(raa * rbb + eps)
     lp = np.log10(np.abs(xa) ** 2 + 1e-10)
+    lpo = np.log10(np.abs(xb) ** 2 + 1e-10)
     if st.mean_lp is None:
-        st.mean_lp = lp.copy()
+        st.mean_lp, st.mean_lpo = lp.copy(), lpo.copy()
     st.mean_lp = st.rho * st.mean_lp + (1.0 - st.rho) * lp
+    st.mean_lpo = st.rho * st.mean_lpo + (1.0 - st.rho) * lpo
     jt = int(np.argmin(np.abs(grid_az - az_front)))
     best = np.argmax(c, axis=0)
     off = np.abs(grid_az[best] - az_front) / 90.0
     gap = c[jt] - c[best, np.arange(c.shape[1])]
     f = np.stack([p.real, p.imag, np.clip(ild, -30, 30) / 10.0, ps.real, ps.imag, np.clip(ild_s, -30, 30) / 10.0,
-                  coh, m, np.clip(lp - st.mean_lp, -6, 6) / 2.0, off, gap * 4.0, st.freq])
+                  coh, m, np.clip(lp - st.mean_lp, -6, 6) / 2.0, off, gap * 4.0, st.freq,
+                  np.clip(lpo - st.mean_lpo, -6, 6) / 2.0, np.clip(lp - lp.mean(), -6, 6) / 2.0])
     return f.astype(np.float32)
 
 
@@ -175,28 +214,38 @@ def make_net(cfg: MaskNetConfig):
         def __init__(self):
             super().__init__()
             ch, kf = cfg.channels, cfg.freq_kernel
-            layers, cin = [], len(FEATURES)
+            layers, cin = [], len(cfg.features)
             for dl in cfg.dilations:
                 layers.append(nn.Conv2d(cin, ch, (3, kf), dilation=(dl, 1), padding=(0, kf // 2)))
                 cin = ch
             self.convs = nn.ModuleList(layers)
             if cfg.global_context:
                 self.glob = nn.Conv2d(ch, ch, 1)
-            self.out = nn.Conv2d(ch, 1, 1)
+            if cfg.gru_hidden:
+                self.gru = nn.GRU(ch, cfg.gru_hidden, batch_first=True)
+            self.out = nn.Conv2d(cfg.gru_hidden or ch, 1, 1)
 
-        def head(self, x):
-            """Mask (B, T, F) from the last convolution's output (B, ch, T, F)."""
+        def head(self, x, h0=None):
+            """Mask (B, T, F) and the GRU's last state (or None) from the last convolution's
+            output (B, ch, T, F); ``h0`` (1, B F, hidden): the GRU's state before it."""
             if cfg.global_context:
                 x = x + torch.relu(self.glob(x.mean(dim=-1, keepdim=True)))
-            return cfg.floor + (1.0 - cfg.floor) * torch.sigmoid(self.out(x)[:, 0])
+            h = None
+            if cfg.gru_hidden:
+                B, C, T, F = x.shape
+                y, h = self.gru(x.permute(0, 3, 2, 1).reshape(B * F, T, C), h0)
+                x = y.reshape(B, F, T, cfg.gru_hidden).permute(0, 3, 2, 1)
+            return cfg.floor + (1.0 - cfg.floor) * torch.sigmoid(self.out(x)[:, 0]), h
 
         def forward(self, x):
             for conv, dl in zip(self.convs, cfg.dilations, strict=True):
                 # causal in time: pad the past only
                 x = torch.relu(conv(nn.functional.pad(x, (0, 0, 2 * dl, 0))))
-            return self.head(x)
+            return self.head(x)[0]
 
-    return MaskNet()
+    net = MaskNet()
+    net.cfg = cfg
+    return net
 
 
 class MaskStream:
@@ -209,11 +258,14 @@ class MaskStream:
     def __init__(self, net, cfg: MaskNetConfig):
         self.net, self.cfg = net, cfg
         self._hist: list | None = None
+        self._h = None
+        self._rows = cfg.feature_index
 
     def step(self, feat: np.ndarray) -> np.ndarray:
+        """The mask (bins,) of the frame whose :func:`frame_features` are ``feat``."""
         torch = _torch()
         with torch.no_grad():
-            x = torch.from_numpy(np.ascontiguousarray(feat, dtype=np.float32))[None, :, None, :]
+            x = torch.from_numpy(np.ascontiguousarray(feat[self._rows], dtype=np.float32))[None, :, None, :]
             if self._hist is None:
                 self._hist = [torch.zeros((1, x.shape[1] if i == 0 else self.cfg.channels, 2 * dl, x.shape[-1]))
                               for i, dl in enumerate(self.cfg.dilations)]
@@ -221,7 +273,8 @@ class MaskStream:
                 h = torch.cat([self._hist[i], x], dim=2)
                 self._hist[i] = h[:, :, 1:]
                 x = torch.relu(conv(h))
-            y = self.net.head(x)[0, 0]
+            y, self._h = self.net.head(x, self._h)
+            y = y[0, 0]
         return y.numpy().astype(np.float64)
 
 
@@ -239,7 +292,7 @@ def save_model(net, cfg: MaskNetConfig, out_dir, *, info: dict | None = None) ->
     out.mkdir(parents=True, exist_ok=True)
     with atomic_path(out / "mask.pt") as tmp:
         torch.save({k: v.detach().clone() for k, v in net.state_dict().items()}, tmp)
-    write_json(out / "config.json", {"net": cfg.to_dict(), "features": list(FEATURES), **(info or {})}, indent=1)
+    write_json(out / "config.json", {"net": cfg.to_dict(), "features": list(cfg.features), **(info or {})}, indent=1)
     return out / "mask.pt"
 
 
@@ -274,12 +327,16 @@ def _load(p: Path):
     cj = p.with_name("config.json")
     try:
         doc = json.loads(cj.read_text())
-        cfg = MaskNetConfig(**{k: (tuple(v) if k == "dilations" else v) for k, v in doc["net"].items()})
-    except (OSError, ValueError, KeyError, TypeError, InputError) as exc:
+        net_doc = {k: (tuple(v) if k == "dilations" else v) for k, v in doc["net"].items()}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         raise ModelFileError(f"{cj}: not a readable config of a {WHAT}: {exc}") from exc
-    if list(doc.get("features", [])) != list(FEATURES):
-        raise ModelFileError(f"{cj}: the model was trained on features {doc.get('features')}, "
-                             f"this code computes {list(FEATURES)}")
+    try:
+        cfg = MaskNetConfig(**net_doc, features=tuple(doc.get("features", [])))
+    except InputError as exc:
+        raise ModelFileError(f"{cj}: the model's inputs (features {doc.get('features')}) or shape are not "
+                             f"what this code computes ({list(ALL_FEATURES)}): {exc}") from exc
+    except TypeError as exc:
+        raise ModelFileError(f"{cj}: not a readable config of a {WHAT}: {exc}") from exc
     state = load_weights(p, what=WHAT, max_bytes=MAX_BYTES)
     net = make_net(cfg)
     check_state_dict(state, net.state_dict(), path=p, what=WHAT)

@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
@@ -30,7 +31,7 @@ from ..audio.headmodel import FreeFieldHead
 from ..data import data_path
 from ..errors import InputError
 from ..world.voices import load_clip_voice, load_voice
-from .learned import MaskNetConfig, make_net, save_model
+from .learned import ALL_FEATURES, MaskNetConfig, make_net, save_model
 from .mixture import two_talker_mixture
 
 #: Voices of the training mixtures: the benchmark's tuning voices and two other non-test clips.
@@ -72,10 +73,12 @@ def example(mx, *, head, sr: int) -> dict:
     enh = Enhancer(sr, head=head, config=EnhanceConfig(method="mask"))
     enh.features = []
     enh.process(mx.mix, azimuth_ego=a)
-    feats = np.stack([f for f, _ in enh.features], axis=1)  # (C, T, F)
-    X = np.stack([x for _, x in enh.features])  # (T, F)
+    feats = np.stack([f for f, _, _ in enh.features], axis=1)  # (C, T, F)
+    X = np.stack([x for _, x, _ in enh.features])  # (T, F)
+    Z = np.stack([z for _, _, z in enh.features])  # (T, F)
     S = _frames(mx.target_early[enh.reference], enh.nfft, enh.hop, enh.window, X.shape[0])
-    return {"x": feats.astype(np.float32), "X": X.astype(np.complex64), "S": S.astype(np.complex64)}
+    return {"x": feats.astype(np.float32), "X": X.astype(np.complex64), "Z": Z.astype(np.complex64),
+            "S": S.astype(np.complex64)}
 
 
 def training_voices(*, sr: int = 16_000, clips: bool = True) -> list:
@@ -94,8 +97,12 @@ def training_voices(*, sr: int = 16_000, clips: bool = True) -> list:
 
 def training_set(n: int, *, seed: int = 0, duration_s: float = 4.0, sr: int = 16_000,
                  free_field_share: float = 0.0, clip_voices: bool = False, second_head: bool = False,
-                 progress: Callable[[str], None] | None = None) -> list[dict]:
+                 cache=None, progress: Callable[[str], None] | None = None) -> list[dict]:
     """``n`` self-made two-talker examples on the tuning head, room and voices.
+
+    ``cache``: a folder where the set is kept (uncompressed ``.npy`` arrays, memory-mapped when
+    read back) under a name made of these arguments, so that training another network on the
+    same mixtures does not render them again.
 
     Geometry: target and interferer within ±80°, at least 15° apart, 1-2.2 m; RT60 0.15-0.5 s;
     diffuse noise at 0-20 dB; interferer 4 dB quieter to 4 dB louder. A share
@@ -108,6 +115,20 @@ def training_set(n: int, *, seed: int = 0, duration_s: float = 4.0, sr: int = 16
         raise InputError(f"n must be >= 1, got {n}")
     if not 0.0 <= free_field_share <= 1.0:
         raise InputError(f"free_field_share must be in [0, 1], got {free_field_share}")
+    if cache is not None:
+        key = (f"n{n}-s{seed}-d{duration_s:g}-sr{sr}-ff{free_field_share:g}-cv{int(clip_voices)}"
+               f"-sh{int(second_head)}-v{len(ALL_FEATURES)}")
+        folder = Path(cache) / key
+        if (folder / "done").is_file():
+            arrs = {k: np.load(folder / f"{k}.npy", mmap_mode="r") for k in ("x", "X", "Z", "S")}
+            return [{k: v[i] for k, v in arrs.items()} for i in range(n)]
+        out = training_set(n, seed=seed, duration_s=duration_s, sr=sr, free_field_share=free_field_share,
+                           clip_voices=clip_voices, second_head=second_head, progress=progress)
+        folder.mkdir(parents=True, exist_ok=True)
+        for k in ("x", "X", "Z", "S"):
+            np.save(folder / f"{k}.npy", np.stack([d[k] for d in out]))
+        (folder / "done").write_text("")
+        return out
     kemar = str(data_path(*SECOND_HEAD) if second_head else data_path("hrtf", TRAIN_HEAD))
     voices = training_voices(sr=sr, clips=clip_voices)
     rng = np.random.default_rng(seed)
@@ -162,6 +183,7 @@ def train(data: list[dict], *, val: list[dict] | None = None, cfg: MaskNetConfig
     if not data:
         raise InputError("no training examples")
     net = make_net(cfg)
+    rows, xkey = cfg.feature_index, _masked_key(cfg)
     opt = torch.optim.Adam(net.parameters(), lr=lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, epochs))
     rng = np.random.default_rng(seed)
@@ -178,8 +200,8 @@ def train(data: list[dict], *, val: list[dict] | None = None, cfg: MaskNetConfig
                 T = d["X"].shape[0]
                 L = min(crop_frames, T)
                 o = int(rng.integers(0, T - L + 1))
-                xs.append(d["x"][:, o : o + L])
-                Xs.append(d["X"][o : o + L])
+                xs.append(d["x"][rows, o : o + L])
+                Xs.append(d[xkey][o : o + L])
                 Ss.append(d["S"][o : o + L])
             L = min(v.shape[0] for v in Xs)
             x = torch.from_numpy(np.stack([v[:, :L] for v in xs]))
@@ -202,41 +224,50 @@ def train(data: list[dict], *, val: list[dict] | None = None, cfg: MaskNetConfig
     return net, cfg, curve
 
 
+def _masked_key(cfg: MaskNetConfig) -> str:
+    """The example's spectrum the mask of ``cfg`` multiplies."""
+    return "Z" if cfg.masked == "rtf-sum" else "X"
+
+
 def evaluate(net, data: list[dict]) -> float:
-    """Mean SDR gain (dB) of the masked reference ear over the unmasked one, on whole examples."""
+    """Mean SDR gain (dB) of the mask's output over the unmasked reference ear, on whole examples."""
     import torch
 
     net.eval()
+    cfg = net.cfg
+    rows, xkey = cfg.feature_index, _masked_key(cfg)
     g = []
     with torch.no_grad():
         for d in data:
-            x = torch.from_numpy(d["x"][None])
-            X, S = torch.from_numpy(d["X"][None]), torch.from_numpy(d["S"][None])
-            g.append(float(-sdr_loss(net(x), X, S) + sdr_loss(torch.ones(1), X, S)))
+            x = torch.from_numpy(np.array(d["x"][rows])[None])
+            Y, X, S = (torch.from_numpy(np.array(d[k])[None]) for k in (xkey, "X", "S"))
+            g.append(float(-sdr_loss(net(x), Y, S) + sdr_loss(torch.ones(1), X, S)))
     net.train()
     return float(np.mean(g))
 
 
 def make_model(out_dir, *, n_train: int = 300, n_free_field: int = 150, n_val: int = 12, epochs: int = 8,
                crop_frames: int = 128, seed: int = 0, cfg: MaskNetConfig | None = None,
-               clip_voices: bool = False, n_second_head: int = 150, progress: Callable[[str], None] | None = None) -> dict:
+               clip_voices: bool = False, n_second_head: int = 150, cache=None,
+               progress: Callable[[str], None] | None = None) -> dict:
     """The whole recipe: make the data, train, write ``mask.pt`` + ``config.json`` into ``out_dir``.
 
     ``n_train`` mixtures on the KEMAR head (seed ``seed``), then ``n_free_field`` heard by bare
     pairs of other spacings than the iCub's (seed ``seed + 1``), so that the network does not
     lean on level cues a head without shadow lacks; ``n_val`` more (another seed) for the curve.
     ``clip_voices``: the talking-face clips' voices too (:func:`training_voices`);
-    ``n_second_head`` more heard by :data:`SECOND_HEAD` (seed ``seed + 2``).
+    ``n_second_head`` more heard by :data:`SECOND_HEAD` (seed ``seed + 2``). ``cfg``: the
+    network's shape, inputs and what it masks; ``cache``: a folder keeping the rendered mixtures
+    (:func:`training_set`).
     """
     t0 = time.process_time()
-    data = training_set(n_train, seed=seed, clip_voices=clip_voices, progress=progress)
+    kw = {"clip_voices": clip_voices, "cache": cache, "progress": progress}
+    data = training_set(n_train, seed=seed, **kw)
     if n_free_field:
-        data += training_set(n_free_field, seed=seed + 1, free_field_share=1.0, clip_voices=clip_voices,
-                             progress=progress)
+        data += training_set(n_free_field, seed=seed + 1, free_field_share=1.0, **kw)
     if n_second_head:
-        data += training_set(n_second_head, seed=seed + 2, second_head=True, clip_voices=clip_voices,
-                             progress=progress)
-    val = training_set(n_val, seed=seed + 1_000_003, clip_voices=clip_voices, progress=progress)
+        data += training_set(n_second_head, seed=seed + 2, second_head=True, **kw)
+    val = training_set(n_val, seed=seed + 1_000_003, **kw)
     net, cfg, curve = train(data, val=val, cfg=cfg, epochs=epochs, crop_frames=crop_frames, seed=seed,
                             progress=progress)
     n_weights = int(sum(p.numel() for p in net.parameters()))
