@@ -89,11 +89,18 @@ def test_learned_streaming_in_any_blocks_equals_batch(mix_nh898, nh898_path):
     assert enh.latency_samples / mx.sr <= 0.03
 
 
-def test_a_tiny_training_run_learns_a_steered_mask(tmp_path, mix_nh898, nh898_path):
-    from speakerloc.enhance.train import evaluate, train, training_set
+@pytest.fixture(scope="module")
+def tiny_sets():
+    """6 training and 2 validation mixtures of 2 s on the training side (KEMAR, tuning room)."""
+    from speakerloc.enhance.train import training_set
 
-    data = training_set(6, seed=11, duration_s=2.0)
-    val = training_set(2, seed=12, duration_s=2.0)
+    return training_set(6, seed=11, duration_s=2.0), training_set(2, seed=12, duration_s=2.0)
+
+
+def test_a_tiny_training_run_learns_a_steered_mask(tmp_path, mix_nh898, nh898_path, tiny_sets):
+    from speakerloc.enhance.train import evaluate, train
+
+    data, val = tiny_sets
     net, cfg, curve = train(data, cfg=MaskNetConfig(channels=8, dilations=(1, 2)), epochs=6, batch=3,
                             crop_frames=200, lr=1e-2, seed=0)
     # on mixtures it has not seen (other seeds: geometry, voices' stretches, room, noise)
@@ -238,3 +245,21 @@ def test_mask_net_config_refuses_unknown_features_and_targets():
     from speakerloc.enhance.learned import MASKED
 
     assert tuple(m.value for m in MaskTarget) == MASKED
+
+
+def test_a_tiny_rtf_sum_model_enhances_a_held_out_mixture(tmp_path, mix_nh898, nh898_path, tiny_sets):
+    from speakerloc.enhance.train import evaluate, train
+
+    data, val = tiny_sets
+    cfg = MaskNetConfig(channels=8, dilations=(1, 2), masked="rtf-sum")
+    net, cfg, _ = train(data, cfg=cfg, epochs=6, batch=3, crop_frames=200, lr=1e-2, seed=0)
+    # its output (the mask times both ears aligned by the RTF) against the unmasked reference ear
+    assert evaluate(net, val) >= 2.5  # measured +3.9 dB SDR (the ear-masked tiny net: +3.4)
+    save_model(net, cfg, tmp_path / "m")
+    ec = EnhanceConfig(method="learned", model=str(tmp_path / "m"))
+    y = enhance(mix_nh898.mix, mix_nh898.sr, azimuth_ego=AZ_T, head=nh898_path, config=ec)
+    # on the held-out head, room and voices: measured +3.0 dB (the ear-masked tiny net: +3.4)
+    assert _gain(mix_nh898, y) >= 2.0
+    # and steered: aimed at the interferer, the aligned sum and its mask lose the target
+    wrong = enhance(mix_nh898.mix, mix_nh898.sr, azimuth_ego=AZ_I, head=nh898_path, config=ec)
+    assert _gain(mix_nh898, wrong) <= -6.0  # measured -15.6 dB
