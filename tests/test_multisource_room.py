@@ -189,6 +189,30 @@ def test_streaming_explain_readout_rejects_bad_options():
         MultiSourceMap(16_000, readout="explain", onset_db=float("nan"))
     with pytest.raises(InputError, match="explained"):
         MultiSourceMap(16_000, readout="explain", explained=1.5)
+    for bad in (-1.0, float("inf"), True, "850"):
+        with pytest.raises(InputError, match="pick_fmin_hz"):
+            MultiSourceMap(16_000, readout="explain", pick_fmin_hz=bad)
+
+
+def test_streaming_pick_of_every_band_or_of_none_is_the_all_band_readout():
+    # choosing on the bands from 0 Hz (all of them), or from above the filterbank (none: the loop
+    # falls back to all), must give the all-band read-out's sources exactly; from 850 Hz it differs
+    from speakerloc.audio.multisource import MultiSourceMap
+
+    rng = np.random.default_rng(3)
+    src = rng.standard_normal((2, 16_000 // 2))
+    y = np.stack([src[0], 0.6 * np.roll(src[0], 4) + 0.8 * src[1]])  # a lateral source in some noise
+    pans = np.linspace(0.0, 20.0, y.shape[1] // 320)
+
+    def run(fmin):
+        ms = MultiSourceMap(16_000, readout="explain", threshold=0.0, window_s=0.3, pick_fmin_hz=fmin)
+        return [[(p.azimuth_world, p.score) for p in f.peaks] for f in ms.run(y, pans, every=5)]
+
+    base = run(None)
+    assert sum(len(f) for f in base) >= len(base)
+    assert run(0.0) == base
+    assert run(1e6) == base
+    assert run(850.0) != base
 
 
 def _pr(found, truths):

@@ -64,7 +64,8 @@ from .io import validate_audio
 __all__ = [
     "Peak", "SourceFrame", "MultiSourceMap", "find_sources", "calibrate_threshold", "DEFAULT_THRESHOLD",
     "TRACKING_THRESHOLD", "BAND_GATE", "SEGMENT_SCORE", "SEGMENT_READOUT", "EXPLAIN_SALIENCE", "ONSET_DB",
-    "EXPLAIN_THRESHOLD", "EXPLAIN_SCORE", "EXPLAIN_SHARE_THRESHOLD", "TRACKING_EXPLAIN_THRESHOLD", "explain_away", "localise_sources",
+    "EXPLAIN_THRESHOLD", "EXPLAIN_SCORE", "EXPLAIN_SHARE_THRESHOLD", "TRACKING_EXPLAIN_THRESHOLD",
+    "TRACKING_EXPLAIN_PICK_THRESHOLD", "explain_away", "localise_sources",
     "EXPLAIN_COUNT", "EXPLAIN_GAP_FLOOR", "EXPLAIN_GAP_EPS", "count_by_gap", "PICK_FMIN_HZ",
 ]
 
@@ -85,6 +86,15 @@ TRACKING_THRESHOLD = 0.79
 #: 7.5 / 10.1° 4.5, 0.4 8.3° 4.5 / 9.1° 4.5, **0.5 8.0° 4.5 / 8.6° 3.0**, 0.6 8.0° 6.0 / 8.2° 4.5,
 #: 0.7 7.4° 6.0 / 7.7° 4.5; the ±120° scenes and the other three scenes were not looked at.
 TRACKING_EXPLAIN_THRESHOLD = 0.5
+#: The tracker's threshold of the ``"explain"`` streaming read-out choosing directions from
+#: :data:`PICK_FMIN_HZ` up (``MultiSourceMap(pick_fmin_hz=...)``): swept as
+#: :data:`TRACKING_EXPLAIN_THRESHOLD` on the same scenes (``benchmarks/multi.py --parts track
+#: --track-pick-threshold T``; KEMAR / NH898 mean OSPA and identity switches per minute; all bands
+#: at 0.5: 8.0° 4.5 / 8.6° 3.0): 0.3 8.6° 4.5 / 10.2° 9.0, 0.4 8.2° 6.0 / 9.0° 4.5, 0.5 8.2° 7.5 /
+#: 8.6° 4.5, 0.6 7.6° 6.0 / 7.9° 4.5, **0.7 7.1° 6.0 / 7.0° 4.5**, 0.8 7.1° 6.0 / 7.4° 4.5, 0.9
+#: 7.1° 6.0 / 7.5° 4.5 (the fewest switches summed over the two heads, then the lowest OSPA; one
+#: switch is 1.5 a minute on these 40 s a head).
+TRACKING_EXPLAIN_PICK_THRESHOLD = 0.7
 #: Analysis frame (ms): short, so that one talker dominates a band-frame.
 MULTI_FRAME_MS = 20.0
 #: Default exponent of the normalised salience.
@@ -387,6 +397,12 @@ def calibrate_threshold(false_scores, *, false_alarm_rate: float = 0.1) -> float
     return float(min(1.0, np.quantile(s, 1.0 - false_alarm_rate, method="higher") + 1e-6))
 
 
+def _check_pick_fmin(pick_fmin_hz) -> None:
+    if pick_fmin_hz is not None and (isinstance(pick_fmin_hz, bool) or not isinstance(pick_fmin_hz, (int, float))
+                                     or not math.isfinite(pick_fmin_hz) or pick_fmin_hz < 0):
+        raise InputError(f"pick_fmin_hz must be a non-negative frequency (Hz) or None, got {pick_fmin_hz!r}")
+
+
 class MultiSourceMap:
     """Streaming mixture map over the gammatone ITD beams, and its peaks per frame.
 
@@ -416,6 +432,10 @@ class MultiSourceMap:
     band_gate, onset_db, explained
         The ``"explain"`` read-out's gates and salience (:data:`BAND_GATE` over the window's
         frames of each band, :data:`ONSET_DB`, :data:`EXPLAIN_SALIENCE`); unused by ``"map"``.
+    pick_fmin_hz : float or None
+        The ``"explain"`` read-out chooses each source's direction on the bands centred at or above
+        this (Hz) only, as :func:`localise_sources` does (:data:`PICK_FMIN_HZ`); ``None`` (default):
+        on all bands. Every band's band-frames are explained away and counted all the same.
 
     Examples
     --------
@@ -444,6 +464,7 @@ class MultiSourceMap:
         band_gate: float = BAND_GATE,
         onset_db: float | None = ONSET_DB,
         explained: float = EXPLAIN_SALIENCE,
+        pick_fmin_hz: float | None = None,
     ):
         if readout not in ("map", "explain"):
             raise InputError(f"readout must be 'map' or 'explain', got {readout!r}")
@@ -457,9 +478,13 @@ class MultiSourceMap:
         self.band_gate = float(band_gate)
         self.onset_db = None if onset_db is None else float(onset_db)
         self.explained = float(explained)
+        _check_pick_fmin(pick_fmin_hz)
+        self.pick_fmin_hz = None if pick_fmin_hz is None else float(pick_fmin_hz)
         # The Bayesian map's own front end (gammatone + beams, their state kept across frames).
         self._att = BayesianAzimuthMap(sr, head_model=head_model, n_bands=n_bands, fmin=fmin, fmax=fmax,
                                        frame_ms=frame_ms)
+        # per band: does it choose directions (the "explain" read-out; None: every band does)
+        self._pick_band = None if self.pick_fmin_hz is None else self._att.filterbank.centre_hz >= self.pick_fmin_hz
         self.sr = self._att.sr
         self.head_model = self._att.head_model
         self.frame_length = self._att.frame_length
@@ -561,6 +586,7 @@ class MultiSourceMap:
             keep = keep & (tops >= np.quantile(tops, self.band_gate, axis=0, keepdims=True))
         units = sals[keep]
         m = units.mean(axis=0) if units.shape[0] else np.zeros(MAP_AZIMUTH_DEG.size)
+        pick = None if self._pick_band is None else self._pick_band[np.nonzero(keep)[1]]  # each unit's band
         energy = 0.5 * float(e_bands.sum())
         e_db = float(10.0 * np.log10(energy + 1e-30))
         active, self._floor_db = speech_activity(e_db, self._floor_db, threshold_db=self.activity_threshold_db,
@@ -569,7 +595,7 @@ class MultiSourceMap:
         self._n += 1
         peaks = _explain_world(units, pan, explained=self.explained, threshold=self.threshold,
                                min_separation_deg=self.min_separation_deg,
-                               max_sources=self.max_sources) if units.shape[0] and detect else []
+                               max_sources=self.max_sources, pick=pick) if units.shape[0] and detect else []
         return SourceFrame(t=t, pan_deg=pan, map=m, peaks=tuple(peaks), active=any(self._act), energy_db=e_db)
 
     def _step(self, power, energy: float, pan: float, t: float) -> SourceFrame:
@@ -718,42 +744,20 @@ def explain_away(salience, grid_deg, *, explained: float = EXPLAIN_SALIENCE, thr
         if idx.shape != (sal.shape[0], 2) or not np.issubdtype(idx.dtype, np.integer) or (idx.size and idx.min() < 0):
             raise InputError(f"units must be non-negative integers of shape ({sal.shape[0]}, 2), got {idx.shape}")
         nb_prev, nb_next = _time_neighbours(idx)
-    if pick is None:
-        pick = np.ones(sal.shape[0], bool)
-    else:
+    if pick is not None:
         pick = np.asarray(pick)
         if pick.shape != (sal.shape[0],) or pick.dtype != bool:
             raise InputError(f"pick must be a boolean array of shape ({sal.shape[0]},), got {pick.shape} {pick.dtype}")
-        if not pick.any():
-            pick = np.ones(sal.shape[0], bool)
-    mine = sal >= explained  # (units, G): which band-frames a source at each grid point explains
-    alive = np.ones(sal.shape[0], bool)
-    blocked = np.zeros(grid.size, bool)
-    first = None
-    out: list[Peak] = []
-    while len(out) < max_sources and alive.any():
-        # the picking band-frames' map; when they are all explained, the rest's
-        m = sal[alive & pick].sum(axis=0) if (alive & pick).any() else sal[alive].sum(axis=0)
-        i = int(np.argmax(np.where(blocked, -1.0, m)))
-        if blocked[i] or m[i] <= 0.0:
-            break
-        took = alive & mine[:, i]
-        n = int(took.sum())
-        if n == 0:
-            break
-        if first is None:
-            first, sc = n, 1.0
-        elif score == "continued":
-            sc = _continued(took, nb_prev, nb_next) / first
-        else:
-            sc = n / first
+    def place(m: np.ndarray, i: int, sc: float, h: float) -> Peak:
         az = float(grid[i])
         if 0 < i < grid.size - 1:  # sub-grid position: a parabola through the neighbours
             az += _refine(m, i) * float(grid[i + 1] - grid[i])
-        if sc >= threshold:
-            out.append(Peak(az, az, float(sc), float(m[i] / sal.shape[0])))
-        alive &= ~took
-        blocked |= np.abs(grid - grid[i]) < min_separation_deg
+        return Peak(az, az, sc, h)
+
+    counted = (lambda took: _continued(took, nb_prev, nb_next)) if score == "continued" else None
+    out = _explain_loop(sal, pick, explained=explained, threshold=threshold, max_sources=max_sources,
+                        place=place, block=lambda m, i: np.abs(grid - grid[i]) < min_separation_deg,
+                        counted=counted)
     if count == "gap" and out:
         k = count_by_gap([p.score for p in out], eps=gap_eps)
         cut = sorted((p.score for p in out), reverse=True)[k - 1]
@@ -780,44 +784,82 @@ def _continued(took: np.ndarray, nb_prev: np.ndarray, nb_next: np.ndarray) -> in
     return int((took & (own[nb_prev] | own[nb_next])).sum())
 
 
+def _explain_loop(sal: np.ndarray, pick: np.ndarray | None, *, explained: float, threshold: float,
+                  max_sources: int, place, block, choose=None, counted=None) -> list[Peak]:
+    """The explain-away loop of :func:`explain_away` and of the streaming read-out (:func:`_explain_world`).
+
+    ``sal``: (units, G) normalised saliences; ``pick``: (units,) bool or None, the band-frames whose
+    map chooses each next direction (when none of them is left unexplained, or none is true, the
+    rest's map does). ``choose(m, i, blocked) -> i``: a second look at the map's maximum ``i``
+    (default: keep it); ``place(m, i, score, height) -> Peak``; ``block(m, i) -> (G,) bool``: the
+    grid points no later source may take; ``counted(took) -> int``: a source's band-frames counted
+    for its score after the first (default all of them, the ``"share"`` score).
+    """
+    alive = np.ones(sal.shape[0], bool)
+    if pick is not None and not pick.any():
+        pick = None
+    blocked = np.zeros(sal.shape[1], bool)
+    first = None
+    out: list[Peak] = []
+    while len(out) < max_sources and alive.any():
+        sel = alive if pick is None else alive & pick
+        m = sal[sel].sum(axis=0) if sel.any() else sal[alive].sum(axis=0)
+        i = int(np.argmax(np.where(blocked, -1.0, m)))
+        if blocked[i] or m[i] <= 0.0:
+            break
+        if choose is not None:
+            i = choose(m, i, blocked)
+        took = alive & (sal[:, i] >= explained)
+        n = int(took.sum())
+        if n == 0:
+            break
+        if first is None:
+            first, sc = n, 1.0
+        else:
+            sc = (n if counted is None else counted(took)) / first
+        if sc >= threshold:
+            out.append(place(m, i, float(sc), float(m[i] / sal.shape[0])))
+        alive &= ~took
+        blocked |= block(m, i)
+    return out
+
+
 def _explain_world(sal: np.ndarray, pan: float, *, explained: float, threshold: float, min_separation_deg: float,
-                   max_sources: int) -> list[Peak]:
+                   max_sources: int, pick: np.ndarray | None = None) -> list[Peak]:
     """:func:`explain_away` on world azimuths (:data:`~.attention.MAP_AZIMUTH_DEG`, circular) with the
     front/back rule of :func:`find_sources`: of a maximum behind the head nearly tied with its front
     mirror image (a still head hears both alike), the front one is taken; both images of a source
     are then blocked. ``sal``: (units, 360) world-frame normalised saliences (each band-frame's
-    front curve and its mirror image)."""
+    front curve and its mirror image); ``pick``: as :func:`explain_away`'s."""
     n_bins = MAP_AZIMUTH_DEG.size
-    alive = np.ones(sal.shape[0], bool)
-    blocked = np.zeros(n_bins, bool)
-    first = None
-    out: list[Peak] = []
-    while len(out) < max_sources and alive.any():
-        m = sal[alive].sum(axis=0)
-        i = int(np.argmax(np.where(blocked, -1.0, m)))
-        if blocked[i] or m[i] <= 0.0:
-            break
-        ego = float(wrap_deg(MAP_AZIMUTH_DEG[i] - pan))
+
+    def ego_of(i: int) -> float:
+        return float(wrap_deg(MAP_AZIMUTH_DEG[i] - pan))
+
+    def choose(m: np.ndarray, i: int, blocked: np.ndarray) -> int:
+        ego = ego_of(i)
         if abs(ego) > 90.0:
             c = int(round(float(wrap_deg(float(mirror_to_front(ego)) + pan)))) + 180
             near = np.arange(c - 2, c + 3) % n_bins
             j = int(near[np.argmax(np.where(blocked[near], -1.0, m[near]))])
             if not blocked[j] and m[j] >= m[i] * (1.0 - MIRROR_REL_TOL):
-                i, ego = j, float(wrap_deg(MAP_AZIMUTH_DEG[j] - pan))
-        took = alive & (sal[:, i] >= explained)
-        n = int(took.sum())
-        if n == 0:
-            break
-        first = n if first is None else first
+                return j
+        return i
+
+    def place(m: np.ndarray, i: int, sc: float, h: float) -> Peak:
         world = float(wrap_deg(MAP_AZIMUTH_DEG[i] + _refine(m, i)))
-        sc = n / first
-        if sc >= threshold:
-            out.append(Peak(world, float(wrap_deg(world - pan)), float(sc), float(m[i] / sal.shape[0])))
-        alive &= ~took
+        return Peak(world, float(wrap_deg(world - pan)), sc, h)
+
+    def block(m: np.ndarray, i: int) -> np.ndarray:
+        ego = ego_of(i)
         mirror = float(wrap_deg((180.0 - ego if ego >= 0 else -180.0 - ego) + pan))
+        out = np.zeros(n_bins, bool)
         for a in (float(MAP_AZIMUTH_DEG[i]), mirror):
-            blocked |= np.abs(wrap_deg(MAP_AZIMUTH_DEG - a)) < max(min_separation_deg, 0.5)
-    return out
+            out |= np.abs(wrap_deg(MAP_AZIMUTH_DEG - a)) < max(min_separation_deg, 0.5)
+        return out
+
+    return _explain_loop(sal, pick, explained=explained, threshold=threshold, max_sources=max_sources,
+                         place=place, block=block, choose=choose)
 
 
 def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, threshold: float | None = None,
@@ -882,9 +924,7 @@ def localise_sources(y, sr: int, *, head_model: HeadModel | None = None, thresho
         raise InputError(f"explain_score must be 'continued' or 'share', got {explain_score!r}")
     if count not in ("threshold", "gap"):
         raise InputError(f"count must be 'threshold' or 'gap', got {count!r}")
-    if pick_fmin_hz is not None and not (isinstance(pick_fmin_hz, (int, float)) and math.isfinite(pick_fmin_hz)
-                                         and pick_fmin_hz >= 0):
-        raise InputError(f"pick_fmin_hz must be a non-negative frequency (Hz) or None, got {pick_fmin_hz!r}")
+    _check_pick_fmin(pick_fmin_hz)
     if threshold is None:
         if readout != "explain":
             threshold = DEFAULT_THRESHOLD

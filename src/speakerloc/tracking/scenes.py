@@ -149,7 +149,8 @@ class TrackingRun:
 
 def track_audio(y, sr: int, pan_at, *, head_model=None, method: str = "multi", n_bands: int = 32,
                 step_s: float = 0.1, tracker: TalkerTracker | None = None, threshold: float | None = None,
-                keep_map: bool = False, progress=None, readout: str = "explain") -> TrackingRun:
+                keep_map: bool = False, progress=None, readout: str = "explain",
+                pick_fmin_hz: float | None = None) -> TrackingRun:
     """Run the tracker over a binaural signal heard by a (possibly turning) head.
 
     Parameters
@@ -174,6 +175,9 @@ def track_audio(y, sr: int, pan_at, *, head_model=None, method: str = "multi", n
         The mixture map's read-out (:class:`~speakerloc.audio.multisource.MultiSourceMap`): the
         window's sources explained away one at a time (the segment read-out's, on world azimuths),
         or its peaks by relative height.
+    pick_fmin_hz : float or None
+        The ``"explain"`` read-out chooses directions on the bands centred at or above this (Hz)
+        only (:class:`~speakerloc.audio.multisource.MultiSourceMap`); ``None``: on all bands.
     """
 
     tr = tracker if tracker is not None else TalkerTracker()
@@ -182,7 +186,7 @@ def track_audio(y, sr: int, pan_at, *, head_model=None, method: str = "multi", n
         if threshold is None:
             threshold = TRACKING_EXPLAIN_THRESHOLD if readout == "explain" else TRACKING_THRESHOLD
         ms = MultiSourceMap(sr, head_model=head_model, n_bands=n_bands, window_s=0.3, readout=readout,
-                            threshold=threshold)
+                            threshold=threshold, pick_fmin_hz=pick_fmin_hz)
     elif method == "single-max":
         ms = BayesianAzimuthMap(sr, head_model=head_model, n_bands=n_bands)
     else:
@@ -220,7 +224,7 @@ def track_audio(y, sr: int, pan_at, *, head_model=None, method: str = "multi", n
 
 def track_scene(y, sr: int, scene: Scene, *, head_model, method: str = "multi", n_bands: int = 32,
                 step_s: float = 0.1, tracker: TalkerTracker | None = None, threshold: float | None = None,
-                hold_s: float = 0.5, readout: str = "explain"):
+                hold_s: float = 0.5, readout: str = "explain", pick_fmin_hz: float | None = None):
     """Run a tracker over a rendered :class:`Scene` (:func:`track_audio` with the scene's pan).
 
     Returns
@@ -229,7 +233,8 @@ def track_scene(y, sr: int, scene: Scene, *, head_model, method: str = "multi", 
         The tracks updated within the last ``hold_s`` seconds (for scoring).
     """
     run = track_audio(y, sr, scene.pan_at, head_model=head_model, method=method, n_bands=n_bands,
-                      step_s=step_s, tracker=tracker, threshold=threshold, readout=readout)
+                      step_s=step_s, tracker=tracker, threshold=threshold, readout=readout,
+                      pick_fmin_hz=pick_fmin_hz)
     return [(tc, [(k.id, k.azimuth_world) for k in tracks if tc - k.t_last <= hold_s])
             for tc, _, tracks in run.history]
 
