@@ -26,9 +26,11 @@ Three tables (``--parts loc,track,turn``):
 - **track**: synthetic-from-real scenes (KEMAR, real speech, 10 dB noise): two or three talkers
   taking turns with overlaps, one walking, while the head turns; OSPA (c = 30°, p = 1) over time
   and identity switches per minute of :class:`speakerloc.tracking.TalkerTracker` fed with the
-  mixture map's sources (the explain-away streaming read-out; and the peaks by height at the
+  mixture map's sources (the explain-away streaming read-out; the same choosing each direction on
+  the bands from 850 Hz up, as the segment read-out does; and the peaks by height at the
   false-alarm-calibrated threshold, the read-out before it), beside the same tracker fed with the
-  single maximum of the Bayesian map.
+  single maximum of the Bayesian map. The thresholds were chosen on the first two ±80° scenes of
+  each head; the table also reports the other scenes alone (held out).
 - **turn**: median time to fixation and re-fixation of the track-driven controller
   (:class:`speakerloc.rl.tracks.TrackController`, with the explain-away streaming read-out and with
   the height read-out before it) beside the shipped policy, the scripted
@@ -36,6 +38,7 @@ Three tables (``--parts loc,track,turn``):
   (:func:`speakerloc.rl.evaluate.evaluate`).
 
     python benchmarks/multi.py [--quick] [--parts loc,track,turn] [--mixtures N] [--multi-model PATH]
+                               [--track-pick-threshold T]
 
 Prints the tables and writes ``benchmarks/results/multi.json``.
 """
@@ -61,6 +64,8 @@ from speakerloc.audio.hrir import load_sofa
 from speakerloc.audio.io import load_audio
 from speakerloc.audio.multisource import (
     EXPLAIN_GAP_FLOOR,
+    PICK_FMIN_HZ,
+    TRACKING_EXPLAIN_PICK_THRESHOLD,
     TRACKING_EXPLAIN_THRESHOLD,
     TRACKING_THRESHOLD,
     calibrate_threshold,
@@ -384,7 +389,20 @@ def _random_scene(rng, seconds=20.0, spread=120.0):
     return Scene(talkers=tuple(talkers), pan_deg=tuple(pans), seconds=seconds)
 
 
-def run_track(console, quick):
+#: The tracking table's tuning scenes (the first two ±80° scenes of each head): its thresholds were
+#: chosen on them; the others are held out.
+TRACK_TUNING_SCENES = 2
+
+
+def _track_cell(scores):
+    d = np.concatenate([sc["ospa_deg"] for sc in scores])
+    mins = sum(sc["minutes"] for sc in scores)
+    return {"ospa_mean_deg": round(float(d.mean()), 2), "ospa_median_deg": round(float(np.median(d)), 2),
+            "id_switches_per_min": round(sum(sc["id_switches"] for sc in scores) / mins, 2), "scenes": len(scores),
+            "minutes": round(mins, 2)}
+
+
+def run_track(console, quick, pick_threshold=TRACKING_EXPLAIN_PICK_THRESHOLD):
     from speakerloc.tracking.scenes import render_scene, score_tracking, track_scene
 
     n_scenes = 2 if quick else 5
@@ -393,50 +411,68 @@ def run_track(console, quick):
     noise = [load_audio(p, sr=TRACK_SR, channels=1)[0][0] for p in noise_files()]
     res = {}
     table = Table(title="tracking 3 turn-taking talkers (one walking, overlaps) with a turning head, 10 dB: "
-                        "OSPA (c = 30°, p = 1) and identity switches")
-    for col in ("head", "tracker fed by", "OSPA mean (°)", "OSPA median (°)", "id switches / min", "scenes", "minutes"):
+                        "OSPA (c = 30°, p = 1) and identity switches; held out: all but the first "
+                        f"{TRACK_TUNING_SCENES} ±80° scenes of each head")
+    for col in ("head", "tracker fed by", "OSPA mean (°)", "OSPA median (°)", "id switches / min", "scenes", "minutes",
+                "held out: OSPA mean / median (°), id sw / min"):
         table.add_column(col)
+    kw = {"multi": {"method": "multi"},
+          "multi-pick": {"method": "multi", "pick_fmin_hz": PICK_FMIN_HZ, "threshold": pick_threshold},
+          "multi-height": {"method": "multi", "readout": "map"}, "single-max": {"method": "single-max"}}
+    labels = {"multi": "mixture map, explain-away", "multi-pick": f"explain-away, directions from {PICK_FMIN_HZ:g} Hz",
+              "multi-height": "mixture-map peaks by height (before)", "single-max": "single Bayesian-map maximum"}
+    held_all = {method: [] for method in kw}
     for head_name, spread in (("KEMAR", 80.0), ("NH898", 80.0), ("KEMAR", 120.0), ("NH898", 120.0)):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             hr = load_sofa(data_path(*HEADS[head_name])).resampled(TRACK_SR)
         head = MeasuredHead.from_hrir(hr)
         rng = np.random.default_rng(7 if spread == 80.0 else 8)
-        per = {"multi": [], "multi-height": [], "single-max": []}
-        kw = {"multi": {"method": "multi"}, "multi-height": {"method": "multi", "readout": "map"},
-              "single-max": {"method": "single-max"}}
+        per = {method: [] for method in kw}
         for s in range(n_scenes):
             scene = _random_scene(rng, spread=spread)
             vi = rng.choice(len(voices), size=3, replace=False)
             y = render_scene(scene, hr, [voices[i] for i in vi], noise, rng=s)
             for method in per:
                 per[method].append(score_tracking(track_scene(y, TRACK_SR, scene, head_model=head, **kw[method]), scene))
+        n_tune = TRACK_TUNING_SCENES if spread == 80.0 else 0
         key = f"{head_name}, talkers within ±{spread:g}°"
         res[key] = {}
         for method, scores in per.items():
-            d = np.concatenate([sc["ospa_deg"] for sc in scores])
-            sw = sum(sc["id_switches"] for sc in scores)
-            mins = sum(sc["minutes"] for sc in scores)
-            cell = {"ospa_mean_deg": round(float(d.mean()), 2), "ospa_median_deg": round(float(np.median(d)), 2),
-                    "id_switches_per_min": round(sw / mins, 2), "scenes": len(scores), "minutes": round(mins, 2),
-                    "ospa_over_time_first_scene": {"t": scores[0]["t"], "ospa_deg": scores[0]["ospa_deg"]}}
+            cell = _track_cell(scores)
+            if n_tune:
+                cell["tuning"] = _track_cell(scores[:n_tune])
+            held = scores[n_tune:]
+            held_all[method] += held
+            cell["held_out"] = _track_cell(held) if held else None
+            cell["ospa_over_time_first_scene"] = {"t": scores[0]["t"], "ospa_deg": scores[0]["ospa_deg"]}
             res[key][method] = cell
-            label = {"multi": "mixture map, explain-away", "multi-height": "mixture-map peaks by height (before)",
-                     "single-max": "single Bayesian-map maximum"}[method]
-            table.add_row(key, label, f"{cell['ospa_mean_deg']:.1f}", f"{cell['ospa_median_deg']:.1f}",
-                          f"{cell['id_switches_per_min']:.1f}", str(cell["scenes"]), f"{cell['minutes']:.1f}")
+            h = cell["held_out"]
+            table.add_row(key, labels[method], f"{cell['ospa_mean_deg']:.1f}", f"{cell['ospa_median_deg']:.1f}",
+                          f"{cell['id_switches_per_min']:.1f}", str(cell["scenes"]), f"{cell['minutes']:.1f}",
+                          "—" if h is None else f"{h['ospa_mean_deg']:.1f} / {h['ospa_median_deg']:.1f}, "
+                                                f"{h['id_switches_per_min']:.1f}")
         table.add_section()
+    res["held out, all heads"] = {m: _track_cell(v) for m, v in held_all.items() if v}
+    for method, cell in res["held out, all heads"].items():
+        table.add_row("held out, all heads", labels[method], f"{cell['ospa_mean_deg']:.1f}",
+                      f"{cell['ospa_median_deg']:.1f}", f"{cell['id_switches_per_min']:.1f}", str(cell["scenes"]),
+                      f"{cell['minutes']:.1f}", "")
     console.print(table)
     return {"config": {"sr": TRACK_SR, "snr_db": 10.0, "scenes_per_head": n_scenes, "scene_s": 20.0,
                        "ospa_c_deg": 30.0, "ospa_p": 1, "tracker_update_s": 0.1,
                        "threshold": TRACKING_EXPLAIN_THRESHOLD, "threshold_height_readout": TRACKING_THRESHOLD,
+                       "threshold_pick_readout": pick_threshold, "pick_fmin_hz": PICK_FMIN_HZ,
+                       "tuning_scenes": f"the first {TRACK_TUNING_SCENES} ±80° scenes of each head",
                        "note": "tracker parameters set by hand on one KEMAR scene (tests/test_tracking.py). "
                                "'multi': the explain-away streaming read-out, its threshold "
                                "(TRACKING_EXPLAIN_THRESHOLD) chosen by a sweep (0.3-0.7) on the first two ±80° "
-                               "scenes of each head; 'multi-height': the read-out before it, peaks by relative "
-                               "height at TRACKING_THRESHOLD (the loc table's false-alarm calibration on NH898, "
-                               "chosen after a sweep 0.45/0.65/0.8 on the same scenes); the ±120° scenes and "
-                               "the other scenes were not looked at"}, "results": res}
+                               "scenes of each head; 'multi-pick': the same with each direction chosen on the "
+                               "bands from PICK_FMIN_HZ up (TRACKING_EXPLAIN_PICK_THRESHOLD, swept the same way "
+                               "with --track-pick-threshold); 'multi-height': the read-out before it, peaks by "
+                               "relative height at TRACKING_THRESHOLD (the loc table's false-alarm calibration on "
+                               "NH898, chosen after a sweep 0.45/0.65/0.8 on the same scenes); 'held_out': the "
+                               "±120° scenes and the other scenes, not looked at when choosing"}, "results": res}
 
 
 # ------------------------------------------------------------------------------------------------
@@ -497,6 +533,9 @@ def main() -> int:
     ap.add_argument("--multi-model", default=None,
                     help="multi-source localiser file for the loc table's deep column (default: the shipped "
                          "multi-icub model when installed; 'none': no deep column)")
+    ap.add_argument("--track-pick-threshold", type=float, default=None,
+                    help="the track table's threshold of the explain-away read-out choosing directions from "
+                         "PICK_FMIN_HZ up (default TRACKING_EXPLAIN_PICK_THRESHOLD; for its sweep)")
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "multi.json")
     args = ap.parse_args()
     parts = [p.strip() for p in args.parts.split(",") if p.strip()]
@@ -517,7 +556,8 @@ def main() -> int:
         out["localisation"] = run_loc(console, speech, noise, args.quick, n_mixtures=args.mixtures,
                                       multi_model=None if args.multi_model in (None, "none") else args.multi_model)
     if "track" in parts:
-        out["tracking"] = run_track(console, args.quick)
+        out["tracking"] = run_track(console, args.quick, **(
+            {} if args.track_pick_threshold is None else {"pick_threshold": args.track_pick_threshold}))
     if "turn" in parts:
         out["turning"] = run_turn(console, args.episodes if not args.quick else 3)
     out["wall_s_last_run"] = round(time.perf_counter() - t0, 1)

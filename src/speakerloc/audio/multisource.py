@@ -93,7 +93,10 @@ TRACKING_EXPLAIN_THRESHOLD = 0.5
 #: at 0.5: 8.0° 4.5 / 8.6° 3.0): 0.3 8.6° 4.5 / 10.2° 9.0, 0.4 8.2° 6.0 / 9.0° 4.5, 0.5 8.2° 7.5 /
 #: 8.6° 4.5, 0.6 7.6° 6.0 / 7.9° 4.5, **0.7 7.1° 6.0 / 7.0° 4.5**, 0.8 7.1° 6.0 / 7.4° 4.5, 0.9
 #: 7.1° 6.0 / 7.5° 4.5 (the fewest switches summed over the two heads, then the lowest OSPA; one
-#: switch is 1.5 a minute on these 40 s a head).
+#: switch is 1.5 a minute on these 40 s a head). Held out (the other 16 scenes, 5.3 min, both heads,
+#: ±80° and ±120°: mean / median OSPA, switches a minute) all bands at 0.5 8.6° / 3.3° / 5.1, from
+#: 850 Hz at 0.7 8.5° / 2.8° / 6.0 (all bands at 0.7, which the tuning sweep had turned down: 8.2° /
+#: 2.9° / 5.5): no better, so the tracker keeps choosing on all bands.
 TRACKING_EXPLAIN_PICK_THRESHOLD = 0.7
 #: Analysis frame (ms): short, so that one talker dominates a band-frame.
 MULTI_FRAME_MS = 20.0
@@ -435,7 +438,8 @@ class MultiSourceMap:
     pick_fmin_hz : float or None
         The ``"explain"`` read-out chooses each source's direction on the bands centred at or above
         this (Hz) only, as :func:`localise_sources` does (:data:`PICK_FMIN_HZ`); ``None`` (default):
-        on all bands. Every band's band-frames are explained away and counted all the same.
+        on all bands (tracking held out no better from 850 Hz: :data:`TRACKING_EXPLAIN_PICK_THRESHOLD`).
+        Every band's band-frames are explained away and counted all the same.
 
     Examples
     --------
