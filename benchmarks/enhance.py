@@ -233,7 +233,7 @@ def main() -> int:
         print(f"best: {best}")
 
     prompts = read_prompts()
-    model = str(args.model) if args.model is not None else None
+    model = str(args.model) if args.model is not None else ""  # "": the shipped one
     methods = {
         # the learned mask's own inputs come from the default direction mask it was trained with
         "ours learned": EnhanceConfig(method="learned", model=model),

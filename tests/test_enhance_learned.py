@@ -62,11 +62,11 @@ def test_shipped_learned_mask_beats_the_direction_mask_on_a_held_out_head(mix_nh
     mx = mix_nh898
     learned = _gain(mx, enhance(mx.mix, mx.sr, azimuth_ego=AZ_T, head=nh898_path, method="learned"))
     mask = _gain(mx, enhance(mx.mix, mx.sr, azimuth_ego=AZ_T, head=nh898_path, method="mask"))
-    # measured on this mixture: learned +5.3 dB, direction mask +3.7 dB
+    # measured on this mixture: learned +5.4 dB (the 8-epoch weights +5.3), direction mask +3.7 dB
     assert learned >= 4.5
     assert learned >= mask + 1.0
     # it is steered, not a speech enhancer: at the interferer's direction the target is lost
-    # (measured -19.8 dB)
+    # (measured -20.3 dB)
     wrong = _gain(mx, enhance(mx.mix, mx.sr, azimuth_ego=AZ_I, head=nh898_path, method="learned"))
     assert wrong <= -6.0
 

@@ -146,7 +146,7 @@ def enhance_cmd(
     n_free_field: int = typer.Option(150, "--n-free-field", min=0, help="More heard by bare pairs of other "
                                                                       "spacings than the iCub's."),
     n_val: int = typer.Option(12, "--n-val", min=1, help="Validation mixtures (other seeds, same side)."),
-    epochs: int = typer.Option(8, "--epochs", min=1, help="Passes over the training mixtures."),
+    epochs: int = typer.Option(16, "--epochs", min=1, help="Passes over the training mixtures."),
     seed: int = typer.Option(0, "--seed", help="Seed of the mixtures and of the training."),
     n_second_head: int = typer.Option(150, "--n-second-head", min=0, help="More heard by the Surrey Cortex "
                                       "head (brir/UniS_Anechoic_BRIR_16k.sofa)."),
@@ -162,7 +162,7 @@ def enhance_cmd(
     as_json: bool = json_option("the recipe, the learning curve and the CPU time"),
 ) -> None:
     """Train the attended voice's learned mask on self-made two-talker mixtures of the tuning head
-    (MIT KEMAR), room and voices only (about 20 minutes on one core)."""
+    (MIT KEMAR), room and voices only (about 25 minutes on one core)."""
     # torch and the renderer: not at `speakerloc --help`
     from ..enhance.learned import ALL_FEATURES, FEATURES, MaskNetConfig, default_model_dir
     from ..enhance.train import make_model

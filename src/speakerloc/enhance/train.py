@@ -246,7 +246,7 @@ def evaluate(net, data: list[dict]) -> float:
     return float(np.mean(g))
 
 
-def make_model(out_dir, *, n_train: int = 300, n_free_field: int = 150, n_val: int = 12, epochs: int = 8,
+def make_model(out_dir, *, n_train: int = 300, n_free_field: int = 150, n_val: int = 12, epochs: int = 16,
                crop_frames: int = 128, seed: int = 0, cfg: MaskNetConfig | None = None,
                clip_voices: bool = False, n_second_head: int = 150, cache=None,
                progress: Callable[[str], None] | None = None) -> dict:
