@@ -239,6 +239,24 @@ def test_make_models_multi_localiser_dry_run_is_the_shipped_recipe(capsys):
         context((words[0],), cmds[(words[0],)], words[1:])
 
 
+def test_make_models_sync_reproduces_the_shipped_model(tmp_path, capsys):
+    """The shipped who-is-talking model is what `make-models sync` fits (GRID clips, own lags)."""
+    import numpy as np
+
+    from speakerloc.sync.model import SyncModel, default_model
+
+    assert main(["make-models", "sync", "--out", str(tmp_path), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    made, shipped = SyncModel.load(tmp_path / "cca.json"), default_model()
+    assert info["fitted_on"] == list(shipped.fitted_on) == ["grid"]
+    for k in ("wx", "wy", "wx_area", "wy_area"):
+        assert np.allclose(getattr(made, k), getattr(shipped, k), rtol=0, atol=1e-9), k
+    assert abs(made.rho - shipped.rho) < 1e-9 and 0.5 < made.rho < 0.9
+    assert main(["make-models", "sync", "--families", "grid,nosuch", "--out", str(tmp_path)]) == 2
+    assert "clip families must be some of ['grid', 'lrs2', 'retalking', 'voxceleb2']" in capsys.readouterr().err
+    assert main(["make-models", "sync", "--flow", "--install", "--out", str(tmp_path)]) == 2
+
+
 def test_make_models_policy_dry_run_is_the_shipped_recipe(tmp_path, capsys):
     from speakerloc.rl.config import TrainConfig
     from speakerloc.rl.errormodel import ErrorModel

@@ -4,7 +4,7 @@
 localiser (:data:`speakerloc.selfsup.defaults.RECIPES`); ``make-models multi-localiser`` the
 shipped multi-source one (:data:`~speakerloc.selfsup.defaults.MULTI_RECIPES`); ``make-models policy`` measures the
 attention error model and trains the default head policy; ``make-models enhance`` trains the
-attended voice's learned mask; ``merge``, ``truth-labels`` and ``recipe`` are the recipe's own
+attended voice's learned mask; ``make-models sync`` fits the who-is-talking CCA model; ``merge``, ``truth-labels`` and ``recipe`` are the recipe's own
 steps. ``--dry-run`` prints the commands and runs none.
 """
 
@@ -18,6 +18,7 @@ from pathlib import Path
 import typer
 
 from ..atomic import atomic_path
+from ..errors import InputError
 from ._app import _App, app
 from ._options import MaskTarget, ShippedLocaliser, json_option, value
 
@@ -155,6 +156,40 @@ def recipe_cmd(
     from ..selfsup.defaults import write_recipe
 
     print(f"wrote {write_recipe(out, results=results)}")
+
+
+@models_app.command("sync")
+def sync_cmd(
+    families: str = typer.Option("grid", "--families", help="Comma-separated clip families of the shared "
+                                 "data's av/ to fit on (the shipped model: grid)."),
+    flow: bool = typer.Option(False, "--flow/--no-flow", help="Also weigh the mouth's optical flow "
+                              "(speakerloc.vision.flow; for benchmarks: the live loop cannot give it)."),
+    out: Path = typer.Option(Path("runs/sync"), "--out", help="Folder of the fitted cca.json."),
+    install: bool = typer.Option(False, "--install", help="Copy cca.json into the package's models/sync/ "
+                                                          "(the default of the cca decision)."),
+    as_json: bool = json_option("the model's file, families and canonical correlations"),
+) -> None:
+    """Fit the who-is-talking CCA model on the clips' own audio, each clip at its own lag (seconds;
+    the shipped models/sync/cca.json is `make-models sync --install`)."""
+    from ..sync.evaluate import fit_families
+    from ..sync.model import DEFAULT_MODEL_PATH
+
+    if install and flow:
+        raise InputError("--install with --flow: the live loop's Perception cannot give the flow columns "
+                         "(install a landmark-only model, or use the flow one with benchmarks/mouth.py)")
+    model = fit_families([f.strip() for f in families.split(",") if f.strip()], flow=flow)
+    path = Path(out) / "cca.json"
+    model.save(path)
+    if install:
+        model.save(DEFAULT_MODEL_PATH)
+        _echo(f"installed into {DEFAULT_MODEL_PATH}")
+    info = {"model": str(path), "fitted_on": list(model.fitted_on), "mouth_features": list(model.mouth_features),
+            "rho": model.rho, "rho_area": model.rho_area, "installed": bool(install)}
+    if as_json:
+        print(json.dumps(info, indent=1))
+    else:
+        _echo(f"wrote {path}: fitted on {', '.join(model.fitted_on)}, canonical r {model.rho:.3f} "
+              f"(area only {model.rho_area:.3f})")
 
 
 @models_app.command("enhance")

@@ -35,7 +35,7 @@ import numpy as np
 
 from ..audio.envelope import hilbert_envelope
 from ..config import SR as WORLD_SR
-from ..data import noise_files
+from ..data import av_clips, noise_files
 from ..errors import InputError
 from ..vision import cached_face_tracks, read_frames
 from ..vision.flow import FLOW_FEATURES, mouth_flow_features
@@ -167,6 +167,27 @@ def fit_on(clips, *, fitted_on=()) -> SyncModel:
         r, _ = sync_lag_curve(model, c.t, c.feats, env, rate, t0, grid)
         new.append(float(grid[int(np.nanargmax(r))]) if np.any(np.isfinite(r)) else lg)
     return fit_sync_model(pairs(new), fitted_on=fitted_on, extra_features=extra)
+
+
+#: The clip families the shipped model (``models/sync/cca.json``) is fitted on.
+SHIPPED_FAMILIES = ("grid",)
+
+
+def fit_families(families=SHIPPED_FAMILIES, *, flow: bool = False, cache_dir=None) -> SyncModel:
+    """The shipped sync model's recipe: :func:`fit_on` every clip of ``families`` (folders of
+    ``shared/data/av``), each at its own lag; ``speakerloc make-models sync``.
+
+    Raises
+    ------
+    InputError
+        No family named, or one that ``shared/data/av`` does not hold (the message lists those it does).
+    """
+    fams = tuple(str(f) for f in families)
+    have = sorted({p.parent.name for p in av_clips()})
+    if not fams or any(f not in have for f in fams):
+        raise InputError(f"clip families must be some of {have}, got {list(fams)}")
+    clips = [load_clip(p, flow=flow, cache_dir=cache_dir) for p in av_clips() if p.parent.name in fams]
+    return fit_on(clips, fitted_on=fams)
 
 
 @dataclass(frozen=True, eq=False)

@@ -56,7 +56,7 @@ CONTEXT = 0
 USE_FEATURES = (0, 1, 2, 3, 4)
 #: Ridge added to the standardised covariances in the CCA fit (fraction of the identity).
 RIDGE = 0.05
-#: The shipped model (fitted by ``benchmarks/mouth.py --fit``; see :func:`default_model`).
+#: The shipped model (fitted by ``speakerloc make-models sync``, :func:`~speakerloc.sync.evaluate.fit_families`).
 DEFAULT_MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "sync" / "cca.json"
 
 
