@@ -183,10 +183,11 @@ def fit_families(families=SHIPPED_FAMILIES, *, flow: bool = False, cache_dir=Non
         No family named, or one that ``shared/data/av`` does not hold (the message lists those it does).
     """
     fams = tuple(str(f) for f in families)
-    have = sorted({p.parent.name for p in av_clips()})
+    paths = av_clips()
+    have = sorted({p.parent.name for p in paths})
     if not fams or any(f not in have for f in fams):
         raise InputError(f"clip families must be some of {have}, got {list(fams)}")
-    clips = [load_clip(p, flow=flow, cache_dir=cache_dir) for p in av_clips() if p.parent.name in fams]
+    clips = [load_clip(p, flow=flow, cache_dir=cache_dir) for p in paths if p.parent.name in fams]
     return fit_on(clips, fitted_on=fams)
 
 
